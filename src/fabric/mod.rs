@@ -1,0 +1,17 @@
+//! Fabric: the contact density `psi` and the viscosity tensor `eta_ijkl` it implies.
+//!
+//! | paper | item |
+//! |---|---|
+//! | sec. 2, `psi(theta)` | [`FourierPsi`], [`ContactDensity`], [`PsiPolicy`] |
+//! | eq. 4 (analytic) | [`eq4_analytic`] |
+//! | eq. 4 (discrete, Love-Weber) | [`love_weber`] |
+//! | eq. 6 | [`dashpot_eq6`] |
+//! | eq. 9 | [`dashpot_eq9`] |
+
+mod psi;
+mod viscosity;
+
+pub use psi::{ContactDensity, FourierPsi, PsiPolicy};
+pub use viscosity::{
+    dashpot_eq6, dashpot_eq9, eq4_analytic, love_weber, ContactSample, DashpotRule, PackingState,
+};

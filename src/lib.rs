@@ -1,0 +1,52 @@
+//! # viscodem
+//!
+//! Discrete element method for *viscous particle assemblies*: snow as disks joined by
+//! normal dashpots (paper eq. 1), whose macroscopic viscosity tensor `eta_ijkl` (eq. 4)
+//! drifts as the packing deforms, and the per-contact correction
+//! `eta_hat = 16 a^2 rho eta / (5 r^2 psi gamma)` (eqs. 6, 9) that makes the assembly an
+//! isotropic viscous body with Poisson ratio 1/4 whatever its deformation (eq. 7).
+//!
+//! Where each equation lives:
+//!
+//! | equation | item |
+//! |---|---|
+//! | eq. 4, analytic | [`fabric::eq4_analytic`] |
+//! | eq. 4, discrete (Love-Weber) | [`fabric::love_weber`] |
+//! | eq. 6, eq. 9 | [`fabric::dashpot_eq6`], [`fabric::dashpot_eq9`] |
+//! | eq. 7, eq. 8 | [`Tensor4::eq7`], [`Tensor4::eq8`] |
+//! | uniaxial response, `16/15 eta` | [`Tensor4::uniaxial`] |
+//! | `psi(theta)` | [`fabric::FourierPsi`] |
+//!
+//! ## Quick start
+//!
+//! ```
+//! use viscodem::fabric::{eq4_analytic, DashpotRule, FourierPsi, PackingState, PsiPolicy};
+//! use viscodem::{Tensor4, D2};
+//!
+//! // An anisotropic packing: more contacts along x than along y.
+//! let psi = FourierPsi::new(5.4, vec![0.3, 0.1], vec![0.0, 0.0])?;
+//! let state = PackingState { gamma: 0.9, a: 0.5, rho: 1.0, r: 0.98 };
+//! let eta = 1.0;
+//! let corrected = eq4_analytic::<D2, _>(&psi, PsiPolicy::Error, &state, DashpotRule::Eq9 { eta })?;
+//! let eq8 = Tensor4::<D2>::eq8(eta, 0.25)?;
+//! assert!(corrected.relative_difference(&eq8) < 1e-12);
+//! let u = corrected.uniaxial(1)?;
+//! assert!((u.viscosity - 16.0 / 15.0).abs() < 1e-12);
+//! # Ok::<(), viscodem::Error>(())
+//! ```
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod error;
+pub mod fabric;
+pub mod space;
+pub mod tensor;
+
+pub use error::{Error, Result};
+pub use space::{Space, D2, D3};
+pub use tensor::{Tensor4, UniaxialResponse};
+
+/// The README's code example, compiled and run as a doctest.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
