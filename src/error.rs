@@ -68,6 +68,69 @@ pub enum Error {
         /// Index of the offending direction in the input.
         index: usize,
     },
+    /// A particle's property is invalid (non-finite, non-positive radius or mass).
+    #[error("particle {index}: {what} = {value} is invalid (must be finite{positive})")]
+    InvalidParticle {
+        /// Index of the particle.
+        index: usize,
+        /// Which property.
+        what: &'static str,
+        /// The value.
+        value: f64,
+        /// `" and positive"` where positivity is required, else empty.
+        positive: &'static str,
+    },
+    /// Two particle centres are closer than the tolerance: a contact between them has no
+    /// direction.
+    #[error("particles {i} and {j} have (nearly) coincident centres: distance {distance} <= tolerance {tolerance}")]
+    CoincidentCentres {
+        /// First particle.
+        i: usize,
+        /// Second particle.
+        j: usize,
+        /// Their distance (m).
+        distance: f64,
+        /// The tolerance that was applied (m).
+        tolerance: f64,
+    },
+    /// An explicit time step exceeds the stability bound of the current contacts.
+    #[error("explicit step dt = {dt} s exceeds the stability bound {limit} s (min m / sum eta_hat); use a smaller dt or the adaptive step")]
+    StepAboveStabilityLimit {
+        /// The requested step (s).
+        dt: f64,
+        /// The bound (s).
+        limit: f64,
+    },
+    /// An external load is unbalanced: its net force or torque is not zero.
+    #[error("unbalanced load: net {what} = {value}")]
+    UnbalancedLoad {
+        /// `"force"` or `"torque"`.
+        what: &'static str,
+        /// The residual.
+        value: f64,
+    },
+    /// A scene is not set up so that the requested operation makes sense.
+    #[error("invalid scene: {0}")]
+    InvalidScene(String),
+    /// The state became non-finite during a run.
+    #[error("non-finite {what} of particle {index} at step {step}")]
+    NonFiniteState {
+        /// `"position"` or `"velocity"`.
+        what: &'static str,
+        /// Particle index.
+        index: usize,
+        /// Step number.
+        step: u64,
+    },
+    /// Writing output failed.
+    #[error("I/O error: {0}")]
+    Io(String),
+}
+
+impl From<std::io::Error> for Error {
+    fn from(e: std::io::Error) -> Self {
+        Error::Io(e.to_string())
+    }
 }
 
 /// Result type of the crate.

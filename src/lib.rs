@@ -37,12 +37,22 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod contact;
+pub mod counters;
 pub mod error;
 pub mod fabric;
+pub mod integrate;
+pub mod loading;
+pub mod measure;
+pub mod particles;
+pub mod scene;
+pub mod simulation;
 pub mod space;
 pub mod tensor;
 
 pub use error::{Error, Result};
+pub use particles::{Group, ParticleStorage, Particles};
+pub use simulation::{Simulation, SimulationBuilder};
 pub use space::{Space, D2, D3};
 pub use tensor::{Tensor4, UniaxialResponse};
 

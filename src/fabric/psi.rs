@@ -158,28 +158,38 @@ impl FourierPsi {
                 });
             }
         }
+        for (c, &t) in angles.iter().enumerate() {
+            finite("contact direction angle (rad)", t)?;
+            if let Some(w) = weights {
+                let w = finite("contact weight", w[c])?;
+                if w < 0.0 {
+                    return Err(Error::OutOfRange {
+                        what: "contact weight",
+                        value: w,
+                        range: "[0, inf)",
+                    });
+                }
+            }
+        }
+        let items = angles.iter().enumerate().map(|(c, &t)| {
+            let (s2, c2) = (2.0 * t).sin_cos();
+            (c2, s2, weights.map_or(1.0, |w| w[c]))
+        });
+        Self::from_moments(items, order, z)
+    }
+
+    /// The moment fit over `(cos 2 theta, sin 2 theta, weight)` triples.
+    fn from_moments(
+        items: impl Iterator<Item = (f64, f64, f64)>,
+        order: usize,
+        z: f64,
+    ) -> Result<Self> {
         let mut a = vec![0.0; order];
         let mut b = vec![0.0; order];
         let mut total = 0.0;
-        for (c, &t) in angles.iter().enumerate() {
-            finite("contact direction angle (rad)", t)?;
-            let w = match weights {
-                Some(w) => {
-                    let w = finite("contact weight", w[c])?;
-                    if w < 0.0 {
-                        return Err(Error::OutOfRange {
-                            what: "contact weight",
-                            value: w,
-                            range: "[0, inf)",
-                        });
-                    }
-                    w
-                }
-                None => 1.0,
-            };
+        for (c2, s2, w) in items {
             total += w;
             // cos/sin of 2k theta by the recurrence of the double angle.
-            let (s2, c2) = (2.0 * t).sin_cos();
             let (mut sk, mut ck) = (s2, c2);
             for k in 0..order {
                 a[k] += w * ck;
@@ -193,6 +203,25 @@ impl FourierPsi {
         a.iter_mut().for_each(|x| *x *= 2.0 / total);
         b.iter_mut().for_each(|x| *x *= 2.0 / total);
         Self::new(z, a, b)
+    }
+
+    /// Unweighted fit from unit normals (no trigonometric calls:
+    /// `cos 2 theta = n_x^2 - n_y^2`, `sin 2 theta = 2 n_x n_y`). The normals must have
+    /// unit length (as a contact list's do); use [`FourierPsi::fit_vectors`] otherwise.
+    pub fn fit_unit_normals(normals: &[DVec2], order: usize, z: f64) -> Result<Self> {
+        positive("coordination number Z", z)?;
+        if normals.is_empty() {
+            return Err(Error::Empty {
+                what: "contact directions",
+            });
+        }
+        Self::from_moments(
+            normals
+                .iter()
+                .map(|n| (n.x * n.x - n.y * n.y, 2.0 * n.x * n.y, 1.0)),
+            order,
+            z,
+        )
     }
 
     /// As [`FourierPsi::fit`], from direction vectors (any length but zero).
@@ -235,6 +264,23 @@ impl FourierPsi {
     /// `psi(theta)` as is (contacts per radian); may be negative.
     pub fn value(&self, theta: f64) -> f64 {
         let (s2, c2) = (2.0 * theta).sin_cos();
+        self.value_double_angle(c2, s2)
+    }
+
+    /// `psi` at the unit direction `n` (no trigonometric calls).
+    #[inline]
+    pub fn value_at(&self, n: DVec2) -> f64 {
+        self.value_double_angle(n.x * n.x - n.y * n.y, 2.0 * n.x * n.y)
+    }
+
+    /// `psi` at unit direction `n` after `policy`; the error names the angle of `n`.
+    #[inline]
+    pub fn value_checked_at(&self, n: DVec2, policy: PsiPolicy) -> Result<f64> {
+        policy.apply(self.value_at(n), self.z / (2.0 * PI), || n.y.atan2(n.x))
+    }
+
+    #[inline]
+    fn value_double_angle(&self, c2: f64, s2: f64) -> f64 {
         let (mut sk, mut ck) = (s2, c2);
         let mut sum = 1.0;
         for k in 0..self.a.len() {

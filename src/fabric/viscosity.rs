@@ -100,6 +100,20 @@ pub fn dashpot_eq9<S: Space>(
     dashpot_eq6::<S>(a, rho, S::C_PER_ETA * eta, r, psi, gamma)
 }
 
+/// Eq. 9 written with the particle mass `m` (kg per unit thickness in 2D) in place of
+/// `pi a^2 rho`: `eta_hat = 2 m C / (r^2 psi gamma)`, `C = S::C_PER_ETA * eta`. This is the
+/// form the engine uses, with `m` the mean particle mass.
+///
+/// Errors: any argument not finite and positive.
+pub fn dashpot_eq9_mass<S: Space>(m: f64, eta: f64, r: f64, psi: f64, gamma: f64) -> Result<f64> {
+    positive("particle mass m", m)?;
+    positive("target viscosity eta", eta)?;
+    positive("contact length r", r)?;
+    positive("contact density psi at the contact", psi)?;
+    positive("macroscopic density gamma", gamma)?;
+    Ok(2.0 * m * S::C_PER_ETA * eta / (r * r * psi * gamma))
+}
+
 impl DashpotRule {
     /// The coefficient for one contact of length `r` where the density is `psi`.
     pub fn eta_hat<S: Space>(&self, state: &PackingState, psi: f64) -> Result<f64> {

@@ -1,0 +1,248 @@
+//! Contact laws: the dashpot coefficient of every contact, in one batch call.
+//!
+//! A law declares what assembly state it needs ([`Needs`]); the simulation computes the
+//! `psi` estimate and `gamma` only when a law asks for them.
+
+use super::list::ContactList;
+use crate::error::{positive, Result};
+use crate::fabric::{dashpot_eq9_mass, FourierPsi, PsiPolicy};
+use crate::space::D2;
+use glam::DVec2;
+
+/// What a law needs of the assembly each step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Needs {
+    /// Order of the whole-assembly Fourier estimate of `psi`, if needed.
+    pub psi_order: Option<usize>,
+    /// Whether the macroscopic density `gamma` (mass / specimen area) is needed.
+    pub gamma: bool,
+}
+
+impl Needs {
+    /// Nothing.
+    pub const NONE: Needs = Needs {
+        psi_order: None,
+        gamma: false,
+    };
+}
+
+/// The assembly state a law may read. Fields a law did not ask for are `None`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AssemblyState {
+    /// Whole-assembly `psi` estimate (Fourier, `Z = 2 N_c / N`).
+    pub psi: Option<FourierPsi>,
+    /// Macroscopic density `gamma` (kg/m^2): total particle mass / specimen area.
+    pub gamma: Option<f64>,
+    /// Mean particle mass `m` (kg per unit thickness); always set.
+    pub mean_mass: f64,
+    /// Number of particles; always set.
+    pub particles: usize,
+}
+
+/// Geometry of the contacts, as the law sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactGeometry<'a> {
+    /// Unit normals.
+    pub normals: &'a [DVec2],
+    /// Current lengths `r` (m).
+    pub lengths: &'a [f64],
+    /// Touching distances `a_i + a_j` (m).
+    pub touching: &'a [f64],
+}
+
+impl ContactList {
+    /// The geometry and the coefficients, split for a law's batch call.
+    pub fn split_for_law(&mut self) -> (ContactGeometry<'_>, &mut [f64]) {
+        (
+            ContactGeometry {
+                normals: &self.normal,
+                lengths: &self.length,
+                touching: &self.touch,
+            },
+            &mut self.eta_hat,
+        )
+    }
+}
+
+/// A dashpot law: fills `eta_hat[c]` for every contact `c` in one call.
+pub trait ContactLaw: Send {
+    /// Short name for tables (`"raw"`, `"corrected"`).
+    fn name(&self) -> &'static str;
+    /// State needed on every step.
+    fn needs(&self) -> Needs;
+    /// State needed once, when the simulation is built (default: nothing).
+    fn initial_needs(&self) -> Needs {
+        Needs::NONE
+    }
+    /// Called once with the initial contacts and the state of [`Self::initial_needs`].
+    fn init(&mut self, _geometry: ContactGeometry<'_>, _state: &AssemblyState) -> Result<()> {
+        Ok(())
+    }
+    /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
+    fn dashpots(
+        &self,
+        geometry: ContactGeometry<'_>,
+        state: &AssemblyState,
+        eta_hat: &mut [f64],
+    ) -> Result<()>;
+}
+
+/// The uncorrected law: one `eta_hat` on every contact (paper eq. 1 with constant
+/// coefficient), so `eta_ijkl` of eq. 4 drifts with `psi`, `gamma` and `r`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Raw {
+    eta_hat: f64,
+    match_eta: Option<f64>,
+}
+
+impl Raw {
+    /// A constant coefficient `eta_hat` (N s/m per unit thickness).
+    pub fn constant(eta_hat: f64) -> Result<Self> {
+        positive("dashpot coefficient eta_hat", eta_hat)?;
+        Ok(Self {
+            eta_hat,
+            match_eta: None,
+        })
+    }
+
+    /// The constant that eq. 9 gives for the initial mean state, so that the raw and the
+    /// corrected laws start equal: `eta_hat = 2 m C / (r0^2 (Z0 / 2 pi) gamma0)` with `r0`
+    /// the mean initial contact length, `Z0` the initial coordination, `gamma0` the
+    /// initial macroscopic density and `C = 8 eta / (5 pi)`.
+    pub fn matching_eq9(eta: f64) -> Result<Self> {
+        positive("target viscosity eta", eta)?;
+        Ok(Self {
+            eta_hat: f64::NAN,
+            match_eta: Some(eta),
+        })
+    }
+
+    /// The coefficient (NaN until `init` for [`Raw::matching_eq9`]).
+    pub fn eta_hat(&self) -> f64 {
+        self.eta_hat
+    }
+}
+
+impl ContactLaw for Raw {
+    fn name(&self) -> &'static str {
+        "raw"
+    }
+    fn needs(&self) -> Needs {
+        Needs::NONE
+    }
+    fn initial_needs(&self) -> Needs {
+        match self.match_eta {
+            Some(_) => Needs {
+                psi_order: Some(0),
+                gamma: true,
+            },
+            None => Needs::NONE,
+        }
+    }
+    fn init(&mut self, g: ContactGeometry<'_>, state: &AssemblyState) -> Result<()> {
+        if let Some(eta) = self.match_eta {
+            if g.lengths.is_empty() {
+                return Err(crate::Error::Empty {
+                    what: "initial contacts (Raw::matching_eq9)",
+                });
+            }
+            let r0 = g.lengths.iter().sum::<f64>() / g.lengths.len() as f64;
+            let z = 2.0 * g.lengths.len() as f64 / state.particles as f64;
+            let gamma = state.gamma.unwrap_or(f64::NAN);
+            self.eta_hat = dashpot_eq9_mass::<D2>(
+                state.mean_mass,
+                eta,
+                r0,
+                z / (2.0 * std::f64::consts::PI),
+                gamma,
+            )?;
+        }
+        Ok(())
+    }
+    fn dashpots(
+        &self,
+        _g: ContactGeometry<'_>,
+        _s: &AssemblyState,
+        eta_hat: &mut [f64],
+    ) -> Result<()> {
+        eta_hat.fill(self.eta_hat);
+        Ok(())
+    }
+}
+
+/// The corrected law of eq. 9, per contact:
+/// `eta_hat = 2 m C / (max(r, f_r (a_i + a_j))^2 psi(theta_c) gamma)`, `C = 8 eta/(5 pi)`
+/// (`16 a^2 rho eta / (5 r^2 psi gamma)` for equal disks), with `psi` the whole-assembly
+/// Fourier estimate of order [`Corrected::order`] evaluated at the contact's direction under
+/// [`Corrected::policy`], `gamma` the current mass / specimen area and `m` the mean mass.
+///
+/// The floor `f_r` (default 0.05) only guards against `r -> 0`; model.md section 9
+/// explains why it should stay small: with `eta_hat ~ 1/r^2` a pair pushed together at
+/// constant force never coincides in finite time, and a large floor removes that barrier.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corrected {
+    /// Target viscosity `eta` (Pa s).
+    pub eta: f64,
+    /// Fourier order of the `psi` estimate (default 2).
+    pub order: usize,
+    /// Positivity policy for the `psi` estimate (default: error).
+    pub policy: PsiPolicy,
+    /// Floor on `r` as a fraction of the touching distance (default 0.05).
+    pub r_floor: f64,
+}
+
+impl Corrected {
+    /// Eq. 9 with target viscosity `eta`, order 2, error policy, floor 0.05.
+    pub fn new(eta: f64) -> Result<Self> {
+        positive("target viscosity eta", eta)?;
+        Ok(Self {
+            eta,
+            order: FourierPsi::DEFAULT_ORDER,
+            policy: PsiPolicy::Error,
+            r_floor: 0.05,
+        })
+    }
+
+    /// Same, with another positivity policy.
+    pub fn with_policy(mut self, policy: PsiPolicy) -> Result<Self> {
+        self.policy = policy.validate()?;
+        Ok(self)
+    }
+
+    /// Same, with another Fourier order.
+    pub fn with_order(mut self, order: usize) -> Self {
+        self.order = order;
+        self
+    }
+}
+
+impl ContactLaw for Corrected {
+    fn name(&self) -> &'static str {
+        "corrected"
+    }
+    fn needs(&self) -> Needs {
+        Needs {
+            psi_order: Some(self.order),
+            gamma: true,
+        }
+    }
+    fn dashpots(
+        &self,
+        g: ContactGeometry<'_>,
+        state: &AssemblyState,
+        eta_hat: &mut [f64],
+    ) -> Result<()> {
+        let psi = state.psi.as_ref().ok_or(crate::Error::Empty {
+            what: "psi estimate",
+        })?;
+        let gamma = state.gamma.unwrap_or(f64::NAN);
+        // Everything but r and psi is common to all contacts: eq. 9 at r = 1, psi = 1.
+        let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
+        for c in 0..eta_hat.len() {
+            let p = psi.value_checked_at(g.normals[c], self.policy)?;
+            let r = g.lengths[c].max(self.r_floor * g.touching[c]);
+            eta_hat[c] = k / (r * r * p);
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,290 @@
+//! The persistent contact list, the rule that forms and breaks contacts, and the
+//! Verlet-skin neighbour search that runs only when the rule lets contacts form.
+
+use super::grid::CellGrid;
+use crate::error::{Error, Result};
+use glam::DVec2;
+use std::collections::HashSet;
+
+/// When contacts form and break (model.md section 8).
+///
+/// A pair touches when `|r| <= a_i + a_j` (`2a` for equal disks). It breaks when
+/// `|r| > (a_i + a_j)(1 + b)`; `b = None` means never (sintered bonds, the default):
+/// with `b = 0` a specimen cannot carry tension at all.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactRule {
+    /// Whether new contacts form during the run when two particles touch. When false
+    /// only the contacts of the initial configuration exist and no neighbour search
+    /// ever runs.
+    pub form_on_touch: bool,
+    /// Break ratio `b`; `None`: contacts never break.
+    pub break_ratio: Option<f64>,
+    /// Verlet skin of the neighbour search, as a fraction of the mean radius.
+    pub skin: f64,
+}
+
+impl Default for ContactRule {
+    /// Sintered bonds that never break, and new contacts on touch (what lets a specimen
+    /// go to 30 % strain in both tension and compression).
+    fn default() -> Self {
+        Self {
+            form_on_touch: true,
+            break_ratio: None,
+            skin: 0.3,
+        }
+    }
+}
+
+impl ContactRule {
+    /// Bonds of the initial configuration only: nothing forms, nothing breaks.
+    pub fn bonded() -> Self {
+        Self {
+            form_on_touch: false,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(b) = self.break_ratio {
+            if !(b.is_finite() && b >= 0.0) {
+                return Err(Error::OutOfRange {
+                    what: "break ratio b",
+                    value: b,
+                    range: "[0, inf) or never",
+                });
+            }
+        }
+        if !(self.skin.is_finite() && self.skin > 0.0) {
+            return Err(Error::NonPositive {
+                what: "neighbour skin fraction",
+                value: self.skin,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The contacts of an assembly, structure of arrays: the pair, its touching distance
+/// `a_i + a_j`, its current geometry (unit normal from `i` to `j`, length) and its
+/// dashpot coefficient `eta_hat` (set by the contact law every step).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ContactList {
+    pub(crate) i: Vec<u32>,
+    pub(crate) j: Vec<u32>,
+    pub(crate) touch: Vec<f64>,
+    pub(crate) normal: Vec<DVec2>,
+    pub(crate) length: Vec<f64>,
+    pub(crate) eta_hat: Vec<f64>,
+}
+
+impl ContactList {
+    /// Number of contacts.
+    pub fn len(&self) -> usize {
+        self.i.len()
+    }
+    /// True when there are none.
+    pub fn is_empty(&self) -> bool {
+        self.i.is_empty()
+    }
+    /// First particle of each contact.
+    pub fn first(&self) -> &[u32] {
+        &self.i
+    }
+    /// Second particle of each contact.
+    pub fn second(&self) -> &[u32] {
+        &self.j
+    }
+    /// Unit normals `n = (x_j - x_i)/|x_j - x_i|` (as of the last geometry update).
+    pub fn normals(&self) -> &[DVec2] {
+        &self.normal
+    }
+    /// Lengths `|x_j - x_i|` (m).
+    pub fn lengths(&self) -> &[f64] {
+        &self.length
+    }
+    /// Touching distances `a_i + a_j` (m).
+    pub fn touching(&self) -> &[f64] {
+        &self.touch
+    }
+    /// Dashpot coefficients `eta_hat` (N s/m per unit thickness).
+    pub fn eta_hat(&self) -> &[f64] {
+        &self.eta_hat
+    }
+
+    /// Adds a contact (geometry filled by the next update).
+    pub fn push(&mut self, i: usize, j: usize, touch: f64) {
+        self.i.push(i as u32);
+        self.j.push(j as u32);
+        self.touch.push(touch);
+        self.normal.push(DVec2::X);
+        self.length.push(touch);
+        self.eta_hat.push(0.0);
+    }
+
+    fn swap_remove(&mut self, c: usize) {
+        self.i.swap_remove(c);
+        self.j.swap_remove(c);
+        self.touch.swap_remove(c);
+        self.normal.swap_remove(c);
+        self.length.swap_remove(c);
+        self.eta_hat.swap_remove(c);
+    }
+
+    /// All pairs with `|r| <= a_i + a_j` (cell list).
+    pub fn detect(x: &[DVec2], radii: &[f64]) -> Self {
+        let mut list = Self::default();
+        if x.is_empty() {
+            return list;
+        }
+        let rmax = radii.iter().cloned().fold(0.0, f64::max);
+        let grid = CellGrid::build(x, 2.0 * rmax);
+        let mut pairs = vec![];
+        grid.for_each_pair(x, |i, j, d2| {
+            let t = radii[i] + radii[j];
+            if d2 <= t * t {
+                pairs.push((i.min(j), i.max(j)));
+            }
+        });
+        pairs.sort_unstable();
+        for (i, j) in pairs {
+            list.push(i, j, radii[i] + radii[j]);
+        }
+        list
+    }
+
+    /// Recomputes normals and lengths from the positions. Errors on a contact whose
+    /// centres coincide (no direction) or are not finite.
+    pub fn update_geometry(&mut self, x: &[DVec2]) -> Result<()> {
+        for c in 0..self.i.len() {
+            let (a, b) = (self.i[c] as usize, self.j[c] as usize);
+            let r = x[b] - x[a];
+            let len = r.length();
+            let tol = 1e-9 * self.touch[c];
+            if !(len.is_finite() && len > tol) {
+                return Err(Error::CoincidentCentres {
+                    i: a,
+                    j: b,
+                    distance: len,
+                    tolerance: tol,
+                });
+            }
+            self.length[c] = len;
+            self.normal[c] = r / len;
+        }
+        Ok(())
+    }
+
+    /// Contacts per particle (coordination of each particle).
+    pub fn coordination(&self, n: usize) -> Vec<u32> {
+        let mut z = vec![0u32; n];
+        for c in 0..self.len() {
+            z[self.i[c] as usize] += 1;
+            z[self.j[c] as usize] += 1;
+        }
+        z
+    }
+}
+
+/// Verlet-skin neighbour search: candidate pairs within `a_i + a_j + skin` that are not
+/// yet in contact, rebuilt only when some particle has moved more than half the skin.
+#[derive(Debug, Clone, Default)]
+pub struct NeighbourSearch {
+    skin: f64,
+    x_ref: Vec<DVec2>,
+    candidates: Vec<(u32, u32)>,
+    grid: CellGrid,
+    rebuilds: u64,
+}
+
+impl NeighbourSearch {
+    /// A search with skin `skin` (m).
+    pub fn new(skin: f64) -> Self {
+        Self {
+            skin,
+            ..Self::default()
+        }
+    }
+
+    /// Number of candidate lists built so far.
+    pub fn rebuilds(&self) -> u64 {
+        self.rebuilds
+    }
+
+    fn rebuild(&mut self, x: &[DVec2], radii: &[f64], contacts: &ContactList) {
+        let rmax = radii.iter().cloned().fold(0.0, f64::max);
+        self.grid.rebuild(x, 2.0 * rmax + self.skin);
+        let existing: HashSet<(u32, u32)> = contacts
+            .i
+            .iter()
+            .zip(contacts.j.iter())
+            .map(|(&a, &b)| (a.min(b), a.max(b)))
+            .collect();
+        self.candidates.clear();
+        let skin = self.skin;
+        let cand = &mut self.candidates;
+        self.grid.for_each_pair(x, |i, j, d2| {
+            let reach = radii[i] + radii[j] + skin;
+            let key = (i.min(j) as u32, i.max(j) as u32);
+            if d2 <= reach * reach && !existing.contains(&key) {
+                cand.push(key);
+            }
+        });
+        self.x_ref.clear();
+        self.x_ref.extend_from_slice(x);
+        self.rebuilds += 1;
+    }
+
+    /// Forms the contacts of pairs that now touch (rebuilding the candidates first if a
+    /// particle moved more than half the skin). Returns the number formed.
+    pub fn form(&mut self, x: &[DVec2], radii: &[f64], contacts: &mut ContactList) -> usize {
+        let moved = self.x_ref.len() != x.len()
+            || x.iter()
+                .zip(self.x_ref.iter())
+                .any(|(a, b)| a.distance_squared(*b) > 0.25 * self.skin * self.skin);
+        if moved {
+            self.rebuild(x, radii, contacts);
+        }
+        let mut formed = 0;
+        let mut k = 0;
+        while k < self.candidates.len() {
+            let (i, j) = self.candidates[k];
+            let (iu, ju) = (i as usize, j as usize);
+            let t = radii[iu] + radii[ju];
+            if x[iu].distance_squared(x[ju]) <= t * t {
+                contacts.push(iu, ju, t);
+                self.candidates.swap_remove(k);
+                formed += 1;
+            } else {
+                k += 1;
+            }
+        }
+        formed
+    }
+
+    /// Makes a broken pair a candidate again.
+    pub fn readmit(&mut self, i: u32, j: u32) {
+        self.candidates.push((i.min(j), i.max(j)));
+    }
+}
+
+/// Removes contacts longer than `(a_i + a_j)(1 + b)`; calls `on_break(i, j)` for each.
+/// Uses the lengths of the last geometry update. Returns the number broken.
+pub fn break_contacts(
+    contacts: &mut ContactList,
+    b: f64,
+    mut on_break: impl FnMut(u32, u32),
+) -> usize {
+    let mut broken = 0;
+    let mut c = 0;
+    while c < contacts.len() {
+        if contacts.length[c] > contacts.touch[c] * (1.0 + b) {
+            on_break(contacts.i[c], contacts.j[c]);
+            contacts.swap_remove(c);
+            broken += 1;
+        } else {
+            c += 1;
+        }
+    }
+    broken
+}

@@ -1,0 +1,10 @@
+//! Contacts: the persistent list, the forming/breaking rule, the neighbour search and the
+//! dashpot laws (paper eqs. 1, 9).
+
+mod grid;
+mod law;
+mod list;
+
+pub use grid::CellGrid;
+pub use law::{AssemblyState, ContactGeometry, ContactLaw, Corrected, Needs, Raw};
+pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};

@@ -1,0 +1,29 @@
+//! Work counters: how often each optional stage of the step pipeline ran. They make
+//! "a scene pays only for the effects it declares" testable.
+
+/// Number of times each stage ran since the simulation was built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counters {
+    /// Steps taken.
+    pub steps: u64,
+    /// Whole-assembly `psi` estimates (Fourier fits).
+    pub psi_estimates: u64,
+    /// `gamma` (specimen area) estimates.
+    pub gamma_estimates: u64,
+    /// Steps on which new contacts were looked for.
+    pub contact_formation_checks: u64,
+    /// Neighbour candidate lists built (cell-list searches).
+    pub neighbour_searches: u64,
+    /// Steps on which contacts were checked for breaking.
+    pub break_checks: u64,
+    /// Contact-law batch evaluations.
+    pub law_evaluations: u64,
+    /// External-load evaluations.
+    pub load_evaluations: u64,
+    /// Stress / observer evaluations.
+    pub stress_evaluations: u64,
+    /// Contacts formed.
+    pub contacts_formed: u64,
+    /// Contacts broken.
+    pub contacts_broken: u64,
+}

@@ -1,0 +1,223 @@
+//! Integrators: advance velocities and positions by one step.
+//!
+//! The equations (paper eq. 1 with external forces and platen constraints) are the
+//! stiff linear ODE `M dV/dt = -C(x) V + F_ext` (model.md section 7), `C` the damping
+//! matrix assembled from the contacts' `eta_hat n n^T` blocks. [`Explicit`] is symplectic
+//! Euler. The trait hands an integrator the whole contact list, so an implicit
+//! integrator can assemble `C` and solve `(M/dt + C) V = M V_old / dt + F_ext`.
+
+use crate::contact::ContactList;
+use crate::error::{positive, Error, Result};
+use crate::loading::{GroupMotion, GroupMotions};
+use crate::particles::Group;
+use glam::DVec2;
+
+/// What an integrator advances: the particles' kinematics, under the contacts' dashpots,
+/// the external forces and the group motions.
+#[derive(Debug)]
+pub struct StepSystem<'a> {
+    /// Positions (m), advanced in place.
+    pub x: &'a mut [DVec2],
+    /// Velocities (m/s), advanced in place.
+    pub v: &'a mut [DVec2],
+    /// Masses (kg per unit thickness).
+    pub masses: &'a [f64],
+    /// Groups.
+    pub groups: &'a [Group],
+    /// Contacts with current geometry and coefficients.
+    pub contacts: &'a ContactList,
+    /// External forces (N per unit thickness); empty when the scene has none.
+    pub f_ext: &'a [DVec2],
+    /// Vertical motion of each group.
+    pub motions: &'a GroupMotions,
+}
+
+/// What a step did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StepInfo {
+    /// Time step taken (s).
+    pub dt: f64,
+    /// Explicit stability bound of this step, `min_i m_i / sum_{c at i} eta_hat_c` (s);
+    /// infinite for a particle with no contacts.
+    pub stable_dt: f64,
+    /// Vertical force (N per unit thickness) the constraint exerts on each group with
+    /// prescribed motion (zero for the others), from the force balance of the step.
+    pub reaction: [f64; 3],
+}
+
+/// An integrator. It is handed the whole system, so it may assemble and solve.
+pub trait Integrator: Send {
+    /// Short name.
+    fn name(&self) -> &'static str;
+    /// Advances the system by one step.
+    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo>;
+}
+
+/// How the explicit step is chosen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepSize {
+    /// A fixed `dt` (s); a step above the stability bound is an error.
+    Fixed(f64),
+    /// `dt = fraction * bound` each step (`0 < fraction <= 1`), capped at `max` (s).
+    Adaptive {
+        /// Fraction of the bound.
+        fraction: f64,
+        /// Largest step (s).
+        max: f64,
+    },
+}
+
+/// Symplectic (semi-implicit) Euler: `V += dt M^-1 (F_contact(V) + F_ext)`, then
+/// `x += dt V`.
+///
+/// For the dashpot system this is forward Euler on `V`, stable while
+/// `dt <= 2 / lambda_max(M^-1 C)`. Since `V^T C V = sum_c eta_hat ((V_j - V_i).n)^2
+/// <= 2 sum_i (sum_{c at i} eta_hat) |V_i|^2`, the bound `dt <= min_i m_i / sum_{c at i}
+/// eta_hat` (Gershgorin-like, about half the true limit) guarantees stability; it is
+/// checked every step.
+#[derive(Debug, Clone)]
+pub struct Explicit {
+    step: StepSize,
+    f: Vec<DVec2>,
+    load: Vec<f64>,
+}
+
+impl Explicit {
+    /// Fixed step `dt` (s).
+    pub fn fixed(dt: f64) -> Result<Self> {
+        positive("time step dt", dt)?;
+        Ok(Self {
+            step: StepSize::Fixed(dt),
+            f: vec![],
+            load: vec![],
+        })
+    }
+
+    /// Adaptive step: `fraction` of the stability bound, at most `max` s.
+    pub fn adaptive(fraction: f64, max: f64) -> Result<Self> {
+        if !(fraction > 0.0 && fraction <= 1.0) {
+            return Err(Error::OutOfRange {
+                what: "step fraction of the stability bound",
+                value: fraction,
+                range: "(0, 1]",
+            });
+        }
+        positive("largest time step", max)?;
+        Ok(Self {
+            step: StepSize::Adaptive { fraction, max },
+            f: vec![],
+            load: vec![],
+        })
+    }
+
+    /// The step policy.
+    pub fn step_size(&self) -> StepSize {
+        self.step
+    }
+}
+
+/// Contact forces `f` and per-particle dashpot sums `load`, for an explicit step.
+pub(crate) fn contact_forces(
+    contacts: &ContactList,
+    v: &[DVec2],
+    f: &mut [DVec2],
+    load: &mut [f64],
+) {
+    f.fill(DVec2::ZERO);
+    load.fill(0.0);
+    let (ci, cj, nn, eh) = (
+        contacts.first(),
+        contacts.second(),
+        contacts.normals(),
+        contacts.eta_hat(),
+    );
+    for c in 0..ci.len() {
+        let (i, j) = (ci[c] as usize, cj[c] as usize);
+        let n = nn[c];
+        let fc = n * (eh[c] * (v[j] - v[i]).dot(n));
+        f[i] += fc;
+        f[j] -= fc;
+        load[i] += eh[c];
+        load[j] += eh[c];
+    }
+}
+
+impl Integrator for Explicit {
+    fn name(&self) -> &'static str {
+        "explicit"
+    }
+
+    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        let n = sys.x.len();
+        self.f.resize(n, DVec2::ZERO);
+        self.load.resize(n, 0.0);
+        contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+        let mut bound = f64::INFINITY;
+        for i in 0..n {
+            if self.load[i] > 0.0 {
+                bound = bound.min(sys.masses[i] / self.load[i]);
+            }
+        }
+        let dt = match self.step {
+            StepSize::Fixed(dt) => {
+                if dt > bound {
+                    return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
+                }
+                dt
+            }
+            StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
+        };
+        if !sys.f_ext.is_empty() {
+            for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
+                *f += *fe;
+            }
+        }
+        // Group sums for rigid and prescribed vertical motion.
+        let mut fy = [0.0; 3];
+        let mut my = [0.0; 3];
+        let mut vy = [0.0; 3];
+        let constrained = sys.motions.iter().any(|m| *m != GroupMotion::Free);
+        if constrained {
+            for i in 0..n {
+                let g = sys.groups[i].index();
+                fy[g] += self.f[i].y;
+                my[g] += sys.masses[i];
+                vy[g] += sys.masses[i] * sys.v[i].y;
+            }
+        }
+        let mut new_vy = [0.0; 3];
+        let mut reaction = [0.0; 3];
+        for g in 0..3 {
+            match sys.motions[g] {
+                GroupMotion::Free => {}
+                GroupMotion::RigidY => {
+                    if my[g] > 0.0 {
+                        new_vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
+                    }
+                }
+                GroupMotion::PrescribedY(v) => {
+                    new_vy[g] = v;
+                    // M dV/dt = F + R  =>  R = M (V_new - V_old)/dt - F.
+                    if my[g] > 0.0 {
+                        reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
+                    }
+                }
+            }
+        }
+        for i in 0..n {
+            let m = sys.masses[i];
+            let mut vi = sys.v[i] + self.f[i] * (dt / m);
+            let g = sys.groups[i].index();
+            if sys.motions[g] != GroupMotion::Free {
+                vi.y = new_vy[g];
+            }
+            sys.v[i] = vi;
+            sys.x[i] += vi * dt;
+        }
+        Ok(StepInfo {
+            dt,
+            stable_dt: bound,
+            reaction,
+        })
+    }
+}

@@ -1,0 +1,120 @@
+//! Observers: specimen geometry, strain, `eta_meas` (paper eq. 10), fabric, stress and
+//! the power balance. Computed by [`Simulation::observe`](crate::Simulation::observe),
+//! only when the caller asks (an observer that is due), never inside a step.
+
+use crate::space::D2;
+use crate::tensor::Tensor4;
+use glam::DVec2;
+
+/// Axis-aligned envelope of the disks: `min(x - a)`, `max(x + a)` per axis (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Extent {
+    /// Lower corner (m).
+    pub lo: DVec2,
+    /// Upper corner (m).
+    pub hi: DVec2,
+}
+
+impl Extent {
+    /// The envelope of disks at `x` with radii `r`.
+    pub fn of(x: &[DVec2], r: &[f64]) -> Self {
+        let mut lo = DVec2::splat(f64::INFINITY);
+        let mut hi = DVec2::splat(f64::NEG_INFINITY);
+        for (p, &a) in x.iter().zip(r) {
+            lo = lo.min(*p - DVec2::splat(a));
+            hi = hi.max(*p + DVec2::splat(a));
+        }
+        Self { lo, hi }
+    }
+    /// Width (m).
+    pub fn width(&self) -> f64 {
+        self.hi.x - self.lo.x
+    }
+    /// Height (m).
+    pub fn height(&self) -> f64 {
+        self.hi.y - self.lo.y
+    }
+    /// Area `width * height` (m^2): the specimen area used for `gamma`.
+    pub fn area(&self) -> f64 {
+        self.width() * self.height()
+    }
+}
+
+/// Everything an observer reports about the assembly at one instant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Time (s).
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Specimen height `h` (m): distance between the mean heights of the top and bottom
+    /// groups (the envelope height when there are none).
+    pub height: f64,
+    /// Envelope width (m).
+    pub width: f64,
+    /// Envelope area (m^2).
+    pub area: f64,
+    /// Engineering strain `h / h0 - 1` (positive in tension).
+    pub strain: f64,
+    /// True strain rate `hdot / h` (1/s).
+    pub strain_rate: f64,
+    /// Axial stress `sigma_yy` (force per length; positive in tension): the loading's
+    /// prescribed stress if it has one, else the Love-Weber value.
+    pub axial_stress: f64,
+    /// `eta_meas = sigma / (hdot / h)` (paper eq. 10), Pa s.
+    pub eta_meas: f64,
+    /// Lateral ratio `-L_xx / (hdot / h)`, `L_xx` from a least-squares affine fit of the
+    /// particle velocities.
+    pub lateral_ratio: f64,
+    /// Mean coordination `Z = 2 N_c / N`.
+    pub coordination: f64,
+    /// Particles with fewer than 3 contacts (rattlers in 2D).
+    pub rattlers: usize,
+    /// Macroscopic density `gamma` = mass / envelope area (kg/m^2).
+    pub gamma: f64,
+    /// Love-Weber stress `sigma_ij = (1/A) sum_c f_i r_j` (force per length).
+    pub stress: [[f64; 2]; 2],
+    /// Discrete `eta_ijkl` of the current contacts (Love-Weber, eq. 4).
+    pub eta_tensor: Tensor4<D2>,
+    /// Uniaxial (y) response of `eta_tensor`: the affine `eta` (Pa s).
+    pub eta_affine: f64,
+    /// Lateral ratio of `eta_tensor` under uniaxial stress.
+    pub affine_lateral_ratio: f64,
+    /// Dissipation `sum_c eta_hat ((V_j - V_i).n)^2` (W per unit thickness).
+    pub dissipation: f64,
+    /// External power: loads and prescribed platens (W per unit thickness).
+    pub external_power: f64,
+    /// Kinetic energy (J per unit thickness).
+    pub kinetic_energy: f64,
+}
+
+/// Least-squares velocity gradient `L` with `v ~ L x + c`.
+pub fn affine_fit(x: &[DVec2], v: &[DVec2]) -> [[f64; 2]; 2] {
+    let n = x.len().max(1) as f64;
+    let xm = x.iter().copied().sum::<DVec2>() / n;
+    let vm = v.iter().copied().sum::<DVec2>() / n;
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    let mut b = [[0.0; 2]; 2];
+    for (p, u) in x.iter().zip(v) {
+        let (dx, du) = (*p - xm, *u - vm);
+        sxx += dx.x * dx.x;
+        sxy += dx.x * dx.y;
+        syy += dx.y * dx.y;
+        b[0][0] += du.x * dx.x;
+        b[0][1] += du.x * dx.y;
+        b[1][0] += du.y * dx.x;
+        b[1][1] += du.y * dx.y;
+    }
+    let det = sxx * syy - sxy * sxy;
+    if det.abs() <= f64::MIN_POSITIVE {
+        return [[0.0; 2]; 2];
+    }
+    let inv = [[syy / det, -sxy / det], [-sxy / det, sxx / det]];
+    let mut l = [[0.0; 2]; 2];
+    for i in 0..2 {
+        for j in 0..2 {
+            l[i][j] = b[i][0] * inv[0][j] + b[i][1] * inv[1][j];
+        }
+    }
+    l
+}

@@ -1,0 +1,256 @@
+//! Particle storage: the data the laws and integrators act on.
+//!
+//! [`ParticleStorage`] is what [`Simulation`](crate::Simulation) is generic over;
+//! [`Particles`] is the structure-of-arrays implementation.
+
+use crate::error::{Error, Result};
+use glam::DVec2;
+
+/// What a particle belongs to, for loadings that act on groups (platens).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Group {
+    /// An ordinary particle.
+    #[default]
+    Free,
+    /// Bottom loading row (bottom platen).
+    Bottom,
+    /// Top loading row (top platen).
+    Top,
+}
+
+impl Group {
+    /// All groups, in index order.
+    pub const ALL: [Group; 3] = [Group::Free, Group::Bottom, Group::Top];
+
+    /// Index `0..3` of the group.
+    pub fn index(self) -> usize {
+        match self {
+            Group::Free => 0,
+            Group::Bottom => 1,
+            Group::Top => 2,
+        }
+    }
+}
+
+/// Storage of a 2D particle assembly: positions (m), velocities (m/s), radii (m), masses
+/// (kg per unit thickness) and group tags, one entry per particle.
+///
+/// Implementors keep the five slices the same length. Radii, masses and groups are fixed
+/// for the life of a simulation; positions and velocities change every step.
+pub trait ParticleStorage {
+    /// Number of particles.
+    fn len(&self) -> usize;
+    /// True when there are no particles.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Centres (m).
+    fn positions(&self) -> &[DVec2];
+    /// Velocities (m/s).
+    fn velocities(&self) -> &[DVec2];
+    /// Radii `a` (m).
+    fn radii(&self) -> &[f64];
+    /// Masses `m` (kg per unit thickness).
+    fn masses(&self) -> &[f64];
+    /// Group tags.
+    fn groups(&self) -> &[Group];
+    /// Positions and velocities mutably, with the fixed properties alongside.
+    fn split_mut(&mut self) -> ParticlesMut<'_>;
+}
+
+/// Mutable kinematics and shared fixed properties of a storage, borrowed at once.
+#[derive(Debug)]
+pub struct ParticlesMut<'a> {
+    /// Positions (m).
+    pub x: &'a mut [DVec2],
+    /// Velocities (m/s).
+    pub v: &'a mut [DVec2],
+    /// Radii (m).
+    pub radii: &'a [f64],
+    /// Masses (kg per unit thickness).
+    pub masses: &'a [f64],
+    /// Groups.
+    pub groups: &'a [Group],
+}
+
+/// Structure-of-arrays particle storage.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Particles {
+    x: Vec<DVec2>,
+    v: Vec<DVec2>,
+    radius: Vec<f64>,
+    mass: Vec<f64>,
+    group: Vec<Group>,
+}
+
+impl Particles {
+    /// Default tolerance for coincident centres, as a fraction of the smaller radius of a
+    /// pair: closer than `1e-6 a` two centres have no usable direction.
+    pub const COINCIDENT_FRACTION: f64 = 1e-6;
+
+    /// Builds and validates the storage: equal lengths, finite positions and velocities,
+    /// finite positive radii and masses, no two centres closer than
+    /// [`Self::COINCIDENT_FRACTION`] times the smaller radius.
+    pub fn new(
+        positions: Vec<DVec2>,
+        velocities: Vec<DVec2>,
+        radii: Vec<f64>,
+        masses: Vec<f64>,
+        groups: Vec<Group>,
+    ) -> Result<Self> {
+        let n = positions.len();
+        for (what, len) in [
+            ("velocities", velocities.len()),
+            ("radii", radii.len()),
+            ("masses", masses.len()),
+            ("groups", groups.len()),
+        ] {
+            if len != n {
+                return Err(Error::LengthMismatch {
+                    what,
+                    got: len,
+                    expected: n,
+                });
+            }
+        }
+        let p = Self {
+            x: positions,
+            v: velocities,
+            radius: radii,
+            mass: masses,
+            group: groups,
+        };
+        p.validate()?;
+        p.check_separation(Self::COINCIDENT_FRACTION)?;
+        Ok(p)
+    }
+
+    /// Monodisperse disks of radius `a` and density `rho` (mass `pi a^2 rho`) at rest.
+    pub fn uniform(positions: Vec<DVec2>, a: f64, rho: f64, groups: Vec<Group>) -> Result<Self> {
+        let n = positions.len();
+        let m = std::f64::consts::PI * a * a * rho;
+        Self::new(
+            positions,
+            vec![DVec2::ZERO; n],
+            vec![a; n],
+            vec![m; n],
+            groups,
+        )
+    }
+
+    /// Checks finiteness and positivity of every entry.
+    pub fn validate(&self) -> Result<()> {
+        validate_storage(self)
+    }
+
+    /// Checks that no two centres are closer than `fraction` times the smaller radius
+    /// (cell list, `O(N)`). Errors with the first offending pair.
+    pub fn check_separation(&self, fraction: f64) -> Result<()> {
+        check_separation(self, fraction)
+    }
+
+    /// Sets the group of particle `i`.
+    pub fn set_group(&mut self, i: usize, g: Group) {
+        self.group[i] = g;
+    }
+}
+
+/// Validation shared by every storage: finite kinematics, finite positive radii and masses.
+pub fn validate_storage<T: ParticleStorage + ?Sized>(p: &T) -> Result<()> {
+    let bad = |index, what, value, positive| Error::InvalidParticle {
+        index,
+        what,
+        value,
+        positive,
+    };
+    for (i, x) in p.positions().iter().enumerate() {
+        if !x.is_finite() {
+            return Err(bad(
+                i,
+                "position",
+                if x.x.is_finite() { x.y } else { x.x },
+                "",
+            ));
+        }
+    }
+    for (i, v) in p.velocities().iter().enumerate() {
+        if !v.is_finite() {
+            return Err(bad(
+                i,
+                "velocity",
+                if v.x.is_finite() { v.y } else { v.x },
+                "",
+            ));
+        }
+    }
+    for (i, &r) in p.radii().iter().enumerate() {
+        if !(r.is_finite() && r > 0.0) {
+            return Err(bad(i, "radius", r, " and positive"));
+        }
+    }
+    for (i, &m) in p.masses().iter().enumerate() {
+        if !(m.is_finite() && m > 0.0) {
+            return Err(bad(i, "mass", m, " and positive"));
+        }
+    }
+    Ok(())
+}
+
+/// See [`Particles::check_separation`]; works on any storage.
+pub fn check_separation<T: ParticleStorage + ?Sized>(p: &T, fraction: f64) -> Result<()> {
+    let rmax = p.radii().iter().cloned().fold(0.0, f64::max);
+    let tol_max = fraction * rmax;
+    if p.len() < 2 || tol_max <= 0.0 {
+        return Ok(());
+    }
+    let grid = crate::contact::CellGrid::build(p.positions(), tol_max.max(1e-300) * 4.0);
+    let mut found = None;
+    grid.for_each_pair(p.positions(), |i, j, d2| {
+        if found.is_some() {
+            return;
+        }
+        let tol = fraction * p.radii()[i].min(p.radii()[j]);
+        if d2 <= tol * tol {
+            found = Some((i.min(j), i.max(j), d2.sqrt(), tol));
+        }
+    });
+    match found {
+        Some((i, j, distance, tolerance)) => Err(Error::CoincidentCentres {
+            i,
+            j,
+            distance,
+            tolerance,
+        }),
+        None => Ok(()),
+    }
+}
+
+impl ParticleStorage for Particles {
+    fn len(&self) -> usize {
+        self.x.len()
+    }
+    fn positions(&self) -> &[DVec2] {
+        &self.x
+    }
+    fn velocities(&self) -> &[DVec2] {
+        &self.v
+    }
+    fn radii(&self) -> &[f64] {
+        &self.radius
+    }
+    fn masses(&self) -> &[f64] {
+        &self.mass
+    }
+    fn groups(&self) -> &[Group] {
+        &self.group
+    }
+    fn split_mut(&mut self) -> ParticlesMut<'_> {
+        ParticlesMut {
+            x: &mut self.x,
+            v: &mut self.v,
+            radii: &self.radius,
+            masses: &self.mass,
+            groups: &self.group,
+        }
+    }
+}

@@ -1,0 +1,469 @@
+//! `Simulation<T>`: the step pipeline over a particle storage `T`.
+//!
+//! One step, as data flows (each optional stage runs only when the scene declared
+//! something that needs it; [`Counters`] record which ran):
+//!
+//! 1. contact geometry (normals, lengths) from the positions: always;
+//! 2. contacts break: only if the [`ContactRule`] has a break ratio;
+//! 3. contacts form: only if the rule forms contacts on touch (Verlet-skin neighbour
+//!    search, rebuilt only when a particle moved half the skin);
+//! 4. assembly state: the `psi` estimate and `gamma`, only if the law's [`Needs`] say so;
+//! 5. dashpot coefficients: the [`ContactLaw`]'s batch call;
+//! 6. external loads: only the [`Loading`]s declared;
+//! 7. velocities and positions: the [`Integrator`].
+//!
+//! Observers ([`Simulation::observe`]) run only when called.
+
+use crate::contact::{
+    break_contacts, AssemblyState, ContactLaw, ContactList, ContactRule, Needs, NeighbourSearch,
+};
+use crate::counters::Counters;
+use crate::error::{Error, Result};
+use crate::fabric::{love_weber, ContactSample, FourierPsi};
+use crate::integrate::{Explicit, Integrator, StepInfo, StepSystem};
+use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
+use crate::measure::{affine_fit, Extent, Observation};
+use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
+use crate::space::D2;
+use glam::DVec2;
+
+/// Builds a [`Simulation`]: particles, contact rule, law, integrator, loadings.
+pub struct SimulationBuilder<T: ParticleStorage> {
+    particles: T,
+    rule: ContactRule,
+    law: Option<Box<dyn ContactLaw>>,
+    integrator: Option<Box<dyn Integrator>>,
+    loadings: Vec<Box<dyn Loading>>,
+    contacts: Option<ContactList>,
+}
+
+impl<T: ParticleStorage> SimulationBuilder<T> {
+    /// The contact rule (default: [`ContactRule::default`], bonds never break, new
+    /// contacts on touch).
+    pub fn rule(mut self, rule: ContactRule) -> Self {
+        self.rule = rule;
+        self
+    }
+    /// The contact law (required).
+    pub fn law(mut self, law: impl ContactLaw + 'static) -> Self {
+        self.law = Some(Box::new(law));
+        self
+    }
+    /// The contact law, already boxed (to choose a law at run time).
+    pub fn law_boxed(mut self, law: Box<dyn ContactLaw>) -> Self {
+        self.law = Some(law);
+        self
+    }
+    /// The integrator (default: explicit, adaptive at half the stability bound).
+    pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
+        self.integrator = Some(Box::new(integrator));
+        self
+    }
+    /// Adds a loading.
+    pub fn loading(mut self, loading: impl Loading + 'static) -> Self {
+        self.loadings.push(Box::new(loading));
+        self
+    }
+    /// Initial contacts (default: every touching pair, `|r| <= a_i + a_j`).
+    pub fn contacts(mut self, contacts: ContactList) -> Self {
+        self.contacts = Some(contacts);
+        self
+    }
+
+    /// Validates everything and builds the simulation.
+    pub fn build(self) -> Result<Simulation<T>> {
+        let particles = self.particles;
+        validate_storage(&particles)?;
+        check_separation(&particles, Particles::COINCIDENT_FRACTION)?;
+        self.rule.validate()?;
+        let n = particles.len();
+        if n == 0 {
+            return Err(Error::Empty { what: "particles" });
+        }
+        let mut contacts = match self.contacts {
+            Some(c) => {
+                if let Some(&bad) = c
+                    .first()
+                    .iter()
+                    .chain(c.second())
+                    .find(|&&k| k as usize >= n)
+                {
+                    return Err(Error::InvalidScene(format!(
+                        "contact refers to particle {bad} of {n}"
+                    )));
+                }
+                c
+            }
+            None => ContactList::detect(particles.positions(), particles.radii()),
+        };
+        contacts.update_geometry(particles.positions())?;
+        let mean_radius = particles.radii().iter().sum::<f64>() / n as f64;
+        let search = self
+            .rule
+            .form_on_touch
+            .then(|| NeighbourSearch::new(self.rule.skin * mean_radius));
+        let law = self
+            .law
+            .ok_or(Error::InvalidScene("no contact law".into()))?;
+        let integrator = match self.integrator {
+            Some(i) => i,
+            None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
+        };
+        let total_mass = particles.masses().iter().sum::<f64>();
+        let forces_needed = self.loadings.iter().any(|l| l.adds_forces());
+        let mut sim = Simulation {
+            needs: law.needs(),
+            law,
+            integrator,
+            forces_needed,
+            f_ext: if forces_needed {
+                vec![DVec2::ZERO; n]
+            } else {
+                vec![]
+            },
+            loadings: self.loadings,
+            motions: [GroupMotion::Free; 3],
+            state: AssemblyState {
+                psi: None,
+                gamma: None,
+                mean_mass: total_mass / n as f64,
+                particles: n,
+            },
+            total_mass,
+            h0: 0.0,
+            time: 0.0,
+            last: StepInfo::default(),
+            counters: Counters::default(),
+            particles,
+            contacts,
+            rule: self.rule,
+            search,
+        };
+        let init = sim.law.initial_needs();
+        sim.compute_state(init)?;
+        let (g, _) = sim.contacts.split_for_law();
+        sim.law.init(g, &sim.state)?;
+        sim.h0 = sim.height().0;
+        sim.counters = Counters::default();
+        Ok(sim)
+    }
+}
+
+/// A DEM simulation of a viscous particle assembly over the particle storage `T`.
+pub struct Simulation<T: ParticleStorage> {
+    particles: T,
+    contacts: ContactList,
+    rule: ContactRule,
+    search: Option<NeighbourSearch>,
+    law: Box<dyn ContactLaw>,
+    needs: Needs,
+    integrator: Box<dyn Integrator>,
+    loadings: Vec<Box<dyn Loading>>,
+    forces_needed: bool,
+    f_ext: Vec<DVec2>,
+    motions: GroupMotions,
+    state: AssemblyState,
+    total_mass: f64,
+    h0: f64,
+    time: f64,
+    last: StepInfo,
+    counters: Counters,
+}
+
+impl<T: ParticleStorage> Simulation<T> {
+    /// Starts a builder over `particles`.
+    pub fn builder(particles: T) -> SimulationBuilder<T> {
+        SimulationBuilder {
+            particles,
+            rule: ContactRule::default(),
+            law: None,
+            integrator: None,
+            loadings: vec![],
+            contacts: None,
+        }
+    }
+
+    /// The particles.
+    pub fn particles(&self) -> &T {
+        &self.particles
+    }
+    /// Modifies the particles, then re-validates them (finite, positive radii and masses,
+    /// no coincident centres); a change that fails validation is reported as an error and
+    /// the simulation must not be stepped further.
+    pub fn modify_particles(&mut self, f: impl FnOnce(&mut T)) -> Result<()> {
+        f(&mut self.particles);
+        validate_storage(&self.particles)?;
+        check_separation(&self.particles, Particles::COINCIDENT_FRACTION)
+    }
+    /// The contacts (geometry and coefficients as of the last step).
+    pub fn contacts(&self) -> &ContactList {
+        &self.contacts
+    }
+    /// Time (s).
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Work counters.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+    /// The last step's report.
+    pub fn last_step(&self) -> &StepInfo {
+        &self.last
+    }
+    /// The contact law's name.
+    pub fn law_name(&self) -> &'static str {
+        self.law.name()
+    }
+    /// The integrator's name.
+    pub fn integrator_name(&self) -> &'static str {
+        self.integrator.name()
+    }
+    /// The assembly state of the last law evaluation (only what the law asked for).
+    pub fn assembly_state(&self) -> &AssemblyState {
+        &self.state
+    }
+    /// Initial specimen height `h0` (m).
+    pub fn initial_height(&self) -> f64 {
+        self.h0
+    }
+
+    /// Specimen height and its rate: mean top minus mean bottom (group) heights, or the
+    /// envelope when there are no groups.
+    fn height(&self) -> (f64, f64) {
+        let (x, v, m, g) = (
+            self.particles.positions(),
+            self.particles.velocities(),
+            self.particles.masses(),
+            self.particles.groups(),
+        );
+        let mut s = [(0.0, 0.0, 0.0); 3];
+        for i in 0..x.len() {
+            let e = &mut s[g[i].index()];
+            e.0 += m[i] * x[i].y;
+            e.1 += m[i] * v[i].y;
+            e.2 += m[i];
+        }
+        let (t, b) = (s[Group::Top.index()], s[Group::Bottom.index()]);
+        if t.2 > 0.0 && b.2 > 0.0 {
+            (t.0 / t.2 - b.0 / b.2, t.1 / t.2 - b.1 / b.2)
+        } else {
+            (Extent::of(x, self.particles.radii()).height(), f64::NAN)
+        }
+    }
+
+    fn compute_state(&mut self, needs: Needs) -> Result<()> {
+        let n = self.particles.len();
+        if let Some(order) = needs.psi_order {
+            if self.contacts.is_empty() {
+                return Err(Error::Empty {
+                    what: "contacts (psi estimate)",
+                });
+            }
+            let z = 2.0 * self.contacts.len() as f64 / n as f64;
+            self.state.psi = Some(FourierPsi::fit_unit_normals(
+                self.contacts.normals(),
+                order,
+                z,
+            )?);
+            self.counters.psi_estimates += 1;
+        }
+        if needs.gamma {
+            let area = Extent::of(self.particles.positions(), self.particles.radii()).area();
+            self.state.gamma = Some(self.total_mass / area);
+            self.counters.gamma_estimates += 1;
+        }
+        Ok(())
+    }
+
+    /// Stages 1-6 of the pipeline; `topology`: also form and break contacts.
+    fn prepare(&mut self, topology: bool) -> Result<()> {
+        self.contacts.update_geometry(self.particles.positions())?;
+        if topology {
+            let mut changed = false;
+            if let Some(b) = self.rule.break_ratio {
+                self.counters.break_checks += 1;
+                let search = &mut self.search;
+                let broken = break_contacts(&mut self.contacts, b, |i, j| {
+                    if let Some(s) = search.as_mut() {
+                        s.readmit(i, j);
+                    }
+                });
+                self.counters.contacts_broken += broken as u64;
+            }
+            if let Some(search) = self.search.as_mut() {
+                self.counters.contact_formation_checks += 1;
+                let formed = search.form(
+                    self.particles.positions(),
+                    self.particles.radii(),
+                    &mut self.contacts,
+                );
+                self.counters.neighbour_searches = search.rebuilds();
+                self.counters.contacts_formed += formed as u64;
+                changed = formed > 0;
+            }
+            if changed {
+                self.contacts.update_geometry(self.particles.positions())?;
+            }
+        }
+        self.compute_state(self.needs)?;
+        let (g, eta) = self.contacts.split_for_law();
+        self.law.dashpots(g, &self.state, eta)?;
+        self.counters.law_evaluations += 1;
+        if let Some(&bad) = self
+            .contacts
+            .eta_hat()
+            .iter()
+            .find(|e| !(e.is_finite() && **e > 0.0))
+        {
+            return Err(Error::NonPositive {
+                what: "dashpot coefficient from the contact law",
+                value: bad,
+            });
+        }
+        if !self.loadings.is_empty() {
+            self.motions = [GroupMotion::Free; 3];
+            if self.forces_needed {
+                self.f_ext.fill(DVec2::ZERO);
+            }
+            let p = &self.particles;
+            let ctx = LoadContext {
+                positions: p.positions(),
+                velocities: p.velocities(),
+                radii: p.radii(),
+                masses: p.masses(),
+                groups: p.groups(),
+                time: self.time,
+            };
+            for l in self.loadings.iter_mut() {
+                l.apply(&ctx, &mut self.f_ext, &mut self.motions)?;
+                self.counters.load_evaluations += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Advances by one step (the pipeline of the module docs).
+    pub fn step(&mut self) -> Result<StepInfo> {
+        self.prepare(true)?;
+        let p = self.particles.split_mut();
+        let info = self.integrator.step(StepSystem {
+            x: p.x,
+            v: p.v,
+            masses: p.masses,
+            groups: p.groups,
+            contacts: &self.contacts,
+            f_ext: &self.f_ext,
+            motions: &self.motions,
+        })?;
+        self.counters.steps += 1;
+        for (i, (x, v)) in self
+            .particles
+            .positions()
+            .iter()
+            .zip(self.particles.velocities())
+            .enumerate()
+        {
+            if !v.is_finite() {
+                return Err(Error::NonFiniteState {
+                    what: "velocity",
+                    index: i,
+                    step: self.counters.steps,
+                });
+            }
+            if !x.is_finite() {
+                return Err(Error::NonFiniteState {
+                    what: "position",
+                    index: i,
+                    step: self.counters.steps,
+                });
+            }
+        }
+        self.time += info.dt;
+        self.last = info;
+        Ok(info)
+    }
+
+    /// Computes every observer at the current state (contact coefficients and loads
+    /// refreshed for the current positions, contacts neither formed nor broken).
+    pub fn observe(&mut self) -> Result<Observation> {
+        self.prepare(false)?;
+        self.counters.stress_evaluations += 1;
+        let p = &self.particles;
+        let (x, v, m, r) = (p.positions(), p.velocities(), p.masses(), p.radii());
+        let ext = Extent::of(x, r);
+        let area = ext.area();
+        let (h, hdot) = self.height();
+        let strain_rate = hdot / h;
+        let c = &self.contacts;
+        let mut stress = [[0.0; 2]; 2];
+        let mut dissipation = 0.0;
+        let mut samples = Vec::with_capacity(c.len());
+        for k in 0..c.len() {
+            let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+            let n = c.normals()[k];
+            let rel = (v[j] - v[i]).dot(n);
+            let f = n * (c.eta_hat()[k] * rel); // force on i
+            let rv = n * c.lengths()[k];
+            stress[0][0] += f.x * rv.x;
+            stress[0][1] += f.x * rv.y;
+            stress[1][0] += f.y * rv.x;
+            stress[1][1] += f.y * rv.y;
+            dissipation += c.eta_hat()[k] * rel * rel;
+            samples.push(ContactSample::<D2> {
+                normal: n,
+                length: c.lengths()[k],
+                eta_hat: c.eta_hat()[k],
+            });
+        }
+        stress.iter_mut().flatten().for_each(|s| *s /= area);
+        let eta_tensor = if samples.is_empty() {
+            crate::Tensor4::zero()
+        } else {
+            love_weber(&samples, area)?
+        };
+        let (eta_affine, affine_lateral_ratio) = match eta_tensor.uniaxial(1) {
+            Ok(u) => (u.viscosity, u.lateral_ratio),
+            Err(_) => (f64::NAN, f64::NAN),
+        };
+        let axial_stress = self
+            .loadings
+            .iter()
+            .find_map(|l| l.axial_stress())
+            .unwrap_or(stress[1][1]);
+        let l = affine_fit(x, v);
+        let zc = c.coordination(x.len());
+        let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
+        for g in Group::ALL {
+            if let GroupMotion::PrescribedY(vy) = self.motions[g.index()] {
+                external_power += self.last.reaction[g.index()] * vy;
+            }
+        }
+        Ok(Observation {
+            time: self.time,
+            step: self.counters.steps,
+            height: h,
+            width: ext.width(),
+            area,
+            strain: h / self.h0 - 1.0,
+            strain_rate,
+            axial_stress,
+            eta_meas: axial_stress / strain_rate,
+            lateral_ratio: -l[0][0] / strain_rate,
+            coordination: 2.0 * c.len() as f64 / x.len() as f64,
+            rattlers: zc.iter().filter(|&&z| z < 3).count(),
+            gamma: self.total_mass / area,
+            stress,
+            eta_tensor,
+            eta_affine,
+            affine_lateral_ratio,
+            dissipation,
+            external_power,
+            kinetic_energy: 0.5
+                * m.iter()
+                    .zip(v)
+                    .map(|(mi, u)| mi * u.length_squared())
+                    .sum::<f64>(),
+        })
+    }
+}
