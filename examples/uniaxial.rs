@@ -1,46 +1,131 @@
-//! The paper's experiment: uniaxial tension and compression at constant stress to 30 %
-//! strain on the 1056-disk specimen, raw vs corrected (eq. 9) dashpots.
+//! The paper's experiment (the crate's main job): uniaxial tension and compression at
+//! constant stress to 30 % strain on the 1056-disk specimen, raw vs corrected (eq. 9)
+//! dashpots. Prints a table, writes `target/uniaxial/uniaxial.csv` and
+//! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3).
 //!
 //! `cargo run --release --example uniaxial`
+use std::io::Write;
 use std::time::Instant;
-use viscodem::contact::{ContactLaw, Corrected, Raw};
-use viscodem::integrate::Explicit;
-use viscodem::loading::{Transmission, UniaxialStress};
+use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase, UniaxialRun};
+use viscodem::output::{CsvTable, Series, SvgPlot};
 use viscodem::scene::paper_specimen;
-use viscodem::Simulation;
 
-fn run(law: Box<dyn ContactLaw>, stress: f64) -> viscodem::Result<()> {
+fn main() -> viscodem::Result<()> {
+    let t0 = Instant::now();
     let spec = paper_specimen()?;
-    let mut sim = Simulation::builder(spec.particles)
-        .law_boxed(law)
-        .integrator(Explicit::adaptive(0.5, 1.0)?)
-        .loading(UniaxialStress::new(stress, Transmission::Platens)?)
-        .build()?;
-    let t = Instant::now();
-    let mut next = 0.0;
-    loop {
-        sim.step()?;
-        if sim.counters().steps % 200 == 0 {
-            let o = sim.observe()?;
-            if o.strain.abs() >= next {
-                println!("{} {:.3} t={:.0} eta_meas={:.4} aff={:.4} lat={:.3} Z={:.3} P={:.3e} D={:.3e} dt={:.3}", sim.law_name(), o.strain, o.time, o.eta_meas, o.eta_affine, o.lateral_ratio, o.coordination, o.external_power, o.dissipation, sim.last_step().dt);
-                next += 0.025;
-            }
-            if o.strain.abs() >= 0.3 {
-                break;
+    let rep = spec.report()?;
+    println!(
+        "specimen: N = {}, phi = {:.3}, Z = {:.3}, rattlers = {}, top/bottom rows {}/{}, hexatic order {:.3}, psi: a = {:.3?}, b = {:.3?}",
+        rep.n,
+        rep.phi,
+        rep.z,
+        rep.rattlers,
+        rep.top,
+        rep.bottom,
+        rep.hexatic,
+        rep.psi.cos_coefficients(),
+        rep.psi.sin_coefficients()
+    );
+    let mut runs: Vec<UniaxialRun> = vec![];
+    for law in [LawChoice::Raw, LawChoice::Corrected] {
+        for tension in [true, false] {
+            let case = UniaxialCase::paper(law, tension);
+            let t = Instant::now();
+            let run = run_uniaxial(&spec, &case, |e| {
+                eprint!("\r{:>9} {:<11} strain {:5.3}", law.name(), case.mode(), e);
+                let _ = std::io::stderr().flush();
+            })?;
+            eprintln!(
+                "  {} steps in {:.2} s",
+                run.steps,
+                t.elapsed().as_secs_f64()
+            );
+            runs.push(run);
+        }
+    }
+    let eta = 1.0;
+    println!(
+        "\neta_meas / eta (eq. 10), eta_affine / eta, lateral ratio, Z; reference 16/15 = {:.4}",
+        16.0 / 15.0
+    );
+    println!(
+        "{:<10} {:<12} {:>6} {:>9} {:>10} {:>8} {:>6}",
+        "law", "mode", "strain", "eta_meas", "eta_affine", "lateral", "Z"
+    );
+    for run in &runs {
+        for s in [0.05, 0.10, 0.20, 0.30] {
+            if let Some(p) = run.at(s) {
+                println!(
+                    "{:<10} {:<12} {:>6.2} {:>9.4} {:>10.4} {:>8.3} {:>6.3}",
+                    run.case.law.name(),
+                    run.case.mode(),
+                    p.strain,
+                    p.eta_meas / eta,
+                    p.eta_affine / eta,
+                    p.lateral_ratio,
+                    p.coordination
+                );
             }
         }
     }
-    eprintln!("{:?} steps {}", t.elapsed(), sim.counters().steps);
-    Ok(())
-}
-
-fn main() -> viscodem::Result<()> {
-    let s: f64 = std::env::args()
-        .nth(1)
-        .map(|a| a.parse().unwrap())
-        .unwrap_or(1e-4);
-    run(Box::new(Raw::matching_eq9(1.0)?), s)?;
-    run(Box::new(Corrected::new(1.0)?), s)?;
+    let mut csv = CsvTable::new(&[
+        "law",
+        "mode",
+        "strain",
+        "eta_meas",
+        "eta_affine",
+        "lateral_ratio",
+        "coordination",
+        "gamma",
+    ]);
+    for run in &runs {
+        for p in &run.points {
+            csv.row([
+                run.case.law.name().to_string(),
+                run.case.mode().to_string(),
+                format!("{:.5}", p.strain),
+                format!("{:.6e}", p.eta_meas),
+                format!("{:.6e}", p.eta_affine),
+                format!("{:.5}", p.lateral_ratio),
+                format!("{:.5}", p.coordination),
+                format!("{:.6e}", p.gamma),
+            ]);
+        }
+    }
+    let dir = std::path::Path::new("target/uniaxial");
+    csv.write(dir.join("uniaxial.csv"))?;
+    let colors = ["#d62728", "#ff7f0e", "#1f77b4", "#2ca02c"];
+    let mut series: Vec<Series> = runs
+        .iter()
+        .zip(colors)
+        .map(|(r, c)| Series {
+            label: format!("{} {}", r.case.law.name(), r.case.mode()),
+            color: c.to_string(),
+            dashed: r.case.law == LawChoice::Raw,
+            points: r
+                .points
+                .iter()
+                .map(|p| (p.strain, p.eta_meas / eta))
+                .collect(),
+        })
+        .collect();
+    series.push(Series {
+        label: "16/15 (affine)".into(),
+        color: "#777".into(),
+        dashed: true,
+        points: vec![(-0.3, 16.0 / 15.0), (0.3, 16.0 / 15.0)],
+    });
+    SvgPlot {
+        title: "Uniaxial test at constant stress, 1056 disks".into(),
+        x_label: "strain (positive: tension)".into(),
+        y_label: "eta_meas / eta".into(),
+        series,
+        ..Default::default()
+    }
+    .write(dir.join("uniaxial.svg"))?;
+    println!(
+        "\nwrote target/uniaxial/uniaxial.csv and uniaxial.svg; total {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }

@@ -93,7 +93,8 @@ impl Explicit {
         })
     }
 
-    /// Adaptive step: `fraction` of the stability bound, at most `max` s.
+    /// Adaptive step: `fraction` of the stability bound, at most `max` s (`f64::INFINITY`
+    /// for no cap).
     pub fn adaptive(fraction: f64, max: f64) -> Result<Self> {
         if !(fraction > 0.0 && fraction <= 1.0) {
             return Err(Error::OutOfRange {
@@ -102,7 +103,12 @@ impl Explicit {
                 range: "(0, 1]",
             });
         }
-        positive("largest time step", max)?;
+        if max.is_nan() || max <= 0.0 {
+            return Err(Error::NonPositive {
+                what: "largest time step (may be infinite)",
+                value: max,
+            });
+        }
         Ok(Self {
             step: StepSize::Adaptive { fraction, max },
             f: vec![],

@@ -40,10 +40,12 @@
 pub mod contact;
 pub mod counters;
 pub mod error;
+pub mod experiment;
 pub mod fabric;
 pub mod integrate;
 pub mod loading;
 pub mod measure;
+pub mod output;
 pub mod particles;
 pub mod scene;
 pub mod simulation;

@@ -207,23 +207,18 @@ impl Loading for UniaxialStress {
 
 /// Constant true strain rate `epsdot` (1/s, positive in tension) imposed by the platens:
 /// the top group moves up with `epsdot h / 2`, the bottom one down with `epsdot h / 2`,
-/// `h` the current distance between their mean heights.
+/// `h` the current distance between their mass-weighted mean heights
+/// ([`platen_height`](crate::measure::platen_height)).
 #[derive(Debug, Clone)]
 pub struct StrainRate {
     rate: f64,
-    top: Vec<usize>,
-    bottom: Vec<usize>,
 }
 
 impl StrainRate {
     /// Strain rate `rate` (1/s).
     pub fn new(rate: f64) -> Result<Self> {
         finite("strain rate", rate)?;
-        Ok(Self {
-            rate,
-            top: vec![],
-            bottom: vec![],
-        })
+        Ok(Self { rate })
     }
 }
 
@@ -240,18 +235,11 @@ impl Loading for StrainRate {
         _forces: &mut [DVec2],
         motions: &mut GroupMotions,
     ) -> Result<()> {
-        if self.top.is_empty() {
-            self.top = members(ctx.groups, Group::Top);
-            self.bottom = members(ctx.groups, Group::Bottom);
-            if self.top.is_empty() || self.bottom.is_empty() {
-                return Err(Error::InvalidScene(
-                    "strain-rate loading needs Top and Bottom groups".into(),
-                ));
-            }
-        }
-        let y =
-            |idx: &[usize]| idx.iter().map(|&i| ctx.positions[i].y).sum::<f64>() / idx.len() as f64;
-        let h = y(&self.top) - y(&self.bottom);
+        let (h, _) =
+            crate::measure::platen_height(ctx.positions, ctx.velocities, ctx.masses, ctx.groups)
+                .ok_or_else(|| {
+                    Error::InvalidScene("strain-rate loading needs Top and Bottom groups".into())
+                })?;
         motions[Group::Top.index()] = GroupMotion::PrescribedY(0.5 * self.rate * h);
         motions[Group::Bottom.index()] = GroupMotion::PrescribedY(-0.5 * self.rate * h);
         Ok(())

@@ -88,6 +88,29 @@ pub struct Observation {
     pub kinetic_energy: f64,
 }
 
+/// Specimen height between the platens and its rate: the mass-weighted mean height of
+/// the [`Group::Top`](crate::Group::Top) particles minus that of the
+/// [`Group::Bottom`](crate::Group::Bottom) ones, `(h, hdot)`; `None` without both groups.
+pub fn platen_height(
+    x: &[DVec2],
+    v: &[DVec2],
+    m: &[f64],
+    g: &[crate::Group],
+) -> Option<(f64, f64)> {
+    let mut s = [(0.0, 0.0, 0.0); 3];
+    for i in 0..x.len() {
+        let e = &mut s[g[i].index()];
+        e.0 += m[i] * x[i].y;
+        e.1 += m[i] * v[i].y;
+        e.2 += m[i];
+    }
+    let (t, b) = (
+        s[crate::Group::Top.index()],
+        s[crate::Group::Bottom.index()],
+    );
+    (t.2 > 0.0 && b.2 > 0.0).then(|| (t.0 / t.2 - b.0 / b.2, t.1 / t.2 - b.1 / b.2))
+}
+
 /// Least-squares velocity gradient `L` with `v ~ L x + c`.
 pub fn affine_fit(x: &[DVec2], v: &[DVec2]) -> [[f64; 2]; 2] {
     let n = x.len().max(1) as f64;

@@ -47,6 +47,9 @@ pub struct Specimen {
     pub a: f64,
     /// Material density (kg/m^3).
     pub rho: f64,
+    /// The initial bond network (sintered contacts): every touching pair, plus for
+    /// disordered packings the pairs within the bond gap ([`PackingParams::bond_gap`]).
+    pub bonds: ContactList,
 }
 
 /// Numbers that describe a specimen.
@@ -66,13 +69,16 @@ pub struct SpecimenReport {
     pub bottom: usize,
     /// Order-2 Fourier estimate of the fabric.
     pub psi: FourierPsi,
+    /// Six-fold bond order `|<exp(6 i theta_c)>|` over the contacts: 1 for a perfect
+    /// hexagonal crystal, about `1/sqrt(N_c)` for an amorphous packing.
+    pub hexatic: f64,
 }
 
 impl Specimen {
     /// Measures the specimen.
     pub fn report(&self) -> Result<SpecimenReport> {
         let p = &self.particles;
-        let c = ContactList::detect(p.positions(), p.radii());
+        let c = &self.bonds;
         let n = p.len();
         let z = c.coordination(n);
         let mut angles = Vec::with_capacity(c.len());
@@ -91,6 +97,12 @@ impl Specimen {
             top: p.groups().iter().filter(|&&g| g == Group::Top).count(),
             bottom: p.groups().iter().filter(|&&g| g == Group::Bottom).count(),
             psi: FourierPsi::fit(&angles, None, 2, zbar)?,
+            hexatic: {
+                let (c6, s6) = angles.iter().fold((0.0, 0.0), |(c, s), t| {
+                    (c + (6.0 * t).cos(), s + (6.0 * t).sin())
+                });
+                c6.hypot(s6) / angles.len().max(1) as f64
+            },
         })
     }
 }
@@ -144,12 +156,15 @@ pub fn hex_lattice(
     }
     let width = (nx as f64 - 0.5) * spacing + 2.0 * a;
     let height = (ny - 1) as f64 * dy + 2.0 * a;
+    let particles = Particles::uniform(x, a, rho, g)?;
+    let bonds = ContactList::detect(particles.positions(), particles.radii());
     Ok(Specimen {
-        particles: Particles::uniform(x, a, rho, g)?,
+        particles,
         width,
         height,
         a,
         rho,
+        bonds,
     })
 }
 
@@ -158,53 +173,59 @@ pub fn hex_lattice(
 pub struct PackingParams {
     /// Number of disks.
     pub n: usize,
-    /// Radius (m).
+    /// Mean radius `a` (m).
     pub a: f64,
     /// Material density (kg/m^3).
     pub rho: f64,
     /// Box width / height.
     pub aspect: f64,
-    /// Final nominal packing fraction (default 0.90).
+    /// Final nominal packing fraction.
     pub phi: f64,
-    /// Seed of the random placement.
+    /// Seed of the random placement and radii.
     pub seed: u64,
     /// Compression stages from `phi = 0.5` to `phi` (default 40).
     pub stages: usize,
-    /// Overlap-relaxation sweeps per stage (default 150).
+    /// Overlap-relaxation sweeps per stage (default 400).
     pub sweeps: usize,
-    /// Radius during compression as a fraction of `a` (default 0.97): the packing is
-    /// relaxed with disks of radius `swell * a`, then the disks take radius `a`, so that
-    /// near neighbours overlap (sintered bonds) and `Z` exceeds the jamming value.
-    pub swell: f64,
+    /// Radii uniform in `a (1 +- polydispersity)`. Equal disks (0) crystallise into
+    /// hexagonal grains when compressed slowly: a few percent of size spread keeps the
+    /// packing amorphous.
+    pub polydispersity: f64,
+    /// Sintered necks bridge small gaps: pairs with `d <= (a_i + a_j)(1 + bond_gap)` are
+    /// bonded initially. An amorphous frictionless packing near `phi = 0.9` has only
+    /// `Z ~ 4.7-4.9` touching contacts (`Z - 4 ~ sqrt(phi - phi_c)`); a gap of a few
+    /// percent gives the `Z > 5.2` of well-sintered snow without crystallising it.
+    pub bond_gap: f64,
 }
 
 impl Default for PackingParams {
+    /// The paper specimen's parameters: 1056 disks, `a = 0.5`, mass of a mean disk 1,
+    /// square box, `phi = 0.92`, 15 % size spread, seed 1.
     fn default() -> Self {
         Self {
             n: 1056,
             a: 0.5,
             rho: 1.0 / (std::f64::consts::PI * 0.25),
             aspect: 1.0,
-            phi: 0.905,
+            phi: 0.92,
             seed: 1,
             stages: 40,
             sweeps: 400,
-            swell: 1.0,
+            polydispersity: 0.15,
+            bond_gap: 0.05,
         }
     }
 }
 
-/// A disordered dense packing of equal disks in a box, deterministic from the seed.
+/// A disordered dense packing of disks in a box, deterministic from the seed.
 ///
-/// Algorithm (compression with overlap relaxation): disks are placed uniformly at random
-/// in a box at packing fraction 0.5; the box and the centres are then shrunk affinely in
-/// `stages` steps to the target `phi`, and after each step the overlaps are relaxed by
-/// `sweeps` steepest-descent sweeps on the harmonic overlap energy
-/// `sum (2a' - d)^2 / 2` (pairs and the four walls) of disks of radius
-/// `a' = swell * a`. The disks then take their radius `a`: every pair with `d <= 2a` is
-/// a contact, so near neighbours become bonds (sintering), which lifts `Z` above the
-/// jamming value at the same nominal `phi` (a relaxed packing of radius-`a` disks at
-/// `phi = 0.9` has only `Z ~ 4.9`). The rows of disks whose centre lies within `2a` of
+/// Algorithm (compression with overlap relaxation): disks with radii uniform in
+/// `a (1 +- polydispersity)` are placed uniformly at random in a box at packing fraction
+/// 0.5; the box and the centres are then shrunk affinely in `stages` steps to the target
+/// `phi`, and after each step the overlaps are relaxed by `sweeps` heavy-ball descent
+/// sweeps on the harmonic overlap energy `sum (a_i + a_j - d)^2 / 2` (pairs and the
+/// four walls). Above jamming (about 0.84 for disks) the overlaps cannot vanish: every
+/// pair with `d <= a_i + a_j` is a contact. The disks whose centre lies within `2 a` of
 /// the top or bottom wall are tagged for loading.
 pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     positive("particle radius a", p.a)?;
@@ -217,39 +238,51 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
             range: "(0.5, 1)",
         });
     }
+    if !(p.polydispersity >= 0.0 && p.polydispersity < 0.9) {
+        return Err(Error::OutOfRange {
+            what: "polydispersity",
+            value: p.polydispersity,
+            range: "[0, 0.9)",
+        });
+    }
+    if !(p.bond_gap >= 0.0 && p.bond_gap < 0.5) {
+        return Err(Error::OutOfRange {
+            what: "bond gap",
+            value: p.bond_gap,
+            range: "[0, 0.5)",
+        });
+    }
     if p.n < 4 || p.stages == 0 {
         return Err(Error::InvalidScene(
             "a packing needs n >= 4 and stages >= 1".into(),
         ));
     }
-    if !(p.swell > 0.5 && p.swell <= 1.0) {
-        return Err(Error::OutOfRange {
-            what: "compression radius fraction",
-            value: p.swell,
-            range: "(0.5, 1]",
-        });
-    }
     let a = p.a;
-    let ar = p.a * p.swell;
-    let area_final = p.n as f64 * std::f64::consts::PI * a * a / p.phi;
+    let mut rng = SplitMix64::new(p.seed);
+    let radii: Vec<f64> = (0..p.n)
+        .map(|_| a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
+        .collect();
+    let solid: f64 = radii.iter().map(|r| std::f64::consts::PI * r * r).sum();
+    let area_final = solid / p.phi;
     let (w_final, h_final) = (
         (area_final * p.aspect).sqrt(),
         (area_final / p.aspect).sqrt(),
     );
     let phi0 = 0.5;
     let mut scale = (p.phi / phi0).sqrt();
-    let mut rng = SplitMix64::new(p.seed);
-    let mut x: Vec<DVec2> = (0..p.n)
-        .map(|_| {
+    let mut x: Vec<DVec2> = radii
+        .iter()
+        .map(|&r| {
             DVec2::new(
-                a + rng.uniform() * (w_final * scale - 2.0 * a),
-                a + rng.uniform() * (h_final * scale - 2.0 * a),
+                r + rng.uniform() * (w_final * scale - 2.0 * r),
+                r + rng.uniform() * (h_final * scale - 2.0 * r),
             )
         })
         .collect();
     let mut grid = CellGrid::default();
     let mut disp = vec![DVec2::ZERO; p.n];
     let mut vel = vec![DVec2::ZERO; p.n];
+    let rmax = radii.iter().cloned().fold(0.0, f64::max);
     for stage in 1..=p.stages {
         let phi = phi0 + (p.phi - phi0) * stage as f64 / p.stages as f64;
         let new_scale = (p.phi / phi).sqrt();
@@ -264,7 +297,31 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
         };
         vel.fill(DVec2::ZERO);
         for _ in 0..sweeps {
-            relax_sweep(&mut x, &mut disp, &mut vel, &mut grid, ar, w, h);
+            disp.fill(DVec2::ZERO);
+            grid.rebuild(&x, 2.0 * rmax);
+            grid.for_each_pair(&x, |i, j, d2| {
+                let t = radii[i] + radii[j];
+                if d2 < t * t && d2 > 0.0 {
+                    let d = d2.sqrt();
+                    let n = (x[j] - x[i]) / d;
+                    disp[i] -= n * (t - d);
+                    disp[j] += n * (t - d);
+                }
+            });
+            for (((q, dq), u), &r) in x
+                .iter_mut()
+                .zip(disp.iter())
+                .zip(vel.iter_mut())
+                .zip(&radii)
+            {
+                let mut d = *dq;
+                d.x += (r - q.x).max(0.0) - (q.x - (w - r)).max(0.0);
+                d.y += (r - q.y).max(0.0) - (q.y - (h - r)).max(0.0);
+                // Heavy-ball descent: momentum 0.8, step 0.1 (stable for up to ~9
+                // unit-stiffness overlaps per disk).
+                *u = *u * 0.8 + d * 0.1;
+                *q += *u;
+            }
         }
     }
     let groups = x
@@ -279,51 +336,29 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
             }
         })
         .collect();
+    let n = x.len();
+    let masses = radii
+        .iter()
+        .map(|r| std::f64::consts::PI * r * r * p.rho)
+        .collect();
+    let particles = Particles::new(x, vec![DVec2::ZERO; n], radii, masses, groups)?;
+    let bonds =
+        ContactList::detect_within(particles.positions(), particles.radii(), 1.0 + p.bond_gap);
     Ok(Specimen {
-        particles: Particles::uniform(x, a, p.rho, groups)?,
+        particles,
         width: w_final,
         height: h_final,
         a,
         rho: p.rho,
+        bonds,
     })
 }
 
 /// Depth of the loading rows: centres within `ROW * a` of the top or bottom wall.
 const ROW: f64 = 2.0;
 
-/// One heavy-ball (momentum 0.8, step 0.1) descent sweep on the harmonic overlap energy.
-#[allow(clippy::too_many_arguments)]
-fn relax_sweep(
-    x: &mut [DVec2],
-    disp: &mut [DVec2],
-    vel: &mut [DVec2],
-    grid: &mut CellGrid,
-    a: f64,
-    w: f64,
-    h: f64,
-) {
-    disp.fill(DVec2::ZERO);
-    grid.rebuild(x, 2.0 * a);
-    grid.for_each_pair(x, |i, j, d2| {
-        let d = d2.sqrt();
-        if d < 2.0 * a && d > 0.0 {
-            let n = (x[j] - x[i]) / d;
-            let o = 2.0 * a - d;
-            disp[i] -= n * o;
-            disp[j] += n * o;
-        }
-    });
-    for ((q, dq), u) in x.iter_mut().zip(disp.iter()).zip(vel.iter_mut()) {
-        let mut d = *dq;
-        d.x += (a - q.x).max(0.0) - (q.x - (w - a)).max(0.0);
-        d.y += (a - q.y).max(0.0) - (q.y - (h - a)).max(0.0);
-        *u = *u * 0.8 + d * 0.1;
-        *q += *u;
-    }
-}
-
-/// The paper's specimen: 1056 disks (`a = 0.5`, mass 1), disordered, in a square box at
-/// nominal packing fraction 0.90, top and bottom rows tagged for loading
+/// The paper's specimen: 1056 disks (`a = 0.5 +- 15 %`, mean mass 1), disordered, in a
+/// square box at nominal packing fraction 0.92, top and bottom rows tagged for loading
 /// ([`PackingParams::default`]).
 pub fn paper_specimen() -> Result<Specimen> {
     disordered_packing(&PackingParams::default())

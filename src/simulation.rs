@@ -22,7 +22,7 @@ use crate::error::{Error, Result};
 use crate::fabric::{love_weber, ContactSample, FourierPsi};
 use crate::integrate::{Explicit, Integrator, StepInfo, StepSystem};
 use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
-use crate::measure::{affine_fit, Extent, Observation};
+use crate::measure::{affine_fit, platen_height, Extent, Observation};
 use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
 use crate::space::D2;
 use glam::DVec2;
@@ -57,6 +57,11 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
     /// The integrator (default: explicit, adaptive at half the stability bound).
     pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
         self.integrator = Some(Box::new(integrator));
+        self
+    }
+    /// The integrator, already boxed.
+    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator>) -> Self {
+        self.integrator = Some(integrator);
         self
     }
     /// Adds a loading.
@@ -228,28 +233,18 @@ impl<T: ParticleStorage> Simulation<T> {
         self.h0
     }
 
+    /// Engineering strain `h / h0 - 1` of the specimen height (cheap: one pass over the
+    /// particles; positive in tension).
+    pub fn strain(&self) -> f64 {
+        self.height().0 / self.h0 - 1.0
+    }
+
     /// Specimen height and its rate: mean top minus mean bottom (group) heights, or the
     /// envelope when there are no groups.
     fn height(&self) -> (f64, f64) {
-        let (x, v, m, g) = (
-            self.particles.positions(),
-            self.particles.velocities(),
-            self.particles.masses(),
-            self.particles.groups(),
-        );
-        let mut s = [(0.0, 0.0, 0.0); 3];
-        for i in 0..x.len() {
-            let e = &mut s[g[i].index()];
-            e.0 += m[i] * x[i].y;
-            e.1 += m[i] * v[i].y;
-            e.2 += m[i];
-        }
-        let (t, b) = (s[Group::Top.index()], s[Group::Bottom.index()]);
-        if t.2 > 0.0 && b.2 > 0.0 {
-            (t.0 / t.2 - b.0 / b.2, t.1 / t.2 - b.1 / b.2)
-        } else {
-            (Extent::of(x, self.particles.radii()).height(), f64::NAN)
-        }
+        let p = &self.particles;
+        platen_height(p.positions(), p.velocities(), p.masses(), p.groups())
+            .unwrap_or_else(|| (Extent::of(p.positions(), p.radii()).height(), f64::NAN))
     }
 
     fn compute_state(&mut self, needs: Needs) -> Result<()> {

@@ -238,10 +238,15 @@ impl ContactLaw for Corrected {
         let gamma = state.gamma.unwrap_or(f64::NAN);
         // Everything but r and psi is common to all contacts: eq. 9 at r = 1, psi = 1.
         let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
-        for c in 0..eta_hat.len() {
-            let p = psi.value_checked_at(g.normals[c], self.policy)?;
-            let r = g.lengths[c].max(self.r_floor * g.touching[c]);
-            eta_hat[c] = k / (r * r * p);
+        for (((e, n), l), t) in eta_hat
+            .iter_mut()
+            .zip(g.normals)
+            .zip(g.lengths)
+            .zip(g.touching)
+        {
+            let p = psi.value_checked_at(*n, self.policy)?;
+            let r = l.max(self.r_floor * t);
+            *e = k / (r * r * p);
         }
         Ok(())
     }

@@ -133,15 +133,21 @@ impl ContactList {
 
     /// All pairs with `|r| <= a_i + a_j` (cell list).
     pub fn detect(x: &[DVec2], radii: &[f64]) -> Self {
+        Self::detect_within(x, radii, 1.0)
+    }
+
+    /// All pairs with `|r| <= factor (a_i + a_j)` (cell list); `factor >= 1` bonds pairs
+    /// separated by a small gap (sintered necks).
+    pub fn detect_within(x: &[DVec2], radii: &[f64], factor: f64) -> Self {
         let mut list = Self::default();
         if x.is_empty() {
             return list;
         }
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
-        let grid = CellGrid::build(x, 2.0 * rmax);
+        let grid = CellGrid::build(x, 2.0 * rmax * factor);
         let mut pairs = vec![];
         grid.for_each_pair(x, |i, j, d2| {
-            let t = radii[i] + radii[j];
+            let t = (radii[i] + radii[j]) * factor;
             if d2 <= t * t {
                 pairs.push((i.min(j), i.max(j)));
             }

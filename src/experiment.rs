@@ -1,0 +1,192 @@
+//! The paper's numerical experiment (model.md section 5) as a library function: uniaxial
+//! tension or compression at constant stress through rigid platens, recording
+//! `eta_meas` (eq. 10), the affine `eta` of the current contacts, the lateral ratio, `Z`
+//! and `gamma` at fixed strain marks.
+
+use crate::contact::{ContactLaw, ContactRule, Corrected, Raw};
+use crate::error::{positive, Result};
+use crate::integrate::{Explicit, Integrator};
+use crate::loading::{Transmission, UniaxialStress};
+use crate::scene::Specimen;
+use crate::simulation::Simulation;
+
+/// Which dashpot law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LawChoice {
+    /// Constant `eta_hat` matching eq. 9 in the initial mean state ([`Raw::matching_eq9`]).
+    Raw,
+    /// Eq. 9 per contact ([`Corrected::new`]).
+    Corrected,
+}
+
+impl LawChoice {
+    /// `"raw"` or `"corrected"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            LawChoice::Raw => "raw",
+            LawChoice::Corrected => "corrected",
+        }
+    }
+    /// The law for target viscosity `eta`.
+    pub fn build(self, eta: f64) -> Result<Box<dyn ContactLaw>> {
+        Ok(match self {
+            LawChoice::Raw => Box::new(Raw::matching_eq9(eta)?),
+            LawChoice::Corrected => Box::new(Corrected::new(eta)?),
+        })
+    }
+}
+
+/// One uniaxial test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UniaxialCase {
+    /// Dashpot law.
+    pub law: LawChoice,
+    /// Tension (true) or compression.
+    pub tension: bool,
+    /// Target viscosity `eta` (Pa s).
+    pub eta: f64,
+    /// Stress magnitude (force per length). The default `1e-4 eta` gives a strain rate
+    /// near `1e-4` per unit time, slow enough that inertia is negligible for the paper
+    /// specimen (its slowest velocity mode relaxes in about 30 time units).
+    pub stress: f64,
+    /// Final strain magnitude (default 0.30).
+    pub max_strain: f64,
+    /// Strain increment between records (default 0.01).
+    pub record_every: f64,
+}
+
+impl UniaxialCase {
+    /// The paper's case for `law` in tension or compression, with `eta = 1`.
+    pub fn paper(law: LawChoice, tension: bool) -> Self {
+        Self {
+            law,
+            tension,
+            eta: 1.0,
+            stress: 1e-4,
+            max_strain: 0.30,
+            record_every: 0.01,
+        }
+    }
+    /// `"tension"` or `"compression"`.
+    pub fn mode(&self) -> &'static str {
+        if self.tension {
+            "tension"
+        } else {
+            "compression"
+        }
+    }
+}
+
+/// The state at one strain mark.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UniaxialPoint {
+    /// Signed engineering strain (positive in tension).
+    pub strain: f64,
+    /// Time (s).
+    pub time: f64,
+    /// `eta_meas = sigma / (hdot / h)` (Pa s), eq. 10.
+    pub eta_meas: f64,
+    /// Uniaxial response of the Love-Weber tensor of the current contacts (Pa s).
+    pub eta_affine: f64,
+    /// Lateral ratio `-epsdot_xx / epsdot_yy`.
+    pub lateral_ratio: f64,
+    /// Mean coordination.
+    pub coordination: f64,
+    /// Macroscopic density (kg/m^2).
+    pub gamma: f64,
+    /// Relative power-balance residual `|P_ext - D| / P_ext` (kinetic-energy change is
+    /// negligible in a creeping test).
+    pub power_residual: f64,
+}
+
+/// Result of one test.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UniaxialRun {
+    /// The case.
+    pub case: UniaxialCase,
+    /// Records at every `record_every` of strain.
+    pub points: Vec<UniaxialPoint>,
+    /// Steps taken.
+    pub steps: u64,
+}
+
+impl UniaxialRun {
+    /// The record nearest to strain magnitude `s`.
+    pub fn at(&self, s: f64) -> Option<&UniaxialPoint> {
+        self.points.iter().min_by(|a, b| {
+            (a.strain.abs() - s)
+                .abs()
+                .total_cmp(&(b.strain.abs() - s).abs())
+        })
+    }
+}
+
+/// Runs one uniaxial test on a copy of `specimen` with the explicit integrator at half
+/// its stability bound and sintered bonds plus new contacts on touch
+/// ([`ContactRule::default`]). `progress` is called with the strain magnitude at each
+/// record.
+pub fn run_uniaxial(
+    specimen: &Specimen,
+    case: &UniaxialCase,
+    progress: impl FnMut(f64),
+) -> Result<UniaxialRun> {
+    run_uniaxial_with(
+        specimen,
+        case,
+        Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
+        progress,
+    )
+}
+
+/// As [`run_uniaxial`] with a given integrator.
+pub fn run_uniaxial_with(
+    specimen: &Specimen,
+    case: &UniaxialCase,
+    integrator: Box<dyn Integrator>,
+    mut progress: impl FnMut(f64),
+) -> Result<UniaxialRun> {
+    positive("stress magnitude", case.stress)?;
+    positive("final strain", case.max_strain)?;
+    positive("record interval", case.record_every)?;
+    let s = if case.tension {
+        case.stress
+    } else {
+        -case.stress
+    };
+    let mut sim = Simulation::builder(specimen.particles.clone())
+        .rule(ContactRule::default())
+        .contacts(specimen.bonds.clone())
+        .law_boxed(case.law.build(case.eta)?)
+        .integrator_boxed(integrator)
+        .loading(UniaxialStress::new(s, Transmission::Platens)?)
+        .build()?;
+    let mut points = vec![];
+    let mut next = case.record_every;
+    loop {
+        sim.step()?;
+        let e = sim.strain().abs();
+        if e >= next - 1e-12 {
+            let o = sim.observe()?;
+            points.push(UniaxialPoint {
+                strain: o.strain,
+                time: o.time,
+                eta_meas: o.eta_meas,
+                eta_affine: o.eta_affine,
+                lateral_ratio: o.lateral_ratio,
+                coordination: o.coordination,
+                gamma: o.gamma,
+                power_residual: (o.external_power - o.dissipation).abs() / o.external_power.abs(),
+            });
+            progress(e);
+            next += case.record_every;
+            if e >= case.max_strain - 1e-12 {
+                break;
+            }
+        }
+    }
+    Ok(UniaxialRun {
+        case: *case,
+        points,
+        steps: sim.counters().steps,
+    })
+}
