@@ -1,14 +1,16 @@
 //! The paper's experiment (the crate's main job): uniaxial tension and compression at
 //! constant stress to 30 % strain on the 1056-disk specimen, raw vs corrected (eq. 9)
 //! dashpots. Prints a table, writes `target/uniaxial/uniaxial.csv` and
-//! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3).
+//! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3),
+//! plus VTU particle snapshots every 5 % strain with one `.pvd` series per case.
 //!
 //! `cargo run --release --example uniaxial`
 use std::io::Write;
 use std::time::Instant;
 use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase, UniaxialRun};
-use viscodem::output::{CsvTable, Series, SvgPlot};
+use viscodem::output::{CsvTable, PvdSeries, Series, SvgPlot};
 use viscodem::scene::paper_specimen;
+use viscodem::ParticleStorage;
 
 fn main() -> viscodem::Result<()> {
     let t0 = Instant::now();
@@ -31,10 +33,27 @@ fn main() -> viscodem::Result<()> {
         for tension in [true, false] {
             let case = UniaxialCase::paper(law, tension);
             let t = Instant::now();
-            let run = run_uniaxial(&spec, &case, |e| {
-                eprint!("\r{:>9} {:<11} strain {:5.3}", law.name(), case.mode(), e);
+            let mut snapshots = PvdSeries::new(
+                "target/uniaxial",
+                &format!("{}_{}", law.name(), case.mode()),
+            );
+            let mut written = Ok(());
+            let run = run_uniaxial(&spec, &case, |sim, p| {
+                eprint!(
+                    "\r{:>9} {:<11} strain {:5.3}",
+                    law.name(),
+                    case.mode(),
+                    p.strain.abs()
+                );
                 let _ = std::io::stderr().flush();
+                // A particle snapshot every 5 % strain (ParaView: open the .pvd).
+                let k = (p.strain.abs() * 100.0).round() as i64;
+                if k % 5 == 0 && written.is_ok() {
+                    let z = sim.contacts().coordination(sim.particles().len());
+                    written = snapshots.write(p.time, sim.particles(), &z).map(|_| ());
+                }
             })?;
+            written?;
             eprintln!(
                 "  {} steps in {:.2} s",
                 run.steps,

@@ -7,6 +7,7 @@ use crate::contact::{ContactLaw, ContactRule, Corrected, Raw};
 use crate::error::{positive, Result};
 use crate::integrate::{Explicit, Integrator};
 use crate::loading::{Transmission, UniaxialStress};
+use crate::particles::Particles;
 use crate::scene::Specimen;
 use crate::simulation::Simulation;
 
@@ -123,18 +124,18 @@ impl UniaxialRun {
 
 /// Runs one uniaxial test on a copy of `specimen` with the explicit integrator at half
 /// its stability bound and sintered bonds plus new contacts on touch
-/// ([`ContactRule::default`]). `progress` is called with the strain magnitude at each
-/// record.
+/// ([`ContactRule::default`]). `on_record` is called with the simulation and the new
+/// record at each record (progress lines, snapshots).
 pub fn run_uniaxial(
     specimen: &Specimen,
     case: &UniaxialCase,
-    progress: impl FnMut(f64),
+    on_record: impl FnMut(&Simulation<Particles>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
     run_uniaxial_with(
         specimen,
         case,
         Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
-        progress,
+        on_record,
     )
 }
 
@@ -143,7 +144,7 @@ pub fn run_uniaxial_with(
     specimen: &Specimen,
     case: &UniaxialCase,
     integrator: Box<dyn Integrator>,
-    mut progress: impl FnMut(f64),
+    mut on_record: impl FnMut(&Simulation<Particles>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
     positive("stress magnitude", case.stress)?;
     positive("final strain", case.max_strain)?;
@@ -167,7 +168,7 @@ pub fn run_uniaxial_with(
         let e = sim.strain().abs();
         if e >= next - 1e-12 {
             let o = sim.observe()?;
-            points.push(UniaxialPoint {
+            let point = UniaxialPoint {
                 strain: o.strain,
                 time: o.time,
                 eta_meas: o.eta_meas,
@@ -176,8 +177,9 @@ pub fn run_uniaxial_with(
                 coordination: o.coordination,
                 gamma: o.gamma,
                 power_residual: (o.external_power - o.dissipation).abs() / o.external_power.abs(),
-            });
-            progress(e);
+            };
+            on_record(&sim, &point);
+            points.push(point);
             next += case.record_every;
             if e >= case.max_strain - 1e-12 {
                 break;

@@ -11,7 +11,7 @@ fn runs() -> Vec<UniaxialRun> {
     let mut out = vec![];
     for law in [LawChoice::Raw, LawChoice::Corrected] {
         for tension in [true, false] {
-            out.push(run_uniaxial(&spec, &UniaxialCase::paper(law, tension), |_| {}).unwrap());
+            out.push(run_uniaxial(&spec, &UniaxialCase::paper(law, tension), |_, _| {}).unwrap());
         }
     }
     out
