@@ -122,6 +122,20 @@ pub enum Error {
         /// Step number.
         step: u64,
     },
+    /// Loaded particles are not connected to the rest of the specimen: in the
+    /// inertia-free limit an unbalanced load has an infinite velocity.
+    #[error("particle {particle} carries a load but its part of the contact network ({size} particles) is disconnected from the specimen: net force {net} has no support")]
+    DisconnectedLoad {
+        /// A particle of the disconnected part.
+        particle: usize,
+        /// Number of particles in that part.
+        size: usize,
+        /// Net external force on that part (N per unit thickness).
+        net: f64,
+    },
+    /// The linear solver failed (matrix not positive definite, or allocation).
+    #[error("linear solve failed: {0}")]
+    Solver(String),
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),

@@ -49,6 +49,7 @@ pub mod output;
 pub mod particles;
 pub mod scene;
 pub mod simulation;
+pub mod snow;
 pub mod space;
 pub mod tensor;
 

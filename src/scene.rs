@@ -75,6 +75,32 @@ pub struct SpecimenReport {
 }
 
 impl Specimen {
+    /// The same specimen built from other grains: lengths times `length` (e.g. `1e-3` turns
+    /// the unit-radius-0.5 paper specimen into 0.5 mm grains), material density `rho`
+    /// (kg/m^3, masses `pi a^2 rho`). The bond network is kept.
+    pub fn scaled(&self, length: f64, rho: f64) -> Result<Specimen> {
+        positive("length scale", length)?;
+        positive("material density rho", rho)?;
+        let p = &self.particles;
+        let x = p.positions().iter().map(|q| *q * length).collect();
+        let r: Vec<f64> = p.radii().iter().map(|a| a * length).collect();
+        let m = r
+            .iter()
+            .map(|a| std::f64::consts::PI * a * a * rho)
+            .collect();
+        let particles = Particles::new(x, p.velocities().to_vec(), r, m, p.groups().to_vec())?;
+        let mut bonds = self.bonds.clone();
+        bonds.scale_lengths(length);
+        Ok(Specimen {
+            particles,
+            width: self.width * length,
+            height: self.height * length,
+            a: self.a * length,
+            rho,
+            bonds,
+        })
+    }
+
     /// Measures the specimen.
     pub fn report(&self) -> Result<SpecimenReport> {
         let p = &self.particles;

@@ -76,9 +76,17 @@ pub struct ContactList {
     pub(crate) normal: Vec<DVec2>,
     pub(crate) length: Vec<f64>,
     pub(crate) eta_hat: Vec<f64>,
+    /// Incremented whenever a contact is added or removed.
+    pub(crate) version: u64,
 }
 
 impl ContactList {
+    /// Topology version: changes whenever a contact forms or breaks (so that a solver can
+    /// keep its symbolic analysis while it does not).
+    pub fn topology_version(&self) -> u64 {
+        self.version
+    }
+
     /// Number of contacts.
     pub fn len(&self) -> usize {
         self.i.len()
@@ -112,6 +120,12 @@ impl ContactList {
         &self.eta_hat
     }
 
+    /// Multiplies the touching distances and lengths by `f` (a specimen rescaled).
+    pub(crate) fn scale_lengths(&mut self, f: f64) {
+        self.touch.iter_mut().for_each(|t| *t *= f);
+        self.length.iter_mut().for_each(|t| *t *= f);
+    }
+
     /// Adds a contact (geometry filled by the next update).
     pub fn push(&mut self, i: usize, j: usize, touch: f64) {
         self.i.push(i as u32);
@@ -120,6 +134,7 @@ impl ContactList {
         self.normal.push(DVec2::X);
         self.length.push(touch);
         self.eta_hat.push(0.0);
+        self.version += 1;
     }
 
     fn swap_remove(&mut self, c: usize) {
@@ -129,6 +144,7 @@ impl ContactList {
         self.normal.swap_remove(c);
         self.length.swap_remove(c);
         self.eta_hat.swap_remove(c);
+        self.version += 1;
     }
 
     /// All pairs with `|r| <= a_i + a_j` (cell list).

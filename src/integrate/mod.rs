@@ -6,6 +6,10 @@
 //! Euler. The trait hands an integrator the whole contact list, so an implicit
 //! integrator can assemble `C` and solve `(M/dt + C) V = M V_old / dt + F_ext`.
 
+mod implicit;
+
+pub use implicit::{BackwardEuler, InertiaFree, SolverStats, StepControl};
+
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
 use crate::loading::{GroupMotion, GroupMotions};

@@ -1,0 +1,634 @@
+//! Implicit integrators: backward Euler and the inertia-free (creeping-flow) limit.
+//!
+//! Both solve one sparse symmetric positive definite system per step with faer's sparse
+//! Cholesky factorisation:
+//!
+//! - backward Euler: `(M/dt + C) V_new = (M/dt) V_old + F_ext`, then `x += dt V_new`;
+//! - inertia-free: `(C + eps diag(C)) V = F_ext`, then `x += dt V`,
+//!
+//! with `C` the damping matrix assembled from the contacts' `eta_hat n n^T` blocks
+//! (model.md section 7). Rigid platens are reduced degrees of freedom: all members of a
+//! [`GroupMotion::RigidY`] group share one vertical unknown, the vertical velocity of a
+//! [`GroupMotion::PrescribedY`] group is known and moves to the right-hand side. The
+//! symbolic analysis (pattern, fill-reducing ordering, elimination tree) is kept while the
+//! contact pattern and the group motions are unchanged, and redone when contacts form or
+//! break; in the steady state a step allocates nothing.
+
+use super::{contact_forces, Integrator, StepInfo, StepSystem};
+use crate::error::{positive, Error, Result};
+use crate::loading::GroupMotion;
+use crate::measure::platen_height;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, SymbolicCholesky};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+use glam::DVec2;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Dof {
+    Free(u32),
+    Fixed(f64),
+}
+
+const NONE: u32 = u32::MAX;
+const COUPLED: u32 = u32::MAX - 1;
+
+/// How much linear-algebra work an implicit integrator has done.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SolverStats {
+    /// Symbolic analyses (pattern changes).
+    pub symbolic: u64,
+    /// Numeric factorisations.
+    pub numeric: u64,
+    /// Unknowns of the last system.
+    pub unknowns: usize,
+    /// Stored lower-triangle entries of the last matrix.
+    pub nonzeros: usize,
+}
+
+/// The reduced damping system and its factorisation, reused between steps.
+#[derive(Default)]
+struct DampingSolver {
+    key: Option<(u64, usize, usize, [u8; 3])>,
+    dof_x: Vec<u32>,
+    dof_y: Vec<Dof>,
+    ndof: usize,
+    mass: Vec<f64>,
+    symbolic: Option<SymbolicSparseColMat<usize>>,
+    chol: Option<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
+    diag: Vec<usize>,
+    slots: Vec<u32>,
+    l_values: Vec<f64>,
+    mem: Option<MemBuffer>,
+    rhs: Vec<f64>,
+    f: Vec<DVec2>,
+    load: Vec<f64>,
+    stats: SolverStats,
+}
+
+/// Sign of the `(a, b)` block of a contact's 4x4 damping matrix (`a, b` = particle 0/1).
+const SIGN: [[f64; 2]; 2] = [[1.0, -1.0], [-1.0, 1.0]];
+
+fn kind(m: GroupMotion) -> u8 {
+    match m {
+        GroupMotion::Free => 0,
+        GroupMotion::RigidY => 1,
+        GroupMotion::PrescribedY(_) => 2,
+    }
+}
+
+impl DampingSolver {
+    fn dof(&self, i: usize, comp: usize) -> Dof {
+        if comp == 0 {
+            Dof::Free(self.dof_x[i])
+        } else {
+            self.dof_y[i]
+        }
+    }
+
+    /// Rebuilds the dof map and the symbolic analysis if the pattern changed; refreshes
+    /// the prescribed velocities in any case.
+    fn prepare(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+        let n = sys.x.len();
+        let kinds = [
+            kind(sys.motions[0]),
+            kind(sys.motions[1]),
+            kind(sys.motions[2]),
+        ];
+        let key = (
+            sys.contacts.topology_version(),
+            sys.contacts.len(),
+            n,
+            kinds,
+        );
+        if self.key != Some(key) {
+            self.rebuild(sys)?;
+            self.key = Some(key);
+        }
+        for i in 0..n {
+            if let (Dof::Fixed(_), GroupMotion::PrescribedY(v)) =
+                (self.dof_y[i], sys.motions[sys.groups[i].index()])
+            {
+                self.dof_y[i] = Dof::Fixed(v);
+            }
+        }
+        Ok(())
+    }
+
+    fn rebuild(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+        let n = sys.x.len();
+        self.dof_x = (0..n as u32).collect();
+        self.dof_y.clear();
+        let mut next = n as u32;
+        let mut group_dof = [None::<u32>; 3];
+        for i in 0..n {
+            let g = sys.groups[i].index();
+            self.dof_y.push(match sys.motions[g] {
+                GroupMotion::Free => {
+                    next += 1;
+                    Dof::Free(next - 1)
+                }
+                GroupMotion::RigidY => Dof::Free(*group_dof[g].get_or_insert_with(|| {
+                    next += 1;
+                    next - 1
+                })),
+                GroupMotion::PrescribedY(v) => Dof::Fixed(v),
+            });
+        }
+        let nd = next as usize;
+        self.ndof = nd;
+        self.mass.clear();
+        self.mass.resize(nd, 0.0);
+        for i in 0..n {
+            self.mass[self.dof_x[i] as usize] += sys.masses[i];
+            if let Dof::Free(d) = self.dof_y[i] {
+                self.mass[d as usize] += sys.masses[i];
+            }
+        }
+        // Lower-triangle pattern: every diagonal, and the free-free entries of each contact.
+        let c = sys.contacts;
+        let mut pairs: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
+        let entry = |this: &Self, k: usize, e: usize| {
+            let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
+            let pa = [c.first()[k] as usize, c.second()[k] as usize];
+            (this.dof(pa[a], p), this.dof(pa[b], q))
+        };
+        for k in 0..c.len() {
+            for e in 0..16 {
+                if let (Dof::Free(r), Dof::Free(col)) = entry(self, k, e) {
+                    if r >= col {
+                        pairs.push((col, r));
+                    }
+                }
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        let mut col_ptr = vec![0usize; nd + 1];
+        for &(col, _) in &pairs {
+            col_ptr[col as usize + 1] += 1;
+        }
+        for j in 0..nd {
+            col_ptr[j + 1] += col_ptr[j];
+        }
+        let row_idx: Vec<usize> = pairs.iter().map(|&(_, r)| r as usize).collect();
+        let pos = |r: u32, col: u32| -> usize {
+            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+            s + row_idx[s..e]
+                .binary_search(&(r as usize))
+                .expect("entry in pattern")
+        };
+        self.diag = (0..nd as u32).map(|d| pos(d, d)).collect();
+        self.slots.clear();
+        for k in 0..c.len() {
+            for e in 0..16 {
+                self.slots.push(match entry(self, k, e) {
+                    (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
+                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED as usize,
+                    _ => NONE as usize,
+                } as u32);
+            }
+        }
+        self.values.clear();
+        self.values.resize(row_idx.len(), 0.0);
+        self.stats.nonzeros = row_idx.len();
+        self.stats.unknowns = nd;
+        let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
+        let chol = factorize_symbolic_cholesky(
+            symbolic.as_ref(),
+            Side::Lower,
+            Default::default(),
+            Default::default(),
+        )
+        .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        self.l_values.clear();
+        self.l_values.resize(chol.len_val(), 0.0);
+        let req = StackReq::any_of(&[
+            chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            chol.solve_in_place_scratch::<f64>(1, Par::Seq),
+        ]);
+        self.mem =
+            Some(MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory".into()))?);
+        self.symbolic = Some(symbolic);
+        self.chol = Some(chol);
+        self.rhs.resize(nd, 0.0);
+        self.stats.symbolic += 1;
+        Ok(())
+    }
+
+    /// Assembles `mass_scale M + C` and the right-hand side
+    /// `mass_scale M V_old + F_ext - C_free,fixed V_fixed`. Returns the largest diagonal
+    /// of `C` (for the regularisation).
+    fn assemble(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
+        self.values.fill(0.0);
+        self.rhs.fill(0.0);
+        for d in 0..self.ndof {
+            self.values[self.diag[d]] += mass_scale * self.mass[d];
+        }
+        let c = sys.contacts;
+        for k in 0..c.len() {
+            let n = c.normals()[k];
+            let eta = c.eta_hat()[k];
+            let kk = [
+                [eta * n.x * n.x, eta * n.x * n.y],
+                [eta * n.y * n.x, eta * n.y * n.y],
+            ];
+            let pa = [c.first()[k] as usize, c.second()[k] as usize];
+            for e in 0..16 {
+                let slot = self.slots[k * 16 + e];
+                if slot == NONE {
+                    continue;
+                }
+                let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
+                let v = SIGN[a][b] * kk[p][q];
+                if slot == COUPLED {
+                    if let (Dof::Free(r), Dof::Fixed(vf)) = (self.dof(pa[a], p), self.dof(pa[b], q))
+                    {
+                        self.rhs[r as usize] -= v * vf;
+                    }
+                } else {
+                    self.values[slot as usize] += v;
+                }
+            }
+        }
+        for i in 0..sys.x.len() {
+            let m = sys.masses[i] * mass_scale;
+            let (fx, fy) = match sys.f_ext.get(i) {
+                Some(f) => (f.x, f.y),
+                None => (0.0, 0.0),
+            };
+            self.rhs[self.dof_x[i] as usize] += m * sys.v[i].x + fx;
+            if let Dof::Free(d) = self.dof_y[i] {
+                self.rhs[d as usize] += m * sys.v[i].y + fy;
+            }
+        }
+    }
+
+    /// Factorises the assembled matrix and solves in place; the solution is in `rhs`.
+    fn factor_solve(&mut self) -> Result<()> {
+        let (Some(sym), Some(chol), Some(mem)) = (
+            self.symbolic.as_ref(),
+            self.chol.as_ref(),
+            self.mem.as_mut(),
+        ) else {
+            return Err(Error::Solver("no symbolic analysis".into()));
+        };
+        let a = SparseColMatRef::new(sym.as_ref(), &self.values);
+        let stack = MemStack::new(mem);
+        let llt = chol
+            .factorize_numeric_llt(&mut self.l_values, a, Side::Lower, LltRegularization::default(), Par::Seq, stack, Default::default())
+            .map_err(|e| Error::Solver(format!("damping matrix not positive definite ({e:?}); a floppy part without mass or regularisation?")))?;
+        let nd = self.ndof;
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(&mut self.rhs, nd, 1),
+            Par::Seq,
+            MemStack::new(self.mem.as_mut().expect("buffer")),
+        );
+        self.stats.numeric += 1;
+        Ok(())
+    }
+
+    /// Writes the solution into the velocities, advances the positions, and returns the
+    /// report (explicit bound of the new state and the reactions of prescribed groups).
+    fn finish(&mut self, sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
+        let n = sys.x.len();
+        let mut vy_old = [0.0; 3];
+        let mut my = [0.0; 3];
+        for i in 0..n {
+            let g = sys.groups[i].index();
+            vy_old[g] += sys.masses[i] * sys.v[i].y;
+            my[g] += sys.masses[i];
+        }
+        for i in 0..n {
+            let vx = self.rhs[self.dof_x[i] as usize];
+            let vy = match self.dof_y[i] {
+                Dof::Free(d) => self.rhs[d as usize],
+                Dof::Fixed(v) => v,
+            };
+            sys.v[i] = DVec2::new(vx, vy);
+        }
+        for (i, v) in sys.v.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(Error::NonFiniteState {
+                    what: "velocity (implicit solve)",
+                    index: i,
+                    step: 0,
+                });
+            }
+        }
+        self.f.resize(n, DVec2::ZERO);
+        self.load.resize(n, 0.0);
+        contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+        let mut bound = f64::INFINITY;
+        let mut reaction = [0.0; 3];
+        let mut fy = [0.0; 3];
+        for i in 0..n {
+            if self.load[i] > 0.0 {
+                bound = bound.min(sys.masses[i] / self.load[i]);
+            }
+            let g = sys.groups[i].index();
+            fy[g] += self.f[i].y + sys.f_ext.get(i).map_or(0.0, |f| f.y);
+        }
+        for g in 0..3 {
+            if let GroupMotion::PrescribedY(v) = sys.motions[g] {
+                // M dV/dt = F + R for the group (M/dt -> 0 in the inertia-free limit).
+                reaction[g] = mass_scale * (my[g] * v - vy_old[g]) - fy[g];
+            }
+        }
+        for (x, v) in sys.x.iter_mut().zip(sys.v.iter()) {
+            *x += *v * dt;
+        }
+        Ok(StepInfo {
+            dt,
+            stable_dt: bound,
+            reaction,
+        })
+    }
+}
+
+/// Backward (implicit) Euler: `(M/dt + C) V_new = (M/dt) V_old + F_ext`,
+/// `x += dt V_new`. Unconditionally stable for any `dt * eta_hat / m`; first-order
+/// accurate in time. With `dt` much larger than the inertial time `m / (Z eta_hat)` it
+/// tends to the inertia-free solution.
+pub struct BackwardEuler {
+    dt: f64,
+    solver: DampingSolver,
+}
+
+impl BackwardEuler {
+    /// Fixed step `dt` (s).
+    pub fn new(dt: f64) -> Result<Self> {
+        positive("time step dt", dt)?;
+        Ok(Self {
+            dt,
+            solver: DampingSolver::default(),
+        })
+    }
+    /// The linear-algebra counters.
+    pub fn stats(&self) -> SolverStats {
+        self.solver.stats
+    }
+}
+
+impl Integrator for BackwardEuler {
+    fn name(&self) -> &'static str {
+        "backward Euler"
+    }
+    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        self.solver.prepare(&sys)?;
+        let s = 1.0 / self.dt;
+        self.solver.assemble(&sys, s);
+        self.solver.factor_solve()?;
+        self.solver.finish(sys, self.dt, s)
+    }
+}
+
+/// How the inertia-free integrator chooses its step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepControl {
+    /// A fixed time step (s).
+    Time(f64),
+    /// A fixed increment of the platen strain `|dh / h|` per step (needs Top and Bottom
+    /// groups).
+    Strain(f64),
+    /// Strain increments adapted to a tolerance on the relative local error of the
+    /// position update, estimated as `|V_n - V_(n-1)|_M / (2 |V_n|_M)` (the forward-Euler
+    /// position update errs by `dt^2 dV/dt / 2`, i.e. half the velocity change of the
+    /// step relative to the step's displacement; step doubling estimates the same term).
+    /// The next increment is `0.9 sqrt(tol / err)` times the last, within a factor
+    /// 0.2-2 and within `[min, max]`.
+    Adaptive {
+        /// Tolerance on the relative local error.
+        tol: f64,
+        /// First increment.
+        initial: f64,
+        /// Smallest increment.
+        min: f64,
+        /// Largest increment.
+        max: f64,
+    },
+}
+
+/// The creeping-flow limit (no inertia): `C V = F_ext` each step, then `x += dt V`.
+///
+/// `C` is singular for rigid-body motions, rattlers and floppy parts. The policy:
+/// - a regularisation `eps diag(C)` (default `eps = 1e-9`), a drag to the lab frame
+///   nine orders of magnitude weaker than the network, which removes the zero modes of
+///   unloaded parts (their velocity is zero) and changes loaded motion by a relative
+///   `O(eps)`;
+/// - unknowns with no contact at all get velocity zero if unloaded;
+/// - a part of the network that carries a net external load but touches neither the rest
+///   of the specimen nor a prescribed platen ends the run with
+///   [`Error::DisconnectedLoad`], never with an infinite velocity.
+pub struct InertiaFree {
+    control: StepControl,
+    eps: f64,
+    current: f64,
+    v_prev: Vec<DVec2>,
+    checked_version: Option<(u64, usize)>,
+    solver: DampingSolver,
+    parent: Vec<usize>,
+}
+
+impl InertiaFree {
+    /// With step control `control` and the default regularisation.
+    pub fn new(control: StepControl) -> Result<Self> {
+        let current = match control {
+            StepControl::Time(dt) => positive("time step dt", dt)?,
+            StepControl::Strain(de) => positive("strain increment", de)?,
+            StepControl::Adaptive {
+                tol,
+                initial,
+                min,
+                max,
+            } => {
+                positive("tolerance", tol)?;
+                positive("smallest increment", min)?;
+                positive("largest increment", max)?;
+                positive("first increment", initial)?;
+                if !(min <= initial && initial <= max) {
+                    return Err(Error::OutOfRange {
+                        what: "first increment",
+                        value: initial,
+                        range: "[min, max]",
+                    });
+                }
+                initial
+            }
+        };
+        Ok(Self {
+            control,
+            eps: 1e-9,
+            current,
+            v_prev: vec![],
+            checked_version: None,
+            solver: DampingSolver::default(),
+            parent: vec![],
+        })
+    }
+
+    /// Same, with regularisation `eps` (relative to the diagonal of `C`, `> 0`).
+    pub fn with_regularisation(mut self, eps: f64) -> Result<Self> {
+        self.eps = positive("regularisation", eps)?;
+        Ok(self)
+    }
+
+    /// The linear-algebra counters.
+    pub fn stats(&self) -> SolverStats {
+        self.solver.stats
+    }
+
+    /// The current strain increment (adaptive and strain control) or time step.
+    pub fn current_increment(&self) -> f64 {
+        self.current
+    }
+
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+
+    /// Refuses a loaded part of the network that has no support.
+    fn check_connected(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+        let key = (sys.contacts.topology_version(), sys.contacts.len());
+        if self.checked_version == Some(key) || sys.f_ext.is_empty() {
+            return Ok(());
+        }
+        let n = sys.x.len();
+        self.parent.clear();
+        self.parent.extend(0..n);
+        let p = &mut self.parent;
+        let c = sys.contacts;
+        for k in 0..c.len() {
+            let (a, b) = (
+                Self::find(p, c.first()[k] as usize),
+                Self::find(p, c.second()[k] as usize),
+            );
+            p[a] = b;
+        }
+        // Rigid and prescribed groups tie their members together.
+        let mut rep = [None::<usize>; 3];
+        for i in 0..n {
+            let g = sys.groups[i].index();
+            if sys.motions[g] != GroupMotion::Free {
+                match rep[g] {
+                    None => rep[g] = Some(i),
+                    Some(r) => {
+                        let (a, b) = (Self::find(p, i), Self::find(p, r));
+                        p[a] = b;
+                    }
+                }
+            }
+        }
+        let mut net = vec![DVec2::ZERO; n];
+        let mut size = vec![0usize; n];
+        let mut anchored = vec![false; n];
+        let mut scale = 0.0;
+        for i in 0..n {
+            let r = Self::find(p, i);
+            net[r] += sys.f_ext[i];
+            size[r] += 1;
+            scale += sys.f_ext[i].length();
+            if matches!(
+                sys.motions[sys.groups[i].index()],
+                GroupMotion::PrescribedY(_)
+            ) {
+                anchored[r] = true;
+            }
+        }
+        for i in 0..n {
+            let r = Self::find(p, i);
+            if !anchored[r] && net[r].length() > 1e-9 * scale && sys.f_ext[i] != DVec2::ZERO {
+                return Err(Error::DisconnectedLoad {
+                    particle: i,
+                    size: size[r],
+                    net: net[r].length(),
+                });
+            }
+        }
+        self.checked_version = Some(key);
+        Ok(())
+    }
+}
+
+impl Integrator for InertiaFree {
+    fn name(&self) -> &'static str {
+        "inertia-free"
+    }
+    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        self.check_connected(&sys)?;
+        self.solver.prepare(&sys)?;
+        self.solver.assemble(&sys, 0.0);
+        let s = &mut self.solver;
+        for d in 0..s.ndof {
+            let cdd = s.values[s.diag[d]];
+            if cdd > 0.0 {
+                s.values[s.diag[d]] = cdd * (1.0 + self.eps);
+            } else if s.rhs[d] == 0.0 {
+                // No contact at all and no load: at rest.
+                s.values[s.diag[d]] = 1.0;
+            } else {
+                return Err(Error::DisconnectedLoad {
+                    particle: d.min(sys.x.len() - 1),
+                    size: 1,
+                    net: s.rhs[d].abs(),
+                });
+            }
+        }
+        s.factor_solve()?;
+        // The step: from the new velocities for strain control.
+        let n = sys.x.len();
+        let dt = match self.control {
+            StepControl::Time(dt) => dt,
+            StepControl::Strain(_) | StepControl::Adaptive { .. } => {
+                let mut v = std::mem::take(&mut self.v_prev);
+                v.clear();
+                for i in 0..n {
+                    let vx = s.rhs[s.dof_x[i] as usize];
+                    let vy = match s.dof_y[i] {
+                        Dof::Free(d) => s.rhs[d as usize],
+                        Dof::Fixed(f) => f,
+                    };
+                    v.push(DVec2::new(vx, vy));
+                }
+                if let StepControl::Adaptive { tol, min, max, .. } = self.control {
+                    // Local error estimate from the change of velocity since the last step.
+                    let (mut dv2, mut v2) = (0.0, 0.0);
+                    for ((vn, vo), m) in v.iter().zip(sys.v.iter()).zip(sys.masses) {
+                        dv2 += m * (*vn - *vo).length_squared();
+                        v2 += m * vn.length_squared();
+                    }
+                    if v2 > 0.0 && sys.v.iter().any(|u| *u != DVec2::ZERO) {
+                        let err = 0.5 * (dv2 / v2).sqrt();
+                        let f = if err > 0.0 {
+                            (0.9 * (tol / err).sqrt()).clamp(0.2, 2.0)
+                        } else {
+                            2.0
+                        };
+                        self.current = (self.current * f).clamp(min, max);
+                    }
+                }
+                let (h, hdot) =
+                    platen_height(sys.x, &v, sys.masses, sys.groups).ok_or_else(|| {
+                        Error::InvalidScene(
+                            "strain step control needs Top and Bottom groups".into(),
+                        )
+                    })?;
+                self.v_prev = v;
+                if hdot.is_nan() || hdot == 0.0 {
+                    return Err(Error::InvalidScene(
+                        "strain step control: the platens do not move".into(),
+                    ));
+                }
+                self.current * h / hdot.abs()
+            }
+        };
+        self.solver.finish(sys, dt, 0.0)
+    }
+}
