@@ -4,16 +4,27 @@
 //! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3),
 //! plus VTU particle snapshots every 5 % strain with one `.pvd` series per case.
 //!
-//! `cargo run --release --example uniaxial`
+//! `cargo run --release --example uniaxial [-- explicit | backward-euler | inertia-free]`
 use std::io::Write;
 use std::time::Instant;
-use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase, UniaxialRun};
+use viscodem::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
 use viscodem::output::{CsvTable, PvdSeries, Series, SvgPlot};
 use viscodem::scene::paper_specimen;
 use viscodem::ParticleStorage;
 
 fn main() -> viscodem::Result<()> {
     let t0 = Instant::now();
+    // `-- explicit | backward-euler | inertia-free` (default: inertia-free, the creeping
+    // limit; see docs/accuracy.md for what each costs and how close they come).
+    let integrator = match std::env::args().nth(1).as_deref() {
+        None | Some("inertia-free") => IntegratorChoice::InertiaFree(1e-3),
+        Some("explicit") => IntegratorChoice::Explicit(0.5),
+        Some("backward-euler") => IntegratorChoice::BackwardEuler(1.0),
+        Some(other) => {
+            eprintln!("unknown integrator {other:?}: use explicit, backward-euler or inertia-free");
+            std::process::exit(2);
+        }
+    };
     let spec = paper_specimen()?;
     let rep = spec.report()?;
     println!(
@@ -31,7 +42,10 @@ fn main() -> viscodem::Result<()> {
     let mut runs: Vec<UniaxialRun> = vec![];
     for law in [LawChoice::Raw, LawChoice::Corrected] {
         for tension in [true, false] {
-            let case = UniaxialCase::paper(law, tension);
+            let case = UniaxialCase {
+                integrator,
+                ..UniaxialCase::paper(law, tension)
+            };
             let t = Instant::now();
             let mut snapshots = PvdSeries::new(
                 "target/uniaxial",

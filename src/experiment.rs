@@ -5,7 +5,7 @@
 
 use crate::contact::{ContactLaw, ContactRule, Corrected, Raw};
 use crate::error::{positive, Result};
-use crate::integrate::{Explicit, Integrator};
+use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
 use crate::particles::Particles;
 use crate::scene::Specimen;
@@ -37,6 +37,39 @@ impl LawChoice {
     }
 }
 
+/// Which integrator runs the test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum IntegratorChoice {
+    /// Explicit, adaptive at this fraction of the stability bound. At the default stress
+    /// the inertia of the disks stiffens `eta_meas` by up to 2 % (docs/accuracy.md).
+    Explicit(f64),
+    /// Backward Euler with this time step (s).
+    BackwardEuler(f64),
+    /// Inertia-free with this platen strain increment per step: the creeping limit.
+    InertiaFree(f64),
+}
+
+impl IntegratorChoice {
+    /// The integrator.
+    pub fn build(self) -> Result<Box<dyn Integrator>> {
+        Ok(match self {
+            IntegratorChoice::Explicit(f) => Box::new(Explicit::adaptive(f, f64::INFINITY)?),
+            IntegratorChoice::BackwardEuler(dt) => Box::new(BackwardEuler::new(dt)?),
+            IntegratorChoice::InertiaFree(de) => {
+                Box::new(InertiaFree::new(StepControl::Strain(de))?)
+            }
+        })
+    }
+    /// Short name.
+    pub fn name(self) -> &'static str {
+        match self {
+            IntegratorChoice::Explicit(_) => "explicit",
+            IntegratorChoice::BackwardEuler(_) => "backward-euler",
+            IntegratorChoice::InertiaFree(_) => "inertia-free",
+        }
+    }
+}
+
 /// One uniaxial test.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UniaxialCase {
@@ -54,6 +87,8 @@ pub struct UniaxialCase {
     pub max_strain: f64,
     /// Strain increment between records (default 0.01).
     pub record_every: f64,
+    /// Integrator (default: inertia-free, strain increment 1e-3 per step).
+    pub integrator: IntegratorChoice,
 }
 
 impl UniaxialCase {
@@ -66,6 +101,7 @@ impl UniaxialCase {
             stress: 1e-4,
             max_strain: 0.30,
             record_every: 0.01,
+            integrator: IntegratorChoice::InertiaFree(1e-3),
         }
     }
     /// `"tension"` or `"compression"`.
@@ -122,8 +158,8 @@ impl UniaxialRun {
     }
 }
 
-/// Runs one uniaxial test on a copy of `specimen` with the explicit integrator at half
-/// its stability bound and sintered bonds plus new contacts on touch
+/// Runs one uniaxial test on a copy of `specimen` with the case's integrator and sintered
+/// bonds plus new contacts on touch
 /// ([`ContactRule::default`]). `on_record` is called with the simulation and the new
 /// record at each record (progress lines, snapshots).
 pub fn run_uniaxial(
@@ -131,12 +167,7 @@ pub fn run_uniaxial(
     case: &UniaxialCase,
     on_record: impl FnMut(&Simulation<Particles>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
-    run_uniaxial_with(
-        specimen,
-        case,
-        Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
-        on_record,
-    )
+    run_uniaxial_with(specimen, case, case.integrator.build()?, on_record)
 }
 
 /// As [`run_uniaxial`] with a given integrator.

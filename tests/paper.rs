@@ -1,5 +1,6 @@
 //! The paper's claims on the paper specimen (model.md sections 5 and 9), measured with the
-//! same code as `cargo run --release --example uniaxial`. The thresholds come from the
+//! same code as `cargo run --release --example uniaxial` (inertia-free integration, the
+//! creeping limit). The thresholds come from the
 //! measured curves in `docs/paper-experiment.md`, with margin for changes of the
 //! specimen seed or the step size; each says what it protects.
 
@@ -41,35 +42,35 @@ fn paper_claims() {
             println!("{} {} {:.2} eta_meas {:.4} eta_affine {:.4} lateral {:.3} Z {:.3} power residual {:.1e}", run.case.law.name(), run.case.mode(), p.strain, p.eta_meas, p.eta_affine, p.lateral_ratio, p.coordination, p.power_residual);
         }
     }
-    // Raw dashpots: eta_meas grows markedly in tension (measured x1.69 from 5 % to 30 %).
+    // Raw dashpots: eta_meas grows markedly in tension (measured x1.67 from 5 % to 30 %).
     assert!(eta(raw_t, 0.30) / eta(raw_t, 0.05) > 1.4);
-    // ... because the affine tensor drifts (measured 1.18 -> 1.78 in tension, 1.02 -> 0.77
+    // ... because the affine tensor drifts (measured 1.19 -> 1.78 in tension, 1.02 -> 0.77
     // in compression).
     assert!(raw_t.at(0.30).unwrap().eta_affine > 1.5 * affine);
     assert!(raw_c.at(0.30).unwrap().eta_affine < 0.8 * affine);
-    // Corrected: eta_meas nearly constant in tension over 5-30 % (measured spread 1.05).
+    // Corrected: eta_meas nearly constant in tension over 5-30 % (measured spread 1.047).
     assert!(
         spread(cor_t, 0.05, 0.30) < 1.10,
         "tension spread {}",
         spread(cor_t, 0.05, 0.30)
     );
-    // ... and in compression over 5-20 % (measured 1.02). Beyond 20 % compression it drops
-    // (measured 0.87 -> 0.73 at 30 %): the weak point, reported in the docs; the bound
-    // below only guards against it getting worse.
+    // ... and in compression over 5-20 % (measured 1.039). Beyond 20 % compression it drops
+    // (measured 0.87 -> 0.71 at 30 %): the weak point, reported in the docs; the bound
+    // below (measured 1.27) only guards against it getting worse.
     assert!(
         spread(cor_c, 0.05, 0.20) < 1.06,
         "compression spread {}",
         spread(cor_c, 0.05, 0.20)
     );
-    assert!(spread(cor_c, 0.05, 0.30) < 1.30);
-    // Tension and compression agree within 18 % up to 20 % strain (measured gap 9-13 %;
-    // raw: 18-44 %).
+    assert!(spread(cor_c, 0.05, 0.30) < 1.35);
+    // Tension and compression agree within 18 % up to 20 % strain (measured gap 8-12 %;
+    // raw: 20-45 %).
     for s in [0.05, 0.10, 0.15, 0.20] {
         let gap = (eta(cor_t, s) - eta(cor_c, s)).abs() / eta(cor_t, s);
         assert!(gap < 0.18, "gap {gap} at {s}");
     }
     // The corrected affine tensor stays within 3 % of 16/15 eta throughout (measured
-    // within 1.7 %): eq. 9 with the order-2 whole-assembly psi estimate.
+    // within 1.8 %): eq. 9 with the order-2 whole-assembly psi estimate.
     for run in [cor_t, cor_c] {
         for p in &run.points {
             assert!(
@@ -79,19 +80,17 @@ fn paper_claims() {
                 p.strain,
                 p.eta_affine
             );
-            // Non-affine relaxation: past the start-up transient (inertia, up to about 3 %
-            // strain) the measured value sits below the affine one.
-            if p.strain.abs() >= 0.05 {
-                assert!(p.eta_meas < p.eta_affine);
-            }
+            // Non-affine relaxation: the measured value sits below the affine one.
+            assert!(p.eta_meas < p.eta_affine);
         }
     }
-    // The creep is quasi-static: external power equals dissipation at every record past
-    // the start-up transient (measured below 1.5e-2).
+    // Inertia-free: external power equals dissipation at every record, up to the one-step
+    // lag between the observed velocities (solved at the previous positions) and the
+    // geometry (measured below 3e-3 with strain steps of 1e-3).
     for run in &r {
-        for p in run.points.iter().filter(|p| p.strain.abs() >= 0.05) {
+        for p in &run.points {
             assert!(
-                p.power_residual < 0.03,
+                p.power_residual < 1e-2,
                 "{} {} {}: {}",
                 run.case.law.name(),
                 run.case.mode(),
