@@ -346,6 +346,7 @@ impl<T: ParticleStorage> Simulation<T> {
             x: p.x,
             v: p.v,
             masses: p.masses,
+            radii: p.radii,
             groups: p.groups,
             contacts: &self.contacts,
             f_ext: &self.f_ext,

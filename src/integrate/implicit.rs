@@ -15,15 +15,20 @@
 //! break; in the steady state a step allocates nothing.
 
 use super::{contact_forces, Integrator, StepInfo, StepSystem};
+use crate::contact::CellGrid;
 use crate::error::{positive, Error, Result};
 use crate::loading::GroupMotion;
 use crate::measure::platen_height;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, SymbolicCholesky};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky,
+};
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 use glam::DVec2;
+use std::collections::HashSet;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Dof {
@@ -50,7 +55,12 @@ pub struct SolverStats {
 /// The reduced damping system and its factorisation, reused between steps.
 #[derive(Default)]
 struct DampingSolver {
-    key: Option<(u64, usize, usize, [u8; 3])>,
+    /// Particle count and group-motion kinds of the dof map.
+    dof_key: Option<(usize, [u8; 3])>,
+    /// Contact topology the slots were computed for.
+    contact_key: Option<(u64, usize)>,
+    /// Particle pairs the sparsity pattern covers (a superset of the contacts).
+    pattern_pairs: HashSet<(u32, u32)>,
     dof_x: Vec<u32>,
     dof_y: Vec<Dof>,
     ndof: usize,
@@ -97,15 +107,23 @@ impl DampingSolver {
             kind(sys.motions[1]),
             kind(sys.motions[2]),
         ];
-        let key = (
-            sys.contacts.topology_version(),
-            sys.contacts.len(),
-            n,
-            kinds,
-        );
-        if self.key != Some(key) {
-            self.rebuild(sys)?;
-            self.key = Some(key);
+        if self.dof_key != Some((n, kinds)) {
+            self.build_dofs(sys);
+            self.build_pattern(sys)?;
+            self.dof_key = Some((n, kinds));
+        }
+        let ckey = (sys.contacts.topology_version(), sys.contacts.len());
+        if self.contact_key != Some(ckey) {
+            let c = sys.contacts;
+            let covered = (0..c.len()).all(|k| {
+                let (i, j) = (c.first()[k], c.second()[k]);
+                self.pattern_pairs.contains(&(i.min(j), i.max(j)))
+            });
+            if !covered {
+                self.build_pattern(sys)?;
+            }
+            self.compute_slots(sys);
+            self.contact_key = Some(ckey);
         }
         for i in 0..n {
             if let (Dof::Fixed(_), GroupMotion::PrescribedY(v)) =
@@ -117,7 +135,7 @@ impl DampingSolver {
         Ok(())
     }
 
-    fn rebuild(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+    fn build_dofs(&mut self, sys: &StepSystem<'_>) {
         let n = sys.x.len();
         self.dof_x = (0..n as u32).collect();
         self.dof_y.clear();
@@ -147,17 +165,41 @@ impl DampingSolver {
                 self.mass[d as usize] += sys.masses[i];
             }
         }
-        // Lower-triangle pattern: every diagonal, and the free-free entries of each contact.
+    }
+
+    /// The 16 entries of the 4x4 block of particle pair `(pi, pj)`, as dof pairs.
+    fn block(&self, pi: usize, pj: usize, e: usize) -> (Dof, Dof) {
+        let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
+        let pa = [pi, pj];
+        (self.dof(pa[a], p), self.dof(pa[b], q))
+    }
+
+    /// Sparsity pattern and symbolic analysis for the current contacts plus every pair
+    /// within `(a_i + a_j)(1 + PATTERN_MARGIN)`, so that contacts forming nearby keep the
+    /// symbolic analysis valid.
+    fn build_pattern(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+        const PATTERN_MARGIN: f64 = 0.25;
+        let nd = self.ndof;
         let c = sys.contacts;
-        let mut pairs: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
-        let entry = |this: &Self, k: usize, e: usize| {
-            let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
-            let pa = [c.first()[k] as usize, c.second()[k] as usize];
-            (this.dof(pa[a], p), this.dof(pa[b], q))
-        };
+        self.pattern_pairs.clear();
         for k in 0..c.len() {
+            let (i, j) = (c.first()[k], c.second()[k]);
+            self.pattern_pairs.insert((i.min(j), i.max(j)));
+        }
+        let rmax = sys.radii.iter().cloned().fold(0.0, f64::max);
+        let grid = CellGrid::build(sys.x, 2.0 * rmax * (1.0 + PATTERN_MARGIN));
+        let pp = &mut self.pattern_pairs;
+        grid.for_each_pair(sys.x, |i, j, d2| {
+            let reach = (sys.radii[i] + sys.radii[j]) * (1.0 + PATTERN_MARGIN);
+            if d2 <= reach * reach {
+                pp.insert((i.min(j) as u32, i.max(j) as u32));
+            }
+        });
+        // Lower-triangle pattern: every diagonal, and the free-free entries of each pair.
+        let mut pairs: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
+        for &(i, j) in &self.pattern_pairs {
             for e in 0..16 {
-                if let (Dof::Free(r), Dof::Free(col)) = entry(self, k, e) {
+                if let (Dof::Free(r), Dof::Free(col)) = self.block(i as usize, j as usize, e) {
                     if r >= col {
                         pairs.push((col, r));
                     }
@@ -174,35 +216,26 @@ impl DampingSolver {
             col_ptr[j + 1] += col_ptr[j];
         }
         let row_idx: Vec<usize> = pairs.iter().map(|&(_, r)| r as usize).collect();
-        let pos = |r: u32, col: u32| -> usize {
-            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-            s + row_idx[s..e]
-                .binary_search(&(r as usize))
-                .expect("entry in pattern")
-        };
-        self.diag = (0..nd as u32).map(|d| pos(d, d)).collect();
-        self.slots.clear();
-        for k in 0..c.len() {
-            for e in 0..16 {
-                self.slots.push(match entry(self, k, e) {
-                    (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
-                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED as usize,
-                    _ => NONE as usize,
-                } as u32);
-            }
-        }
+        // Rows are sorted within each column of the lower triangle: the diagonal comes first.
+        self.diag = (0..nd).map(|d| col_ptr[d]).collect();
         self.values.clear();
         self.values.resize(row_idx.len(), 0.0);
         self.stats.nonzeros = row_idx.len();
         self.stats.unknowns = nd;
         let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
-        let chol = factorize_symbolic_cholesky(
-            symbolic.as_ref(),
-            Side::Lower,
-            Default::default(),
-            Default::default(),
-        )
-        .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        // Supernodal even where faer's flop heuristic picks simplicial: on the 1056-disk
+        // paper experiment (2200 unknowns) it measured 1.55x faster per step.
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: if nd >= 500 {
+                SupernodalThreshold::FORCE_SUPERNODAL
+            } else {
+                SupernodalThreshold::AUTO
+            },
+            ..Default::default()
+        };
+        let chol =
+            factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, Default::default(), params)
+                .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
         self.l_values.clear();
         self.l_values.resize(chol.len_val(), 0.0);
         let req = StackReq::any_of(&[
@@ -215,7 +248,38 @@ impl DampingSolver {
         self.chol = Some(chol);
         self.rhs.resize(nd, 0.0);
         self.stats.symbolic += 1;
+        self.compute_slots(sys);
         Ok(())
+    }
+
+    /// Where each contact's 16 block entries go in the values array (or that they couple
+    /// to a prescribed velocity, or drop out).
+    fn compute_slots(&mut self, sys: &StepSystem<'_>) {
+        let Some(sym) = self.symbolic.as_ref() else {
+            return;
+        };
+        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
+        let pos = |r: u32, col: u32| -> u32 {
+            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+            (s + row_idx[s..e]
+                .binary_search(&(r as usize))
+                .expect("pair in pattern")) as u32
+        };
+        let c = sys.contacts;
+        let mut slots = std::mem::take(&mut self.slots);
+        slots.clear();
+        for k in 0..c.len() {
+            for e in 0..16 {
+                slots.push(
+                    match self.block(c.first()[k] as usize, c.second()[k] as usize, e) {
+                        (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
+                        (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                        _ => NONE,
+                    },
+                );
+            }
+        }
+        self.slots = slots;
     }
 
     /// Assembles `mass_scale M + C` and the right-hand side

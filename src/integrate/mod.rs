@@ -26,6 +26,8 @@ pub struct StepSystem<'a> {
     pub v: &'a mut [DVec2],
     /// Masses (kg per unit thickness).
     pub masses: &'a [f64],
+    /// Radii (m).
+    pub radii: &'a [f64],
     /// Groups.
     pub groups: &'a [Group],
     /// Contacts with current geometry and coefficients.
