@@ -281,3 +281,54 @@ impl Loading for Gravity {
         Ok(())
     }
 }
+
+/// A constant force on every particle of one group (N per unit thickness each), e.g. the
+/// peer benchmark's `5e-7` up on the top row and down on the bottom row. It does not
+/// balance torque by itself: rows with different mean `x` get a couple.
+#[derive(Debug, Clone)]
+pub struct GroupForce {
+    group: Group,
+    force: DVec2,
+    members: Option<Vec<usize>>,
+}
+
+impl GroupForce {
+    /// Force `force` on each particle of `group`.
+    pub fn new(group: Group, force: DVec2) -> Result<Self> {
+        if !force.is_finite() {
+            return Err(Error::NonFinite {
+                what: "group force",
+                value: if force.x.is_finite() {
+                    force.y
+                } else {
+                    force.x
+                },
+            });
+        }
+        Ok(Self {
+            group,
+            force,
+            members: None,
+        })
+    }
+}
+
+impl Loading for GroupForce {
+    fn name(&self) -> &'static str {
+        "group force"
+    }
+    fn apply(
+        &mut self,
+        ctx: &LoadContext<'_>,
+        forces: &mut [DVec2],
+        _m: &mut GroupMotions,
+    ) -> Result<()> {
+        let members = self
+            .members
+            .get_or_insert_with(|| members(ctx.groups, self.group));
+        for &i in members.iter() {
+            forces[i] += self.force;
+        }
+        Ok(())
+    }
+}

@@ -26,6 +26,7 @@ use crate::measure::{affine_fit, platen_height, Extent, Observation};
 use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
 use crate::space::D2;
 use glam::DVec2;
+use std::sync::Arc;
 
 /// Builds a [`Simulation`]: particles, contact rule, law, integrator, loadings.
 pub struct SimulationBuilder<T: ParticleStorage> {
@@ -35,9 +36,15 @@ pub struct SimulationBuilder<T: ParticleStorage> {
     integrator: Option<Box<dyn Integrator>>,
     loadings: Vec<Box<dyn Loading>>,
     contacts: Option<ContactList>,
+    threads: usize,
 }
 
 impl<T: ParticleStorage> SimulationBuilder<T> {
+    /// Worker threads (default 1). Results are bitwise identical for any count.
+    pub fn threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
+    }
     /// The contact rule (default: [`ContactRule::default`], bonds never break, new
     /// contacts on touch).
     pub fn rule(mut self, rule: ContactRule) -> Self {
@@ -110,10 +117,21 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         let law = self
             .law
             .ok_or(Error::InvalidScene("no contact law".into()))?;
-        let integrator = match self.integrator {
+        let mut integrator = match self.integrator {
             Some(i) => i,
             None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
         };
+        let pool = if self.threads > 1 {
+            Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(self.threads)
+                    .build()
+                    .map_err(|e| Error::InvalidScene(format!("thread pool: {e}")))?,
+            ))
+        } else {
+            None
+        };
+        integrator.set_thread_pool(pool.clone());
         let total_mass = particles.masses().iter().sum::<f64>();
         let forces_needed = self.loadings.iter().any(|l| l.adds_forces());
         let mut sim = Simulation {
@@ -139,6 +157,8 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             time: 0.0,
             last: StepInfo::default(),
             counters: Counters::default(),
+            pool,
+            law_topology: None,
             particles,
             contacts,
             rule: self.rule,
@@ -173,6 +193,9 @@ pub struct Simulation<T: ParticleStorage> {
     time: f64,
     last: StepInfo,
     counters: Counters,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    /// Contact topology the coefficients of a constant law were computed for.
+    law_topology: Option<(u64, usize)>,
 }
 
 impl<T: ParticleStorage> Simulation<T> {
@@ -185,6 +208,7 @@ impl<T: ParticleStorage> Simulation<T> {
             integrator: None,
             loadings: vec![],
             contacts: None,
+            threads: 1,
         }
     }
 
@@ -273,7 +297,8 @@ impl<T: ParticleStorage> Simulation<T> {
 
     /// Stages 1-6 of the pipeline; `topology`: also form and break contacts.
     fn prepare(&mut self, topology: bool) -> Result<()> {
-        self.contacts.update_geometry(self.particles.positions())?;
+        self.contacts
+            .update_geometry_in(self.particles.positions(), self.pool.as_deref())?;
         if topology {
             let mut changed = false;
             if let Some(b) = self.rule.break_ratio {
@@ -302,19 +327,24 @@ impl<T: ParticleStorage> Simulation<T> {
             }
         }
         self.compute_state(self.needs)?;
-        let (g, eta) = self.contacts.split_for_law();
-        self.law.dashpots(g, &self.state, eta)?;
-        self.counters.law_evaluations += 1;
-        if let Some(&bad) = self
-            .contacts
-            .eta_hat()
-            .iter()
-            .find(|e| !(e.is_finite() && **e > 0.0))
-        {
-            return Err(Error::NonPositive {
-                what: "dashpot coefficient from the contact law",
-                value: bad,
-            });
+        let topo = (self.contacts.topology_version(), self.contacts.len());
+        if !(self.law.is_constant() && self.law_topology == Some(topo)) {
+            let (g, eta) = self.contacts.split_for_law();
+            self.law.dashpots(g, &self.state, eta)?;
+            self.counters.law_evaluations += 1;
+            self.law_topology = Some(topo);
+            if let Some(&bad) = self
+                .contacts
+                .eta_hat()
+                .iter()
+                .find(|e| !(e.is_finite() && **e > 0.0))
+            {
+                self.law_topology = None;
+                return Err(Error::NonPositive {
+                    what: "dashpot coefficient from the contact law",
+                    value: bad,
+                });
+            }
         }
         if !self.loadings.is_empty() {
             self.motions = [GroupMotion::Free; 3];

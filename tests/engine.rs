@@ -299,7 +299,8 @@ fn only_declared_effects_run() {
         (0, 0, 0)
     );
     assert_eq!((c.stress_evaluations, c.load_evaluations), (0, 0));
-    assert_eq!(c.law_evaluations, steps);
+    // A constant law is evaluated once, not every step, while the contacts do not change.
+    assert_eq!(c.law_evaluations, 1);
 
     // The corrected law asks for psi and gamma: estimated every step.
     let mut sim = Simulation::builder(spec.particles.clone())
@@ -461,4 +462,58 @@ fn bad_input_is_an_error() {
         .unwrap();
     sim.step().unwrap();
     assert!(sim.modify_particles(|_| {}).is_ok());
+}
+
+/// Results are bitwise identical for 1, 2 and 3 threads (explicit integrator, raw and
+/// corrected law, with loads, new contacts and an observer). 10,000 disks: several
+/// parallel chunks of particles (4096) and of contacts.
+#[test]
+fn bitwise_identical_across_thread_counts() {
+    let spec = disordered_packing(&PackingParams {
+        n: 10_000,
+        stages: 20,
+        sweeps: 40,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let run = |threads: usize, corrected: bool| {
+        let b = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+            .threads(threads);
+        let mut sim = if corrected {
+            b.law(Corrected::new(1.0).unwrap()).build().unwrap()
+        } else {
+            b.law(Raw::constant(1.0).unwrap()).build().unwrap()
+        };
+        for _ in 0..300 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        (
+            sim.particles().positions().to_vec(),
+            sim.particles().velocities().to_vec(),
+            o.eta_meas,
+            sim.contacts().len(),
+        )
+    };
+    for corrected in [false, true] {
+        let one = run(1, corrected);
+        for t in [2, 3] {
+            let other = run(t, corrected);
+            assert_eq!(one.3, other.3);
+            assert!(one
+                .0
+                .iter()
+                .zip(&other.0)
+                .all(|(a, b)| a.x.to_bits() == b.x.to_bits() && a.y.to_bits() == b.y.to_bits()));
+            assert!(one
+                .1
+                .iter()
+                .zip(&other.1)
+                .all(|(a, b)| a.x.to_bits() == b.x.to_bits() && a.y.to_bits() == b.y.to_bits()));
+            assert_eq!(one.2.to_bits(), other.2.to_bits());
+        }
+    }
 }

@@ -78,6 +78,12 @@ pub trait ContactLaw: Send {
     fn init(&mut self, _geometry: ContactGeometry<'_>, _state: &AssemblyState) -> Result<()> {
         Ok(())
     }
+    /// True when the coefficients depend on neither the geometry nor the assembly state
+    /// (a constant law): the simulation then evaluates the law only when contacts form or
+    /// break. Default false.
+    fn is_constant(&self) -> bool {
+        false
+    }
     /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
     fn dashpots(
         &self,
@@ -158,6 +164,9 @@ impl ContactLaw for Raw {
             )?;
         }
         Ok(())
+    }
+    fn is_constant(&self) -> bool {
+        true
     }
     fn dashpots(
         &self,

@@ -178,7 +178,51 @@ impl ContactList {
     /// Recomputes normals and lengths from the positions. Errors on a contact whose
     /// centres coincide (no direction) or are not finite.
     pub fn update_geometry(&mut self, x: &[DVec2]) -> Result<()> {
-        for c in 0..self.i.len() {
+        self.update_geometry_range(x, 0, self.i.len())
+    }
+
+    /// [`Self::update_geometry`] split over `pool` in fixed chunks of contacts (each
+    /// contact's geometry depends on nothing else: the result is that of one thread).
+    pub fn update_geometry_in(
+        &mut self,
+        x: &[DVec2],
+        pool: Option<&rayon::ThreadPool>,
+    ) -> Result<()> {
+        use rayon::prelude::*;
+        let Some(pool) = pool else {
+            return self.update_geometry(x);
+        };
+        const CHUNK: usize = 8192;
+        let (ii, jj, touch) = (&self.i, &self.j, &self.touch);
+        let bad = pool.install(|| {
+            self.length
+                .par_chunks_mut(CHUNK)
+                .zip(self.normal.par_chunks_mut(CHUNK))
+                .enumerate()
+                .filter_map(|(b, (ls, ns))| {
+                    let mut bad = None;
+                    for (q, (l, n)) in ls.iter_mut().zip(ns.iter_mut()).enumerate() {
+                        let c = b * CHUNK + q;
+                        let r = x[jj[c] as usize] - x[ii[c] as usize];
+                        let len = r.length();
+                        if !(len.is_finite() && len > 1e-9 * touch[c]) && bad.is_none() {
+                            bad = Some(c);
+                        }
+                        *l = len;
+                        *n = r / len;
+                    }
+                    bad
+                })
+                .min()
+        });
+        match bad {
+            Some(c) => self.update_geometry_range(x, c, c + 1),
+            None => Ok(()),
+        }
+    }
+
+    fn update_geometry_range(&mut self, x: &[DVec2], from: usize, to: usize) -> Result<()> {
+        for c in from..to {
             let (a, b) = (self.i[c] as usize, self.j[c] as usize);
             let r = x[b] - x[a];
             let len = r.length();

@@ -15,6 +15,8 @@ use crate::error::{positive, Error, Result};
 use crate::loading::{GroupMotion, GroupMotions};
 use crate::particles::Group;
 use glam::DVec2;
+use rayon::prelude::*;
+use std::sync::Arc;
 
 /// What an integrator advances: the particles' kinematics, under the contacts' dashpots,
 /// the external forces and the group motions.
@@ -55,6 +57,9 @@ pub struct StepInfo {
 pub trait Integrator: Send {
     /// Short name.
     fn name(&self) -> &'static str;
+    /// Lends the integrator the simulation's thread pool (`None`: one thread). An
+    /// integrator that uses it must give bitwise the same result for any thread count.
+    fn set_thread_pool(&mut self, _pool: Option<Arc<rayon::ThreadPool>>) {}
     /// Advances the system by one step.
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo>;
 }
@@ -86,7 +91,17 @@ pub struct Explicit {
     step: StepSize,
     f: Vec<DVec2>,
     load: Vec<f64>,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    /// Per-contact forces and the particle -> contact adjacency, for the threaded gather.
+    fc: Vec<DVec2>,
+    adj_start: Vec<u32>,
+    adj: Vec<u32>,
+    adj_key: Option<(u64, usize, usize)>,
 }
+
+/// Contacts or particles per parallel task: fixed, so that the work split never depends
+/// on the thread count.
+const CHUNK: usize = 4096;
 
 impl Explicit {
     /// Fixed step `dt` (s).
@@ -96,6 +111,11 @@ impl Explicit {
             step: StepSize::Fixed(dt),
             f: vec![],
             load: vec![],
+            pool: None,
+            fc: vec![],
+            adj_start: vec![],
+            adj: vec![],
+            adj_key: None,
         })
     }
 
@@ -119,6 +139,11 @@ impl Explicit {
             step: StepSize::Adaptive { fraction, max },
             f: vec![],
             load: vec![],
+            pool: None,
+            fc: vec![],
+            adj_start: vec![],
+            adj: vec![],
+            adj_key: None,
         })
     }
 
@@ -154,16 +179,92 @@ pub(crate) fn contact_forces(
     }
 }
 
+impl Explicit {
+    /// Threaded contact forces: per-contact forces in parallel, then a per-particle gather
+    /// over the contacts in increasing index order, which adds exactly the same terms in
+    /// the same order as the serial scatter of [`contact_forces`] (and `a - b == a + (-b)`
+    /// in IEEE arithmetic): the result is bitwise that of one thread.
+    fn contact_forces_threaded(&mut self, pool: &rayon::ThreadPool, c: &ContactList, v: &[DVec2]) {
+        let n = v.len();
+        let key = (c.topology_version(), c.len(), n);
+        if self.adj_key != Some(key) {
+            self.adj_start.clear();
+            self.adj_start.resize(n + 1, 0);
+            for k in 0..c.len() {
+                self.adj_start[c.first()[k] as usize + 1] += 1;
+                self.adj_start[c.second()[k] as usize + 1] += 1;
+            }
+            for i in 0..n {
+                self.adj_start[i + 1] += self.adj_start[i];
+            }
+            let mut fill: Vec<u32> = self.adj_start[..n].to_vec();
+            self.adj.clear();
+            self.adj.resize(2 * c.len(), 0);
+            // Contacts in increasing index: each particle's list is sorted. The low bit
+            // says whether the particle is the contact's second (sign -).
+            for k in 0..c.len() {
+                for (p, side) in [(c.first()[k], 0u32), (c.second()[k], 1u32)] {
+                    let slot = &mut fill[p as usize];
+                    self.adj[*slot as usize] = ((k as u32) << 1) | side;
+                    *slot += 1;
+                }
+            }
+            self.adj_key = Some(key);
+        }
+        self.fc.resize(c.len(), DVec2::ZERO);
+        let (ci, cj, nn, eh) = (c.first(), c.second(), c.normals(), c.eta_hat());
+        let (fc, adj, start) = (&mut self.fc, &self.adj, &self.adj_start);
+        let (f, load) = (&mut self.f, &mut self.load);
+        pool.install(|| {
+            fc.par_chunks_mut(CHUNK).enumerate().for_each(|(b, out)| {
+                for (o, k) in out.iter_mut().zip(b * CHUNK..) {
+                    let (i, j) = (ci[k] as usize, cj[k] as usize);
+                    let n = nn[k];
+                    *o = n * (eh[k] * (v[j] - v[i]).dot(n));
+                }
+            });
+            let fc = &*fc;
+            f.par_chunks_mut(CHUNK)
+                .zip(load.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(b, (fo, lo))| {
+                    for (q, (fi, li)) in fo.iter_mut().zip(lo.iter_mut()).enumerate() {
+                        let i = b * CHUNK + q;
+                        let (mut s, mut l) = (DVec2::ZERO, 0.0);
+                        for &e in &adj[start[i] as usize..start[i + 1] as usize] {
+                            let k = (e >> 1) as usize;
+                            if e & 1 == 0 {
+                                s += fc[k];
+                            } else {
+                                s -= fc[k];
+                            }
+                            l += eh[k];
+                        }
+                        *fi = s;
+                        *li = l;
+                    }
+                });
+        });
+    }
+}
+
 impl Integrator for Explicit {
     fn name(&self) -> &'static str {
         "explicit"
+    }
+
+    fn set_thread_pool(&mut self, pool: Option<Arc<rayon::ThreadPool>>) {
+        self.pool = pool;
     }
 
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
-        contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+        match self.pool.clone() {
+            Some(pool) => self.contact_forces_threaded(&pool, sys.contacts, sys.v),
+            None => contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load),
+        }
         let mut bound = f64::INFINITY;
         for i in 0..n {
             if self.load[i] > 0.0 {
@@ -216,15 +317,38 @@ impl Integrator for Explicit {
                 }
             }
         }
-        for i in 0..n {
-            let m = sys.masses[i];
-            let mut vi = sys.v[i] + self.f[i] * (dt / m);
-            let g = sys.groups[i].index();
-            if sys.motions[g] != GroupMotion::Free {
-                vi.y = new_vy[g];
+        let update = |x: &mut DVec2, v: &mut DVec2, f: DVec2, m: f64, g: Group| {
+            let mut vi = *v + f * (dt / m);
+            if sys.motions[g.index()] != GroupMotion::Free {
+                vi.y = new_vy[g.index()];
             }
-            sys.v[i] = vi;
-            sys.x[i] += vi * dt;
+            *v = vi;
+            *x += vi * dt;
+        };
+        match &self.pool {
+            Some(pool) => pool.install(|| {
+                sys.x
+                    .par_chunks_mut(CHUNK)
+                    .zip(sys.v.par_chunks_mut(CHUNK))
+                    .enumerate()
+                    .for_each(|(b, (xs, vs))| {
+                        for (q, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
+                            let i = b * CHUNK + q;
+                            update(x, v, self.f[i], sys.masses[i], sys.groups[i]);
+                        }
+                    })
+            }),
+            None => {
+                for i in 0..n {
+                    update(
+                        &mut sys.x[i],
+                        &mut sys.v[i],
+                        self.f[i],
+                        sys.masses[i],
+                        sys.groups[i],
+                    );
+                }
+            }
         }
         Ok(StepInfo {
             dt,

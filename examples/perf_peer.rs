@@ -1,0 +1,73 @@
+//! The peer benchmark scene (LAMMPS/LIGGGHTS/Yade comparison): hexagonal lattice of disks,
+//! `a = 0.5`, `m = 1`, spacing 0.98, jitter 0.002 (seed 12345), `eta_hat = 1`, `dt = 0.01`,
+//! `5e-7` per disk up on the top row and down on the bottom row, raw law, persistent
+//! contacts, explicit integration.
+//!
+//! `cargo run --release --example perf_peer -- N STEPS THREADS`
+//! (N one of 1056, 10000, 99856, 1000000). The last line is
+//! `particle_steps_per_s=<N * STEPS / loop seconds>`, set-up excluded, as the peers count.
+use glam::DVec2;
+use std::time::Instant;
+use viscodem::contact::{ContactRule, Raw};
+use viscodem::integrate::Explicit;
+use viscodem::loading::GroupForce;
+use viscodem::scene::hex_lattice;
+use viscodem::{Group, Simulation};
+
+fn main() -> viscodem::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(99_856);
+    let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
+    let threads: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let (nx, ny) = match n {
+        1056 => (32, 33),
+        10_000 => (100, 100),
+        99_856 => (316, 316),
+        1_000_000 => (1000, 1000),
+        _ => {
+            eprintln!("N must be one of 1056, 10000, 99856, 1000000");
+            std::process::exit(2);
+        }
+    };
+    let t_setup = Instant::now();
+    // Mass 1: rho = 1 / (pi a^2).
+    let spec = hex_lattice(
+        nx,
+        ny,
+        0.5,
+        0.98,
+        1.0 / (std::f64::consts::PI * 0.25),
+        0.002,
+        12345,
+    )?;
+    let mut sim = Simulation::builder(spec.particles)
+        .contacts(spec.bonds)
+        .rule(ContactRule::bonded())
+        .law(Raw::constant(1.0)?)
+        .integrator(Explicit::fixed(0.01)?)
+        .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 5e-7))?)
+        .loading(GroupForce::new(Group::Bottom, DVec2::new(0.0, -5e-7))?)
+        .threads(threads)
+        .build()?;
+    let h0 = sim.initial_height();
+    eprintln!(
+        "set-up {:.2} s: N = {n}, contacts = {}, threads = {threads}",
+        t_setup.elapsed().as_secs_f64(),
+        sim.contacts().len()
+    );
+    let t = Instant::now();
+    for _ in 0..steps {
+        sim.step()?;
+    }
+    let loop_s = t.elapsed().as_secs_f64();
+    let o = sim.observe()?;
+    eprintln!(
+        "loop {loop_s:.3} s for {steps} steps; h {h0:.6} -> {:.6}; Z = {:.3}",
+        o.height, o.coordination
+    );
+    println!(
+        "particle_steps_per_s={:.4e}",
+        n as f64 * steps as f64 / loop_s
+    );
+    Ok(())
+}
