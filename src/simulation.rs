@@ -19,7 +19,7 @@ use crate::contact::{
 };
 use crate::counters::Counters;
 use crate::error::{Error, Result};
-use crate::fabric::{love_weber, ContactSample, FourierPsi};
+use crate::fabric::{love_weber_iter, ContactSample, FourierPsi};
 use crate::integrate::{Explicit, Integrator, StepInfo, StepSystem};
 use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
 use crate::measure::{affine_fit, platen_height, Extent, Observation};
@@ -244,6 +244,10 @@ impl<T: ParticleStorage> Simulation<T> {
     pub fn law_name(&self) -> &'static str {
         self.law.name()
     }
+    /// The integrator's linear-algebra counters and timings (implicit integrators).
+    pub fn solver_stats(&self) -> Option<crate::integrate::SolverStats> {
+        self.integrator.solver_stats()
+    }
     /// The integrator's name.
     pub fn integrator_name(&self) -> &'static str {
         self.integrator.name()
@@ -383,27 +387,32 @@ impl<T: ParticleStorage> Simulation<T> {
             motions: &self.motions,
         })?;
         self.counters.steps += 1;
-        for (i, (x, v)) in self
-            .particles
-            .positions()
-            .iter()
-            .zip(self.particles.velocities())
-            .enumerate()
-        {
-            if !v.is_finite() {
-                return Err(Error::NonFiniteState {
-                    what: "velocity",
-                    index: i,
-                    step: self.counters.steps,
-                });
-            }
-            if !x.is_finite() {
-                return Err(Error::NonFiniteState {
-                    what: "position",
-                    index: i,
-                    step: self.counters.steps,
-                });
-            }
+        let (xs, vs) = (self.particles.positions(), self.particles.velocities());
+        let bad = |(i, (x, v)): (usize, (&DVec2, &DVec2))| {
+            (!(x.is_finite() && v.is_finite())).then_some(i)
+        };
+        let first_bad = match &self.pool {
+            Some(pool) => pool.install(|| {
+                use rayon::prelude::*;
+                xs.par_iter()
+                    .zip(vs.par_iter())
+                    .enumerate()
+                    .filter_map(bad)
+                    .min()
+            }),
+            None => xs.iter().zip(vs).enumerate().find_map(bad),
+        };
+        if let Some(i) = first_bad {
+            let what = if vs[i].is_finite() {
+                "position"
+            } else {
+                "velocity"
+            };
+            return Err(Error::NonFiniteState {
+                what,
+                index: i,
+                step: self.counters.steps,
+            });
         }
         self.time += info.dt;
         self.last = info;
@@ -424,7 +433,6 @@ impl<T: ParticleStorage> Simulation<T> {
         let c = &self.contacts;
         let mut stress = [[0.0; 2]; 2];
         let mut dissipation = 0.0;
-        let mut samples = Vec::with_capacity(c.len());
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
             let n = c.normals()[k];
@@ -436,18 +444,16 @@ impl<T: ParticleStorage> Simulation<T> {
             stress[1][0] += f.y * rv.x;
             stress[1][1] += f.y * rv.y;
             dissipation += c.eta_hat()[k] * rel * rel;
-            samples.push(ContactSample::<D2> {
-                normal: n,
-                length: c.lengths()[k],
-                eta_hat: c.eta_hat()[k],
-            });
         }
         stress.iter_mut().flatten().for_each(|s| *s /= area);
-        let eta_tensor = if samples.is_empty() {
-            crate::Tensor4::zero()
-        } else {
-            love_weber(&samples, area)?
-        };
+        let eta_tensor = love_weber_iter(
+            (0..c.len()).map(|k| ContactSample::<D2> {
+                normal: c.normals()[k],
+                length: c.lengths()[k],
+                eta_hat: c.eta_hat()[k],
+            }),
+            area,
+        )?;
         let (eta_affine, affine_lateral_ratio) = match eta_tensor.uniaxial(1) {
             Ok(u) => (u.viscosity, u.lateral_ratio),
             Err(_) => (f64::NAN, f64::NAN),

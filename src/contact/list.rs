@@ -126,6 +126,16 @@ impl ContactList {
         self.length.iter_mut().for_each(|t| *t *= f);
     }
 
+    /// Reserves room for `n` more contacts.
+    pub fn reserve(&mut self, n: usize) {
+        self.i.reserve_exact(n);
+        self.j.reserve_exact(n);
+        self.touch.reserve_exact(n);
+        self.normal.reserve_exact(n);
+        self.length.reserve_exact(n);
+        self.eta_hat.reserve_exact(n);
+    }
+
     /// Adds a contact (geometry filled by the next update).
     pub fn push(&mut self, i: usize, j: usize, touch: f64) {
         self.i.push(i as u32);
@@ -161,15 +171,17 @@ impl ContactList {
         }
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::build(x, 2.0 * rmax * factor);
-        let mut pairs = vec![];
+        let mut pairs: Vec<(u32, u32)> = vec![];
         grid.for_each_pair(x, |i, j, d2| {
             let t = (radii[i] + radii[j]) * factor;
             if d2 <= t * t {
-                pairs.push((i.min(j), i.max(j)));
+                pairs.push((i.min(j) as u32, i.max(j) as u32));
             }
         });
         pairs.sort_unstable();
+        list.reserve(pairs.len());
         for (i, j) in pairs {
+            let (i, j) = (i as usize, j as usize);
             list.push(i, j, radii[i] + radii[j]);
         }
         list

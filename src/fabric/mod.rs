@@ -13,6 +13,6 @@ mod viscosity;
 
 pub use psi::{ContactDensity, FourierPsi, PsiPolicy};
 pub use viscosity::{
-    dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, ContactSample,
-    DashpotRule, PackingState,
+    dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, love_weber_iter,
+    ContactSample, DashpotRule, PackingState,
 };

@@ -177,9 +177,17 @@ pub struct ContactSample<S: Space> {
 ///
 /// Errors: non-positive or non-finite area, length or `eta_hat`; a zero direction.
 pub fn love_weber<S: Space>(contacts: &[ContactSample<S>], area: f64) -> Result<Tensor4<S>> {
+    love_weber_iter(contacts.iter().copied(), area)
+}
+
+/// [`love_weber`] over any sequence of contacts (no intermediate storage).
+pub fn love_weber_iter<S: Space>(
+    contacts: impl IntoIterator<Item = ContactSample<S>>,
+    area: f64,
+) -> Result<Tensor4<S>> {
     positive("assembly area", area)?;
     let mut t = Tensor4::zero();
-    for (i, c) in contacts.iter().enumerate() {
+    for (i, c) in contacts.into_iter().enumerate() {
         let len = S::length(c.normal);
         if !(len.is_finite() && len > 0.0) {
             return Err(Error::DegenerateDirection { index: i });

@@ -40,7 +40,7 @@ const NONE: u32 = u32::MAX;
 const COUPLED: u32 = u32::MAX - 1;
 
 /// How much linear-algebra work an implicit integrator has done.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct SolverStats {
     /// Symbolic analyses (pattern changes).
     pub symbolic: u64,
@@ -50,6 +50,16 @@ pub struct SolverStats {
     pub unknowns: usize,
     /// Stored lower-triangle entries of the last matrix.
     pub nonzeros: usize,
+    /// Entries of the last Cholesky factor.
+    pub factor_entries: usize,
+    /// Cumulative seconds assembling matrix and right-hand side.
+    pub assemble_s: f64,
+    /// Cumulative seconds in pattern builds and symbolic analyses.
+    pub symbolic_s: f64,
+    /// Cumulative seconds in numeric factorisations.
+    pub numeric_s: f64,
+    /// Cumulative seconds in triangular solves.
+    pub solve_s: f64,
 }
 
 /// The reduced damping system and its factorisation, reused between steps.
@@ -178,6 +188,13 @@ impl DampingSolver {
     /// within `(a_i + a_j)(1 + PATTERN_MARGIN)`, so that contacts forming nearby keep the
     /// symbolic analysis valid.
     fn build_pattern(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+        let t = std::time::Instant::now();
+        let r = self.build_pattern_inner(sys);
+        self.stats.symbolic_s += t.elapsed().as_secs_f64();
+        r
+    }
+
+    fn build_pattern_inner(&mut self, sys: &StepSystem<'_>) -> Result<()> {
         const PATTERN_MARGIN: f64 = 0.25;
         let nd = self.ndof;
         let c = sys.contacts;
@@ -238,6 +255,7 @@ impl DampingSolver {
                 .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
         self.l_values.clear();
         self.l_values.resize(chol.len_val(), 0.0);
+        self.stats.factor_entries = chol.len_val();
         let req = StackReq::any_of(&[
             chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             chol.solve_in_place_scratch::<f64>(1, Par::Seq),
@@ -286,6 +304,12 @@ impl DampingSolver {
     /// `mass_scale M V_old + F_ext - C_free,fixed V_fixed`. Returns the largest diagonal
     /// of `C` (for the regularisation).
     fn assemble(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
+        let t = std::time::Instant::now();
+        self.assemble_inner(sys, mass_scale);
+        self.stats.assemble_s += t.elapsed().as_secs_f64();
+    }
+
+    fn assemble_inner(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
         self.values.fill(0.0);
         self.rhs.fill(0.0);
         for d in 0..self.ndof {
@@ -341,16 +365,20 @@ impl DampingSolver {
         };
         let a = SparseColMatRef::new(sym.as_ref(), &self.values);
         let stack = MemStack::new(mem);
+        let t = std::time::Instant::now();
         let llt = chol
             .factorize_numeric_llt(&mut self.l_values, a, Side::Lower, LltRegularization::default(), Par::Seq, stack, Default::default())
             .map_err(|e| Error::Solver(format!("damping matrix not positive definite ({e:?}); a floppy part without mass or regularisation?")))?;
         let nd = self.ndof;
+        let t_solve = std::time::Instant::now();
+        self.stats.numeric_s += (t_solve - t).as_secs_f64();
         llt.solve_in_place_with_conj(
             Conj::No,
             MatMut::from_column_major_slice_mut(&mut self.rhs, nd, 1),
             Par::Seq,
             MemStack::new(self.mem.as_mut().expect("buffer")),
         );
+        self.stats.solve_s += t_solve.elapsed().as_secs_f64();
         self.stats.numeric += 1;
         Ok(())
     }
@@ -440,6 +468,9 @@ impl BackwardEuler {
 impl Integrator for BackwardEuler {
     fn name(&self) -> &'static str {
         "backward Euler"
+    }
+    fn solver_stats(&self) -> Option<SolverStats> {
+        Some(self.solver.stats)
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.solver.prepare(&sys)?;
@@ -624,6 +655,9 @@ impl InertiaFree {
 impl Integrator for InertiaFree {
     fn name(&self) -> &'static str {
         "inertia-free"
+    }
+    fn solver_stats(&self) -> Option<SolverStats> {
+        Some(self.solver.stats)
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.check_connected(&sys)?;

@@ -60,6 +60,10 @@ pub trait Integrator: Send {
     /// Lends the integrator the simulation's thread pool (`None`: one thread). An
     /// integrator that uses it must give bitwise the same result for any thread count.
     fn set_thread_pool(&mut self, _pool: Option<Arc<rayon::ThreadPool>>) {}
+    /// Linear-algebra counters and timings, for integrators that solve.
+    fn solver_stats(&self) -> Option<SolverStats> {
+        None
+    }
     /// Advances the system by one step.
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo>;
 }
@@ -184,7 +188,16 @@ impl Explicit {
     /// over the contacts in increasing index order, which adds exactly the same terms in
     /// the same order as the serial scatter of [`contact_forces`] (and `a - b == a + (-b)`
     /// in IEEE arithmetic): the result is bitwise that of one thread.
-    fn contact_forces_threaded(&mut self, pool: &rayon::ThreadPool, c: &ContactList, v: &[DVec2]) {
+    /// Also adds the external forces `f_ext` (if any) after the contact sum, as the serial
+    /// path does, and returns the stability bound `min m / load`.
+    fn contact_forces_threaded(
+        &mut self,
+        pool: &rayon::ThreadPool,
+        c: &ContactList,
+        v: &[DVec2],
+        f_ext: &[DVec2],
+        masses: &[f64],
+    ) -> f64 {
         let n = v.len();
         let key = (c.topology_version(), c.len(), n);
         if self.adj_key != Some(key) {
@@ -227,7 +240,8 @@ impl Explicit {
             f.par_chunks_mut(CHUNK)
                 .zip(load.par_chunks_mut(CHUNK))
                 .enumerate()
-                .for_each(|(b, (fo, lo))| {
+                .map(|(b, (fo, lo))| {
+                    let mut bound = f64::INFINITY;
                     for (q, (fi, li)) in fo.iter_mut().zip(lo.iter_mut()).enumerate() {
                         let i = b * CHUNK + q;
                         let (mut s, mut l) = (DVec2::ZERO, 0.0);
@@ -240,11 +254,19 @@ impl Explicit {
                             }
                             l += eh[k];
                         }
+                        if let Some(fe) = f_ext.get(i) {
+                            s += *fe;
+                        }
                         *fi = s;
                         *li = l;
+                        if l > 0.0 {
+                            bound = bound.min(masses[i] / l);
+                        }
                     }
-                });
-        });
+                    bound
+                })
+                .reduce(|| f64::INFINITY, f64::min)
+        })
     }
 }
 
@@ -261,16 +283,26 @@ impl Integrator for Explicit {
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
-        match self.pool.clone() {
-            Some(pool) => self.contact_forces_threaded(&pool, sys.contacts, sys.v),
-            None => contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load),
-        }
-        let mut bound = f64::INFINITY;
-        for i in 0..n {
-            if self.load[i] > 0.0 {
-                bound = bound.min(sys.masses[i] / self.load[i]);
+        let bound = match self.pool.clone() {
+            Some(pool) => {
+                self.contact_forces_threaded(&pool, sys.contacts, sys.v, sys.f_ext, sys.masses)
             }
-        }
+            None => {
+                contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+                let mut bound = f64::INFINITY;
+                for i in 0..n {
+                    if self.load[i] > 0.0 {
+                        bound = bound.min(sys.masses[i] / self.load[i]);
+                    }
+                }
+                if !sys.f_ext.is_empty() {
+                    for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
+                        *f += *fe;
+                    }
+                }
+                bound
+            }
+        };
         let dt = match self.step {
             StepSize::Fixed(dt) => {
                 if dt > bound {
@@ -280,11 +312,6 @@ impl Integrator for Explicit {
             }
             StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
         };
-        if !sys.f_ext.is_empty() {
-            for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
-                *f += *fe;
-            }
-        }
         // Group sums for rigid and prescribed vertical motion.
         let mut fy = [0.0; 3];
         let mut my = [0.0; 3];

@@ -1,0 +1,76 @@
+//! One inertia-free step on the peer lattice at N = 1e4, 1e5 (and 1e6 with `-- big`):
+//! assembly, symbolic analysis, numeric factorisation and solve timed separately, then
+//! 5 more steps with the symbolic analysis reused.
+//!
+//! `cargo run --release --example perf_implicit [-- big]`
+use glam::DVec2;
+use std::time::Instant;
+use viscodem::contact::{ContactRule, Raw};
+use viscodem::integrate::{InertiaFree, StepControl};
+use viscodem::loading::GroupForce;
+use viscodem::scene::hex_lattice;
+use viscodem::{Group, ParticleStorage, Simulation};
+
+fn main() -> viscodem::Result<()> {
+    let big = std::env::args().any(|a| a == "big");
+    let sizes: &[(usize, usize)] = if big {
+        &[(100, 100), (316, 316), (1000, 1000)]
+    } else {
+        &[(100, 100), (316, 316)]
+    };
+    println!(
+        "{:>9} {:>9} {:>10} {:>10} {:>11} {:>11} {:>10} {:>10} {:>12}",
+        "N",
+        "unknowns",
+        "factor nnz",
+        "assemble",
+        "symbolic",
+        "numeric",
+        "solve",
+        "step",
+        "reused step"
+    );
+    for &(nx, ny) in sizes {
+        let spec = hex_lattice(
+            nx,
+            ny,
+            0.5,
+            0.98,
+            1.0 / (std::f64::consts::PI * 0.25),
+            0.002,
+            12345,
+        )?;
+        let n = spec.particles.len();
+        let mut sim = Simulation::builder(spec.particles)
+            .contacts(spec.bonds)
+            .rule(ContactRule::bonded())
+            .law(Raw::constant(1.0)?)
+            .integrator(InertiaFree::new(StepControl::Time(1.0))?)
+            .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 5e-7))?)
+            .loading(GroupForce::new(Group::Bottom, DVec2::new(0.0, -5e-7))?)
+            .build()?;
+        let t = Instant::now();
+        sim.step()?;
+        let first = t.elapsed().as_secs_f64();
+        let s = sim.solver_stats().expect("implicit");
+        let t = Instant::now();
+        for _ in 0..5 {
+            sim.step()?;
+        }
+        let reused = t.elapsed().as_secs_f64() / 5.0;
+        let s2 = sim.solver_stats().expect("implicit");
+        assert_eq!(s2.symbolic, 1, "symbolic analysis reused");
+        println!(
+            "{n:>9} {:>9} {:>10} {:>9.4}s {:>10.4}s {:>10.4}s {:>9.4}s {:>9.4}s {:>11.4}s",
+            s.unknowns,
+            s.factor_entries,
+            s.assemble_s,
+            s.symbolic_s,
+            s.numeric_s,
+            s.solve_s,
+            first,
+            reused
+        );
+    }
+    Ok(())
+}
