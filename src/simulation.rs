@@ -391,7 +391,7 @@ impl<T: ParticleStorage> Simulation<T> {
         let bad = |(i, (x, v)): (usize, (&DVec2, &DVec2))| {
             (!(x.is_finite() && v.is_finite())).then_some(i)
         };
-        let first_bad = match &self.pool {
+        let first_bad = match self.pool.as_ref().filter(|_| xs.len() >= 16_384) {
             Some(pool) => pool.install(|| {
                 use rayon::prelude::*;
                 xs.par_iter()

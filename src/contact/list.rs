@@ -201,10 +201,11 @@ impl ContactList {
         pool: Option<&rayon::ThreadPool>,
     ) -> Result<()> {
         use rayon::prelude::*;
-        let Some(pool) = pool else {
+        const CHUNK: usize = 8192;
+        // Fewer contacts than four chunks: threads cost more than they save.
+        let Some(pool) = pool.filter(|_| self.i.len() >= 4 * CHUNK) else {
             return self.update_geometry(x);
         };
-        const CHUNK: usize = 8192;
         let (ii, jj, touch) = (&self.i, &self.j, &self.touch);
         let bad = pool.install(|| {
             self.length

@@ -107,6 +107,10 @@ pub struct Explicit {
 /// on the thread count.
 const CHUNK: usize = 4096;
 
+/// Below this many particles the threaded path costs more than it saves (measured: 1056
+/// disks, 23 us per step on one thread, 99 us on two); the serial path gives the same bits.
+const PARALLEL_MIN: usize = 16_384;
+
 impl Explicit {
     /// Fixed step `dt` (s).
     pub fn fixed(dt: f64) -> Result<Self> {
@@ -283,7 +287,12 @@ impl Integrator for Explicit {
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
-        let bound = match self.pool.clone() {
+        let pool = if n >= PARALLEL_MIN {
+            self.pool.clone()
+        } else {
+            None
+        };
+        let bound = match pool.clone() {
             Some(pool) => {
                 self.contact_forces_threaded(&pool, sys.contacts, sys.v, sys.f_ext, sys.masses)
             }
@@ -352,7 +361,7 @@ impl Integrator for Explicit {
             *v = vi;
             *x += vi * dt;
         };
-        match &self.pool {
+        match &pool {
             Some(pool) => pool.install(|| {
                 sys.x
                     .par_chunks_mut(CHUNK)
