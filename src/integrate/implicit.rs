@@ -21,6 +21,8 @@ use crate::loading::GroupMotion;
 use crate::measure::platen_height;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::SymmetricOrdering;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky,
 };
@@ -250,9 +252,12 @@ impl DampingSolver {
             },
             ..Default::default()
         };
-        let chol =
-            factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, Default::default(), params)
-                .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        let (fwd, inv) = self.dof_ordering(sys);
+        // Geometric nested dissection: 25 % less fill and 1.7x faster numeric factorisation
+        // than AMD on the 99,856-disk lattice (docs/performance.md).
+        let ordering = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
+        let chol = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, ordering, params)
+            .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
         self.l_values.clear();
         self.l_values.resize(chol.len_val(), 0.0);
         self.stats.factor_entries = chol.len_val();
@@ -268,6 +273,57 @@ impl DampingSolver {
         self.stats.symbolic += 1;
         self.compute_slots(sys);
         Ok(())
+    }
+
+    /// Dof elimination order from the geometric nested dissection of the particles: each
+    /// particle's x then y unknown, the shared platen unknowns last.
+    fn dof_ordering(&self, sys: &StepSystem<'_>) -> (Vec<usize>, Vec<usize>) {
+        let n = sys.x.len();
+        let mut start = vec![0usize; n + 1];
+        for &(i, j) in &self.pattern_pairs {
+            start[i as usize + 1] += 1;
+            start[j as usize + 1] += 1;
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut nbr = vec![0u32; start[n]];
+        for &(i, j) in &self.pattern_pairs {
+            nbr[fill[i as usize]] = j;
+            fill[i as usize] += 1;
+            nbr[fill[j as usize]] = i;
+            fill[j as usize] += 1;
+        }
+        let order = super::ordering::nested_dissection(sys.x, &start, &nbr);
+        let nd = self.ndof;
+        let mut count = vec![0u32; nd];
+        for dy in &self.dof_y {
+            if let Dof::Free(d) = *dy {
+                count[d as usize] += 1;
+            }
+        }
+        let mut fwd = Vec::with_capacity(nd);
+        let mut seen = vec![false; nd];
+        for &p in &order {
+            let p = p as usize;
+            let dx = self.dof_x[p] as usize;
+            fwd.push(dx);
+            seen[dx] = true;
+            if let Dof::Free(d) = self.dof_y[p] {
+                if count[d as usize] == 1 {
+                    fwd.push(d as usize);
+                    seen[d as usize] = true;
+                }
+            }
+        }
+        // Shared platen unknowns couple to a whole row of particles: eliminate them last.
+        fwd.extend((0..nd).filter(|&d| !seen[d]));
+        let mut inv = vec![0usize; nd];
+        for (k, &d) in fwd.iter().enumerate() {
+            inv[d] = k;
+        }
+        (fwd, inv)
     }
 
     /// Where each contact's 16 block entries go in the values array (or that they couple

@@ -7,6 +7,7 @@
 //! integrator can assemble `C` and solve `(M/dt + C) V = M V_old / dt + F_ext`.
 
 mod implicit;
+mod ordering;
 
 pub use implicit::{BackwardEuler, InertiaFree, SolverStats, StepControl};
 
