@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Interleaved (A B A B) throughput comparison of viscodem's explicit step against LAMMPS
 # gran/hooke on the peer scene (see docs/performance.md). A measurement, not a test:
-#   apt-get install -y lammps time; bash benches/peer_compare.sh PEER_DIR [REPEATS]
-# PEER_DIR holds in.lammps and gen_lattice.py (the peer deck). Prints one TSV line per run.
+#   apt-get install -y lammps liggghts time bc; bash benches/peer_compare.sh PEER_DIR [REPEATS]
+# PEER_DIR holds in.lammps, in.liggghts and gen_lattice.py (the peer decks). LIGGGHTS runs
+# when it is installed. Prints one TSV line per run.
 set -eu
 PEER=${1:?peer directory with in.lammps and gen_lattice.py}
 REPEATS=${2:-3}
@@ -22,6 +23,13 @@ for N in 99856 1000000; do
       loop=$(awk '/^Loop time of/{print $4}' "$WORK/l.log")
       rss=$(tail -1 "$WORK/t.txt")
       printf "lammps-hooke\t%s\t%s\t%s\t%s\t%.4e\t%.0f\n" $N $S $w $rep "$(echo "$N*$S/$loop" | bc -l)" "$(echo "$rss/1024" | bc -l)"
+      if command -v liggghts >/dev/null 2>&1; then
+        (cd "$WORK" && /usr/bin/time -f "%M" -o t.txt $pre liggghts -in "$PEER/in.liggghts" -var data "hex_$N.data" \
+          -var nsteps $S -var F 5e-7 -log none -echo none > g.log 2>&1)
+        loop=$(awk '/^Loop time of/{print $4}' "$WORK/g.log")
+        rss=$(tail -1 "$WORK/t.txt")
+        printf "liggghts\t%s\t%s\t%s\t%s\t%.4e\t%.0f\n" $N $S $w $rep "$(echo "$N*$S/$loop" | bc -l)" "$(echo "$rss/1024" | bc -l)"
+      fi
       /usr/bin/time -f "%M" -o "$WORK/o.txt" $OURS $N $S $w > "$WORK/o.log" 2>/dev/null
       pst=$(sed -n 's/particle_steps_per_s=//p' "$WORK/o.log")
       rss=$(tail -1 "$WORK/o.txt")

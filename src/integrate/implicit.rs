@@ -54,6 +54,8 @@ pub struct SolverStats {
     pub nonzeros: usize,
     /// Entries of the last Cholesky factor.
     pub factor_entries: usize,
+    /// Whether the last symbolic analysis kept the nested-dissection ordering (else AMD).
+    pub nested_dissection: bool,
     /// Cumulative seconds assembling matrix and right-hand side.
     pub assemble_s: f64,
     /// Cumulative seconds in pattern builds and symbolic analyses.
@@ -253,11 +255,27 @@ impl DampingSolver {
             ..Default::default()
         };
         let (fwd, inv) = self.dof_ordering(sys);
-        // Geometric nested dissection: 25 % less fill and 1.7x faster numeric factorisation
-        // than AMD on the 99,856-disk lattice (docs/performance.md).
-        let ordering = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
-        let chol = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, ordering, params)
-            .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        // Two fill-reducing orderings, keep the sparser factor: geometric nested dissection
+        // (25-35 % less fill than AMD on the peer lattice, 1.7-2.7x faster factorisation)
+        // and approximate minimum degree (7 % less fill on a 16,000-disk disordered
+        // packing). The symbolic analyses are cheap next to the factorisations they save.
+        let nd_order = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
+        let err = |e| Error::Solver(format!("symbolic Cholesky: {e:?}"));
+        let by_nd = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, nd_order, params)
+            .map_err(err)?;
+        let by_amd = factorize_symbolic_cholesky(
+            symbolic.as_ref(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            params,
+        )
+        .map_err(err)?;
+        self.stats.nested_dissection = by_nd.len_val() <= by_amd.len_val();
+        let chol = if self.stats.nested_dissection {
+            by_nd
+        } else {
+            by_amd
+        };
         self.l_values.clear();
         self.l_values.resize(chol.len_val(), 0.0);
         self.stats.factor_entries = chol.len_val();

@@ -4,8 +4,9 @@
 //! The particles are split recursively at the median of the longer axis of their bounding
 //! box; the particles of the lower half that touch the upper half (in the contact graph)
 //! form the separator, ordered after both halves. Below `LEAF` particles the natural order
-//! is kept. For the 2D networks of this crate it gives Cholesky factors with roughly half
-//! the fill of approximate minimum degree (measured in docs/performance.md).
+//! is kept. On the regular peer lattice it gives 25-35 % less fill than approximate minimum
+//! degree; on disordered packings with near-neighbour patterns AMD can do better, so the
+//! solver computes both and keeps the sparser (docs/performance.md).
 
 use glam::DVec2;
 
