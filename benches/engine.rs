@@ -10,26 +10,11 @@ use viscodem::fabric::FourierPsi;
 use viscodem::integrate::{Explicit, InertiaFree, StepControl};
 use viscodem::loading::GroupForce;
 use viscodem::measure::Extent;
-use viscodem::scene::{hex_lattice, Specimen};
+use viscodem::scene::{peer_lattice, Specimen};
 use viscodem::{Group, ParticleStorage, Particles, Simulation};
 
 fn lattice(n: usize) -> Specimen {
-    let (nx, ny) = match n {
-        1056 => (32, 33),
-        10_000 => (100, 100),
-        99_856 => (316, 316),
-        _ => (1000, 1000),
-    };
-    hex_lattice(
-        nx,
-        ny,
-        0.5,
-        0.98,
-        1.0 / (std::f64::consts::PI * 0.25),
-        0.002,
-        12345,
-    )
-    .unwrap()
+    peer_lattice(n).unwrap()
 }
 
 fn peer_sim(spec: &Specimen, threads: usize) -> Simulation<Particles> {

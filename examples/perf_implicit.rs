@@ -8,15 +8,15 @@ use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
 use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::loading::GroupForce;
-use viscodem::scene::hex_lattice;
+use viscodem::scene::peer_lattice;
 use viscodem::{Group, ParticleStorage, Simulation};
 
 fn main() -> viscodem::Result<()> {
     let big = std::env::args().any(|a| a == "big");
-    let sizes: &[(usize, usize)] = if big {
-        &[(100, 100), (316, 316), (1000, 1000)]
+    let sizes: &[usize] = if big {
+        &[10_000, 99_856, 1_000_000]
     } else {
-        &[(100, 100), (316, 316)]
+        &[10_000, 99_856]
     };
     println!(
         "{:>9} {:>9} {:>10} {:>10} {:>11} {:>11} {:>10} {:>10} {:>12}",
@@ -30,16 +30,8 @@ fn main() -> viscodem::Result<()> {
         "step",
         "reused step"
     );
-    for &(nx, ny) in sizes {
-        let spec = hex_lattice(
-            nx,
-            ny,
-            0.5,
-            0.98,
-            1.0 / (std::f64::consts::PI * 0.25),
-            0.002,
-            12345,
-        )?;
+    for &n in sizes {
+        let spec = peer_lattice(n)?;
         let n = spec.particles.len();
         let mut sim = Simulation::builder(spec.particles)
             .contacts(spec.bonds)

@@ -11,7 +11,7 @@ use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
 use viscodem::integrate::Explicit;
 use viscodem::loading::GroupForce;
-use viscodem::scene::hex_lattice;
+use viscodem::scene::peer_lattice;
 use viscodem::{Group, Simulation};
 
 fn main() -> viscodem::Result<()> {
@@ -19,27 +19,14 @@ fn main() -> viscodem::Result<()> {
     let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(99_856);
     let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
     let threads: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let (nx, ny) = match n {
-        1056 => (32, 33),
-        10_000 => (100, 100),
-        99_856 => (316, 316),
-        1_000_000 => (1000, 1000),
-        _ => {
-            eprintln!("N must be one of 1056, 10000, 99856, 1000000");
+    let t_setup = Instant::now();
+    let spec = match peer_lattice(n) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
             std::process::exit(2);
         }
     };
-    let t_setup = Instant::now();
-    // Mass 1: rho = 1 / (pi a^2).
-    let spec = hex_lattice(
-        nx,
-        ny,
-        0.5,
-        0.98,
-        1.0 / (std::f64::consts::PI * 0.25),
-        0.002,
-        12345,
-    )?;
     let mut sim = Simulation::builder(spec.particles)
         .contacts(spec.bonds)
         .rule(ContactRule::bonded())

@@ -389,3 +389,32 @@ const ROW: f64 = 2.0;
 pub fn paper_specimen() -> Result<Specimen> {
     disordered_packing(&PackingParams::default())
 }
+
+/// The peer benchmark scene of `../shared/peers` (LAMMPS, LIGGGHTS, Yade decks): a
+/// hexagonal lattice of `N` disks (`N` one of 1056 = 32 x 33, 10,000, 99,856 = 316 x 316,
+/// 1,000,000), `a = 0.5`, mass 1, spacing 0.98, jitter 0.002 (seed 12345), bottom and top
+/// rows tagged.
+pub fn peer_lattice(n: usize) -> Result<Specimen> {
+    let (nx, ny) = match n {
+        1056 => (32, 33),
+        10_000 => (100, 100),
+        99_856 => (316, 316),
+        1_000_000 => (1000, 1000),
+        _ => {
+            return Err(Error::OutOfRange {
+                what: "peer lattice size",
+                value: n as f64,
+                range: "{1056, 10000, 99856, 1000000}",
+            })
+        }
+    };
+    hex_lattice(
+        nx,
+        ny,
+        0.5,
+        0.98,
+        1.0 / (std::f64::consts::PI * 0.25),
+        0.002,
+        12345,
+    )
+}
