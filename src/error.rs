@@ -169,3 +169,10 @@ pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
         Err(Error::NonFinite { what, value })
     }
 }
+
+/// Checks that both components of `v` are finite.
+pub(crate) fn finite_vec(what: &'static str, v: glam::DVec2) -> Result<glam::DVec2> {
+    finite(what, v.x)?;
+    finite(what, v.y)?;
+    Ok(v)
+}

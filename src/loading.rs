@@ -5,7 +5,7 @@
 //! platens or as row forces), [`StrainRate`] (constant true strain rate of the platens)
 //! and [`Gravity`].
 
-use crate::error::{finite, Error, Result};
+use crate::error::{finite, finite_vec, Error, Result};
 use crate::particles::Group;
 use glam::DVec2;
 
@@ -255,13 +255,9 @@ pub struct Gravity {
 impl Gravity {
     /// Gravity with acceleration `g` (m/s^2).
     pub fn new(g: DVec2) -> Result<Self> {
-        if !g.is_finite() {
-            return Err(Error::NonFinite {
-                what: "gravity",
-                value: if g.x.is_finite() { g.y } else { g.x },
-            });
-        }
-        Ok(Self { g })
+        Ok(Self {
+            g: finite_vec("gravity (m/s^2)", g)?,
+        })
     }
 }
 
@@ -295,19 +291,9 @@ pub struct GroupForce {
 impl GroupForce {
     /// Force `force` on each particle of `group`.
     pub fn new(group: Group, force: DVec2) -> Result<Self> {
-        if !force.is_finite() {
-            return Err(Error::NonFinite {
-                what: "group force",
-                value: if force.x.is_finite() {
-                    force.y
-                } else {
-                    force.x
-                },
-            });
-        }
         Ok(Self {
             group,
-            force,
+            force: finite_vec("group force", force)?,
             members: None,
         })
     }

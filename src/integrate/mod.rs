@@ -116,8 +116,12 @@ impl Explicit {
     /// Fixed step `dt` (s).
     pub fn fixed(dt: f64) -> Result<Self> {
         positive("time step dt", dt)?;
-        Ok(Self {
-            step: StepSize::Fixed(dt),
+        Ok(Self::with_step(StepSize::Fixed(dt)))
+    }
+
+    fn with_step(step: StepSize) -> Self {
+        Self {
+            step,
             f: vec![],
             load: vec![],
             pool: None,
@@ -125,7 +129,7 @@ impl Explicit {
             adj_start: vec![],
             adj: vec![],
             adj_key: None,
-        })
+        }
     }
 
     /// Adaptive step: `fraction` of the stability bound, at most `max` s (`f64::INFINITY`
@@ -144,16 +148,7 @@ impl Explicit {
                 value: max,
             });
         }
-        Ok(Self {
-            step: StepSize::Adaptive { fraction, max },
-            f: vec![],
-            load: vec![],
-            pool: None,
-            fc: vec![],
-            adj_start: vec![],
-            adj: vec![],
-            adj_key: None,
-        })
+        Ok(Self::with_step(StepSize::Adaptive { fraction, max }))
     }
 
     /// The step policy.

@@ -22,7 +22,6 @@ pub(crate) fn nested_dissection(x: &[DVec2], start: &[usize], nbr: &[u32]) -> Ve
     let mut next_id = 1u32;
     let mut stack: Vec<(Vec<u32>, bool)> = vec![((0..n as u32).collect(), false)];
     // Depth-first; a `true` entry is a separator to emit once its halves are done.
-    let mut pending: Vec<Vec<u32>> = vec![];
     while let Some((set, is_sep)) = stack.pop() {
         if is_sep {
             order.extend_from_slice(&set);
@@ -68,7 +67,6 @@ pub(crate) fn nested_dissection(x: &[DVec2], start: &[usize], nbr: &[u32]) -> Ve
         stack.push((sep, true));
         stack.push((b, false));
         stack.push((a, false));
-        pending.clear();
     }
     order
 }
