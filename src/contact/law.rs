@@ -247,16 +247,35 @@ impl ContactLaw for Corrected {
         let gamma = state.gamma.unwrap_or(f64::NAN);
         // Everything but r and psi is common to all contacts: eq. 9 at r = 1, psi = 1.
         let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
-        for (((e, n), l), t) in eta_hat
+        // The policy, resolved once: a floor value, or none (error policy).
+        let floor = match self.policy.validate()? {
+            PsiPolicy::Floor(f) => Some(f * psi.z() / (2.0 * std::f64::consts::PI)),
+            PsiPolicy::Error => None,
+        };
+        let mut bad = None;
+        for (c, (((e, n), l), t)) in eta_hat
             .iter_mut()
             .zip(g.normals)
             .zip(g.lengths)
             .zip(g.touching)
+            .enumerate()
         {
-            let p = psi.value_checked_at(*n, self.policy)?;
+            let raw = psi.value_at(*n);
+            let p = match floor {
+                Some(f) => raw.max(f),
+                None => raw,
+            };
+            // Not positive (or NaN): the first offender is reported below.
+            if (p.is_nan() || p <= 0.0) && bad.is_none() {
+                bad = Some(c);
+            }
             let r = l.max(self.r_floor * t);
             *e = k / (r * r * p);
         }
-        Ok(())
+        match bad {
+            // Re-evaluate through the policy for the error that names direction and value.
+            Some(c) => psi.value_checked_at(g.normals[c], self.policy).map(|_| ()),
+            None => Ok(()),
+        }
     }
 }
