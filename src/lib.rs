@@ -34,6 +34,38 @@
 //! assert!((u.viscosity - 16.0 / 15.0).abs() < 1e-12);
 //! # Ok::<(), viscodem::Error>(())
 //! ```
+//!
+//! ## A simulation
+//!
+//! The engine is a [`Simulation`] over a particle storage, with a contact law, an
+//! integrator and loadings. The paper's uniaxial test on a small disordered specimen, in the
+//! creeping (inertia-free) limit:
+//!
+//! ```
+//! use viscodem::contact::Corrected;
+//! use viscodem::integrate::{InertiaFree, StepControl};
+//! use viscodem::loading::{Transmission, UniaxialStress};
+//! use viscodem::scene::{disordered_packing, PackingParams};
+//! use viscodem::Simulation;
+//!
+//! let spec = disordered_packing(&PackingParams { n: 200, sweeps: 100, ..PackingParams::default() })?;
+//! let mut sim = Simulation::builder(spec.particles.clone())
+//!     .contacts(spec.bonds.clone())
+//!     .law(Corrected::new(1.0)?)                                   // eq. 9, eta = 1
+//!     .integrator(InertiaFree::new(StepControl::Strain(1e-3))?)    // C V = F
+//!     .loading(UniaxialStress::new(1e-4, Transmission::Platens)?) // tension
+//!     .build()?;
+//! while sim.strain() < 0.05 {
+//!     sim.step()?;
+//! }
+//! let o = sim.observe()?;                 // eq. 10 and the Love-Weber tensor
+//! assert!(o.eta_meas > 0.5 && o.eta_meas < o.eta_affine);
+//! assert!((o.eta_affine / (16.0 / 15.0) - 1.0).abs() < 0.05);
+//! # Ok::<(), viscodem::Error>(())
+//! ```
+//!
+//! See `docs/` for the theory, the architecture, the measured paper experiment, accuracy
+//! against cost, and performance.
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
