@@ -284,11 +284,16 @@ impl<T: ParticleStorage> Simulation<T> {
                 });
             }
             let z = 2.0 * self.contacts.len() as f64 / n as f64;
-            self.state.psi = Some(FourierPsi::fit_unit_normals(
-                self.contacts.normals(),
-                order,
-                z,
-            )?);
+            match self.state.psi.as_mut() {
+                Some(psi) => psi.refit_unit_normals(self.contacts.normals(), order, z)?,
+                None => {
+                    self.state.psi = Some(FourierPsi::fit_unit_normals(
+                        self.contacts.normals(),
+                        order,
+                        z,
+                    )?)
+                }
+            }
             self.counters.psi_estimates += 1;
         }
         if needs.gamma {

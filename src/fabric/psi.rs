@@ -184,8 +184,28 @@ impl FourierPsi {
         order: usize,
         z: f64,
     ) -> Result<Self> {
-        let mut a = vec![0.0; order];
-        let mut b = vec![0.0; order];
+        let mut psi = Self {
+            z: 1.0,
+            a: vec![],
+            b: vec![],
+        };
+        psi.refit_moments(items, order, z)?;
+        Ok(psi)
+    }
+
+    /// The moment fit into `self`, reusing its coefficient storage.
+    fn refit_moments(
+        &mut self,
+        items: impl Iterator<Item = (f64, f64, f64)>,
+        order: usize,
+        z: f64,
+    ) -> Result<()> {
+        positive("coordination number Z", z)?;
+        let (a, b) = (&mut self.a, &mut self.b);
+        a.clear();
+        a.resize(order, 0.0);
+        b.clear();
+        b.resize(order, 0.0);
         let mut total = 0.0;
         for (c2, s2, w) in items {
             total += w;
@@ -202,20 +222,32 @@ impl FourierPsi {
         positive("total contact weight", total)?;
         a.iter_mut().for_each(|x| *x *= 2.0 / total);
         b.iter_mut().for_each(|x| *x *= 2.0 / total);
-        Self::new(z, a, b)
+        self.z = z;
+        Ok(())
     }
 
     /// Unweighted fit from unit normals (no trigonometric calls:
     /// `cos 2 theta = n_x^2 - n_y^2`, `sin 2 theta = 2 n_x n_y`). The normals must have
     /// unit length (as a contact list's do); use [`FourierPsi::fit_vectors`] otherwise.
     pub fn fit_unit_normals(normals: &[DVec2], order: usize, z: f64) -> Result<Self> {
-        positive("coordination number Z", z)?;
+        let mut psi = Self {
+            z: 1.0,
+            a: vec![],
+            b: vec![],
+        };
+        psi.refit_unit_normals(normals, order, z)?;
+        Ok(psi)
+    }
+
+    /// [`FourierPsi::fit_unit_normals`] into `self`, reusing its storage (no allocation once
+    /// the order is reached): the engine refits every step this way.
+    pub fn refit_unit_normals(&mut self, normals: &[DVec2], order: usize, z: f64) -> Result<()> {
         if normals.is_empty() {
             return Err(Error::Empty {
                 what: "contact directions",
             });
         }
-        Self::from_moments(
+        self.refit_moments(
             normals
                 .iter()
                 .map(|n| (n.x * n.x - n.y * n.y, 2.0 * n.x * n.y, 1.0)),
