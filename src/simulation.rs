@@ -304,10 +304,23 @@ impl<T: ParticleStorage> Simulation<T> {
         Ok(())
     }
 
+    /// True when no stage but the integrator reads the contact geometry on a step, and the
+    /// integrator computes it itself.
+    fn geometry_skippable(&self) -> bool {
+        !self.integrator.needs_geometry()
+            && self.law.is_constant()
+            && self.needs == Needs::NONE
+            && self.rule.break_ratio.is_none()
+    }
+
     /// Stages 1-6 of the pipeline; `topology`: also form and break contacts.
     fn prepare(&mut self, topology: bool) -> Result<()> {
-        self.contacts
-            .update_geometry_in(self.particles.positions(), self.pool.as_deref())?;
+        // On a step the geometry stage runs only if something needs it; an observer always
+        // refreshes it.
+        if !(topology && self.geometry_skippable()) {
+            self.contacts
+                .update_geometry_in(self.particles.positions(), self.pool.as_deref())?;
+        }
         if topology {
             let mut changed = false;
             if let Some(b) = self.rule.break_ratio {
@@ -331,7 +344,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 self.counters.contacts_formed += formed as u64;
                 changed = formed > 0;
             }
-            if changed {
+            if changed && !self.geometry_skippable() {
                 self.contacts.update_geometry(self.particles.positions())?;
             }
         }
@@ -380,6 +393,7 @@ impl<T: ParticleStorage> Simulation<T> {
     /// Advances by one step (the pipeline of the module docs).
     pub fn step(&mut self) -> Result<StepInfo> {
         self.prepare(true)?;
+        let geometry_fresh = !self.geometry_skippable();
         let p = self.particles.split_mut();
         let info = self.integrator.step(StepSystem {
             x: p.x,
@@ -390,6 +404,7 @@ impl<T: ParticleStorage> Simulation<T> {
             contacts: &self.contacts,
             f_ext: &self.f_ext,
             motions: &self.motions,
+            geometry_fresh,
         })?;
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());

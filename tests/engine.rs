@@ -465,8 +465,8 @@ fn bad_input_is_an_error() {
 }
 
 /// Results are bitwise identical for 1, 2 and 3 threads (explicit integrator, raw and
-/// corrected law, with loads, new contacts and an observer). 10,000 disks: several
-/// parallel chunks of particles (4096) and of contacts.
+/// corrected law, with loads, new contacts and an observer). 20,000 disks: above the
+/// serial threshold (16,384), several parallel chunks of particles (4096) and contacts.
 #[test]
 fn bitwise_identical_across_thread_counts() {
     let spec = disordered_packing(&PackingParams {

@@ -39,6 +39,10 @@ pub struct StepSystem<'a> {
     pub f_ext: &'a [DVec2],
     /// Vertical motion of each group.
     pub motions: &'a GroupMotions,
+    /// Whether the contacts' normals and lengths are up to date for `x`. When false (the
+    /// simulation skipped the geometry stage because nothing but this integrator needs
+    /// it, see [`Integrator::needs_geometry`]) the integrator computes the normals itself.
+    pub geometry_fresh: bool,
 }
 
 /// What a step did.
@@ -61,6 +65,12 @@ pub trait Integrator: Send {
     /// Lends the integrator the simulation's thread pool (`None`: one thread). An
     /// integrator that uses it must give bitwise the same result for any thread count.
     fn set_thread_pool(&mut self, _pool: Option<Arc<rayon::ThreadPool>>) {}
+    /// Whether the integrator needs the contacts' stored normals and lengths. An
+    /// integrator that returns false must handle [`StepSystem::geometry_fresh`] == false by
+    /// computing the normals from the positions. Default true.
+    fn needs_geometry(&self) -> bool {
+        true
+    }
     /// Linear-algebra counters and timings, for integrators that solve.
     fn solver_stats(&self) -> Option<SolverStats> {
         None
@@ -183,6 +193,49 @@ pub(crate) fn contact_forces(
     }
 }
 
+/// The unit normal of contact `k` from the positions, exactly as
+/// [`ContactList::update_geometry`] computes it; `None` for coincident centres.
+#[inline]
+fn normal_from(x: &[DVec2], c: &ContactList, k: usize) -> Option<DVec2> {
+    let r = x[c.second()[k] as usize] - x[c.first()[k] as usize];
+    let len = r.length();
+    (len.is_finite() && len > 1e-9 * c.touching()[k]).then(|| r / len)
+}
+
+/// [`contact_forces`] with the normals computed from `x` in the same loop (no stored
+/// geometry read or written). Errors on coincident centres.
+fn contact_forces_from_positions(
+    contacts: &ContactList,
+    x: &[DVec2],
+    v: &[DVec2],
+    f: &mut [DVec2],
+    load: &mut [f64],
+) -> Result<()> {
+    f.fill(DVec2::ZERO);
+    load.fill(0.0);
+    let (ci, cj, eh) = (contacts.first(), contacts.second(), contacts.eta_hat());
+    for c in 0..ci.len() {
+        let (i, j) = (ci[c] as usize, cj[c] as usize);
+        let n = normal_from(x, contacts, c).ok_or_else(|| coincident(contacts, x, c))?;
+        let fc = n * (eh[c] * (v[j] - v[i]).dot(n));
+        f[i] += fc;
+        f[j] -= fc;
+        load[i] += eh[c];
+        load[j] += eh[c];
+    }
+    Ok(())
+}
+
+fn coincident(c: &ContactList, x: &[DVec2], k: usize) -> Error {
+    let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+    Error::CoincidentCentres {
+        i,
+        j,
+        distance: (x[j] - x[i]).length(),
+        tolerance: 1e-9 * c.touching()[k],
+    }
+}
+
 impl Explicit {
     /// Threaded contact forces: per-contact forces in parallel, then a per-particle gather
     /// over the contacts in increasing index order, which adds exactly the same terms in
@@ -194,10 +247,11 @@ impl Explicit {
         &mut self,
         pool: &rayon::ThreadPool,
         c: &ContactList,
+        x: Option<&[DVec2]>,
         v: &[DVec2],
         f_ext: &[DVec2],
         masses: &[f64],
-    ) -> f64 {
+    ) -> Result<f64> {
         let n = v.len();
         let key = (c.topology_version(), c.len(), n);
         if self.adj_key != Some(key) {
@@ -229,15 +283,33 @@ impl Explicit {
         let (fc, adj, start) = (&mut self.fc, &self.adj, &self.adj_start);
         let (f, load) = (&mut self.f, &mut self.load);
         pool.install(|| {
-            fc.par_chunks_mut(CHUNK).enumerate().for_each(|(b, out)| {
-                for (o, k) in out.iter_mut().zip(b * CHUNK..) {
-                    let (i, j) = (ci[k] as usize, cj[k] as usize);
-                    let n = nn[k];
-                    *o = n * (eh[k] * (v[j] - v[i]).dot(n));
-                }
-            });
+            let bad = fc
+                .par_chunks_mut(CHUNK)
+                .enumerate()
+                .filter_map(|(b, out)| {
+                    let mut bad = None;
+                    for (o, k) in out.iter_mut().zip(b * CHUNK..) {
+                        let (i, j) = (ci[k] as usize, cj[k] as usize);
+                        let n = match x {
+                            None => nn[k],
+                            Some(x) => match normal_from(x, c, k) {
+                                Some(n) => n,
+                                None => {
+                                    bad = bad.or(Some(k));
+                                    DVec2::ZERO
+                                }
+                            },
+                        };
+                        *o = n * (eh[k] * (v[j] - v[i]).dot(n));
+                    }
+                    bad
+                })
+                .min();
+            if let (Some(k), Some(x)) = (bad, x) {
+                return Err(coincident(c, x, k));
+            }
             let fc = &*fc;
-            f.par_chunks_mut(CHUNK)
+            Ok(f.par_chunks_mut(CHUNK)
                 .zip(load.par_chunks_mut(CHUNK))
                 .enumerate()
                 .map(|(b, (fo, lo))| {
@@ -265,7 +337,7 @@ impl Explicit {
                     }
                     bound
                 })
-                .reduce(|| f64::INFINITY, f64::min)
+                .reduce(|| f64::INFINITY, f64::min))
         })
     }
 }
@@ -279,6 +351,13 @@ impl Integrator for Explicit {
         self.pool = pool;
     }
 
+    /// The explicit step computes the normals itself when the simulation skips the
+    /// geometry stage (constant law, no break rule): one pass over the contacts instead of
+    /// two, and no stored normals and lengths written or read.
+    fn needs_geometry(&self) -> bool {
+        false
+    }
+
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
@@ -290,10 +369,21 @@ impl Integrator for Explicit {
         };
         let bound = match pool.clone() {
             Some(pool) => {
-                self.contact_forces_threaded(&pool, sys.contacts, sys.v, sys.f_ext, sys.masses)
+                let x = (!sys.geometry_fresh).then_some(&*sys.x);
+                self.contact_forces_threaded(&pool, sys.contacts, x, sys.v, sys.f_ext, sys.masses)?
             }
             None => {
-                contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+                if sys.geometry_fresh {
+                    contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+                } else {
+                    contact_forces_from_positions(
+                        sys.contacts,
+                        sys.x,
+                        sys.v,
+                        &mut self.f,
+                        &mut self.load,
+                    )?;
+                }
                 let mut bound = f64::INFINITY;
                 for i in 0..n {
                     if self.load[i] > 0.0 {
