@@ -476,3 +476,37 @@ fn non_finite_input_mid_run() {
     });
     assert!(matches!(r, Err(Error::InvalidParticle { index, .. }) if index == bad));
 }
+
+/// Factor reuse (conjugate gradients preconditioned by an earlier factor) gives the direct
+/// solution to the requested tolerance and does replace factorisations.
+#[test]
+fn factor_reuse_matches_direct_solves() {
+    let spec = small();
+    let run = |reuse: bool| {
+        let integ = InertiaFree::new(StepControl::Strain(1e-3)).unwrap();
+        let integ = if reuse {
+            integ.with_factor_reuse(1e-10).unwrap()
+        } else {
+            integ
+        };
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .law(Corrected::new(1.0).unwrap())
+            .integrator(integ)
+            .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..50 {
+            sim.step().unwrap();
+        }
+        (sim.observe().unwrap().eta_meas, sim.solver_stats().unwrap())
+    };
+    let (direct, sd) = run(false);
+    let (reused, sr) = run(true);
+    assert_eq!(sd.reused_factor_solves, 0);
+    assert!(
+        sr.reused_factor_solves > 0 && sr.numeric < sd.numeric,
+        "{sr:?}"
+    );
+    assert!((reused / direct - 1.0).abs() < 1e-8, "{reused} vs {direct}");
+}

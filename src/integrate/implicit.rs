@@ -64,6 +64,10 @@ pub struct SolverStats {
     pub numeric_s: f64,
     /// Cumulative seconds in triangular solves.
     pub solve_s: f64,
+    /// Steps solved by conjugate gradients preconditioned with an earlier factor.
+    pub reused_factor_solves: u64,
+    /// Their conjugate-gradient iterations in total.
+    pub cg_iterations: u64,
 }
 
 /// The reduced damping system and its factorisation, reused between steps.
@@ -90,6 +94,11 @@ struct DampingSolver {
     f: Vec<DVec2>,
     load: Vec<f64>,
     stats: SolverStats,
+    /// Relative residual tolerance for reusing the last factor as a preconditioner.
+    reuse_tol: Option<f64>,
+    /// `l_values` holds a factor of the current pattern.
+    factor_valid: bool,
+    cg: [Vec<f64>; 5],
 }
 
 /// Sign of the `(a, b)` block of a contact's 4x4 damping matrix (`a, b` = particle 0/1).
@@ -289,6 +298,7 @@ impl DampingSolver {
         self.chol = Some(chol);
         self.rhs.resize(nd, 0.0);
         self.stats.symbolic += 1;
+        self.factor_valid = false;
         self.compute_slots(sys);
         Ok(())
     }
@@ -454,7 +464,101 @@ impl DampingSolver {
         );
         self.stats.solve_s += t_solve.elapsed().as_secs_f64();
         self.stats.numeric += 1;
+        self.factor_valid = true;
         Ok(())
+    }
+
+    /// Solves the assembled system: with factor reuse enabled and a factor of the same
+    /// pattern at hand, by conjugate gradients preconditioned with that (older) factor,
+    /// falling back to a fresh factorisation when they do not reach the tolerance within
+    /// `MAX_CG` iterations; else by a fresh factorisation.
+    fn solve(&mut self) -> Result<()> {
+        const MAX_CG: usize = 8;
+        let Some(tol) = self.reuse_tol.filter(|_| self.factor_valid) else {
+            return self.factor_solve();
+        };
+        let t = std::time::Instant::now();
+        let nd = self.ndof;
+        let (Some(sym), Some(chol), Some(mem)) = (
+            self.symbolic.as_ref(),
+            self.chol.as_ref(),
+            self.mem.as_mut(),
+        ) else {
+            return self.factor_solve();
+        };
+        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
+        let llt = faer::sparse::linalg::cholesky::LltRef::new(chol, &self.l_values);
+        let [x, r, z, p, q] = &mut self.cg;
+        for v in [&mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
+            v.clear();
+            v.resize(nd, 0.0);
+        }
+        let values = &self.values;
+        // y = A v from the stored lower triangle.
+        let matvec = |v: &[f64], y: &mut [f64]| {
+            y.iter_mut().for_each(|e| *e = 0.0);
+            for j in 0..nd {
+                for e in col_ptr[j]..col_ptr[j + 1] {
+                    let (i, a) = (row_idx[e], values[e]);
+                    y[i] += a * v[j];
+                    if i != j {
+                        y[j] += a * v[i];
+                    }
+                }
+            }
+        };
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        r.copy_from_slice(&self.rhs);
+        let bnorm = dot(r, r).sqrt();
+        let mut converged = bnorm == 0.0;
+        let mut iters = 0;
+        if !converged {
+            z.copy_from_slice(r);
+            llt.solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(z, nd, 1),
+                Par::Seq,
+                MemStack::new(mem),
+            );
+            p.copy_from_slice(z);
+            let mut rz = dot(r, z);
+            for _ in 0..MAX_CG {
+                iters += 1;
+                matvec(p, q);
+                let alpha = rz / dot(p, q);
+                for k in 0..nd {
+                    x[k] += alpha * p[k];
+                    r[k] -= alpha * q[k];
+                }
+                if dot(r, r).sqrt() <= tol * bnorm {
+                    converged = true;
+                    break;
+                }
+                z.copy_from_slice(r);
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(z, nd, 1),
+                    Par::Seq,
+                    MemStack::new(mem),
+                );
+                let rz_new = dot(r, z);
+                let beta = rz_new / rz;
+                rz = rz_new;
+                for k in 0..nd {
+                    p[k] = z[k] + beta * p[k];
+                }
+            }
+        }
+        self.stats.solve_s += t.elapsed().as_secs_f64();
+        self.stats.cg_iterations += iters as u64;
+        if converged && x.iter().all(|v| v.is_finite()) {
+            self.rhs.copy_from_slice(x);
+            self.stats.reused_factor_solves += 1;
+            Ok(())
+        } else {
+            // The factor is too old for this matrix: `rhs` still holds the right-hand side.
+            self.factor_solve()
+        }
     }
 
     /// Writes the solution into the velocities, advances the positions, and returns the
@@ -537,6 +641,13 @@ impl BackwardEuler {
     pub fn stats(&self) -> SolverStats {
         self.solver.stats
     }
+
+    /// Reuse the last factorisation as a preconditioner for conjugate gradients (relative
+    /// residual `tol`), refactorising when 8 iterations do not reach it.
+    pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
+        self.solver.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        Ok(self)
+    }
 }
 
 impl Integrator for BackwardEuler {
@@ -550,7 +661,7 @@ impl Integrator for BackwardEuler {
         self.solver.prepare(&sys)?;
         let s = 1.0 / self.dt;
         self.solver.assemble(&sys, s);
-        self.solver.factor_solve()?;
+        self.solver.solve()?;
         self.solver.finish(sys, self.dt, s)
     }
 }
@@ -637,6 +748,15 @@ impl InertiaFree {
             solver: DampingSolver::default(),
             parent: vec![],
         })
+    }
+
+    /// Reuse the last factorisation as a preconditioner for conjugate gradients (relative
+    /// residual `tol`, e.g. `1e-10`), refactorising when 8 iterations do not reach it. The
+    /// damping matrix changes little from step to step, so a few iterations (each one
+    /// triangular solve and one product with `C`) replace a numeric factorisation.
+    pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
+        self.solver.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        Ok(self)
     }
 
     /// Same, with regularisation `eps` (relative to the diagonal of `C`, `> 0`).
@@ -753,7 +873,7 @@ impl Integrator for InertiaFree {
                 });
             }
         }
-        s.factor_solve()?;
+        s.solve()?;
         // The step: from the new velocities for strain control.
         let n = sys.x.len();
         let dt = match self.control {
