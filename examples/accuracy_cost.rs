@@ -35,6 +35,24 @@ fn run(
     Ok((r, t.elapsed().as_secs_f64()))
 }
 
+/// "Order 0" stands for the raw law (matching eq. 9 initially); 1..4 for the corrected law
+/// with a `psi` estimate of that order.
+fn law_of_order(k: usize) -> viscodem::Result<Box<dyn ContactLaw>> {
+    Ok(if k == 0 {
+        Box::new(Raw::matching_eq9(1.0)?)
+    } else {
+        Box::new(Corrected::new(1.0)?.with_order(k))
+    })
+}
+
+fn law_name(k: usize) -> &'static str {
+    if k == 0 {
+        "raw"
+    } else {
+        "corrected"
+    }
+}
+
 fn error(r: &UniaxialRun, reference: &UniaxialRun) -> f64 {
     MARKS
         .iter()
@@ -230,11 +248,7 @@ fn main() -> viscodem::Result<()> {
     ]);
     for tension in [true, false] {
         for k in [0usize, 1, 2, 3, 4] {
-            let law: Box<dyn ContactLaw> = if k == 0 {
-                Box::new(Raw::matching_eq9(1.0)?)
-            } else {
-                Box::new(Corrected::new(1.0)?.with_order(k))
-            };
+            let law = law_of_order(k)?;
             let mut sim = Simulation::builder(spec.particles.clone())
                 .contacts(spec.bonds.clone())
                 .law_boxed(law)
@@ -262,7 +276,7 @@ fn main() -> viscodem::Result<()> {
             }
             let wall = t.elapsed().as_secs_f64() - observe_time;
             let steps = sim.counters().steps;
-            let name = if k == 0 { "raw" } else { "corrected" };
+            let name = law_name(k);
             eprintln!("{name:9} order {k} {:11}: eta_affine dev {dev:.3e} anisotropy {aniso:.3e} eta_meas(30%) {eta30:.4} {:.1} us/step", if tension { "tension" } else { "compression" }, 1e6 * wall / steps as f64);
             order.row([
                 name.to_string(),
@@ -284,11 +298,7 @@ fn main() -> viscodem::Result<()> {
     for k in [0usize, 1, 2, 3, 4] {
         let mut best = f64::INFINITY;
         for _ in 0..3 {
-            let law: Box<dyn ContactLaw> = if k == 0 {
-                Box::new(Raw::matching_eq9(1.0)?)
-            } else {
-                Box::new(Corrected::new(1.0)?.with_order(k))
-            };
+            let law = law_of_order(k)?;
             let mut sim = Simulation::builder(spec.particles.clone())
                 .contacts(spec.bonds.clone())
                 .law_boxed(law)
@@ -301,7 +311,7 @@ fn main() -> viscodem::Result<()> {
             }
             best = best.min(t.elapsed().as_secs_f64() / 3000.0);
         }
-        let name = if k == 0 { "raw" } else { "corrected" };
+        let name = law_name(k);
         eprintln!("{name:9} order {k}: {:.1} us per explicit step", 1e6 * best);
         law_cost.row([
             name.to_string(),

@@ -561,6 +561,15 @@ impl DampingSolver {
         }
     }
 
+    /// Velocity of particle `i` from the solution in `rhs` (prescribed components as given).
+    fn solved_velocity(&self, i: usize) -> DVec2 {
+        let vy = match self.dof_y[i] {
+            Dof::Free(d) => self.rhs[d as usize],
+            Dof::Fixed(v) => v,
+        };
+        DVec2::new(self.rhs[self.dof_x[i] as usize], vy)
+    }
+
     /// Writes the solution into the velocities, advances the positions, and returns the
     /// report (explicit bound of the new state and the reactions of prescribed groups).
     fn finish(&mut self, sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
@@ -573,12 +582,7 @@ impl DampingSolver {
             my[g] += sys.masses[i];
         }
         for i in 0..n {
-            let vx = self.rhs[self.dof_x[i] as usize];
-            let vy = match self.dof_y[i] {
-                Dof::Free(d) => self.rhs[d as usize],
-                Dof::Fixed(v) => v,
-            };
-            sys.v[i] = DVec2::new(vx, vy);
+            sys.v[i] = self.solved_velocity(i);
         }
         for (i, v) in sys.v.iter().enumerate() {
             if !v.is_finite() {
@@ -881,14 +885,7 @@ impl Integrator for InertiaFree {
             StepControl::Strain(_) | StepControl::Adaptive { .. } => {
                 let mut v = std::mem::take(&mut self.v_prev);
                 v.clear();
-                for i in 0..n {
-                    let vx = s.rhs[s.dof_x[i] as usize];
-                    let vy = match s.dof_y[i] {
-                        Dof::Free(d) => s.rhs[d as usize],
-                        Dof::Fixed(f) => f,
-                    };
-                    v.push(DVec2::new(vx, vy));
-                }
+                v.extend((0..n).map(|i| s.solved_velocity(i)));
                 if let StepControl::Adaptive { tol, min, max, .. } = self.control {
                     // Local error estimate from the change of velocity since the last step.
                     let (mut dv2, mut v2) = (0.0, 0.0);

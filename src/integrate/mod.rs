@@ -167,30 +167,16 @@ impl Explicit {
     }
 }
 
-/// Contact forces `f` and per-particle dashpot sums `load`, for an explicit step.
+/// Contact forces `f` and per-particle dashpot sums `load`, from the stored normals.
 pub(crate) fn contact_forces(
     contacts: &ContactList,
     v: &[DVec2],
     f: &mut [DVec2],
     load: &mut [f64],
 ) {
-    f.fill(DVec2::ZERO);
-    load.fill(0.0);
-    let (ci, cj, nn, eh) = (
-        contacts.first(),
-        contacts.second(),
-        contacts.normals(),
-        contacts.eta_hat(),
-    );
-    for c in 0..ci.len() {
-        let (i, j) = (ci[c] as usize, cj[c] as usize);
-        let n = nn[c];
-        let fc = n * (eh[c] * (v[j] - v[i]).dot(n));
-        f[i] += fc;
-        f[j] -= fc;
-        load[i] += eh[c];
-        load[j] += eh[c];
-    }
+    let nn = contacts.normals();
+    let ok: Result<()> = scatter_forces(contacts, v, f, load, |c| Ok(nn[c]));
+    debug_assert!(ok.is_ok());
 }
 
 /// The unit normal of contact `k` from the positions, exactly as
@@ -211,12 +197,27 @@ fn contact_forces_from_positions(
     f: &mut [DVec2],
     load: &mut [f64],
 ) -> Result<()> {
+    scatter_forces(contacts, v, f, load, |c| {
+        normal_from(x, contacts, c).ok_or_else(|| coincident(contacts, x, c))
+    })
+}
+
+/// The serial scatter of the dashpot forces of eq. 1 over the contacts in index order
+/// (the order the threaded gather reproduces), with each contact's normal from `normal`.
+#[inline]
+fn scatter_forces(
+    contacts: &ContactList,
+    v: &[DVec2],
+    f: &mut [DVec2],
+    load: &mut [f64],
+    mut normal: impl FnMut(usize) -> Result<DVec2>,
+) -> Result<()> {
     f.fill(DVec2::ZERO);
     load.fill(0.0);
     let (ci, cj, eh) = (contacts.first(), contacts.second(), contacts.eta_hat());
     for c in 0..ci.len() {
         let (i, j) = (ci[c] as usize, cj[c] as usize);
-        let n = normal_from(x, contacts, c).ok_or_else(|| coincident(contacts, x, c))?;
+        let n = normal(c)?;
         let fc = n * (eh[c] * (v[j] - v[i]).dot(n));
         f[i] += fc;
         f[j] -= fc;
