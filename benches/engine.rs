@@ -99,7 +99,7 @@ fn fabric_and_laws(c: &mut Criterion) {
     ] {
         g.bench_function(format!("law_{name}"), |b| {
             b.iter(|| {
-                let (geo, eta) = list.split_for_law();
+                let (geo, eta) = list.split_for_law(p.positions(), p.radii(), p.masses());
                 law.dashpots(geo, &state, eta).unwrap();
             })
         });

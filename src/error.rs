@@ -46,6 +46,21 @@ pub enum Error {
         /// The estimated value of `psi` there (contacts per radian).
         value: f64,
     },
+    /// Exact isotropic contact weights would fall below the floor (a negative or tiny
+    /// dashpot), under the error policy of
+    /// [`WeightPolicy`](crate::fabric::WeightPolicy).
+    #[error(
+        "isotropic contact weight at {theta} rad is {ratio} x the mean, below the floor \
+         {floor}; the packing lacks contacts there (use the clip policy)"
+    )]
+    WeightsNotPositive {
+        /// Direction (polar angle, rad) of the lowest weight.
+        theta: f64,
+        /// Lowest weight over the mean weight.
+        ratio: f64,
+        /// The floor, as a fraction of the mean weight.
+        floor: f64,
+    },
     /// A set of inputs that must not be empty was empty.
     #[error("{what} is empty")]
     Empty {

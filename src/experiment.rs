@@ -3,7 +3,7 @@
 //! `eta_meas` (eq. 10), the affine `eta` of the current contacts, the lateral ratio, `Z`
 //! and `gamma` at fixed strain marks.
 
-use crate::contact::{ContactLaw, ContactRule, Corrected, Raw};
+use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Raw};
 use crate::error::{positive, Result};
 use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
@@ -18,6 +18,8 @@ pub enum LawChoice {
     Raw,
     /// Eq. 9 per contact ([`Corrected::new`]).
     Corrected,
+    /// Exact isotropisation ([`Exact::new`]): the 5x5 harmonic weights instead of `1/psi`.
+    Exact,
 }
 
 impl LawChoice {
@@ -26,6 +28,7 @@ impl LawChoice {
         match self {
             LawChoice::Raw => "raw",
             LawChoice::Corrected => "corrected",
+            LawChoice::Exact => "exact",
         }
     }
     /// The law for target viscosity `eta`.
@@ -33,6 +36,7 @@ impl LawChoice {
         Ok(match self {
             LawChoice::Raw => Box::new(Raw::matching_eq9(eta)?),
             LawChoice::Corrected => Box::new(Corrected::new(eta)?),
+            LawChoice::Exact => Box::new(Exact::new(eta)?),
         })
     }
 }

@@ -166,7 +166,10 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
-        let (g, _) = sim.contacts.split_for_law();
+        let p = &sim.particles;
+        let (g, _) = sim
+            .contacts
+            .split_for_law(p.positions(), p.radii(), p.masses());
         sim.law.init(g, &sim.state)?;
         sim.h0 = sim.height().0;
         sim.counters = Counters::default();
@@ -351,7 +354,10 @@ impl<T: ParticleStorage> Simulation<T> {
         self.compute_state(self.needs)?;
         let topo = (self.contacts.topology_version(), self.contacts.len());
         if !(self.law.is_constant() && self.law_topology == Some(topo)) {
-            let (g, eta) = self.contacts.split_for_law();
+            let p = &self.particles;
+            let (g, eta) = self
+                .contacts
+                .split_for_law(p.positions(), p.radii(), p.masses());
             self.law.dashpots(g, &self.state, eta)?;
             self.counters.law_evaluations += 1;
             self.law_topology = Some(topo);

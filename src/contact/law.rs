@@ -48,16 +48,37 @@ pub struct ContactGeometry<'a> {
     pub lengths: &'a [f64],
     /// Touching distances `a_i + a_j` (m).
     pub touching: &'a [f64],
+    /// First particle of each contact.
+    pub first: &'a [u32],
+    /// Second particle of each contact.
+    pub second: &'a [u32],
+    /// Particle positions (m), for laws with local estimates.
+    pub positions: &'a [DVec2],
+    /// Particle radii (m).
+    pub radii: &'a [f64],
+    /// Particle masses (kg per unit thickness).
+    pub masses: &'a [f64],
 }
 
 impl ContactList {
-    /// The geometry and the coefficients, split for a law's batch call.
-    pub fn split_for_law(&mut self) -> (ContactGeometry<'_>, &mut [f64]) {
+    /// The geometry and the coefficients, split for a law's batch call, with the particle
+    /// arrays the contacts index into.
+    pub fn split_for_law<'a>(
+        &'a mut self,
+        positions: &'a [DVec2],
+        radii: &'a [f64],
+        masses: &'a [f64],
+    ) -> (ContactGeometry<'a>, &'a mut [f64]) {
         (
             ContactGeometry {
                 normals: &self.normal,
                 lengths: &self.length,
                 touching: &self.touch,
+                first: &self.i,
+                second: &self.j,
+                positions,
+                radii,
+                masses,
             },
             &mut self.eta_hat,
         )
@@ -277,5 +298,92 @@ impl ContactLaw for Corrected {
             Some(c) => psi.value_checked_at(g.normals[c], self.policy).map(|_| ()),
             None => Ok(()),
         }
+    }
+}
+
+/// Exact isotropisation: eq. 9 with `1/psi(theta_c)` replaced by the per-contact weight
+/// `w_c` of [`solve_isotropic_weights`](crate::fabric::solve_isotropic_weights),
+/// `eta_hat = 2 m C w_c / (max(r, f_r (a_i + a_j))^2 gamma)`, `C = 8 eta / (5 pi)`.
+///
+/// The weights `w(theta) = c0 + c2 cos 2theta + s2 sin 2theta + c4 cos 4theta + s4 sin 4theta`
+/// solve the 5x5 system that makes `sum_c w_c n n n n` isotropic with mean `2 pi / Z`, so
+/// the affine (Love-Weber) tensor of the packing is eq. 7 with `C` of eq. 9 to round-off,
+/// for any packing that admits weights above the floor and while no contact is below the
+/// `r` floor. The Fourier law [`Corrected`] reaches eq. 7 only as far as a truncated
+/// series fits the discrete contact directions. Weights below the floor are clipped (the
+/// tensor then stays exactly isotropic if the other contacts can compensate) or refused,
+/// by [`WeightPolicy`](crate::fabric::WeightPolicy); [`Exact::last_report`] says which.
+#[derive(Debug, Clone)]
+pub struct Exact {
+    /// Target viscosity `eta` (Pa s).
+    pub eta: f64,
+    /// Floor and policy for the weights (default: clip at 0.1 x mean).
+    pub policy: crate::fabric::WeightPolicy,
+    /// Floor on `r` as a fraction of the touching distance (default 0.05).
+    pub r_floor: f64,
+    report: std::cell::Cell<Option<crate::fabric::WeightReport>>,
+}
+
+impl Exact {
+    /// Exact isotropisation with target viscosity `eta`, clipping at 0.1 x mean weight.
+    pub fn new(eta: f64) -> Result<Self> {
+        positive("target viscosity eta", eta)?;
+        Ok(Self {
+            eta,
+            policy: crate::fabric::WeightPolicy::default(),
+            r_floor: 0.05,
+            report: std::cell::Cell::new(None),
+        })
+    }
+
+    /// Same, with another weight policy.
+    pub fn with_policy(mut self, policy: crate::fabric::WeightPolicy) -> Self {
+        self.policy = policy;
+        self
+    }
+
+    /// The report of the last evaluation (clipped contacts, residual anisotropy).
+    pub fn last_report(&self) -> Option<crate::fabric::WeightReport> {
+        self.report.get()
+    }
+}
+
+impl ContactLaw for Exact {
+    fn name(&self) -> &'static str {
+        "exact"
+    }
+    fn needs(&self) -> Needs {
+        Needs {
+            psi_order: None,
+            gamma: true,
+        }
+    }
+    fn dashpots(
+        &self,
+        g: ContactGeometry<'_>,
+        state: &AssemblyState,
+        eta_hat: &mut [f64],
+    ) -> Result<()> {
+        if g.normals.is_empty() {
+            return Ok(());
+        }
+        let gamma = state.gamma.unwrap_or(f64::NAN);
+        let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
+        let z = 2.0 * g.normals.len() as f64 / state.particles as f64;
+        let mean = 2.0 * std::f64::consts::PI / z;
+        let report = crate::fabric::solve_isotropic_weights_into(
+            g.normals,
+            None,
+            mean,
+            None,
+            self.policy,
+            eta_hat,
+        )?;
+        self.report.set(Some(report));
+        for ((e, l), t) in eta_hat.iter_mut().zip(g.lengths).zip(g.touching) {
+            let r = l.max(self.r_floor * t);
+            *e *= k / (r * r);
+        }
+        Ok(())
     }
 }

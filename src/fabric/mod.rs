@@ -7,10 +7,16 @@
 //! | eq. 4 (discrete, Love-Weber) | [`love_weber`] |
 //! | eq. 6 | [`dashpot_eq6`] |
 //! | eq. 9 | [`dashpot_eq9`] |
+//! | eq. 7 exactly, per packing | [`solve_isotropic_weights`] |
 
+mod exact;
 mod psi;
 mod viscosity;
 
+pub use exact::{
+    harmonics, solve_isotropic_weights, solve_isotropic_weights_into, HarmonicWeights,
+    WeightPolicy, WeightReport, MAX_ACTIVE_SET,
+};
 pub use psi::{ContactDensity, FourierPsi, PsiPolicy};
 pub use viscosity::{
     dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, love_weber_iter,
