@@ -115,6 +115,7 @@ pub struct WeightReport {
 
 /// Solves a symmetric positive definite 5x5 system by Cholesky; `None` when not positive
 /// definite (the directions do not span the five harmonics).
+#[allow(clippy::needless_range_loop)]
 fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
     let scale = (0..5).map(|i| g[i][i]).fold(0.0, f64::max);
     for j in 0..5 {
@@ -122,7 +123,7 @@ fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
         for k in 0..j {
             d -= g[j][k] * g[j][k];
         }
-        if !(d > 1e-13 * scale) {
+        if d.is_nan() || d <= 1e-13 * scale {
             return None;
         }
         let d = d.sqrt();
@@ -176,6 +177,7 @@ pub fn solve_isotropic_weights(
 
 /// [`solve_isotropic_weights`] writing the per-contact weights into `w` (no allocation
 /// besides the clipping mask).
+#[allow(clippy::needless_range_loop)]
 pub fn solve_isotropic_weights_into(
     normals: &[DVec2],
     kernel: Option<&[f64]>,
@@ -226,7 +228,7 @@ pub fn solve_isotropic_weights_into(
     let kw = |c: usize| kernel.map_or(1.0, |k| k[c]);
     let hs = |c: usize| harmonics(normals[c]);
     let total: f64 = (0..normals.len()).map(kw).sum();
-    if !(total > 0.0) {
+    if total.is_nan() || total <= 0.0 {
         return Err(Error::Empty {
             what: "contacts with positive kernel weight",
         });
