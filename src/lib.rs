@@ -79,6 +79,7 @@ pub mod loading;
 pub mod measure;
 pub mod output;
 pub mod particles;
+pub mod periodic;
 pub mod scene;
 pub mod simulation;
 pub mod snow;

@@ -117,6 +117,13 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         let law = self
             .law
             .ok_or(Error::InvalidScene("no contact law".into()))?;
+        if law.tangential_ratio().is_some() {
+            return Err(Error::InvalidScene(
+                "tangential dashpots are applied in the periodic cell \
+                 (periodic::PeriodicSimulation) only; the bounded engine has normal dashpots"
+                    .into(),
+            ));
+        }
         let mut integrator = match self.integrator {
             Some(i) => i,
             None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),

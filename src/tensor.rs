@@ -379,7 +379,7 @@ pub fn rotation_2d(angle: f64) -> [[f64; 3]; 3] {
 
 /// Gaussian elimination with partial pivoting on the leading `n x n` block.
 /// `None` when the matrix is singular to working precision.
-fn solve_small(mut a: [[f64; 6]; 6], mut b: [f64; 6], n: usize) -> Option<[f64; 6]> {
+pub(crate) fn solve_small(mut a: [[f64; 6]; 6], mut b: [f64; 6], n: usize) -> Option<[f64; 6]> {
     let scale = a
         .iter()
         .take(n)

@@ -105,6 +105,13 @@ pub trait ContactLaw: Send {
     fn is_constant(&self) -> bool {
         false
     }
+    /// Tangential dashpots: `Some(beta)` when each contact also resists the tangential
+    /// part of its relative velocity with `eta_t = beta eta_hat` (an effect the law
+    /// declares; default `None`, normal dashpots only). Engines that cannot apply it refuse
+    /// the law.
+    fn tangential_ratio(&self) -> Option<f64> {
+        None
+    }
     /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
     fn dashpots(
         &self,
@@ -385,5 +392,69 @@ impl ContactLaw for Exact {
             *e *= k / (r * r);
         }
         Ok(())
+    }
+}
+
+/// Tangential dashpots as a declared effect: wraps a law and adds, on every contact, a
+/// dashpot on the tangential part of the relative velocity with `eta_t = beta eta_hat`
+/// (particles do not rotate). The force on `i` is `eta_hat ((dv.n) n + beta (dv - (dv.n) n))`.
+///
+/// Central forces fix the Poisson-like ratio (the Cauchy relation, eq. 7); tangential
+/// ones make it a parameter: for an isotropic fabric the affine tensor becomes Lame
+/// `lambda = (1 - beta) lambda0`, `mu = (1 + beta) lambda0` with `lambda0 = pi C / 4`
+/// (docs/theory.md), the 2D lateral ratio `(1 - beta) / (3 + beta)`.
+///
+/// Supported by the periodic cell ([`crate::periodic::PeriodicSimulation`]); the bounded
+/// [`Simulation`](crate::Simulation) refuses it at build time.
+#[derive(Debug, Clone)]
+pub struct Tangential<L: ContactLaw> {
+    inner: L,
+    beta: f64,
+}
+
+impl<L: ContactLaw> Tangential<L> {
+    /// `inner` plus tangential dashpots `beta x eta_hat` (`beta >= 0`).
+    pub fn new(inner: L, beta: f64) -> Result<Self> {
+        if !(beta.is_finite() && beta >= 0.0) {
+            return Err(crate::Error::OutOfRange {
+                what: "tangential ratio beta",
+                value: beta,
+                range: "[0, inf)",
+            });
+        }
+        Ok(Self { inner, beta })
+    }
+    /// The wrapped normal law.
+    pub fn inner(&self) -> &L {
+        &self.inner
+    }
+}
+
+impl<L: ContactLaw> ContactLaw for Tangential<L> {
+    fn name(&self) -> &'static str {
+        "tangential"
+    }
+    fn needs(&self) -> Needs {
+        self.inner.needs()
+    }
+    fn initial_needs(&self) -> Needs {
+        self.inner.initial_needs()
+    }
+    fn init(&mut self, g: ContactGeometry<'_>, state: &AssemblyState) -> Result<()> {
+        self.inner.init(g, state)
+    }
+    fn is_constant(&self) -> bool {
+        self.inner.is_constant()
+    }
+    fn tangential_ratio(&self) -> Option<f64> {
+        Some(self.beta)
+    }
+    fn dashpots(
+        &self,
+        g: ContactGeometry<'_>,
+        state: &AssemblyState,
+        eta_hat: &mut [f64],
+    ) -> Result<()> {
+        self.inner.dashpots(g, state, eta_hat)
     }
 }

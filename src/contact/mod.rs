@@ -6,5 +6,7 @@ mod law;
 mod list;
 
 pub use grid::CellGrid;
-pub use law::{AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw};
+pub use law::{
+    AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw, Tangential,
+};
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};

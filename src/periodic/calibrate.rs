@@ -1,0 +1,242 @@
+//! Relaxed calibration: harmonic weights (and optionally the tangential ratio) that make
+//! the *relaxed* tensor of a periodic cell isotropic with the target uniaxial response.
+// Small fixed-size matrices read best with index loops.
+#![allow(clippy::needless_range_loop)]
+
+use super::cell::PeriodicAssembly;
+use super::homogenise::{homogenise_with, DampingSystem, Moduli};
+use crate::error::{positive, Error, Result};
+use crate::fabric::harmonics;
+
+/// Settings and state of the relaxed calibration.
+///
+/// Every [`Calibrator::every`] steps the coefficients `eta_c` of the contact law are
+/// multiplied by `s (1 + w2c cos 2theta + w2s sin 2theta + w4c cos 4theta + w4s sin 4theta)`
+/// and the four weights (plus `beta`, the tangential ratio, when enabled) are found by
+/// Newton's method with a finite-difference Jacobian so that the relaxed Voigt matrix
+/// `S` is isotropic: `S11 = S22`, `S13 = S23 = 0`, `S33 = (S11 - S12)/2` (and, with
+/// `beta`, the lateral ratio `S12 / S11 = 1/3` of eq. 8 with `nu = 1/4`). The scale `s`
+/// then matches the uniaxial response `16/15 eta` exactly (the tensor is homogeneous of
+/// degree one in the coefficients). Weights are kept above a tenth by step halving.
+///
+/// With normal dashpots only the ratio `S12 / S11` is not a free parameter: non-affine
+/// relaxation softens shear more than bulk, and the calibrated relaxed ratio stays above
+/// 1/3 (the report gives it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibrator {
+    eta: f64,
+    every: usize,
+    weights: [f64; 4],
+    scale: f64,
+    beta: Option<f64>,
+    /// Largest Newton iterations per calibration (default 10).
+    pub max_iterations: usize,
+    /// Tolerance on the largest relative residual (default 1e-8).
+    pub tolerance: f64,
+}
+
+/// What one calibration did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationReport {
+    /// Newton iterations.
+    pub iterations: usize,
+    /// Largest relative residual at the end.
+    pub residual: f64,
+    /// Whether it reached the tolerance.
+    pub converged: bool,
+    /// Smallest per-contact factor `1 + w . h` at the end.
+    pub min_factor: f64,
+    /// Relaxed moduli after the calibration.
+    pub relaxed: Moduli,
+    /// The tangential ratio after the calibration (0 without tangential dashpots).
+    pub beta: f64,
+    /// Homogenisations (factorisations) spent.
+    pub evaluations: usize,
+}
+
+/// Smallest admitted per-contact factor.
+const MIN_FACTOR: f64 = 0.1;
+
+impl Calibrator {
+    /// Calibration to the uniaxial response `16/15 eta` (2D) every `every` steps, normal
+    /// dashpots only.
+    pub fn new(eta: f64, every: usize) -> Result<Self> {
+        positive("target viscosity eta", eta)?;
+        if every == 0 {
+            return Err(Error::NonPositive {
+                what: "calibration interval (steps)",
+                value: 0.0,
+            });
+        }
+        Ok(Self {
+            eta,
+            every,
+            weights: [0.0; 4],
+            scale: 1.0,
+            beta: None,
+            max_iterations: 10,
+            tolerance: 1e-8,
+        })
+    }
+
+    /// Also calibrates the tangential ratio `beta` (starting value `beta0 >= 0`) to the
+    /// lateral ratio 1/3.
+    pub fn with_tangential(mut self, beta0: f64) -> Result<Self> {
+        if !(beta0.is_finite() && beta0 >= 0.0) {
+            return Err(Error::OutOfRange {
+                what: "initial tangential ratio",
+                value: beta0,
+                range: "[0, inf)",
+            });
+        }
+        self.beta = Some(beta0);
+        Ok(self)
+    }
+
+    /// Steps between calibrations.
+    pub fn every(&self) -> usize {
+        self.every
+    }
+    /// Current harmonic weights `(w2c, w2s, w4c, w4s)`.
+    pub fn weights(&self) -> [f64; 4] {
+        self.weights
+    }
+    /// Current scale `s`.
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+    /// Current tangential ratio, when calibrated.
+    pub fn beta(&self) -> Option<f64> {
+        self.beta
+    }
+
+    fn factors(w: &[f64; 4], asm: &PeriodicAssembly, base: &[f64], out: &mut Vec<f64>) -> f64 {
+        out.clear();
+        let mut min = f64::INFINITY;
+        for (b, n) in base.iter().zip(asm.contacts.normals()) {
+            let h = harmonics(*n);
+            let f = 1.0 + w[0] * h[1] + w[1] * h[2] + w[2] * h[3] + w[3] * h[4];
+            min = min.min(f);
+            out.push(b * f);
+        }
+        min
+    }
+
+    /// Residuals of the relaxed Voigt matrix `s`.
+    fn residuals(&self, s: &[[f64; 3]; 3]) -> [f64; 5] {
+        let nrm = 0.5 * (s[0][0] + s[1][1]);
+        [
+            (s[0][0] - s[1][1]) / nrm,
+            s[0][2] / nrm,
+            s[1][2] / nrm,
+            (s[2][2] - 0.5 * (s[0][0] - s[0][1])) / nrm,
+            match self.beta {
+                Some(_) => 0.5 * (s[0][1] / s[0][0] + s[1][0] / s[1][1]) - 1.0 / 3.0,
+                None => 0.0,
+            },
+        ]
+    }
+
+    /// Calibrates on the configuration `asm` with the law's coefficients `base`.
+    ///
+    /// Errors: a singular damping system or Jacobian.
+    pub fn calibrate(
+        &mut self,
+        sys: &mut DampingSystem,
+        asm: &PeriodicAssembly,
+        base: &[f64],
+    ) -> Result<CalibrationReport> {
+        let np = if self.beta.is_some() { 5 } else { 4 };
+        let mut buf = vec![];
+        let mut evaluations = 0;
+        let mut eval = |q: &[f64; 5],
+                        buf: &mut Vec<f64>,
+                        sys: &mut DampingSystem|
+         -> Result<([[f64; 3]; 3], f64)> {
+            let w = [q[0], q[1], q[2], q[3]];
+            let min = Self::factors(&w, asm, base, buf);
+            evaluations += 1;
+            let h = homogenise_with(sys, asm, buf, if np == 5 { q[4] } else { 0.0 })?;
+            Ok((h.relaxed_voigt, min))
+        };
+        let mut q = [
+            self.weights[0],
+            self.weights[1],
+            self.weights[2],
+            self.weights[3],
+            self.beta.unwrap_or(0.0),
+        ];
+        let (mut s, mut min) = eval(&q, &mut buf, sys)?;
+        let mut r = self.residuals(&s);
+        let norm = |r: &[f64; 5]| r.iter().take(np).fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut iterations = 0;
+        while norm(&r) > self.tolerance && iterations < self.max_iterations {
+            iterations += 1;
+            // Finite-difference Jacobian.
+            let mut jac = [[0.0; 6]; 6];
+            for p in 0..np {
+                let hstep = 1e-6 * (1.0 + q[p].abs());
+                let mut qp = q;
+                qp[p] += hstep;
+                let (sp, _) = eval(&qp, &mut buf, sys)?;
+                let rp = self.residuals(&sp);
+                for k in 0..np {
+                    jac[k][p] = (rp[k] - r[k]) / hstep;
+                }
+            }
+            let mut rhs = [0.0; 6];
+            for k in 0..np {
+                rhs[k] = -r[k];
+            }
+            let dq = crate::tensor::solve_small(jac, rhs, np)
+                .ok_or_else(|| Error::Solver("singular calibration Jacobian".into()))?;
+            // Damped step: keep every factor above MIN_FACTOR and beta >= 0, and reduce
+            // the residual.
+            let mut t = 1.0;
+            let mut accepted = false;
+            for _ in 0..12 {
+                let mut qn = q;
+                for p in 0..np {
+                    qn[p] += t * dq[p];
+                }
+                if np == 5 && qn[4] < 0.0 {
+                    t *= 0.5;
+                    continue;
+                }
+                let (sn, mn) = eval(&qn, &mut buf, sys)?;
+                let rn = self.residuals(&sn);
+                if mn >= MIN_FACTOR && norm(&rn) < norm(&r) {
+                    q = qn;
+                    s = sn;
+                    r = rn;
+                    min = mn;
+                    accepted = true;
+                    break;
+                }
+                t *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        self.weights = [q[0], q[1], q[2], q[3]];
+        if self.beta.is_some() {
+            self.beta = Some(q[4]);
+        }
+        let t = crate::periodic::homogenise::tensor_from_voigt(&s);
+        let moduli = Moduli::of(&t)?;
+        // The tensor is homogeneous of degree one in the coefficients.
+        let target = 16.0 / 15.0 * self.eta;
+        self.scale = target / moduli.uniaxial;
+        let relaxed = Moduli::of(&t.scaled(self.scale))?;
+        Ok(CalibrationReport {
+            iterations,
+            residual: norm(&r),
+            converged: norm(&r) <= self.tolerance,
+            min_factor: min,
+            relaxed,
+            beta: q[4] * (np == 5) as u8 as f64,
+            evaluations,
+        })
+    }
+}

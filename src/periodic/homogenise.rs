@@ -1,0 +1,437 @@
+//! The damping system of a periodic cell and its homogenisation: the relaxed tensor.
+//!
+//! With the velocity split `V_i = L x_i + u_i` (macroscopic gradient `L`, symmetric,
+//! parametrised by the Voigt rates `e = (L_xx, L_yy, 2 L_xy)`), contact `c` of branch
+//! vector `r` sees the relative velocity `dv = u_j - u_i + L r` and carries the force
+//! `K_c dv` on `i`, `K_c = eta_n n n^T + eta_t (I - n n^T)`. The dissipation
+//! `W = 1/2 sum_c dv^T K_c dv` is quadratic in `(u, e)`:
+//!
+//! `W = 1/2 u^T C u + u^T B e + 1/2 e^T D e`,
+//!
+//! `C` the damping matrix (the periodic weighted Laplacian), `B` the coupling of each
+//! particle to the three affine modes and `D_IJ = sum_c (E_I r)^T K_c (E_J r)`. The
+//! affine tensor is `D / A` (Voigt; eq. 4 as a Love-Weber sum, with tangential dashpots
+//! the tensor of docs/theory.md), and eliminating the fluctuations (force balance
+//! `C u = -B e`) leaves the relaxed tensor `(D - B^T C^-1 B) / A`: one factorisation of
+//! `C`, three solves.
+// Small fixed-size matrices read best with index loops.
+#![allow(clippy::needless_range_loop)]
+
+use crate::contact::ContactList;
+use crate::error::{Error, Result};
+use crate::space::D2;
+use crate::tensor::Tensor4;
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+use glam::DVec2;
+
+use super::cell::PeriodicAssembly;
+
+/// Voigt index of the symmetric pair `(i, j)` in 2D: `xx -> 0`, `yy -> 1`, `xy -> 2`.
+#[inline]
+fn voigt_index(i: usize, j: usize) -> usize {
+    if i == j {
+        i
+    } else {
+        2
+    }
+}
+
+/// The 4th-order tensor of a 2D Voigt matrix (engineering shear: `sigma_I = m_IJ e_J`,
+/// `e_3 = 2 epsdot_12`), so that `eta_ijkl = m[I(ij)][I(kl)]`.
+pub fn tensor_from_voigt(m: &[[f64; 3]; 3]) -> Tensor4<D2> {
+    Tensor4::from_fn(|i, j, k, l| m[voigt_index(i, j)][voigt_index(k, l)])
+}
+
+/// `E_I r` for the three Voigt modes: `(r_x, 0)`, `(0, r_y)`, `(r_y, r_x) / 2`.
+#[inline]
+pub(crate) fn modes(r: DVec2) -> [DVec2; 3] {
+    [
+        DVec2::new(r.x, 0.0),
+        DVec2::new(0.0, r.y),
+        DVec2::new(0.5 * r.y, 0.5 * r.x),
+    ]
+}
+
+/// `K v` for `K = eta_n n n^T + eta_t (I - n n^T)`.
+#[inline]
+pub(crate) fn apply_k(n: DVec2, eta_n: f64, eta_t: f64, v: DVec2) -> DVec2 {
+    let vn = v.dot(n);
+    n * (eta_n * vn) + (v - n * vn) * eta_t
+}
+
+/// Relaxed and affine tensors of a periodic configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Homogenised {
+    /// Affine (Voigt, Love-Weber) tensor `D / A` (Pa s).
+    pub affine: Tensor4<D2>,
+    /// Relaxed tensor `(D - B^T C^-1 B) / A` (Pa s): the response once the particles have
+    /// found their non-affine fluctuations.
+    pub relaxed: Tensor4<D2>,
+    /// The affine Voigt matrix.
+    pub affine_voigt: [[f64; 3]; 3],
+    /// The relaxed Voigt matrix.
+    pub relaxed_voigt: [[f64; 3]; 3],
+}
+
+/// Isotropic summary of a 2D tensor: the nearest isotropic tensor's bulk and shear
+/// viscosities, and the uniaxial response along y.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Moduli {
+    /// Bulk viscosity `lambda + mu` (2D: mean stress over areal strain rate), Pa s.
+    pub bulk: f64,
+    /// Shear viscosity `mu` (Pa s).
+    pub shear: f64,
+    /// Uniaxial response along y, `sigma_yy / epsdot_yy` (Pa s).
+    pub uniaxial: f64,
+    /// Lateral ratio `-epsdot_xx / epsdot_yy` under uniaxial stress along y.
+    pub lateral_ratio: f64,
+    /// Relative anisotropy ([`Tensor4::anisotropy`]).
+    pub anisotropy: f64,
+}
+
+impl Moduli {
+    /// The summary of `t`.
+    ///
+    /// Errors: a singular tensor (no uniaxial response).
+    pub fn of(t: &Tensor4<D2>) -> Result<Self> {
+        let iso = t.isotropic_part();
+        let mu = 0.5 * (iso.mu_a + iso.mu_b);
+        let u = t.uniaxial(1)?;
+        Ok(Self {
+            bulk: iso.lambda + mu,
+            shear: mu,
+            uniaxial: u.viscosity,
+            lateral_ratio: u.lateral_ratio,
+            anisotropy: t.anisotropy(),
+        })
+    }
+}
+
+impl Homogenised {
+    /// Moduli of the affine tensor.
+    pub fn affine_moduli(&self) -> Result<Moduli> {
+        Moduli::of(&self.affine)
+    }
+    /// Moduli of the relaxed tensor.
+    pub fn relaxed_moduli(&self) -> Result<Moduli> {
+        Moduli::of(&self.relaxed)
+    }
+}
+
+/// Relative regularisation of the damping matrix: `C + eps diag(C)`, plus `eps` times the
+/// mean diagonal on particles without contacts. It removes the two rigid translations of
+/// a periodic cell (the right-hand sides carry no net force, so they are not excited).
+pub const REGULARISATION: f64 = 1e-9;
+
+/// The assembled damping system of a periodic cell, with its factorisation. The sparse
+/// pattern and the symbolic analysis are kept while the contact topology is unchanged.
+#[derive(Default)]
+pub struct DampingSystem {
+    ndof: usize,
+    key: Option<(u64, usize, usize)>,
+    values: Vec<f64>,
+    diag: Vec<usize>,
+    slots: Vec<[usize; 4]>,
+    symbolic: Option<SymbolicSparseColMat<usize>>,
+    chol: Option<SymbolicCholesky<usize>>,
+    l_values: Vec<f64>,
+    mem: Option<MemBuffer>,
+    /// Coupling `B`, column-major `ndof x 3`.
+    pub(crate) b: Vec<f64>,
+    /// `D` (affine Voigt matrix times the area).
+    pub(crate) d: [[f64; 3]; 3],
+    /// Solutions `X = C^-1 B`, column-major `ndof x 3`.
+    pub(crate) x: Vec<f64>,
+    /// Number of factorisations so far.
+    pub factorisations: u64,
+}
+
+impl std::fmt::Debug for DampingSystem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DampingSystem")
+            .field("unknowns", &self.ndof)
+            .field("nonzeros", &self.values.len())
+            .field("factorisations", &self.factorisations)
+            .finish()
+    }
+}
+
+impl DampingSystem {
+    fn build_pattern(&mut self, c: &ContactList, n: usize) -> Result<()> {
+        let nd = 2 * n;
+        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(nd + 4 * c.len());
+        for p in 0..n as u32 {
+            pairs.push((2 * p, 2 * p));
+            pairs.push((2 * p, 2 * p + 1));
+            pairs.push((2 * p + 1, 2 * p + 1));
+        }
+        for k in 0..c.len() {
+            let (i, j) = (c.i[k], c.j[k]);
+            if i == j {
+                continue;
+            }
+            let (lo, hi) = (i.min(j), i.max(j));
+            for a in 0..2 {
+                for b in 0..2 {
+                    pairs.push((2 * lo + b, 2 * hi + a));
+                }
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        let mut col_ptr = vec![0usize; nd + 1];
+        for &(col, _) in &pairs {
+            col_ptr[col as usize + 1] += 1;
+        }
+        for j in 0..nd {
+            col_ptr[j + 1] += col_ptr[j];
+        }
+        let row_idx: Vec<usize> = pairs.iter().map(|&(_, r)| r as usize).collect();
+        let find = |col: u32, row: u32| -> usize {
+            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+            s + row_idx[s..e]
+                .binary_search(&(row as usize))
+                .expect("entry in pattern")
+        };
+        self.diag = (0..nd as u32).map(|d| find(d, d)).collect();
+        self.slots = (0..c.len())
+            .map(|k| {
+                let (i, j) = (c.i[k], c.j[k]);
+                if i == j {
+                    return [usize::MAX; 4];
+                }
+                let (lo, hi) = (i.min(j), i.max(j));
+                // slot[2a + b]: row 2 hi + a, column 2 lo + b.
+                let mut s = [0; 4];
+                for a in 0..2u32 {
+                    for b in 0..2u32 {
+                        s[(2 * a + b) as usize] = find(2 * lo + b, 2 * hi + a);
+                    }
+                }
+                s
+            })
+            .collect();
+        self.values = vec![0.0; row_idx.len()];
+        let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
+        let chol = factorize_symbolic_cholesky(
+            symbolic.as_ref(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        self.l_values = vec![0.0; chol.len_val()];
+        let req = StackReq::any_of(&[
+            chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            chol.solve_in_place_scratch::<f64>(4, Par::Seq),
+        ]);
+        self.mem =
+            Some(MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory".into()))?);
+        self.symbolic = Some(symbolic);
+        self.chol = Some(chol);
+        self.ndof = nd;
+        Ok(())
+    }
+
+    /// Assembles `C` (plus `mass_over_dt` times the mass matrix for backward Euler), `B`
+    /// and `D` for the assembly's current geometry with normal coefficients `eta_n` and
+    /// tangential ones `beta * eta_n`, and factorises `C`.
+    ///
+    /// Errors: mismatched lengths, a matrix that is not positive definite.
+    pub fn assemble_factor(
+        &mut self,
+        asm: &PeriodicAssembly,
+        eta_n: &[f64],
+        beta: f64,
+        mass_over_dt: f64,
+    ) -> Result<()> {
+        let c = &asm.contacts;
+        if eta_n.len() != c.len() {
+            return Err(Error::LengthMismatch {
+                what: "dashpot coefficients",
+                got: eta_n.len(),
+                expected: c.len(),
+            });
+        }
+        let n = asm.len();
+        let key = (c.topology_version(), c.len(), n);
+        if self.key != Some(key) {
+            self.build_pattern(c, n)?;
+            self.key = Some(key);
+        }
+        let nd = self.ndof;
+        self.values.fill(0.0);
+        self.b.clear();
+        self.b.resize(3 * nd, 0.0);
+        self.d = [[0.0; 3]; 3];
+        // The lower-triangle xy entry of each diagonal block sits right after the xx one.
+        for k in 0..c.len() {
+            let (i, j) = (c.i[k] as usize, c.j[k] as usize);
+            let nrm = c.normal[k];
+            let (en, et) = (eta_n[k], beta * eta_n[k]);
+            let r = asm.branch(k);
+            let g = modes(r);
+            let kg = g.map(|gi| apply_k(nrm, en, et, gi));
+            for a in 0..3 {
+                for b in 0..3 {
+                    self.d[a][b] += g[a].dot(kg[b]);
+                }
+            }
+            if i == j {
+                continue;
+            }
+            // K as a 2x2 matrix.
+            let kxx = et + (en - et) * nrm.x * nrm.x;
+            let kyy = et + (en - et) * nrm.y * nrm.y;
+            let kxy = (en - et) * nrm.x * nrm.y;
+            for p in [i, j] {
+                self.values[self.diag[2 * p]] += kxx;
+                self.values[self.diag[2 * p] + 1] += kxy;
+                self.values[self.diag[2 * p + 1]] += kyy;
+            }
+            let s = self.slots[k];
+            self.values[s[0]] -= kxx;
+            self.values[s[1]] -= kxy;
+            self.values[s[2]] -= kxy;
+            self.values[s[3]] -= kyy;
+            // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
+            for (m, v) in kg.iter().enumerate() {
+                self.b[m * nd + 2 * j] += v.x;
+                self.b[m * nd + 2 * j + 1] += v.y;
+                self.b[m * nd + 2 * i] -= v.x;
+                self.b[m * nd + 2 * i + 1] -= v.y;
+            }
+        }
+        let mean_diag = self.diag.iter().map(|&d| self.values[d]).sum::<f64>() / nd as f64;
+        for (dof, &d) in self.diag.iter().enumerate() {
+            let v = self.values[d];
+            let reg = if v > 0.0 { v } else { mean_diag.max(1e-300) };
+            self.values[d] += REGULARISATION * reg + mass_over_dt * asm.masses[dof / 2];
+        }
+        let (Some(sym), Some(chol), Some(mem)) = (
+            self.symbolic.as_ref(),
+            self.chol.as_ref(),
+            self.mem.as_mut(),
+        ) else {
+            return Err(Error::Solver("no symbolic analysis".into()));
+        };
+        let a = SparseColMatRef::new(sym.as_ref(), &self.values);
+        chol.factorize_numeric_llt(
+            &mut self.l_values,
+            a,
+            Side::Lower,
+            LltRegularization::default(),
+            Par::Seq,
+            MemStack::new(mem),
+            Default::default(),
+        )
+        .map_err(|e| {
+            Error::Solver(format!(
+                "periodic damping matrix not positive definite ({e:?})"
+            ))
+        })?;
+        self.factorisations += 1;
+        Ok(())
+    }
+
+    /// Solves `C y = rhs` in place for `ncols` column-major right-hand sides (at most 4).
+    pub fn solve_in_place(&mut self, rhs: &mut [f64], ncols: usize) -> Result<()> {
+        let (Some(chol), Some(mem)) = (self.chol.as_ref(), self.mem.as_mut()) else {
+            return Err(Error::Solver("no factorisation".into()));
+        };
+        if ncols > 4 || rhs.len() != ncols * self.ndof {
+            return Err(Error::LengthMismatch {
+                what: "right-hand sides",
+                got: rhs.len(),
+                expected: ncols * self.ndof,
+            });
+        }
+        let llt = faer::sparse::linalg::cholesky::LltRef::new(chol, &self.l_values);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, self.ndof, ncols),
+            Par::Seq,
+            MemStack::new(mem),
+        );
+        Ok(())
+    }
+
+    /// Solves `C X = B` and returns the Schur complement `S = D - B^T X` (Voigt matrix
+    /// of the relaxed response times the area).
+    pub fn relax(&mut self) -> Result<[[f64; 3]; 3]> {
+        let mut x = std::mem::take(&mut self.x);
+        x.clear();
+        x.extend_from_slice(&self.b);
+        self.solve_in_place(&mut x, 3)?;
+        let nd = self.ndof;
+        let mut s = self.d;
+        for a in 0..3 {
+            for b in 0..3 {
+                let dot: f64 = self.b[a * nd..(a + 1) * nd]
+                    .iter()
+                    .zip(&x[b * nd..(b + 1) * nd])
+                    .map(|(p, q)| p * q)
+                    .sum();
+                s[a][b] -= dot;
+            }
+        }
+        // Symmetrise the round-off.
+        for a in 0..3 {
+            for b in a + 1..3 {
+                let m = 0.5 * (s[a][b] + s[b][a]);
+                s[a][b] = m;
+                s[b][a] = m;
+            }
+        }
+        self.x = x;
+        Ok(s)
+    }
+
+    /// Unknowns (`2 N`).
+    pub fn unknowns(&self) -> usize {
+        self.ndof
+    }
+}
+
+/// The relaxed and affine tensors of `asm` with coefficients `eta_n` (N s/m per unit
+/// thickness; one per contact) and tangential ratio `beta` (`eta_t = beta eta_n`; 0 for
+/// normal dashpots only): one factorisation, three solves.
+///
+/// Errors: mismatched lengths, a singular damping matrix.
+pub fn homogenise(asm: &PeriodicAssembly, eta_n: &[f64], beta: f64) -> Result<Homogenised> {
+    let mut sys = DampingSystem::default();
+    homogenise_with(&mut sys, asm, eta_n, beta)
+}
+
+/// [`homogenise`] reusing a [`DampingSystem`]'s pattern and buffers.
+pub fn homogenise_with(
+    sys: &mut DampingSystem,
+    asm: &PeriodicAssembly,
+    eta_n: &[f64],
+    beta: f64,
+) -> Result<Homogenised> {
+    if !(beta.is_finite() && beta >= 0.0) {
+        return Err(Error::OutOfRange {
+            what: "tangential ratio beta",
+            value: beta,
+            range: "[0, inf)",
+        });
+    }
+    sys.assemble_factor(asm, eta_n, beta, 0.0)?;
+    let s = sys.relax()?;
+    let area = asm.cell.area();
+    let scale = |m: [[f64; 3]; 3]| m.map(|row| row.map(|v| v / area));
+    let (av, rv) = (scale(sys.d), scale(s));
+    Ok(Homogenised {
+        affine: tensor_from_voigt(&av),
+        relaxed: tensor_from_voigt(&rv),
+        affine_voigt: av,
+        relaxed_voigt: rv,
+    })
+}

@@ -1,0 +1,23 @@
+//! Periodic cells: bulk response with no free surface (docs/beyond.md).
+//!
+//! | item | where |
+//! |---|---|
+//! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_hex_lattice`] |
+//! | relaxed tensor (homogenisation: one factorisation, three solves) | [`homogenise`], [`Homogenised`], [`Moduli`] |
+//! | imposed rate or stress, inertia-free or backward Euler | [`PeriodicSimulation`], [`MacroControl`], [`PeriodicIntegrator`] |
+//! | relaxed calibration | [`Calibrator`] |
+
+mod calibrate;
+mod cell;
+mod homogenise;
+mod simulation;
+
+pub use calibrate::{CalibrationReport, Calibrator};
+pub use cell::{
+    periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly, PeriodicPackingParams,
+};
+pub use homogenise::{
+    homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,
+    REGULARISATION,
+};
+pub use simulation::{Macro, MacroControl, PeriodicIntegrator, PeriodicSimulation, PeriodicStep};
