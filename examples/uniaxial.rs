@@ -1,6 +1,7 @@
 //! The paper's experiment (the crate's main job): uniaxial tension and compression at
-//! constant stress to 30 % strain on the 1056-disk specimen, raw vs corrected (eq. 9)
-//! dashpots. Prints a table, writes `target/uniaxial/uniaxial.csv` and
+//! constant stress to 30 % strain on the 1056-disk specimen, raw vs corrected (eq. 9, the
+//! paper's Fourier `psi`) vs exact isotropisation (docs/beyond.md) dashpots. Prints a
+//! table, writes `target/uniaxial/uniaxial.csv` and
 //! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3),
 //! plus VTU particle snapshots every 5 % strain with one `.pvd` series per case.
 //!
@@ -40,7 +41,7 @@ fn main() -> viscodem::Result<()> {
         rep.psi.sin_coefficients()
     );
     let mut runs: Vec<UniaxialRun> = vec![];
-    for law in [LawChoice::Raw, LawChoice::Corrected] {
+    for law in [LawChoice::Raw, LawChoice::Corrected, LawChoice::Exact] {
         for tension in [true, false] {
             let case = UniaxialCase {
                 integrator,

@@ -3,7 +3,7 @@
 //! `eta_meas` (eq. 10), the affine `eta` of the current contacts, the lateral ratio, `Z`
 //! and `gamma` at fixed strain marks.
 
-use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Raw};
+use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw};
 use crate::error::{positive, Result};
 use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
@@ -12,7 +12,7 @@ use crate::scene::Specimen;
 use crate::simulation::Simulation;
 
 /// Which dashpot law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum LawChoice {
     /// Constant `eta_hat` matching eq. 9 in the initial mean state ([`Raw::matching_eq9`]).
     Raw,
@@ -20,15 +20,34 @@ pub enum LawChoice {
     Corrected,
     /// Exact isotropisation ([`Exact::new`]): the 5x5 harmonic weights instead of `1/psi`.
     Exact,
+    /// Local estimates over `radius` mean diameters ([`Local`]): local Fourier `psi`, or
+    /// local exact weights with ridge 0.1 when `exact`.
+    Local {
+        /// Kernel support (mean diameters).
+        radius: f64,
+        /// Local exact weights instead of a local Fourier `psi`.
+        exact: bool,
+    },
+}
+
+impl Default for LawChoice {
+    /// [`LawChoice::Exact`]: on the paper experiment it measured the smaller
+    /// tension/compression gap and the smaller largest deviation from `16/15 eta` of the
+    /// global laws, with its affine tensor eq. 7 to round-off (docs/beyond.md).
+    fn default() -> Self {
+        LawChoice::Exact
+    }
 }
 
 impl LawChoice {
-    /// `"raw"` or `"corrected"`.
+    /// `"raw"`, `"corrected"`, `"exact"`, `"local"` or `"local-exact"`.
     pub fn name(self) -> &'static str {
         match self {
             LawChoice::Raw => "raw",
             LawChoice::Corrected => "corrected",
             LawChoice::Exact => "exact",
+            LawChoice::Local { exact: false, .. } => "local",
+            LawChoice::Local { exact: true, .. } => "local-exact",
         }
     }
     /// The law for target viscosity `eta`.
@@ -37,9 +56,17 @@ impl LawChoice {
             LawChoice::Raw => Box::new(Raw::matching_eq9(eta)?),
             LawChoice::Corrected => Box::new(Corrected::new(eta)?),
             LawChoice::Exact => Box::new(Exact::new(eta)?),
+            LawChoice::Local { radius, exact } => Box::new(if exact {
+                Local::exact(eta, radius, LOCAL_RIDGE)?
+            } else {
+                Local::fourier(eta, radius)?
+            }),
         })
     }
 }
+
+/// Ridge of the local exact weights in [`LawChoice::Local`].
+pub const LOCAL_RIDGE: f64 = 0.1;
 
 /// Which integrator runs the test.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -550,3 +550,140 @@ fn periodic_compression_run_forms_contacts() {
         "{la} vs {area_rate}"
     );
 }
+
+// ---------------------------------------------------------------- local estimates
+
+use viscodem::contact::{lucy, lucy_inside, Corrected, Local, LocalVariant};
+use viscodem::fabric::PsiPolicy;
+use viscodem::scene::hex_lattice;
+
+#[test]
+fn lucy_kernel_and_its_clipped_integral() {
+    let h = 2.0;
+    // Normalisation by a fine radial rule.
+    let n = 20_000;
+    let ds = h / n as f64;
+    let total: f64 = (0..n)
+        .map(|k| {
+            let s = (k as f64 + 0.5) * ds;
+            lucy(s, h) * 2.0 * PI * s * ds
+        })
+        .sum();
+    assert!((total - 1.0).abs() < 1e-7);
+    assert_eq!(lucy(h, h), 0.0);
+    let (lo, hi) = (DVec2::ZERO, DVec2::splat(100.0));
+    assert_eq!(lucy_inside(DVec2::splat(50.0), h, lo, hi), 1.0);
+    // On a straight edge: half; at a corner: a quarter (midpoint rule, 16 x 48 cells).
+    assert!((lucy_inside(DVec2::new(50.0, 0.0), h, lo, hi) - 0.5).abs() < 5e-3);
+    assert!((lucy_inside(DVec2::ZERO, h, lo, hi) - 0.25).abs() < 5e-3);
+}
+
+/// On a hexagonal lattice (harmonics 2 and 4 of the fabric vanish) the local law gives
+/// every contact, at the free surface too, the coefficient of eq. 9 with the lattice's own
+/// `Z = 6` and density (boundary-aware kernel normalisation); the global law, whose
+/// `gamma` and `Z` include the surface deficit, differs from it by the edge fraction.
+#[test]
+fn local_law_on_a_lattice_is_uniform_up_to_the_surface() {
+    let (a, d, rho) = (0.5, 0.98, 1.0);
+    let spec = hex_lattice(30, 30, a, d, rho, 0.0, 1).unwrap();
+    let m = PI * a * a * rho;
+    let gamma = m / (3f64.sqrt() / 2.0 * d * d);
+    let c = 8.0 / (5.0 * PI);
+    let expect = 2.0 * m * c / (d * d * (6.0 / (2.0 * PI)) * gamma);
+    for law in [
+        Local::fourier(1.0, 3.0).unwrap(),
+        Local::with_variant(
+            1.0,
+            5.0,
+            LocalVariant::Fourier {
+                policy: PsiPolicy::Error,
+            },
+        )
+        .unwrap(),
+        Local::exact(1.0, 4.0, 0.1).unwrap(),
+    ] {
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .law(law.clone())
+            .build()
+            .unwrap();
+        sim.observe().unwrap();
+        let e = sim.contacts().eta_hat();
+        let (lo, hi) = e
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        // Surface particles miss contacts (smaller Z_p) and the kernel sums are discrete.
+        let mut s = e.to_vec();
+        s.sort_by(f64::total_cmp);
+        let q = |f: f64| s[((s.len() - 1) as f64 * f) as usize] / expect;
+        assert!(
+            lo / expect > 0.8 && hi / expect < 2.0,
+            "{}: {} - {}",
+            law.radius,
+            lo / expect,
+            hi / expect
+        );
+        // The interior (median) contact within 0.5 % of the lattice value; what deviates
+        // is the band within R of the surface, where the fabric really is anisotropic.
+        assert!((q(0.5) - 1.0).abs() < 5e-3, "median {}", q(0.5));
+        assert!(q(0.1) > 0.95);
+    }
+    let mut glob = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .law(Corrected::new(1.0).unwrap())
+        .build()
+        .unwrap();
+    glob.observe().unwrap();
+    let g0 = glob.contacts().eta_hat()[0];
+    assert!(
+        g0 / expect > 1.02,
+        "the global estimate sees the surface deficit: {}",
+        g0 / expect
+    );
+}
+
+#[test]
+fn local_law_refuses_bad_parameters() {
+    assert!(Local::fourier(1.0, 0.0).is_err());
+    assert!(Local::fourier(-1.0, 3.0).is_err());
+    assert!(Local::exact(1.0, 3.0, -0.5).is_err());
+    assert!(Local::with_variant(
+        1.0,
+        3.0,
+        LocalVariant::Fourier {
+            policy: PsiPolicy::Floor(2.0)
+        }
+    )
+    .is_err());
+}
+
+/// The local law runs the paper's compression to 5 % on a small specimen with every
+/// dashpot finite and positive, and the measured viscosity stays within the band the
+/// global laws give.
+#[test]
+fn local_law_runs_a_uniaxial_test() {
+    let spec = disordered_packing(&PackingParams {
+        n: 300,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let mut sim = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .rule(ContactRule::default())
+        .law(Local::fourier(1.0, 4.0).unwrap())
+        .integrator(InertiaFree::new(StepControl::Strain(2e-3)).unwrap())
+        .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+        .build()
+        .unwrap();
+    while sim.strain() > -0.05 {
+        sim.step().unwrap();
+    }
+    let o = sim.observe().unwrap();
+    assert!(sim
+        .contacts()
+        .eta_hat()
+        .iter()
+        .all(|e| e.is_finite() && *e > 0.0));
+    assert!(o.eta_meas > 0.6 && o.eta_meas < 1.1, "{}", o.eta_meas);
+}

@@ -4,9 +4,11 @@
 mod grid;
 mod law;
 mod list;
+mod local;
 
 pub use grid::CellGrid;
 pub use law::{
     AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw, Tangential,
 };
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};
+pub use local::{lucy, lucy_inside, Local, LocalVariant};
