@@ -687,3 +687,36 @@ fn local_law_runs_a_uniaxial_test() {
         .all(|e| e.is_finite() && *e > 0.0));
     assert!(o.eta_meas > 0.6 && o.eta_meas < 1.1, "{}", o.eta_meas);
 }
+
+/// Simple shear of a Bravais lattice through its Lees-Edwards images: every branch
+/// vector follows the cell's deformation gradient exactly (the lattice deforms affinely),
+/// and the shear stress is the relaxed (= affine) shear viscosity times the rate.
+#[test]
+fn simple_shear_of_a_lattice_is_affine_through_the_images() {
+    let lat = periodic_hex_lattice(8, 8, 0.5, 1.0, 1.0).unwrap();
+    let r0: Vec<DVec2> = (0..lat.contacts.len()).map(|c| lat.branch(c)).collect();
+    let gamma_dot = 1e-2;
+    let mut s = PeriodicSimulation::new(
+        lat.clone(),
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::strain_rate([0.0, 0.0, gamma_dot]),
+        PeriodicIntegrator::InertiaFree { dt: 1.0 },
+    )
+    .unwrap();
+    let h = homogenise(&lat, &vec![1.0; lat.contacts.len()], 0.0).unwrap();
+    let mut first = None;
+    for _ in 0..20 {
+        let st = s.step().unwrap();
+        first.get_or_insert(st.stress[2]);
+    }
+    assert!((first.unwrap() - h.relaxed_voigt[2][2] * gamma_dot).abs() < 1e-12);
+    let f = s.deformation();
+    assert!(
+        f.x_axis.y.abs() + f.y_axis.x.abs() > 0.1,
+        "the cell is sheared: {f:?}"
+    );
+    let a = s.assembly();
+    for (c, r) in r0.iter().enumerate() {
+        assert!((a.branch(c) - f * *r).length() < 1e-9, "contact {c}");
+    }
+}
