@@ -257,27 +257,7 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     positive("particle radius a", p.a)?;
     positive("material density rho", p.rho)?;
     positive("aspect ratio", p.aspect)?;
-    if !(p.phi > 0.5 && p.phi < 1.0) {
-        return Err(Error::OutOfRange {
-            what: "target packing fraction",
-            value: p.phi,
-            range: "(0.5, 1)",
-        });
-    }
-    if !(p.polydispersity >= 0.0 && p.polydispersity < 0.9) {
-        return Err(Error::OutOfRange {
-            what: "polydispersity",
-            value: p.polydispersity,
-            range: "[0, 0.9)",
-        });
-    }
-    if !(p.bond_gap >= 0.0 && p.bond_gap < 0.5) {
-        return Err(Error::OutOfRange {
-            what: "bond gap",
-            value: p.bond_gap,
-            range: "[0, 0.5)",
-        });
-    }
+    check_packing(p.phi, p.polydispersity, p.bond_gap)?;
     if p.n < 4 || p.stages == 0 {
         return Err(Error::InvalidScene(
             "a packing needs n >= 4 and stages >= 1".into(),
@@ -378,6 +358,32 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
         rho: p.rho,
         bonds,
     })
+}
+
+/// The range checks shared by the walled and the periodic packing generators.
+pub(crate) fn check_packing(phi: f64, polydispersity: f64, bond_gap: f64) -> Result<()> {
+    if !(phi > 0.5 && phi < 1.0) {
+        return Err(Error::OutOfRange {
+            what: "target packing fraction",
+            value: phi,
+            range: "(0.5, 1)",
+        });
+    }
+    if !(0.0..0.9).contains(&polydispersity) {
+        return Err(Error::OutOfRange {
+            what: "polydispersity",
+            value: polydispersity,
+            range: "[0, 0.9)",
+        });
+    }
+    if !(0.0..0.5).contains(&bond_gap) {
+        return Err(Error::OutOfRange {
+            what: "bond gap",
+            value: bond_gap,
+            range: "[0, 0.5)",
+        });
+    }
+    Ok(())
 }
 
 /// Depth of the loading rows: centres within `ROW * a` of the top or bottom wall.

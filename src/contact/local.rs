@@ -122,7 +122,8 @@ impl Local {
     pub fn with_variant(eta: f64, radius: f64, variant: LocalVariant) -> Result<Self> {
         positive("target viscosity eta", eta)?;
         positive("kernel radius R (diameters)", radius)?;
-        if let LocalVariant::Exact { ridge, .. } = variant {
+        if let LocalVariant::Exact { ridge, policy } = variant {
+            policy.floor()?;
             if !(ridge.is_finite() && ridge >= 0.0) {
                 return Err(Error::OutOfRange {
                     what: "ridge parameter",
@@ -272,9 +273,7 @@ impl ContactLaw for Local {
                 LocalVariant::Exact { policy, .. } => {
                     let mean = 0.5 * (coef[i][0] + coef[j][0]);
                     let w = 0.5 * (vi + vj);
-                    let floor = match policy {
-                        WeightPolicy::Clip { floor } | WeightPolicy::Error { floor } => floor,
-                    };
+                    let floor = policy.floor()?;
                     if w < floor * mean {
                         if let WeightPolicy::Error { .. } = policy {
                             return Err(Error::WeightsNotPositive {

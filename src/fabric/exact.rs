@@ -79,7 +79,10 @@ impl Default for WeightPolicy {
 }
 
 impl WeightPolicy {
-    fn floor(self) -> Result<f64> {
+    /// The floor as a fraction of the mean weight, validated.
+    ///
+    /// Errors: outside `[0, 1)` (error policy) or `(0, 1)` (clip policy).
+    pub fn floor(self) -> Result<f64> {
         let (f, min_ok) = match self {
             WeightPolicy::Error { floor } => (floor, floor >= 0.0),
             WeightPolicy::Clip { floor } => (floor, floor > 0.0),

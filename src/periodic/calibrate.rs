@@ -7,6 +7,7 @@ use super::cell::PeriodicAssembly;
 use super::homogenise::{homogenise_with, DampingSystem, Moduli};
 use crate::error::{positive, Error, Result};
 use crate::fabric::harmonics;
+use glam::DVec2;
 
 /// Settings and state of the relaxed calibration.
 ///
@@ -110,12 +111,24 @@ impl Calibrator {
         self.beta
     }
 
+    /// The harmonic factor `1 + w . h'(n)` of weights `w` at unit direction `n`.
+    #[inline]
+    pub fn factor_with(w: &[f64; 4], n: DVec2) -> f64 {
+        let h = harmonics(n);
+        1.0 + w[0] * h[1] + w[1] * h[2] + w[2] * h[3] + w[3] * h[4]
+    }
+
+    /// The calibrated multiplier `s (1 + w . h'(n))` of a contact with unit normal `n`.
+    #[inline]
+    pub fn multiplier(&self, n: DVec2) -> f64 {
+        self.scale * Self::factor_with(&self.weights, n)
+    }
+
     fn factors(w: &[f64; 4], asm: &PeriodicAssembly, base: &[f64], out: &mut Vec<f64>) -> f64 {
         out.clear();
         let mut min = f64::INFINITY;
         for (b, n) in base.iter().zip(asm.contacts.normals()) {
-            let h = harmonics(*n);
-            let f = 1.0 + w[0] * h[1] + w[1] * h[2] + w[2] * h[3] + w[3] * h[4];
+            let f = Self::factor_with(w, *n);
             min = min.min(f);
             out.push(b * f);
         }

@@ -434,27 +434,7 @@ impl Default for PeriodicPackingParams {
 pub fn periodic_packing(p: &PeriodicPackingParams) -> Result<PeriodicAssembly> {
     positive("particle radius a", p.a)?;
     positive("material density rho", p.rho)?;
-    if !(p.phi > 0.5 && p.phi < 1.0) {
-        return Err(Error::OutOfRange {
-            what: "target packing fraction",
-            value: p.phi,
-            range: "(0.5, 1)",
-        });
-    }
-    if !(p.polydispersity >= 0.0 && p.polydispersity < 0.9) {
-        return Err(Error::OutOfRange {
-            what: "polydispersity",
-            value: p.polydispersity,
-            range: "[0, 0.9)",
-        });
-    }
-    if !(p.bond_gap >= 0.0 && p.bond_gap < 0.5) {
-        return Err(Error::OutOfRange {
-            what: "bond gap",
-            value: p.bond_gap,
-            range: "[0, 0.5)",
-        });
-    }
+    crate::scene::check_packing(p.phi, p.polydispersity, p.bond_gap)?;
     if p.n < 16 || p.stages == 0 {
         return Err(Error::InvalidScene(
             "a periodic packing needs n >= 16 and stages >= 1".into(),

@@ -8,7 +8,7 @@ use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, tensor_from_voigt, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
 use crate::error::{positive, Error, Result};
-use crate::fabric::{harmonics, FourierPsi};
+use crate::fabric::FourierPsi;
 use glam::{DMat2, DVec2};
 
 /// One component of the macroscopic control.
@@ -298,10 +298,8 @@ impl PeriodicSimulation {
                 report = Some(cal.calibrate(&mut self.system, &self.asm, &self.eta)?);
             }
             self.beta = cal.beta().unwrap_or(self.beta);
-            let w = cal.weights();
             for (e, n) in self.eta.iter_mut().zip(self.asm.contacts.normals()) {
-                let h = harmonics(*n);
-                *e *= cal.scale() * (1.0 + (1..5).map(|k| w[k - 1] * h[k]).sum::<f64>());
+                *e *= cal.multiplier(*n);
             }
         }
         Ok(report)
