@@ -7,8 +7,7 @@ use std::time::Instant;
 use viscodem::contact::{ContactRule, Exact, Tangential};
 use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase, UniaxialRun};
 use viscodem::periodic::{
-    periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicPackingParams,
-    PeriodicSimulation,
+    periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
 };
 use viscodem::scene::{disordered_packing, paper_specimen, PackingParams, Specimen};
 
@@ -211,9 +210,9 @@ fn main() -> viscodem::Result<()> {
     writeln!(cells, "|---|---|---|---|---|---|---|---|---|").unwrap();
     let mut cell092 = None;
     for phi in [0.87, 0.88, 0.89, 0.90, 0.91, 0.92] {
-        let asm = periodic_packing(&PeriodicPackingParams {
+        let asm = periodic_packing(&PackingParams {
             phi,
-            ..Default::default()
+            ..PackingParams::default()
         })?;
         let z = asm.coordination();
         let rattlers = asm

@@ -138,17 +138,17 @@ fn exact_law_gives_eq7_to_round_off_on_a_packing() {
 use viscodem::contact::{ContactLaw, Raw, Tangential};
 use viscodem::periodic::{
     homogenise, periodic_hex_lattice, periodic_packing, Calibrator, Cell, MacroControl,
-    PeriodicAssembly, PeriodicIntegrator, PeriodicPackingParams, PeriodicSimulation,
+    PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
 };
 
 fn small_cell(n: usize, phi: f64, seed: u64) -> PeriodicAssembly {
-    periodic_packing(&PeriodicPackingParams {
+    periodic_packing(&PackingParams {
         n,
         phi,
         seed,
         sweeps: 150,
         stages: 20,
-        ..Default::default()
+        ..PackingParams::default()
     })
     .unwrap()
 }
@@ -508,9 +508,9 @@ fn periodic_input_errors() {
         tiny.bond_within(1.05),
         Err(Error::InvalidScene(_))
     ));
-    assert!(periodic_packing(&PeriodicPackingParams {
+    assert!(periodic_packing(&PackingParams {
         phi: 1.2,
-        ..Default::default()
+        ..PackingParams::default()
     })
     .is_err());
     assert!(periodic_hex_lattice(8, 5, 0.5, 1.0, 1.0).is_err());

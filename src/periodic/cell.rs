@@ -3,7 +3,7 @@
 
 use crate::contact::ContactList;
 use crate::error::{finite_vec, positive, Error, Result};
-use crate::scene::SplitMix64;
+use crate::scene::{PackingParams, SplitMix64};
 use glam::{DMat2, DVec2};
 use std::collections::HashSet;
 
@@ -382,58 +382,19 @@ pub fn periodic_hex_lattice(
     Ok(asm)
 }
 
-/// Parameters of [`periodic_packing`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PeriodicPackingParams {
-    /// Number of disks.
-    pub n: usize,
-    /// Mean radius `a` (m).
-    pub a: f64,
-    /// Material density (kg/m^3).
-    pub rho: f64,
-    /// Final nominal packing fraction.
-    pub phi: f64,
-    /// Seed.
-    pub seed: u64,
-    /// Compression stages from `phi = 0.5` (default 40).
-    pub stages: usize,
-    /// Relaxation sweeps per stage (default 400).
-    pub sweeps: usize,
-    /// Radii uniform in `a (1 +- polydispersity)` (default 0.15).
-    pub polydispersity: f64,
-    /// Pairs with `d <= (a_i + a_j)(1 + bond_gap)` are bonded (default 0.05).
-    pub bond_gap: f64,
-}
-
-impl Default for PeriodicPackingParams {
-    /// The paper specimen's parameters in a square periodic cell: 1056 disks, `a = 0.5`,
-    /// mean disk mass 1, `phi = 0.92`, 15 % size spread, bonds across 5 % gaps, seed 1.
-    fn default() -> Self {
-        Self {
-            n: 1056,
-            a: 0.5,
-            rho: 1.0 / (std::f64::consts::PI * 0.25),
-            phi: 0.92,
-            seed: 1,
-            stages: 40,
-            sweeps: 400,
-            polydispersity: 0.15,
-            bond_gap: 0.05,
-        }
-    }
-}
-
-/// A disordered packing in a square periodic cell: the algorithm of
+/// A disordered packing in a rectangular periodic cell (width / height = `aspect`) from
+/// the same parameters and algorithm as
 /// [`disordered_packing`](crate::scene::disordered_packing) (random placement at
 /// `phi = 0.5`, affine compression in stages with heavy-ball relaxation of the harmonic
 /// overlap energy) with periodic images instead of walls, then bonds across gaps up to
-/// `bond_gap`.
+/// `bond_gap`. [`PackingParams::default`] gives the paper specimen's parameters.
 ///
 /// Errors: parameters out of range, `n` too small for the cell to be 3 search distances
 /// wide.
-pub fn periodic_packing(p: &PeriodicPackingParams) -> Result<PeriodicAssembly> {
+pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
     positive("particle radius a", p.a)?;
     positive("material density rho", p.rho)?;
+    positive("aspect ratio", p.aspect)?;
     crate::scene::check_packing(p.phi, p.polydispersity, p.bond_gap)?;
     if p.n < 16 || p.stages == 0 {
         return Err(Error::InvalidScene(
@@ -445,7 +406,8 @@ pub fn periodic_packing(p: &PeriodicPackingParams) -> Result<PeriodicAssembly> {
         .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
         .collect();
     let solid: f64 = radii.iter().map(|r| std::f64::consts::PI * r * r).sum();
-    let l_final = (solid / p.phi).sqrt();
+    let shape = DVec2::new(p.aspect.sqrt(), 1.0 / p.aspect.sqrt());
+    let l_final = (solid / p.phi).sqrt() * shape;
     let phi0 = 0.5;
     let x0: Vec<DVec2> = (0..p.n)
         .map(|_| DVec2::new(rng.uniform(), rng.uniform()) * l_final)
@@ -454,14 +416,15 @@ pub fn periodic_packing(p: &PeriodicPackingParams) -> Result<PeriodicAssembly> {
         .iter()
         .map(|r| std::f64::consts::PI * r * r * p.rho)
         .collect();
-    let mut asm = PeriodicAssembly::new(Cell::rectangle(l_final, l_final)?, &x0, radii, masses)?;
+    let mut asm =
+        PeriodicAssembly::new(Cell::rectangle(l_final.x, l_final.y)?, &x0, radii, masses)?;
     let rmax = asm.radii.iter().cloned().fold(0.0, f64::max);
     let mut disp = vec![DVec2::ZERO; p.n];
     let mut vel = vec![DVec2::ZERO; p.n];
     for stage in 0..=p.stages {
         let phi = phi0 + (p.phi - phi0) * stage as f64 / p.stages as f64;
-        let l = (solid / phi).sqrt();
-        asm.cell = Cell::rectangle(l, l)?;
+        let l = (solid / phi).sqrt() * shape;
+        asm.cell = Cell::rectangle(l.x, l.y)?;
         let sweeps = if stage == p.stages {
             4 * p.sweeps
         } else {
@@ -481,7 +444,7 @@ pub fn periodic_packing(p: &PeriodicPackingParams) -> Result<PeriodicAssembly> {
                     disp[j] += n * (t - d);
                 }
             })?;
-            let inv = 1.0 / l;
+            let inv = DVec2::ONE / l;
             for ((s, d), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
                 // Heavy-ball descent as in the walled packing.
                 *v = *v * 0.8 + *d * 0.1;

@@ -13,9 +13,7 @@ mod homogenise;
 mod simulation;
 
 pub use calibrate::{CalibrationReport, Calibrator};
-pub use cell::{
-    periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly, PeriodicPackingParams,
-};
+pub use cell::{periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly};
 pub use homogenise::{
     homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,
     REGULARISATION,
