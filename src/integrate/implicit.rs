@@ -236,16 +236,7 @@ impl DampingSolver {
                 }
             }
         }
-        pairs.sort_unstable();
-        pairs.dedup();
-        let mut col_ptr = vec![0usize; nd + 1];
-        for &(col, _) in &pairs {
-            col_ptr[col as usize + 1] += 1;
-        }
-        for j in 0..nd {
-            col_ptr[j + 1] += col_ptr[j];
-        }
-        let row_idx: Vec<usize> = pairs.iter().map(|&(_, r)| r as usize).collect();
+        let (col_ptr, row_idx) = crate::integrate::lower_csc(&mut pairs, nd);
         // Rows are sorted within each column of the lower triangle: the diagonal comes first.
         self.diag = (0..nd).map(|d| col_ptr[d]).collect();
         self.values.clear();
