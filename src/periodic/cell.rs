@@ -143,7 +143,15 @@ impl PeriodicAssembly {
 
     /// Cartesian positions `h s` (in the cell).
     pub fn positions(&self) -> Vec<DVec2> {
-        self.s.iter().map(|&s| self.cell.to_cartesian(s)).collect()
+        let mut out = vec![];
+        self.positions_into(&mut out);
+        out
+    }
+
+    /// Cartesian positions written into `out` (resized).
+    pub fn positions_into(&self, out: &mut Vec<DVec2>) {
+        out.clear();
+        out.extend(self.s.iter().map(|&s| self.cell.to_cartesian(s)));
     }
 
     /// Branch vector of contact `c` (m).
@@ -318,6 +326,10 @@ impl PeriodicAssembly {
     /// Wraps every fractional coordinate back into `[0, 1)^2`, updating the image shifts
     /// of the contacts so that their branch vectors are unchanged.
     pub fn wrap(&mut self) {
+        let inside = |s: &DVec2| (0.0..1.0).contains(&s.x) && (0.0..1.0).contains(&s.y);
+        if self.s.iter().all(inside) {
+            return;
+        }
         let mut moved = vec![[0i32; 2]; self.len()];
         let mut any = false;
         for (s, m) in self.s.iter_mut().zip(moved.iter_mut()) {

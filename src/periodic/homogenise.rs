@@ -114,6 +114,18 @@ impl Moduli {
 }
 
 impl Homogenised {
+    /// From `D` and the Schur complement `S` (Voigt matrices times the area) of a cell of
+    /// area `area` (m^2).
+    pub(crate) fn from_voigt(d: [[f64; 3]; 3], s: [[f64; 3]; 3], area: f64) -> Self {
+        let scale = |m: [[f64; 3]; 3]| m.map(|row| row.map(|v| v / area));
+        let (av, rv) = (scale(d), scale(s));
+        Self {
+            affine: tensor_from_voigt(&av),
+            relaxed: tensor_from_voigt(&rv),
+            affine_voigt: av,
+            relaxed_voigt: rv,
+        }
+    }
     /// Moduli of the affine tensor.
     pub fn affine_moduli(&self) -> Result<Moduli> {
         Moduli::of(&self.affine)
@@ -416,13 +428,5 @@ pub fn homogenise_with(
     }
     sys.assemble_factor(asm, eta_n, beta, 0.0)?;
     let s = sys.relax()?;
-    let area = asm.cell.area();
-    let scale = |m: [[f64; 3]; 3]| m.map(|row| row.map(|v| v / area));
-    let (av, rv) = (scale(sys.d), scale(s));
-    Ok(Homogenised {
-        affine: tensor_from_voigt(&av),
-        relaxed: tensor_from_voigt(&rv),
-        affine_voigt: av,
-        relaxed_voigt: rv,
-    })
+    Ok(Homogenised::from_voigt(sys.d, s, asm.cell.area()))
 }

@@ -5,7 +5,7 @@
 
 use super::calibrate::{CalibrationReport, Calibrator};
 use super::cell::PeriodicAssembly;
-use super::homogenise::{apply_k, tensor_from_voigt, DampingSystem, Homogenised};
+use super::homogenise::{apply_k, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
@@ -83,9 +83,12 @@ pub struct PeriodicStep {
     pub rate: [f64; 3],
     /// Voigt stress `(sigma_xx, sigma_yy, sigma_xy)` (Pa m), from the contact forces.
     pub stress: [f64; 3],
-    /// Affine and relaxed tensors of the configuration (inertia-free: the relaxed tensor
-    /// is what the step followed).
-    pub tensors: Homogenised,
+    /// Affine and relaxed tensors of the configuration, which an inertia-free step gets
+    /// from the factorisation it solves with (the relaxed tensor is what the step
+    /// followed). `None` for backward Euler, whose factorisation includes the mass term:
+    /// [`PeriodicSimulation::homogenise`] gives the creeping tensors at one more
+    /// factorisation.
+    pub tensors: Option<Homogenised>,
     /// Calibration report, on steps that recalibrated.
     pub calibration: Option<CalibrationReport>,
 }
@@ -116,6 +119,11 @@ pub struct PeriodicSimulation {
     h0: DMat2,
     time: f64,
     steps: u64,
+    /// Buffers reused from step to step: Cartesian positions, the inertial response `y`,
+    /// the new fluctuation velocities.
+    pos_buf: Vec<DVec2>,
+    y_buf: Vec<f64>,
+    u_buf: Vec<DVec2>,
 }
 
 impl std::fmt::Debug for PeriodicSimulation {
@@ -174,6 +182,9 @@ impl PeriodicSimulation {
             eta: vec![],
             time: 0.0,
             steps: 0,
+            pos_buf: vec![],
+            y_buf: vec![],
+            u_buf: vec![],
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
@@ -281,7 +292,8 @@ impl PeriodicSimulation {
     /// Evaluates the law (and the calibration weights) for the current configuration.
     fn coefficients_now(&mut self, calibrate: bool) -> Result<Option<CalibrationReport>> {
         self.compute_state(self.law.needs())?;
-        let positions = self.asm.positions();
+        let mut positions = std::mem::take(&mut self.pos_buf);
+        self.asm.positions_into(&mut positions);
         let (g, eta) = split(&mut self.asm, &positions);
         self.law.dashpots(g, &self.state, eta)?;
         if let Some(&bad) = eta.iter().find(|e| !(e.is_finite() && **e > 0.0)) {
@@ -290,6 +302,7 @@ impl PeriodicSimulation {
                 value: bad,
             });
         }
+        self.pos_buf = positions;
         self.eta.clear();
         self.eta.extend_from_slice(self.asm.contacts.eta_hat());
         let mut report = None;
@@ -335,7 +348,9 @@ impl PeriodicSimulation {
         let s_bare = sys.relax()?;
         let nd = sys.unknowns();
         // Backward Euler: the inertial right-hand side and its response y = C'^-1 g.
-        let mut y = vec![0.0; nd];
+        let mut y = std::mem::take(&mut self.y_buf);
+        y.clear();
+        y.resize(nd, 0.0);
         let mut bty = [0.0; 3];
         if mass_over_dt > 0.0 {
             for (p, (u, m)) in self.asm.u.iter().zip(&self.asm.masses).enumerate() {
@@ -387,7 +402,9 @@ impl PeriodicSimulation {
             }
         }
         // u = y - X e.
-        let mut u = vec![DVec2::ZERO; self.asm.len()];
+        let mut u = std::mem::take(&mut self.u_buf);
+        u.clear();
+        u.resize(self.asm.len(), DVec2::ZERO);
         for (p, up) in u.iter_mut().enumerate() {
             let mut v = DVec2::new(y[2 * p], y[2 * p + 1]);
             for (k, ek) in e.iter().enumerate() {
@@ -418,20 +435,7 @@ impl PeriodicSimulation {
             sig[2] += 0.5 * (f.x * r.y + f.y * r.x);
         }
         let sig = sig.map(|v| v / area);
-        let scale = |m: [[f64; 3]; 3]| m.map(|row| row.map(|v| v / area));
-        let tensors = if mass_over_dt == 0.0 {
-            let (av, rv) = (scale(sys.d), scale(s_bare));
-            Homogenised {
-                affine: tensor_from_voigt(&av),
-                relaxed: tensor_from_voigt(&rv),
-                affine_voigt: av,
-                relaxed_voigt: rv,
-            }
-        } else {
-            // The Schur complement above includes the mass term; the tensors are the
-            // creeping ones.
-            super::homogenise::homogenise_with(sys, &self.asm, &self.eta, self.beta)?
-        };
+        let tensors = (mass_over_dt == 0.0).then(|| Homogenised::from_voigt(sys.d, s_bare, area));
         let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
         let dt = match (dt_fixed, self.integrator) {
             (Some(dt), _) => dt,
@@ -461,7 +465,9 @@ impl PeriodicSimulation {
         for (s, v) in self.asm.s.iter_mut().zip(&u) {
             *s += inv * (*v * dt);
         }
-        self.asm.u = u;
+        std::mem::swap(&mut self.asm.u, &mut u);
+        self.u_buf = u;
+        self.y_buf = y;
         self.asm.wrap();
         self.time += dt;
         self.steps += 1;
