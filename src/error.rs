@@ -124,9 +124,78 @@ pub enum Error {
         /// The residual.
         value: f64,
     },
-    /// A scene is not set up so that the requested operation makes sense.
-    #[error("invalid scene: {0}")]
-    InvalidScene(String),
+    /// A scene was built without a contact law.
+    #[error("no contact law: call SimulationBuilder::law before build")]
+    MissingLaw,
+    /// A contact refers to a particle that does not exist.
+    #[error(
+        "contact {contact} refers to particle {particle}, but there are {particles} particles"
+    )]
+    ContactIndexOutOfRange {
+        /// Index of the contact in its list (or the number of contacts for one being
+        /// added).
+        contact: usize,
+        /// The particle index it names.
+        particle: usize,
+        /// Number of particles.
+        particles: usize,
+    },
+    /// A contact joins a particle to itself.
+    #[error("contact {contact} joins particle {particle} to itself")]
+    SelfContact {
+        /// Index of the contact (or the number of contacts for one being added).
+        contact: usize,
+        /// The particle.
+        particle: usize,
+    },
+    /// A scene declares an effect the engine it was given to cannot apply.
+    #[error("{effect} cannot be applied by {engine}; {hint}")]
+    UnsupportedEffect {
+        /// The effect (e.g. `"tangential dashpots"`).
+        effect: &'static str,
+        /// The engine that refused it.
+        engine: &'static str,
+        /// Where the effect is available.
+        hint: &'static str,
+    },
+    /// A loading or step control needs the [`Group::Top`](crate::Group::Top) and
+    /// [`Group::Bottom`](crate::Group::Bottom) groups (platens) and the scene lacks one.
+    #[error("{needed_by} needs particles in both the Top and the Bottom group")]
+    MissingPlatenGroups {
+        /// What needs them.
+        needed_by: &'static str,
+    },
+    /// The strain step control cannot size a step: the platens do not move.
+    #[error("strain step control: the platens do not move (height rate {rate}); use a time step control")]
+    PlatensAtRest {
+        /// The specimen's height rate (m/s).
+        rate: f64,
+    },
+    /// A count (particles, lattice rows, stages, ...) does not meet its requirement.
+    #[error("{what} = {value} is invalid: {requirement}")]
+    InvalidCount {
+        /// What was counted.
+        what: &'static str,
+        /// The count that was passed.
+        value: usize,
+        /// The requirement, in words (e.g. `">= 4"`).
+        requirement: &'static str,
+    },
+    /// A periodic cell is too narrow for its neighbour search (fewer than 3 bins across):
+    /// an image of a particle could be its own neighbour twice.
+    #[error("periodic cell {width} m wide is narrower than 3 x the search distance {cut} m")]
+    CellTooNarrow {
+        /// The smaller perpendicular width of the cell (m).
+        width: f64,
+        /// The search distance (m).
+        cut: f64,
+    },
+    /// A rayon thread pool could not be built.
+    #[error("thread pool: {reason}")]
+    ThreadPool {
+        /// The reason rayon gave.
+        reason: String,
+    },
     /// The state became non-finite during a run.
     #[error("non-finite {what} of particle {index} at step {step}")]
     NonFiniteState {
@@ -148,9 +217,39 @@ pub enum Error {
         /// Net external force on that part (N per unit thickness).
         net: f64,
     },
-    /// The linear solver failed (matrix not positive definite, or allocation).
-    #[error("linear solve failed: {0}")]
-    Solver(String),
+    /// A damping matrix is not positive definite (a floppy part without mass or
+    /// regularisation).
+    #[error("{system} is not positive definite; a floppy part without mass or regularisation?")]
+    NotPositiveDefinite {
+        /// Which system (e.g. `"damping matrix"`).
+        system: &'static str,
+    },
+    /// A small dense system is singular.
+    #[error("{system} is singular")]
+    Singular {
+        /// Which system.
+        system: &'static str,
+    },
+    /// The sparse solver could not allocate its workspace (or its indices overflow).
+    #[error("out of memory (or index overflow) in {what}")]
+    OutOfMemory {
+        /// Which stage.
+        what: &'static str,
+    },
+    /// A solver method was called before the factorisation it needs (a defect of the
+    /// caller's sequence of calls).
+    #[error("{what} called before the system was factorised")]
+    NotFactorised {
+        /// Which method.
+        what: &'static str,
+    },
+    /// A particle property that is fixed for the life of a simulation (count, radius,
+    /// mass, group) was changed; the change was rolled back.
+    #[error("{what} is fixed for the life of a simulation and was changed (rolled back)")]
+    FixedPropertyChanged {
+        /// Which property.
+        what: &'static str,
+    },
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),

@@ -115,9 +115,9 @@ impl UniaxialStress {
             self.top = members(groups, Group::Top);
             self.bottom = members(groups, Group::Bottom);
             if self.top.is_empty() || self.bottom.is_empty() {
-                return Err(Error::InvalidScene(
-                    "uniaxial loading needs Top and Bottom groups".into(),
-                ));
+                return Err(Error::MissingPlatenGroups {
+                    needed_by: "uniaxial stress loading",
+                });
             }
         }
         Ok(())
@@ -237,8 +237,8 @@ impl Loading for StrainRate {
     ) -> Result<()> {
         let (h, _) =
             crate::measure::platen_height(ctx.positions, ctx.velocities, ctx.masses, ctx.groups)
-                .ok_or_else(|| {
-                    Error::InvalidScene("strain-rate loading needs Top and Bottom groups".into())
+                .ok_or(Error::MissingPlatenGroups {
+                    needed_by: "strain-rate loading",
                 })?;
         motions[Group::Top.index()] = GroupMotion::PrescribedY(0.5 * self.rate * h);
         motions[Group::Bottom.index()] = GroupMotion::PrescribedY(-0.5 * self.rate * h);

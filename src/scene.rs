@@ -157,10 +157,19 @@ pub fn hex_lattice(
             range: "[0, spacing/4)",
         });
     }
-    if nx == 0 || ny < 2 {
-        return Err(Error::InvalidScene(
-            "a lattice needs nx >= 1 and ny >= 2".into(),
-        ));
+    if nx == 0 {
+        return Err(Error::InvalidCount {
+            what: "lattice columns nx",
+            value: nx,
+            requirement: ">= 1",
+        });
+    }
+    if ny < 2 {
+        return Err(Error::InvalidCount {
+            what: "lattice rows ny",
+            value: ny,
+            requirement: ">= 2",
+        });
     }
     let mut rng = SplitMix64::new(seed);
     let dy = spacing * 3f64.sqrt() / 2.0;
@@ -258,11 +267,14 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     positive("material density rho", p.rho)?;
     positive("aspect ratio", p.aspect)?;
     check_packing(p.phi, p.polydispersity, p.bond_gap)?;
-    if p.n < 4 || p.stages == 0 {
-        return Err(Error::InvalidScene(
-            "a packing needs n >= 4 and stages >= 1".into(),
-        ));
+    if p.n < 4 {
+        return Err(Error::InvalidCount {
+            what: "packing particles n",
+            value: p.n,
+            requirement: ">= 4",
+        });
     }
+    check_stages(p.stages)?;
     let a = p.a;
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
@@ -381,6 +393,18 @@ pub(crate) fn check_packing(phi: f64, polydispersity: f64, bond_gap: f64) -> Res
             what: "bond gap",
             value: bond_gap,
             range: "[0, 0.5)",
+        });
+    }
+    Ok(())
+}
+
+/// Checks the relaxation stage count of a packing generator.
+pub(crate) fn check_stages(stages: usize) -> Result<()> {
+    if stages == 0 {
+        return Err(Error::InvalidCount {
+            what: "packing relaxation stages",
+            value: stages,
+            requirement: ">= 1",
         });
     }
     Ok(())

@@ -40,9 +40,10 @@ pub struct SimulationBuilder<T: ParticleStorage> {
 }
 
 impl<T: ParticleStorage> SimulationBuilder<T> {
-    /// Worker threads (default 1). Results are bitwise identical for any count.
+    /// Worker threads (default 1). Results are bitwise identical for any count; 0 is
+    /// refused by [`Self::build`] ([`Error::InvalidCount`]).
     pub fn threads(mut self, threads: usize) -> Self {
-        self.threads = threads.max(1);
+        self.threads = threads;
         self
     }
     /// The contact rule (default: [`ContactRule::default`], bonds never break, new
@@ -85,6 +86,13 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
     /// Validates everything and builds the simulation.
     pub fn build(self) -> Result<Simulation<T>> {
         let particles = self.particles;
+        if self.threads == 0 {
+            return Err(Error::InvalidCount {
+                what: "worker threads",
+                value: 0,
+                requirement: ">= 1",
+            });
+        }
         validate_storage(&particles)?;
         check_separation(&particles, Particles::COINCIDENT_FRACTION)?;
         self.rule.validate()?;
@@ -94,16 +102,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         }
         let mut contacts = match self.contacts {
             Some(c) => {
-                if let Some(&bad) = c
-                    .first()
-                    .iter()
-                    .chain(c.second())
-                    .find(|&&k| k as usize >= n)
-                {
-                    return Err(Error::InvalidScene(format!(
-                        "contact refers to particle {bad} of {n}"
-                    )));
-                }
+                c.check_indices(n)?;
                 c
             }
             None => ContactList::detect(particles.positions(), particles.radii()),
@@ -114,15 +113,13 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             .rule
             .form_on_touch
             .then(|| NeighbourSearch::new(self.rule.skin * mean_radius));
-        let law = self
-            .law
-            .ok_or(Error::InvalidScene("no contact law".into()))?;
+        let law = self.law.ok_or(Error::MissingLaw)?;
         if law.tangential_ratio().is_some() {
-            return Err(Error::InvalidScene(
-                "tangential dashpots are applied in the periodic cell \
-                 (periodic::PeriodicSimulation) only; the bounded engine has normal dashpots"
-                    .into(),
-            ));
+            return Err(Error::UnsupportedEffect {
+                effect: "tangential dashpots",
+                engine: "the bounded Simulation",
+                hint: "they are applied in the periodic cell (periodic::PeriodicSimulation) only",
+            });
         }
         let mut integrator = match self.integrator {
             Some(i) => i,
@@ -133,7 +130,9 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(self.threads)
                     .build()
-                    .map_err(|e| Error::InvalidScene(format!("thread pool: {e}")))?,
+                    .map_err(|e| Error::ThreadPool {
+                        reason: e.to_string(),
+                    })?,
             ))
         } else {
             None
@@ -166,6 +165,9 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             counters: Counters::default(),
             pool,
             law_topology: None,
+            power_of_last_step: false,
+            last_geometry_fresh: true,
+            step_power: None,
             particles,
             contacts,
             rule: self.rule,
@@ -206,6 +208,54 @@ pub struct Simulation<T: ParticleStorage> {
     pool: Option<Arc<rayon::ThreadPool>>,
     /// Contact topology the coefficients of a constant law were computed for.
     law_topology: Option<(u64, usize)>,
+    /// True from the end of a step until an observer or a modification refreshes the
+    /// contacts: their coefficients, the external forces and the group motions are still
+    /// those the step's velocities were solved with.
+    power_of_last_step: bool,
+    /// Whether the last step used the stored normals (false: the integrator computed them
+    /// from the positions, see [`Integrator::needs_geometry`]).
+    last_geometry_fresh: bool,
+    /// `(external power, dissipation)` of the last step, once an observer computed it.
+    step_power: Option<(f64, f64)>,
+}
+
+impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Simulation")
+            .field("particles", &self.particles.len())
+            .field("contacts", &self.contacts.len())
+            .field("rule", &self.rule)
+            .field("law", &self.law.name())
+            .field("integrator", &self.integrator.name())
+            .field(
+                "loadings",
+                &self.loadings.iter().map(|l| l.name()).collect::<Vec<_>>(),
+            )
+            .field("time", &self.time)
+            .field("steps", &self.counters.steps)
+            .field(
+                "threads",
+                &self.pool.as_ref().map_or(1, |p| p.current_num_threads()),
+            )
+            .finish_non_exhaustive()
+    }
+}
+
+impl<T: ParticleStorage> std::fmt::Debug for SimulationBuilder<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimulationBuilder")
+            .field("particles", &self.particles.len())
+            .field("rule", &self.rule)
+            .field("law", &self.law.as_ref().map(|l| l.name()))
+            .field("integrator", &self.integrator.as_ref().map(|i| i.name()))
+            .field(
+                "loadings",
+                &self.loadings.iter().map(|l| l.name()).collect::<Vec<_>>(),
+            )
+            .field("contacts", &self.contacts.as_ref().map(|c| c.len()))
+            .field("threads", &self.threads)
+            .finish()
+    }
 }
 
 impl<T: ParticleStorage> Simulation<T> {
@@ -226,13 +276,45 @@ impl<T: ParticleStorage> Simulation<T> {
     pub fn particles(&self) -> &T {
         &self.particles
     }
-    /// Modifies the particles, then re-validates them (finite, positive radii and masses,
-    /// no coincident centres); a change that fails validation is reported as an error and
-    /// the simulation must not be stepped further.
-    pub fn modify_particles(&mut self, f: impl FnOnce(&mut T)) -> Result<()> {
+    /// Modifies the particles' positions and velocities, then re-validates them (finite
+    /// kinematics, no coincident centres). A change that fails validation is rolled back
+    /// and reported: the simulation is exactly as before the call and can be stepped on.
+    /// The particle count, radii, masses and groups are fixed for the life of a simulation
+    /// (contacts, laws and loadings are built on them): changing one is rolled back with
+    /// [`Error::FixedPropertyChanged`].
+    pub fn modify_particles(&mut self, f: impl FnOnce(&mut T)) -> Result<()>
+    where
+        T: Clone,
+    {
+        let backup = self.particles.clone();
         f(&mut self.particles);
-        validate_storage(&self.particles)?;
-        check_separation(&self.particles, Particles::COINCIDENT_FRACTION)
+        if let Err(e) = self.check_modified(&backup) {
+            self.particles = backup;
+            return Err(e);
+        }
+        self.step_power = None;
+        self.power_of_last_step = false;
+        Ok(())
+    }
+
+    fn check_modified(&self, before: &T) -> Result<()> {
+        let p = &self.particles;
+        if p.len() != before.len() {
+            return Err(Error::FixedPropertyChanged {
+                what: "particle count",
+            });
+        }
+        if p.radii() != before.radii() {
+            return Err(Error::FixedPropertyChanged { what: "radius" });
+        }
+        if p.masses() != before.masses() {
+            return Err(Error::FixedPropertyChanged { what: "mass" });
+        }
+        if p.groups() != before.groups() {
+            return Err(Error::FixedPropertyChanged { what: "group" });
+        }
+        validate_storage(p)?;
+        check_separation(p, Particles::COINCIDENT_FRACTION)
     }
     /// The contacts (geometry and coefficients as of the last step).
     pub fn contacts(&self) -> &ContactList {
@@ -449,13 +531,64 @@ impl<T: ParticleStorage> Simulation<T> {
         }
         self.time += info.dt;
         self.last = info;
+        self.power_of_last_step = self.integrator.implicit_in_velocity();
+        self.last_geometry_fresh = geometry_fresh;
+        self.step_power = None;
         Ok(info)
+    }
+
+    /// `(external power, dissipation)` of the velocities now held, paired with the
+    /// geometry, coefficients, loads and reactions they were computed with: those of the
+    /// last step until something refreshed them (the normals recomputed from
+    /// the step's start positions `x - dt v` when the step did not store them), else the
+    /// current ones (the caller refreshed them).
+    fn power_balance(&self) -> (f64, f64) {
+        let p = &self.particles;
+        let (x, v) = (p.positions(), p.velocities());
+        let c = &self.contacts;
+        let dt = self.last.dt;
+        let from_positions = self.power_of_last_step && !self.last_geometry_fresh;
+        let mut dissipation = 0.0;
+        for k in 0..c.len() {
+            let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+            let n = if from_positions {
+                let r = (x[j] - v[j] * dt) - (x[i] - v[i] * dt);
+                r / r.length()
+            } else {
+                c.normals()[k]
+            };
+            let rel = (v[j] - v[i]).dot(n);
+            dissipation += c.eta_hat()[k] * rel * rel;
+        }
+        let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
+        for g in Group::ALL {
+            if let GroupMotion::PrescribedY(vy) = self.motions[g.index()] {
+                external_power += self.last.reaction[g.index()] * vy;
+            }
+        }
+        (external_power, dissipation)
     }
 
     /// Computes every observer at the current state (contact coefficients and loads
     /// refreshed for the current positions, contacts neither formed nor broken).
+    ///
+    /// The power balance (`external_power`, `dissipation`) pairs the velocities with the
+    /// geometry, coefficients and loads they were solved with (those of the last step), so
+    /// that in the inertia-free limit it closes to the solver's regularisation (model.md
+    /// section 7); every other field is of the current positions.
     pub fn observe(&mut self) -> Result<Observation> {
+        let step_power = match self.step_power {
+            Some(pd) => Some(pd),
+            None if self.power_of_last_step => Some(self.power_balance()),
+            None => None,
+        };
         self.prepare(false)?;
+        self.power_of_last_step = false;
+        let (external_power, dissipation) = match step_power {
+            Some(pd) => pd,
+            None => self.power_balance(),
+        };
+        self.step_power = step_power;
         self.counters.stress_evaluations += 1;
         let p = &self.particles;
         let (x, v, m, r) = (p.positions(), p.velocities(), p.masses(), p.radii());
@@ -465,7 +598,6 @@ impl<T: ParticleStorage> Simulation<T> {
         let strain_rate = hdot / h;
         let c = &self.contacts;
         let mut stress = [[0.0; 2]; 2];
-        let mut dissipation = 0.0;
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
             let n = c.normals()[k];
@@ -476,7 +608,6 @@ impl<T: ParticleStorage> Simulation<T> {
             stress[0][1] += f.x * rv.y;
             stress[1][0] += f.y * rv.x;
             stress[1][1] += f.y * rv.y;
-            dissipation += c.eta_hat()[k] * rel * rel;
         }
         stress.iter_mut().flatten().for_each(|s| *s /= area);
         let eta_tensor = love_weber_iter(
@@ -498,12 +629,6 @@ impl<T: ParticleStorage> Simulation<T> {
             .unwrap_or(stress[1][1]);
         let l = affine_fit(x, v);
         let zc = c.coordination(x.len());
-        let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
-        for g in Group::ALL {
-            if let GroupMotion::PrescribedY(vy) = self.motions[g.index()] {
-                external_power += self.last.reaction[g.index()] * vy;
-            }
-        }
         Ok(Observation {
             time: self.time,
             step: self.counters.steps,

@@ -450,7 +450,7 @@ fn tangential_law_affine_tensor_and_refusals() {
         .contacts(spec.bonds.clone())
         .law(Tangential::new(Raw::constant(1.0).unwrap(), 0.2).unwrap())
         .build();
-    assert!(matches!(bounded, Err(Error::InvalidScene(_))));
+    assert!(matches!(bounded, Err(Error::UnsupportedEffect { .. })));
 }
 
 #[test]
@@ -506,7 +506,7 @@ fn periodic_input_errors() {
     .unwrap();
     assert!(matches!(
         tiny.bond_within(1.05),
-        Err(Error::InvalidScene(_))
+        Err(Error::CellTooNarrow { .. })
     ));
     assert!(periodic_packing(&PackingParams {
         phi: 1.2,

@@ -450,10 +450,13 @@ fn bad_input_is_an_error() {
         .loading(UniaxialStress::new(1.0, Transmission::Platens).unwrap())
         .build()
         .unwrap();
-    assert!(matches!(sim.step(), Err(Error::InvalidScene(_))));
+    assert!(matches!(sim.step(), Err(Error::MissingPlatenGroups { .. })));
     // No law.
     let p = Particles::uniform(vec![DVec2::ZERO], 0.5, 1.0, vec![Group::Free]).unwrap();
-    assert!(Simulation::builder(p).build().is_err());
+    assert!(matches!(
+        Simulation::builder(p).build(),
+        Err(Error::MissingLaw)
+    ));
     // Non-finite state injected mid-run is rejected.
     let p = pair(DVec2::ZERO, DVec2::X, 1.0, 1.0);
     let mut sim = Simulation::builder(p)

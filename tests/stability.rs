@@ -122,11 +122,13 @@ fn without_sector(spec: &Specimen, deg: f64, keep_one: bool) -> (ContactList, Fo
     }
     let mut bonds = ContactList::default();
     for &k in &ks {
-        bonds.push(
-            all.first()[k] as usize,
-            all.second()[k] as usize,
-            all.touching()[k],
-        );
+        bonds
+            .push(
+                all.first()[k] as usize,
+                all.second()[k] as usize,
+                all.touching()[k],
+            )
+            .unwrap();
     }
     let psi = fit(&ks);
     (bonds, psi)

@@ -136,8 +136,61 @@ impl ContactList {
         self.eta_hat.reserve_exact(n);
     }
 
-    /// Adds a contact (geometry filled by the next update).
-    pub fn push(&mut self, i: usize, j: usize, touch: f64) {
+    /// Adds a contact between particles `i` and `j` with touching distance `touch` (m;
+    /// normally `a_i + a_j`); its geometry is filled by the next update.
+    ///
+    /// Errors: [`Error::SelfContact`] for `i == j`, [`Error::ContactIndexOutOfRange`] for
+    /// an index beyond `u32::MAX - 1` (contacts store 32-bit indices; nothing is
+    /// truncated), [`Error::NonFinite`] / [`Error::NonPositive`] for a touching distance
+    /// that is not a finite positive length. Whether `i` and `j` exist is checked when the
+    /// list is given to a simulation ([`Self::check_indices`]).
+    pub fn push(&mut self, i: usize, j: usize, touch: f64) -> Result<()> {
+        let contact = self.len();
+        if i == j {
+            return Err(Error::SelfContact {
+                contact,
+                particle: i,
+            });
+        }
+        for particle in [i, j] {
+            if particle >= u32::MAX as usize {
+                return Err(Error::ContactIndexOutOfRange {
+                    contact,
+                    particle,
+                    particles: u32::MAX as usize,
+                });
+            }
+        }
+        crate::error::positive("touching distance of a contact (m)", touch)?;
+        self.push_unchecked(i, j, touch);
+        Ok(())
+    }
+
+    /// Checks that every contact joins two distinct particles below `n`.
+    pub fn check_indices(&self, n: usize) -> Result<()> {
+        for (contact, (&i, &j)) in self.i.iter().zip(&self.j).enumerate() {
+            for particle in [i as usize, j as usize] {
+                if particle >= n {
+                    return Err(Error::ContactIndexOutOfRange {
+                        contact,
+                        particle,
+                        particles: n,
+                    });
+                }
+            }
+            if i == j {
+                return Err(Error::SelfContact {
+                    contact,
+                    particle: i as usize,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Self::push`] for indices and distances the crate produced itself.
+    pub(crate) fn push_unchecked(&mut self, i: usize, j: usize, touch: f64) {
+        debug_assert!(i < u32::MAX as usize && j < u32::MAX as usize);
         self.i.push(i as u32);
         self.j.push(j as u32);
         self.touch.push(touch);
@@ -182,7 +235,7 @@ impl ContactList {
         list.reserve(pairs.len());
         for (i, j) in pairs {
             let (i, j) = (i as usize, j as usize);
-            list.push(i, j, radii[i] + radii[j]);
+            list.push_unchecked(i, j, radii[i] + radii[j]);
         }
         list
     }
@@ -331,7 +384,7 @@ impl NeighbourSearch {
             let (iu, ju) = (i as usize, j as usize);
             let t = radii[iu] + radii[ju];
             if x[iu].distance_squared(x[ju]) <= t * t {
-                contacts.push(iu, ju, t);
+                contacts.push_unchecked(iu, ju, t);
                 self.candidates.swap_remove(k);
                 formed += 1;
             } else {

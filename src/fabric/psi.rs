@@ -31,6 +31,14 @@ pub trait ContactDensity<S: Space> {
     /// angle) such that `sum_q w_q f(n_q)` is exact for `f = psi * (polynomial of degree 4
     /// in n)`: every integrand of eq. 4 with the raw or corrected dashpot rule.
     fn quadrature(&self) -> Vec<(S::Vector, f64)>;
+
+    /// The smallest value of the density over all directions and where it lies, for
+    /// densities that can find it (default: `None`, unknown). Used by
+    /// [`eq4_analytic`](crate::fabric::eq4_analytic) so that the error policy refuses a
+    /// density that is negative between the quadrature nodes, not only at them.
+    fn minimum_density(&self) -> Option<(S::Vector, f64)> {
+        None
+    }
 }
 
 /// Polar angle of the first two components (used to name a direction in errors).
@@ -410,6 +418,10 @@ impl ContactDensity<D2> for FourierPsi {
         (0..n)
             .map(|q| (DVec2::from_angle(q as f64 * w), w))
             .collect()
+    }
+    fn minimum_density(&self) -> Option<(DVec2, f64)> {
+        let (theta, value) = self.minimum();
+        Some((DVec2::from_angle(theta), value))
     }
 }
 

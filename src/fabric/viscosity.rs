@@ -149,6 +149,17 @@ pub fn eq4_analytic<S: Space, P: ContactDensity<S>>(
 ) -> Result<Tensor4<S>> {
     state.validate()?;
     policy.validate()?;
+    if policy == PsiPolicy::Error {
+        // The integral sees psi everywhere, not only at the nodes.
+        if let Some((n, value)) = psi.minimum_density() {
+            if value.is_nan() || value <= 0.0 {
+                return Err(Error::PsiNotPositive {
+                    theta: S::component(n, 1).atan2(S::component(n, 0)),
+                    value,
+                });
+            }
+        }
+    }
     let m = state.particle_mass::<S>();
     let mut t = Tensor4::zero();
     for (n, w) in psi.quadrature() {

@@ -260,7 +260,9 @@ impl DampingSolver {
         // and approximate minimum degree (7 % less fill on a 16,000-disk disordered
         // packing). The symbolic analyses are cheap next to the factorisations they save.
         let nd_order = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
-        let err = |e| Error::Solver(format!("symbolic Cholesky: {e:?}"));
+        let err = |_| Error::OutOfMemory {
+            what: "symbolic Cholesky of the damping matrix",
+        };
         let by_nd = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, nd_order, params)
             .map_err(err)?;
         let by_amd = factorize_symbolic_cholesky(
@@ -283,8 +285,9 @@ impl DampingSolver {
             chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             chol.solve_in_place_scratch::<f64>(1, Par::Seq),
         ]);
-        self.mem =
-            Some(MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory".into()))?);
+        self.mem = Some(MemBuffer::try_new(req).map_err(|_| Error::OutOfMemory {
+            what: "Cholesky workspace of the damping matrix",
+        })?);
         self.symbolic = Some(symbolic);
         self.chol = Some(chol);
         self.rhs.resize(nd, 0.0);
@@ -436,14 +439,26 @@ impl DampingSolver {
             self.chol.as_ref(),
             self.mem.as_mut(),
         ) else {
-            return Err(Error::Solver("no symbolic analysis".into()));
+            return Err(Error::NotFactorised {
+                what: "damping solve",
+            });
         };
         let a = SparseColMatRef::new(sym.as_ref(), &self.values);
         let stack = MemStack::new(mem);
         let t = std::time::Instant::now();
         let llt = chol
-            .factorize_numeric_llt(&mut self.l_values, a, Side::Lower, LltRegularization::default(), Par::Seq, stack, Default::default())
-            .map_err(|e| Error::Solver(format!("damping matrix not positive definite ({e:?}); a floppy part without mass or regularisation?")))?;
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                a,
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                stack,
+                Default::default(),
+            )
+            .map_err(|_| Error::NotPositiveDefinite {
+                system: "damping matrix",
+            })?;
         let nd = self.ndof;
         let t_solve = std::time::Instant::now();
         self.stats.numeric_s += (t_solve - t).as_secs_f64();
@@ -623,6 +638,37 @@ pub struct BackwardEuler {
     solver: DampingSolver,
 }
 
+impl std::fmt::Debug for DampingSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DampingSolver")
+            .field("unknowns", &self.ndof)
+            .field("factor_entries", &self.stats.factor_entries)
+            .field("factor_reuse_tolerance", &self.reuse_tol)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+impl std::fmt::Debug for BackwardEuler {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BackwardEuler")
+            .field("dt", &self.dt)
+            .field("solver", &self.solver)
+            .finish()
+    }
+}
+
+impl std::fmt::Debug for InertiaFree {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InertiaFree")
+            .field("control", &self.control)
+            .field("regularisation", &self.eps)
+            .field("current_increment", &self.current)
+            .field("solver", &self.solver)
+            .finish_non_exhaustive()
+    }
+}
+
 impl BackwardEuler {
     /// Fixed step `dt` (s).
     pub fn new(dt: f64) -> Result<Self> {
@@ -651,6 +697,9 @@ impl Integrator for BackwardEuler {
     }
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.stats)
+    }
+    fn implicit_in_velocity(&self) -> bool {
+        true
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.solver.prepare(&sys)?;
@@ -848,6 +897,9 @@ impl Integrator for InertiaFree {
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.stats)
     }
+    fn implicit_in_velocity(&self) -> bool {
+        true
+    }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.check_connected(&sys)?;
         self.solver.prepare(&sys)?;
@@ -894,17 +946,14 @@ impl Integrator for InertiaFree {
                         self.current = (self.current * f).clamp(min, max);
                     }
                 }
-                let (h, hdot) =
-                    platen_height(sys.x, &v, sys.masses, sys.groups).ok_or_else(|| {
-                        Error::InvalidScene(
-                            "strain step control needs Top and Bottom groups".into(),
-                        )
-                    })?;
+                let (h, hdot) = platen_height(sys.x, &v, sys.masses, sys.groups).ok_or({
+                    Error::MissingPlatenGroups {
+                        needed_by: "strain step control",
+                    }
+                })?;
                 self.v_prev = v;
                 if hdot.is_nan() || hdot == 0.0 {
-                    return Err(Error::InvalidScene(
-                        "strain step control: the platens do not move".into(),
-                    ));
+                    return Err(Error::PlatensAtRest { rate: hdot });
                 }
                 self.current * h / hdot.abs()
             }

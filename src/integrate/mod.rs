@@ -71,6 +71,16 @@ pub trait Integrator: Send {
     fn needs_geometry(&self) -> bool {
         true
     }
+    /// Whether the velocities a step leaves are solved at the step's start geometry
+    /// (implicit in the velocity: backward Euler, inertia-free). Observers then pair them
+    /// with that geometry, those coefficients and those loads for the power balance, the
+    /// pairing under which the scheme's balance closes (inertia-free: `P_ext = D`;
+    /// backward Euler: `dt (P_ext - D) = KE_new - KE_old + |dV|_M^2 / 2`). Default false
+    /// (explicit): the velocities are paired with the current positions, the state the
+    /// next step's forces start from (`dt (P_ext - D) = KE_new - KE_old - |dV|_M^2 / 2`).
+    fn implicit_in_velocity(&self) -> bool {
+        false
+    }
     /// Linear-algebra counters and timings, for integrators that solve.
     fn solver_stats(&self) -> Option<SolverStats> {
         None

@@ -64,9 +64,10 @@ impl Calibrator {
     pub fn new(eta: f64, every: usize) -> Result<Self> {
         positive("target viscosity eta", eta)?;
         if every == 0 {
-            return Err(Error::NonPositive {
+            return Err(Error::InvalidCount {
                 what: "calibration interval (steps)",
-                value: 0.0,
+                value: every,
+                requirement: ">= 1",
             });
         }
         Ok(Self {
@@ -201,8 +202,9 @@ impl Calibrator {
             for k in 0..np {
                 rhs[k] = -r[k];
             }
-            let dq = crate::tensor::solve_small(jac, rhs, np)
-                .ok_or_else(|| Error::Solver("singular calibration Jacobian".into()))?;
+            let dq = crate::tensor::solve_small(jac, rhs, np).ok_or(Error::Singular {
+                system: "calibration Jacobian",
+            })?;
             // Damped step: keep every factor above MIN_FACTOR and beta >= 0, and reduce
             // the residual.
             let mut t = 1.0;

@@ -162,10 +162,35 @@ impl PeriodicAssembly {
         self.cell.h * (self.s[j] + DVec2::new(k[0] as f64, k[1] as f64) - self.s[i])
     }
 
-    /// Adds a contact between `i` and the image `shift` of `j`.
-    pub fn push_contact(&mut self, i: usize, j: usize, shift: [i32; 2]) {
+    /// Adds a contact between `i` and the image `shift` of `j` (a particle may touch
+    /// its own image, `i == j` with a non-zero shift).
+    ///
+    /// Errors: [`Error::ContactIndexOutOfRange`] for a particle that does not exist,
+    /// [`Error::SelfContact`] for `i == j` with a zero shift.
+    pub fn push_contact(&mut self, i: usize, j: usize, shift: [i32; 2]) -> Result<()> {
+        let contact = self.contacts.len();
+        for particle in [i, j] {
+            if particle >= self.len() {
+                return Err(Error::ContactIndexOutOfRange {
+                    contact,
+                    particle,
+                    particles: self.len(),
+                });
+            }
+        }
+        if i == j && shift == [0, 0] {
+            return Err(Error::SelfContact {
+                contact,
+                particle: i,
+            });
+        }
+        self.push_contact_unchecked(i, j, shift);
+        Ok(())
+    }
+
+    pub(crate) fn push_contact_unchecked(&mut self, i: usize, j: usize, shift: [i32; 2]) {
         let t = self.radii[i] + self.radii[j];
-        self.contacts.push(i, j, t);
+        self.contacts.push_unchecked(i, j, t);
         self.shift.push(shift);
     }
 
@@ -222,10 +247,10 @@ impl PeriodicAssembly {
         let w = self.cell.widths();
         let nb = [(w[0] / cut).floor(), (w[1] / cut).floor()];
         if !(nb[0] >= 3.0 && nb[1] >= 3.0) {
-            return Err(Error::InvalidScene(format!(
-                "periodic cell {:.3} x {:.3} wide is narrower than 3 x the search distance {cut:.3}",
-                w[0], w[1]
-            )));
+            return Err(Error::CellTooNarrow {
+                width: w[0].min(w[1]),
+                cut,
+            });
         }
         let nb = [nb[0] as usize, nb[1] as usize];
         let mut head = vec![usize::MAX; nb[0] * nb[1]];
@@ -286,7 +311,7 @@ impl PeriodicAssembly {
         self.contacts = ContactList::default();
         self.shift.clear();
         for (i, j, k) in found {
-            self.push_contact(i, j, k);
+            self.push_contact_unchecked(i, j, k);
         }
         self.update_geometry()
     }
@@ -315,7 +340,7 @@ impl PeriodicAssembly {
         })?;
         let n = found.len();
         for (i, j, k) in found {
-            self.push_contact(i, j, k);
+            self.push_contact_unchecked(i, j, k);
         }
         if n > 0 {
             self.update_geometry()?;
@@ -369,10 +394,19 @@ pub fn periodic_hex_lattice(
     positive("particle radius a", a)?;
     positive("lattice spacing", spacing)?;
     positive("material density rho", rho)?;
-    if nx < 3 || ny < 4 || ny % 2 == 1 {
-        return Err(Error::InvalidScene(
-            "a periodic hexagonal lattice needs nx >= 3 and an even ny >= 4".into(),
-        ));
+    if nx < 3 {
+        return Err(Error::InvalidCount {
+            what: "periodic lattice columns nx",
+            value: nx,
+            requirement: ">= 3",
+        });
+    }
+    if ny < 4 || ny % 2 == 1 {
+        return Err(Error::InvalidCount {
+            what: "periodic lattice rows ny",
+            value: ny,
+            requirement: "even and >= 4",
+        });
     }
     let dy = spacing * 3f64.sqrt() / 2.0;
     let cell = Cell::rectangle(nx as f64 * spacing, ny as f64 * dy)?;
@@ -408,11 +442,14 @@ pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
     positive("material density rho", p.rho)?;
     positive("aspect ratio", p.aspect)?;
     crate::scene::check_packing(p.phi, p.polydispersity, p.bond_gap)?;
-    if p.n < 16 || p.stages == 0 {
-        return Err(Error::InvalidScene(
-            "a periodic packing needs n >= 16 and stages >= 1".into(),
-        ));
+    if p.n < 16 {
+        return Err(Error::InvalidCount {
+            what: "periodic packing particles n",
+            value: p.n,
+            requirement: ">= 16",
+        });
     }
+    crate::scene::check_stages(p.stages)?;
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
         .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))

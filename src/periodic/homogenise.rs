@@ -228,14 +228,17 @@ impl DampingSystem {
             SymmetricOrdering::Amd,
             CholeskySymbolicParams::default(),
         )
-        .map_err(|e| Error::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        .map_err(|_| Error::OutOfMemory {
+            what: "symbolic Cholesky of the periodic damping matrix",
+        })?;
         self.l_values = vec![0.0; chol.len_val()];
         let req = StackReq::any_of(&[
             chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             chol.solve_in_place_scratch::<f64>(4, Par::Seq),
         ]);
-        self.mem =
-            Some(MemBuffer::try_new(req).map_err(|_| Error::Solver("out of memory".into()))?);
+        self.mem = Some(MemBuffer::try_new(req).map_err(|_| Error::OutOfMemory {
+            what: "Cholesky workspace of the periodic damping matrix",
+        })?);
         self.symbolic = Some(symbolic);
         self.chol = Some(chol);
         self.ndof = nd;
@@ -322,7 +325,9 @@ impl DampingSystem {
             self.chol.as_ref(),
             self.mem.as_mut(),
         ) else {
-            return Err(Error::Solver("no symbolic analysis".into()));
+            return Err(Error::NotFactorised {
+                what: "periodic factorisation",
+            });
         };
         let a = SparseColMatRef::new(sym.as_ref(), &self.values);
         chol.factorize_numeric_llt(
@@ -334,10 +339,8 @@ impl DampingSystem {
             MemStack::new(mem),
             Default::default(),
         )
-        .map_err(|e| {
-            Error::Solver(format!(
-                "periodic damping matrix not positive definite ({e:?})"
-            ))
+        .map_err(|_| Error::NotPositiveDefinite {
+            system: "periodic damping matrix",
         })?;
         self.factorisations += 1;
         Ok(())
@@ -346,7 +349,9 @@ impl DampingSystem {
     /// Solves `C y = rhs` in place for `ncols` column-major right-hand sides (at most 4).
     pub fn solve_in_place(&mut self, rhs: &mut [f64], ncols: usize) -> Result<()> {
         let (Some(chol), Some(mem)) = (self.chol.as_ref(), self.mem.as_mut()) else {
-            return Err(Error::Solver("no factorisation".into()));
+            return Err(Error::NotFactorised {
+                what: "DampingSystem::solve_in_place",
+            });
         };
         if ncols > 4 || rhs.len() != ncols * self.ndof {
             return Err(Error::LengthMismatch {

@@ -272,8 +272,11 @@ impl PeriodicSimulation {
                     ..Default::default()
                 };
                 for c in keep {
-                    self.asm
-                        .push_contact(old.i[c] as usize, old.j[c] as usize, old_shift[c]);
+                    self.asm.push_contact_unchecked(
+                        old.i[c] as usize,
+                        old.j[c] as usize,
+                        old_shift[c],
+                    );
                 }
                 self.asm.update_geometry()?;
             }
@@ -394,8 +397,8 @@ impl PeriodicSimulation {
                     a[r][cidx] = s_bare[k][q];
                 }
             }
-            let sol = solve3(a, rhs, m).ok_or_else(|| {
-                Error::Solver("the relaxed cell cannot carry the imposed stress (singular)".into())
+            let sol = solve3(a, rhs, m).ok_or(Error::Singular {
+                system: "relaxed cell under the imposed stress",
             })?;
             for (r, &k) in unknown.iter().enumerate() {
                 e[k] = sol[r];
