@@ -62,7 +62,7 @@ fn contacts(c: &mut Criterion) {
     });
     g.throughput(Throughput::Elements(p.len() as u64));
     g.bench_function("cell_list_search", |b| {
-        b.iter(|| ContactList::detect(black_box(p.positions()), p.radii()))
+        b.iter(|| ContactList::detect(black_box(p.positions()), p.radii()).unwrap())
     });
     g.finish();
 }

@@ -41,7 +41,7 @@ fn law_of_order(k: usize) -> viscodem::Result<Box<dyn ContactLaw>> {
     Ok(if k == 0 {
         Box::new(Raw::matching_eq9(1.0)?)
     } else {
-        Box::new(Corrected::new(1.0)?.with_order(k))
+        Box::new(Corrected::new(1.0)?.with_order(k)?)
     })
 }
 

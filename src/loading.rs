@@ -312,6 +312,11 @@ impl Loading for GroupForce {
         let members = self
             .members
             .get_or_insert_with(|| members(ctx.groups, self.group));
+        if members.is_empty() {
+            return Err(Error::Empty {
+                what: "group a group force acts on",
+            });
+        }
         for &i in members.iter() {
             forces[i] += self.force;
         }

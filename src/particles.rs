@@ -150,8 +150,20 @@ impl Particles {
     }
 
     /// Sets the group of particle `i`.
-    pub fn set_group(&mut self, i: usize, g: Group) {
-        self.group[i] = g;
+    ///
+    /// Errors: [`Error::InvalidCount`] for a particle that does not exist.
+    pub fn set_group(&mut self, i: usize, g: Group) -> Result<()> {
+        match self.group.get_mut(i) {
+            Some(slot) => {
+                *slot = g;
+                Ok(())
+            }
+            None => Err(Error::InvalidCount {
+                what: "particle index",
+                value: i,
+                requirement: "< the number of particles",
+            }),
+        }
     }
 }
 
@@ -198,6 +210,13 @@ pub fn validate_storage<T: ParticleStorage + ?Sized>(p: &T) -> Result<()> {
 
 /// See [`Particles::check_separation`]; works on any storage.
 pub fn check_separation<T: ParticleStorage + ?Sized>(p: &T, fraction: f64) -> Result<()> {
+    if !(0.0..1.0).contains(&fraction) {
+        return Err(Error::OutOfRange {
+            what: "coincidence tolerance (fraction of the smaller radius)",
+            value: fraction,
+            range: "[0, 1)",
+        });
+    }
     let rmax = p.radii().iter().cloned().fold(0.0, f64::max);
     let tol_max = fraction * rmax;
     if p.len() < 2 || tol_max <= 0.0 {

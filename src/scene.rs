@@ -192,7 +192,7 @@ pub fn hex_lattice(
     let width = (nx as f64 - 0.5) * spacing + 2.0 * a;
     let height = (ny - 1) as f64 * dy + 2.0 * a;
     let particles = Particles::uniform(x, a, rho, g)?;
-    let bonds = ContactList::detect(particles.positions(), particles.radii());
+    let bonds = ContactList::detect(particles.positions(), particles.radii())?;
     Ok(Specimen {
         particles,
         width,
@@ -274,7 +274,7 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
             requirement: ">= 4",
         });
     }
-    check_stages(p.stages)?;
+    check_stages(p.stages, p.sweeps)?;
     let a = p.a;
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
@@ -361,7 +361,7 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
         .collect();
     let particles = Particles::new(x, vec![DVec2::ZERO; n], radii, masses, groups)?;
     let bonds =
-        ContactList::detect_within(particles.positions(), particles.radii(), 1.0 + p.bond_gap);
+        ContactList::detect_within(particles.positions(), particles.radii(), 1.0 + p.bond_gap)?;
     Ok(Specimen {
         particles,
         width: w_final,
@@ -399,12 +399,19 @@ pub(crate) fn check_packing(phi: f64, polydispersity: f64, bond_gap: f64) -> Res
 }
 
 /// Checks the relaxation stage count of a packing generator.
-pub(crate) fn check_stages(stages: usize) -> Result<()> {
+pub(crate) fn check_stages(stages: usize, sweeps: usize) -> Result<()> {
     if stages == 0 {
         return Err(Error::InvalidCount {
-            what: "packing relaxation stages",
+            what: "packing compression stages",
             value: stages,
             requirement: ">= 1",
+        });
+    }
+    if sweeps == 0 {
+        return Err(Error::InvalidCount {
+            what: "packing relaxation sweeps per stage",
+            value: sweeps,
+            requirement: ">= 1 (without relaxation the disks overlap)",
         });
     }
     Ok(())

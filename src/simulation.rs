@@ -105,7 +105,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
                 c.check_indices(n)?;
                 c
             }
-            None => ContactList::detect(particles.positions(), particles.radii()),
+            None => ContactList::detect(particles.positions(), particles.radii())?,
         };
         contacts.update_geometry(particles.positions())?;
         let mean_radius = particles.radii().iter().sum::<f64>() / n as f64;
@@ -422,7 +422,7 @@ impl<T: ParticleStorage> Simulation<T> {
                     if let Some(s) = search.as_mut() {
                         s.readmit(i, j);
                     }
-                });
+                })?;
                 self.counters.contacts_broken += broken as u64;
             }
             if let Some(search) = self.search.as_mut() {

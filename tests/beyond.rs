@@ -84,7 +84,7 @@ fn exact_weights_refuse_or_clip_a_sparse_sector() {
     let line = vec![unit(0.3); 10];
     assert!(matches!(
         solve_isotropic_weights(&line, None, 1.0, None, WeightPolicy::default()),
-        Err(Error::DegenerateDirection { .. })
+        Err(Error::Singular { .. })
     ));
     assert!(solve_isotropic_weights(&[], None, 1.0, None, WeightPolicy::default()).is_err());
     assert!(solve_isotropic_weights(&n, None, -1.0, None, WeightPolicy::default()).is_err());
@@ -619,7 +619,7 @@ fn local_law_on_a_lattice_is_uniform_up_to_the_surface() {
         assert!(
             lo / expect > 0.8 && hi / expect < 2.0,
             "{}: {} - {}",
-            law.radius,
+            law.radius(),
             lo / expect,
             hi / expect
         );

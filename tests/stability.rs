@@ -422,7 +422,7 @@ fn coincident_and_nearly_coincident_centres() {
     assert!(matches!(mk(1e-8), Err(Error::CoincidentCentres { .. })));
     let p = mk(1e-5).unwrap();
     let mut sim = Simulation::builder(p)
-        .law(Corrected::new(1.0).unwrap().with_order(0))
+        .law(Corrected::new(1.0).unwrap().with_order(0).unwrap())
         .integrator(BackwardEuler::new(1.0).unwrap())
         .loading(UniaxialStress::new(1e-3, Transmission::Platens).unwrap())
         .build()

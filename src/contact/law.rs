@@ -218,14 +218,10 @@ impl ContactLaw for Raw {
 /// constant force never coincides in finite time, and a large floor removes that barrier.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Corrected {
-    /// Target viscosity `eta` (Pa s).
-    pub eta: f64,
-    /// Fourier order of the `psi` estimate (default 2).
-    pub order: usize,
-    /// Positivity policy for the `psi` estimate (default: error).
-    pub policy: PsiPolicy,
-    /// Floor on `r` as a fraction of the touching distance (default 0.05).
-    pub r_floor: f64,
+    eta: f64,
+    order: usize,
+    policy: PsiPolicy,
+    r_floor: f64,
 }
 
 impl Corrected {
@@ -246,11 +242,49 @@ impl Corrected {
         Ok(self)
     }
 
-    /// Same, with another Fourier order.
-    pub fn with_order(mut self, order: usize) -> Self {
-        self.order = order;
-        self
+    /// Same, with another Fourier order (at most
+    /// [`FourierPsi::MAX_ORDER`](crate::fabric::FourierPsi::MAX_ORDER), else
+    /// [`Error::InvalidCount`](crate::Error::InvalidCount)).
+    pub fn with_order(mut self, order: usize) -> Result<Self> {
+        self.order = crate::fabric::FourierPsi::check_order(order)?;
+        Ok(self)
     }
+
+    /// Same, with another floor on `r` ([`check_r_floor`]).
+    pub fn with_r_floor(mut self, f: f64) -> Result<Self> {
+        self.r_floor = check_r_floor(f)?;
+        Ok(self)
+    }
+
+    /// Target viscosity `eta` (Pa s).
+    pub fn eta(&self) -> f64 {
+        self.eta
+    }
+    /// Fourier order of the `psi` estimate (default 2).
+    pub fn order(&self) -> usize {
+        self.order
+    }
+    /// Positivity policy for the `psi` estimate (default: error).
+    pub fn policy(&self) -> PsiPolicy {
+        self.policy
+    }
+    /// Floor on `r` as a fraction of the touching distance (default 0.05).
+    pub fn r_floor(&self) -> f64 {
+        self.r_floor
+    }
+}
+
+/// Checks a floor on the contact length `r`, as a fraction of the touching distance:
+/// `(0, 1]` (eq. 9 divides by `r^2`; the floor keeps a closing contact's dashpot finite).
+pub fn check_r_floor(f: f64) -> Result<f64> {
+    if !(f > 0.0 && f <= 1.0) {
+        return Err(crate::Error::OutOfRange {
+            what: "floor on r (fraction of the touching distance)",
+            value: f,
+            range: "(0, 1]",
+        });
+    }
+    Ok(f)
 }
 
 impl ContactLaw for Corrected {
@@ -322,12 +356,9 @@ impl ContactLaw for Corrected {
 /// by [`WeightPolicy`](crate::fabric::WeightPolicy); [`Exact::last_report`] says which.
 #[derive(Debug, Clone)]
 pub struct Exact {
-    /// Target viscosity `eta` (Pa s).
-    pub eta: f64,
-    /// Floor and policy for the weights (default: clip at 0.1 x mean).
-    pub policy: crate::fabric::WeightPolicy,
-    /// Floor on `r` as a fraction of the touching distance (default 0.05).
-    pub r_floor: f64,
+    eta: f64,
+    policy: crate::fabric::WeightPolicy,
+    r_floor: f64,
     report: std::cell::Cell<Option<crate::fabric::WeightReport>>,
 }
 
@@ -343,10 +374,31 @@ impl Exact {
         })
     }
 
-    /// Same, with another weight policy.
-    pub fn with_policy(mut self, policy: crate::fabric::WeightPolicy) -> Self {
+    /// Same, with another weight policy (its floor checked by
+    /// [`WeightPolicy::floor`](crate::fabric::WeightPolicy::floor)).
+    pub fn with_policy(mut self, policy: crate::fabric::WeightPolicy) -> Result<Self> {
+        policy.floor()?;
         self.policy = policy;
-        self
+        Ok(self)
+    }
+
+    /// Same, with another floor on `r` ([`check_r_floor`]).
+    pub fn with_r_floor(mut self, f: f64) -> Result<Self> {
+        self.r_floor = check_r_floor(f)?;
+        Ok(self)
+    }
+
+    /// Target viscosity `eta` (Pa s).
+    pub fn eta(&self) -> f64 {
+        self.eta
+    }
+    /// Floor and policy for the weights (default: clip at 0.1 x mean).
+    pub fn policy(&self) -> crate::fabric::WeightPolicy {
+        self.policy
+    }
+    /// Floor on `r` as a fraction of the touching distance (default 0.05).
+    pub fn r_floor(&self) -> f64 {
+        self.r_floor
     }
 
     /// The report of the last evaluation (clipped contacts, residual anisotropy).

@@ -211,16 +211,48 @@ impl ContactList {
     }
 
     /// All pairs with `|r| <= a_i + a_j` (cell list).
-    pub fn detect(x: &[DVec2], radii: &[f64]) -> Self {
+    ///
+    /// Errors: as [`Self::detect_within`].
+    pub fn detect(x: &[DVec2], radii: &[f64]) -> Result<Self> {
         Self::detect_within(x, radii, 1.0)
     }
 
     /// All pairs with `|r| <= factor (a_i + a_j)` (cell list); `factor >= 1` bonds pairs
     /// separated by a small gap (sintered necks).
-    pub fn detect_within(x: &[DVec2], radii: &[f64], factor: f64) -> Self {
+    ///
+    /// Errors: [`Error::LengthMismatch`] for radii and positions of different lengths,
+    /// [`Error::InvalidParticle`] for a non-finite position or radius or a radius that is
+    /// not positive, [`Error::OutOfRange`] for `factor` outside `[1, 2]`.
+    pub fn detect_within(x: &[DVec2], radii: &[f64], factor: f64) -> Result<Self> {
+        if radii.len() != x.len() {
+            return Err(Error::LengthMismatch {
+                what: "radii",
+                got: radii.len(),
+                expected: x.len(),
+            });
+        }
+        if !(1.0..=2.0).contains(&factor) {
+            return Err(Error::OutOfRange {
+                what: "bonding distance factor",
+                value: factor,
+                range: "[1, 2]",
+            });
+        }
+        let invalid = |index, what, value, positive| Error::InvalidParticle {
+            index,
+            what,
+            value,
+            positive,
+        };
+        if let Some(i) = x.iter().position(|p| !p.is_finite()) {
+            return Err(invalid(i, "position", x[i].x + x[i].y, ""));
+        }
+        if let Some(i) = radii.iter().position(|r| !(r.is_finite() && *r > 0.0)) {
+            return Err(invalid(i, "radius", radii[i], " and positive"));
+        }
         let mut list = Self::default();
         if x.is_empty() {
-            return list;
+            return Ok(list);
         }
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
         let grid = CellGrid::build(x, 2.0 * rmax * factor);
@@ -237,11 +269,13 @@ impl ContactList {
             let (i, j) = (i as usize, j as usize);
             list.push_unchecked(i, j, radii[i] + radii[j]);
         }
-        list
+        Ok(list)
     }
 
     /// Recomputes normals and lengths from the positions. Errors on a contact whose
-    /// centres coincide (no direction) or are not finite.
+    /// centres coincide (no direction) or are not finite
+    /// ([`Error::CoincidentCentres`]), or that names a particle beyond `x`
+    /// ([`Error::ContactIndexOutOfRange`]).
     pub fn update_geometry(&mut self, x: &[DVec2]) -> Result<()> {
         self.update_geometry_range(x, 0, self.i.len())
     }
@@ -269,7 +303,12 @@ impl ContactList {
                     let mut bad = None;
                     for (q, (l, n)) in ls.iter_mut().zip(ns.iter_mut()).enumerate() {
                         let c = b * CHUNK + q;
-                        let r = x[jj[c] as usize] - x[ii[c] as usize];
+                        let (Some(xj), Some(xi)) = (x.get(jj[c] as usize), x.get(ii[c] as usize))
+                        else {
+                            bad = bad.or(Some(c));
+                            continue;
+                        };
+                        let r = *xj - *xi;
                         let len = r.length();
                         if !(len.is_finite() && len > 1e-9 * touch[c]) && bad.is_none() {
                             bad = Some(c);
@@ -290,7 +329,14 @@ impl ContactList {
     fn update_geometry_range(&mut self, x: &[DVec2], from: usize, to: usize) -> Result<()> {
         for c in from..to {
             let (a, b) = (self.i[c] as usize, self.j[c] as usize);
-            let r = x[b] - x[a];
+            let (Some(xa), Some(xb)) = (x.get(a), x.get(b)) else {
+                return Err(Error::ContactIndexOutOfRange {
+                    contact: c,
+                    particle: a.max(b),
+                    particles: x.len(),
+                });
+            };
+            let r = *xb - *xa;
             let len = r.length();
             let tol = 1e-9 * self.touch[c];
             if !(len.is_finite() && len > tol) {
@@ -406,7 +452,14 @@ pub fn break_contacts(
     contacts: &mut ContactList,
     b: f64,
     mut on_break: impl FnMut(u32, u32),
-) -> usize {
+) -> Result<usize> {
+    if !(b.is_finite() && b >= 0.0) {
+        return Err(Error::OutOfRange {
+            what: "break ratio b",
+            value: b,
+            range: "[0, inf)",
+        });
+    }
     let mut broken = 0;
     let mut c = 0;
     while c < contacts.len() {
@@ -418,5 +471,5 @@ pub fn break_contacts(
             c += 1;
         }
     }
-    broken
+    Ok(broken)
 }

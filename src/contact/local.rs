@@ -81,14 +81,10 @@ pub enum LocalVariant {
 /// An option, not a default: docs/beyond.md measures whether it helps.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Local {
-    /// Target viscosity `eta` (Pa s).
-    pub eta: f64,
-    /// Kernel support `R` in mean particle diameters.
-    pub radius: f64,
-    /// Local estimate.
-    pub variant: LocalVariant,
-    /// Floor on `r` as a fraction of the touching distance (default 0.05).
-    pub r_floor: f64,
+    eta: f64,
+    radius: f64,
+    variant: LocalVariant,
+    r_floor: f64,
 }
 
 impl Local {
@@ -141,6 +137,29 @@ impl Local {
             variant,
             r_floor: 0.05,
         })
+    }
+
+    /// Same, with another floor on `r` ([`check_r_floor`](super::check_r_floor)).
+    pub fn with_r_floor(mut self, f: f64) -> Result<Self> {
+        self.r_floor = super::law::check_r_floor(f)?;
+        Ok(self)
+    }
+
+    /// Target viscosity `eta` (Pa s).
+    pub fn eta(&self) -> f64 {
+        self.eta
+    }
+    /// Kernel support `R` in mean particle diameters.
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+    /// Local estimate.
+    pub fn variant(&self) -> LocalVariant {
+        self.variant
+    }
+    /// Floor on `r` as a fraction of the touching distance (default 0.05).
+    pub fn r_floor(&self) -> f64 {
+        self.r_floor
     }
 }
 

@@ -8,7 +8,8 @@ mod local;
 
 pub use grid::CellGrid;
 pub use law::{
-    AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw, Tangential,
+    check_r_floor, AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw,
+    Tangential,
 };
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};
 pub use local::{lucy, lucy_inside, Local, LocalVariant};

@@ -164,7 +164,7 @@ fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
 ///   few contacts); exactness is then traded for robustness.
 ///
 /// Errors: empty input, non-finite or mismatched arguments, directions that do not span
-/// the five harmonics ([`Error::DegenerateDirection`] on the first contact), or under
+/// the five harmonics ([`Error::Singular`]), or under
 /// [`WeightPolicy::Error`] a weight below the floor ([`Error::WeightsNotPositive`]).
 pub fn solve_isotropic_weights(
     normals: &[DVec2],
@@ -266,7 +266,10 @@ pub fn solve_isotropic_weights_into(
         }
         t[0] += ridge * tr * mean;
         let Some(a) = cholesky5(g, t) else {
-            return Err(Error::DegenerateDirection { index: 0 });
+            return Err(Error::Singular {
+                system:
+                    "harmonic moments of the contact directions (they do not span the 5 harmonics)",
+            });
         };
         let hw = HarmonicWeights { coeffs: a };
         let mut changed = false;

@@ -117,6 +117,22 @@ pub struct FourierPsi {
 impl FourierPsi {
     /// Default order `K`: harmonics 2 and 4.
     pub const DEFAULT_ORDER: usize = 2;
+    /// Largest order a fit accepts (harmonic 128): far beyond what eq. 4 sees (4) and
+    /// what a few thousand contact directions resolve, small enough that a typo cannot
+    /// ask for an allocation the machine does not have.
+    pub const MAX_ORDER: usize = 64;
+
+    /// Checks a Fourier order against [`Self::MAX_ORDER`].
+    pub fn check_order(order: usize) -> Result<usize> {
+        if order > Self::MAX_ORDER {
+            return Err(Error::InvalidCount {
+                what: "Fourier order K of psi",
+                value: order,
+                requirement: "<= FourierPsi::MAX_ORDER (64)",
+            });
+        }
+        Ok(order)
+    }
 
     /// From coefficients: `a[k-1]`, `b[k-1]` multiply `cos 2k theta`, `sin 2k theta`.
     ///
@@ -209,6 +225,7 @@ impl FourierPsi {
         z: f64,
     ) -> Result<()> {
         positive("coordination number Z", z)?;
+        Self::check_order(order)?;
         let (a, b) = (&mut self.a, &mut self.b);
         a.clear();
         a.resize(order, 0.0);

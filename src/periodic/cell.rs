@@ -449,7 +449,7 @@ pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
             requirement: ">= 16",
         });
     }
-    crate::scene::check_stages(p.stages)?;
+    crate::scene::check_stages(p.stages, p.sweeps)?;
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
         .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))

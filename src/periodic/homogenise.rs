@@ -18,7 +18,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::contact::ContactList;
-use crate::error::{Error, Result};
+use crate::error::{positive, Error, Result};
 use crate::space::D2;
 use crate::tensor::Tensor4;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
@@ -249,7 +249,9 @@ impl DampingSystem {
     /// and `D` for the assembly's current geometry with normal coefficients `eta_n` and
     /// tangential ones `beta * eta_n`, and factorises `C`.
     ///
-    /// Errors: mismatched lengths, a matrix that is not positive definite.
+    /// Errors: mismatched lengths, a coefficient that is not finite and positive, a
+    /// tangential ratio or mass term that is not finite and non-negative, a matrix that is
+    /// not positive definite.
     pub fn assemble_factor(
         &mut self,
         asm: &PeriodicAssembly,
@@ -264,6 +266,21 @@ impl DampingSystem {
                 got: eta_n.len(),
                 expected: c.len(),
             });
+        }
+        for &e in eta_n {
+            positive("dashpot coefficient eta_hat", e)?;
+        }
+        for (what, v) in [
+            ("tangential ratio beta", beta),
+            ("mass term m / dt", mass_over_dt),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::OutOfRange {
+                    what,
+                    value: v,
+                    range: "[0, inf)",
+                });
+            }
         }
         let n = asm.len();
         let key = (c.topology_version(), c.len(), n);

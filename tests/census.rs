@@ -1,0 +1,1245 @@
+//! The bad-input census (docs/testing.md): invalid inputs fed through the public API, one
+//! row each, every one asserting a specific [`Error`] variant and no panic
+//! (`catch_unwind` around each). Run with `--nocapture` to print the table:
+//! `cargo test --test census -- --nocapture`.
+//!
+//! Then valid but extreme inputs: length, mass and viscosity scales from 1e-12 to 1e12
+//! give the scaled answer (the model is scale-free), radii 1:100, 50 % compression, every
+//! contact broken: each runs or ends in a clear error, never a NaN.
+
+use glam::{DMat2, DVec2};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use viscodem::contact::{
+    break_contacts, ContactLaw, ContactList, ContactRule, Corrected, Exact, Local, Raw, Tangential,
+};
+use viscodem::fabric::{
+    dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, solve_isotropic_weights,
+    ContactSample, DashpotRule, FourierPsi, PackingState, PsiPolicy, WeightPolicy,
+};
+use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, StepControl};
+use viscodem::loading::{Gravity, GroupForce, StrainRate, Transmission, UniaxialStress};
+use viscodem::periodic::{
+    homogenise, periodic_hex_lattice, periodic_packing, Calibrator, Cell, MacroControl,
+    PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
+};
+use viscodem::scene::{disordered_packing, hex_lattice, PackingParams, Specimen};
+use viscodem::{Error, Group, Particles, Simulation, Tensor4, D2};
+
+type Run = Box<dyn Fn() -> Result<(), Error>>;
+
+struct Case {
+    family: &'static str,
+    input: &'static str,
+    expected: &'static str,
+    matches: fn(&Error) -> bool,
+    run: Run,
+}
+
+macro_rules! case {
+    ($cases:ident, $family:expr, $input:expr, $pat:pat, $body:expr) => {
+        $cases.push(Case {
+            family: $family,
+            input: $input,
+            expected: stringify!($pat),
+            matches: |e| matches!(e, $pat),
+            run: Box::new(move || $body.map(|_| ())),
+        });
+    };
+}
+
+fn ok_particles(n: usize) -> Particles {
+    let x = (0..n).map(|i| DVec2::new(i as f64, 0.0)).collect();
+    Particles::uniform(x, 0.5, 1.0, vec![Group::Free; n]).unwrap()
+}
+
+fn small_lattice() -> Specimen {
+    hex_lattice(6, 6, 0.5, 1.0, 1.0, 0.0, 1).unwrap()
+}
+
+fn lattice_sim() -> viscodem::Result<Simulation<Particles>> {
+    let s = small_lattice();
+    Simulation::builder(s.particles.clone())
+        .contacts(s.bonds.clone())
+        .law(Raw::constant(1.0)?)
+        .build()
+}
+
+fn periodic_lattice() -> PeriodicAssembly {
+    let mut asm = periodic_hex_lattice(6, 6, 0.5, 1.0, 1.0).unwrap();
+    asm.bond_within(1.01).unwrap();
+    asm
+}
+
+fn state() -> PackingState {
+    PackingState {
+        gamma: 0.9,
+        a: 0.5,
+        rho: 1.0,
+        r: 1.0,
+    }
+}
+
+fn packing(f: impl FnOnce(&mut PackingParams)) -> PackingParams {
+    let mut p = PackingParams {
+        n: 40,
+        stages: 2,
+        sweeps: 5,
+        ..PackingParams::default()
+    };
+    f(&mut p);
+    p
+}
+
+fn census() -> Vec<Case> {
+    let nan = f64::NAN;
+    let inf = f64::INFINITY;
+    let mut c: Vec<Case> = vec![];
+
+    // --- tensor and fabric --------------------------------------------------------
+    let f = "tensor and fabric";
+    case!(
+        c,
+        f,
+        "eq8 with nu = 1/2",
+        Error::OutOfRange { .. },
+        Tensor4::<D2>::eq8(1.0, 0.5)
+    );
+    case!(
+        c,
+        f,
+        "eq8 with eta NaN",
+        Error::NonFinite { .. },
+        Tensor4::<D2>::eq8(nan, 0.25)
+    );
+    case!(
+        c,
+        f,
+        "uniaxial response along axis 2 of a 2D tensor",
+        Error::OutOfRange { .. },
+        Tensor4::<D2>::eq7(1.0).uniaxial(2)
+    );
+    case!(
+        c,
+        f,
+        "uniaxial response of the zero tensor",
+        Error::NonPositive { .. },
+        Tensor4::<D2>::zero().uniaxial(1)
+    );
+    case!(
+        c,
+        f,
+        "FourierPsi with Z = 0",
+        Error::NonPositive { .. },
+        FourierPsi::new(0.0, vec![], vec![])
+    );
+    case!(
+        c,
+        f,
+        "FourierPsi with a NaN coefficient",
+        Error::NonFinite { .. },
+        FourierPsi::new(5.0, vec![nan], vec![0.0])
+    );
+    case!(
+        c,
+        f,
+        "FourierPsi with cos/sin lists of different lengths",
+        Error::LengthMismatch { .. },
+        FourierPsi::new(5.0, vec![0.1, 0.2], vec![0.0])
+    );
+    case!(
+        c,
+        f,
+        "psi fit to no directions",
+        Error::Empty { .. },
+        FourierPsi::fit(&[], None, 2, 5.0)
+    );
+    case!(
+        c,
+        f,
+        "psi fit with weights of the wrong length",
+        Error::LengthMismatch { .. },
+        FourierPsi::fit(&[0.0, 1.0], Some(&[1.0]), 2, 5.0)
+    );
+    case!(
+        c,
+        f,
+        "psi fit with a negative weight",
+        Error::OutOfRange { .. },
+        FourierPsi::fit(&[0.0, 1.0], Some(&[1.0, -1.0]), 2, 5.0)
+    );
+    case!(
+        c,
+        f,
+        "psi fit to a zero direction vector",
+        Error::DegenerateDirection { index: 1 },
+        FourierPsi::fit_vectors(&[DVec2::X, DVec2::ZERO], None, 2, 5.0)
+    );
+    case!(
+        c,
+        f,
+        "psi floor fraction 0",
+        Error::OutOfRange { .. },
+        PsiPolicy::Floor(0.0).validate()
+    );
+    case!(
+        c,
+        f,
+        "eq4 with psi negative only between the quadrature nodes",
+        Error::PsiNotPositive { .. },
+        // 1 + 0.95 cos 2t + 0.95 cos 4t... dips below zero between nodes; the nodes of
+        // order 2 (9 nodes) sample it positive.
+        between_nodes_psi().and_then(|psi| eq4_analytic::<D2, _>(
+            &psi,
+            PsiPolicy::Error,
+            &state(),
+            DashpotRule::Eq9 { eta: 1.0 }
+        ))
+    );
+    case!(c, f, "eq4 with gamma = 0", Error::NonPositive { .. }, {
+        let s = PackingState {
+            gamma: 0.0,
+            ..state()
+        };
+        eq4_analytic::<D2, _>(
+            &FourierPsi::isotropic(5.0).unwrap(),
+            PsiPolicy::Error,
+            &s,
+            DashpotRule::Eq9 { eta: 1.0 },
+        )
+    });
+    case!(
+        c,
+        f,
+        "eq6 dashpot with psi = 0",
+        Error::NonPositive { .. },
+        dashpot_eq6::<D2>(0.5, 1.0, 1.0, 1.0, 0.0, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "eq9 dashpot with r = inf",
+        Error::NonFinite { .. },
+        dashpot_eq9::<D2>(0.5, 1.0, 1.0, inf, 1.0, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "eq9 dashpot (mass form) with m < 0",
+        Error::NonPositive { .. },
+        dashpot_eq9_mass::<D2>(-1.0, 1.0, 1.0, 1.0, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "Love-Weber tensor over area 0",
+        Error::NonPositive { .. },
+        love_weber::<D2>(
+            &[ContactSample {
+                normal: DVec2::X,
+                length: 1.0,
+                eta_hat: 1.0
+            }],
+            0.0
+        )
+    );
+    case!(
+        c,
+        f,
+        "Love-Weber sample with a zero normal",
+        Error::DegenerateDirection { .. },
+        love_weber::<D2>(
+            &[ContactSample {
+                normal: DVec2::ZERO,
+                length: 1.0,
+                eta_hat: 1.0
+            }],
+            1.0
+        )
+    );
+    case!(
+        c,
+        f,
+        "Love-Weber sample with a NaN dashpot",
+        Error::NonFinite { .. },
+        love_weber::<D2>(
+            &[ContactSample {
+                normal: DVec2::X,
+                length: 1.0,
+                eta_hat: nan
+            }],
+            1.0
+        )
+    );
+    case!(
+        c,
+        f,
+        "exact weights of no contacts",
+        Error::Empty { .. },
+        solve_isotropic_weights(&[], None, 1.0, None, WeightPolicy::default())
+    );
+    case!(
+        c,
+        f,
+        "exact weights with a kernel of the wrong length",
+        Error::LengthMismatch { .. },
+        solve_isotropic_weights(
+            &spread_normals(12),
+            Some(&[1.0]),
+            1.0,
+            None,
+            WeightPolicy::default()
+        )
+    );
+    case!(
+        c,
+        f,
+        "exact weights with clip floor 1",
+        Error::OutOfRange { .. },
+        solve_isotropic_weights(
+            &spread_normals(12),
+            None,
+            1.0,
+            None,
+            WeightPolicy::Clip { floor: 1.0 }
+        )
+    );
+    case!(
+        c,
+        f,
+        "exact weights of contacts all along one axis",
+        Error::Singular { .. } | Error::WeightsNotPositive { .. },
+        solve_isotropic_weights(
+            &[DVec2::X; 12],
+            None,
+            1.0,
+            None,
+            WeightPolicy::Error { floor: 0.1 }
+        )
+    );
+
+    // --- particles and contacts -----------------------------------------------------
+    let f = "particles and contacts";
+    case!(
+        c,
+        f,
+        "particles: velocity list shorter than positions",
+        Error::LengthMismatch {
+            what: "velocities",
+            ..
+        },
+        Particles::new(
+            vec![DVec2::ZERO; 2],
+            vec![DVec2::ZERO],
+            vec![0.5; 2],
+            vec![1.0; 2],
+            vec![Group::Free; 2]
+        )
+    );
+    case!(
+        c,
+        f,
+        "particles: NaN position",
+        Error::InvalidParticle {
+            index: 1,
+            what: "position",
+            ..
+        },
+        Particles::new(
+            vec![DVec2::ZERO, DVec2::new(nan, 0.0)],
+            vec![DVec2::ZERO; 2],
+            vec![0.5; 2],
+            vec![1.0; 2],
+            vec![Group::Free; 2]
+        )
+    );
+    case!(
+        c,
+        f,
+        "particles: zero radius",
+        Error::InvalidParticle { what: "radius", .. },
+        Particles::new(
+            vec![DVec2::ZERO],
+            vec![DVec2::ZERO],
+            vec![0.0],
+            vec![1.0],
+            vec![Group::Free]
+        )
+    );
+    case!(
+        c,
+        f,
+        "particles: negative mass",
+        Error::InvalidParticle { what: "mass", .. },
+        Particles::new(
+            vec![DVec2::ZERO],
+            vec![DVec2::ZERO],
+            vec![0.5],
+            vec![-1.0],
+            vec![Group::Free]
+        )
+    );
+    case!(
+        c,
+        f,
+        "particles: coincident centres",
+        Error::CoincidentCentres { .. },
+        Particles::uniform(
+            vec![DVec2::ZERO, DVec2::ZERO],
+            0.5,
+            1.0,
+            vec![Group::Free; 2]
+        )
+    );
+    case!(
+        c,
+        f,
+        "set_group on a particle that does not exist",
+        Error::InvalidCount { .. },
+        ok_particles(2).set_group(5, Group::Top)
+    );
+    case!(
+        c,
+        f,
+        "separation check with a NaN fraction",
+        Error::NonFinite { .. } | Error::OutOfRange { .. },
+        ok_particles(2).check_separation(nan)
+    );
+    case!(
+        c,
+        f,
+        "contact of a particle with itself",
+        Error::SelfContact { .. },
+        ContactList::default().push(3, 3, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "contact index beyond 32 bits (silent truncation before)",
+        Error::ContactIndexOutOfRange { .. },
+        ContactList::default().push(0, (u32::MAX as usize) + 1, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "contact with a negative touching distance",
+        Error::NonPositive { .. },
+        ContactList::default().push(0, 1, -1.0)
+    );
+    case!(
+        c,
+        f,
+        "contact with a NaN touching distance",
+        Error::NonFinite { .. },
+        ContactList::default().push(0, 1, nan)
+    );
+    case!(
+        c,
+        f,
+        "contact to a particle beyond the count",
+        Error::ContactIndexOutOfRange { particle: 7, .. },
+        {
+            let mut l = ContactList::default();
+            l.push(0, 7, 1.0).unwrap();
+            Simulation::builder(ok_particles(2))
+                .contacts(l)
+                .law(Raw::constant(1.0).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "geometry update with fewer positions than the contacts name",
+        Error::ContactIndexOutOfRange { .. },
+        {
+            let mut l = ContactList::default();
+            l.push(0, 3, 1.0).unwrap();
+            l.update_geometry(&[DVec2::ZERO, DVec2::X])
+        }
+    );
+    case!(
+        c,
+        f,
+        "contact detection with radii shorter than positions",
+        Error::LengthMismatch { .. },
+        ContactList::detect(&[DVec2::ZERO, DVec2::X], &[0.5])
+    );
+    case!(
+        c,
+        f,
+        "contact rule: break ratio -0.1",
+        Error::OutOfRange { .. },
+        ContactRule {
+            break_ratio: Some(-0.1),
+            ..ContactRule::default()
+        }
+        .validate()
+    );
+    case!(
+        c,
+        f,
+        "contact rule: skin NaN",
+        Error::NonPositive { .. },
+        ContactRule {
+            skin: nan,
+            ..ContactRule::default()
+        }
+        .validate()
+    );
+    case!(
+        c,
+        f,
+        "break_contacts with a NaN ratio",
+        Error::OutOfRange { .. },
+        {
+            let mut l = small_lattice().bonds;
+            break_contacts(&mut l, nan, |_, _| {})
+        }
+    );
+    case!(
+        c,
+        f,
+        "modify_particles: a NaN position (rolled back)",
+        Error::InvalidParticle { .. },
+        {
+            let mut sim = lattice_sim().unwrap();
+            let r = sim.modify_particles(|p| {
+                let m = viscodem::ParticleStorage::split_mut(p);
+                m.x[0].x = nan;
+            });
+            // The simulation is usable afterwards.
+            sim.step().unwrap();
+            r
+        }
+    );
+    case!(
+        c,
+        f,
+        "modify_particles: a changed group (rolled back)",
+        Error::FixedPropertyChanged { what: "group" },
+        {
+            let mut sim = lattice_sim().unwrap();
+            let r = sim.modify_particles(|p| p.set_group(0, Group::Top).unwrap());
+            sim.step().unwrap();
+            r
+        }
+    );
+
+    // --- laws ----------------------------------------------------------------------
+    let f = "contact laws";
+    case!(
+        c,
+        f,
+        "raw law with eta_hat = 0",
+        Error::NonPositive { .. },
+        Raw::constant(0.0)
+    );
+    case!(
+        c,
+        f,
+        "raw law matching eq. 9 with eta NaN",
+        Error::NonFinite { .. },
+        Raw::matching_eq9(nan)
+    );
+    case!(
+        c,
+        f,
+        "corrected law with eta = -1",
+        Error::NonPositive { .. },
+        Corrected::new(-1.0)
+    );
+    case!(
+        c,
+        f,
+        "corrected law with floor 1.5",
+        Error::OutOfRange { .. },
+        Corrected::new(1.0)
+            .unwrap()
+            .with_policy(PsiPolicy::Floor(1.5))
+    );
+    case!(
+        c,
+        f,
+        "corrected law of Fourier order usize::MAX (allocation abort before)",
+        Error::InvalidCount { .. },
+        Corrected::new(1.0).unwrap().with_order(usize::MAX)
+    );
+    case!(
+        c,
+        f,
+        "psi fit of order 10^6",
+        Error::InvalidCount { .. },
+        FourierPsi::fit(&[0.0, 1.0], None, 1_000_000, 5.0)
+    );
+    case!(
+        c,
+        f,
+        "exact law with eta = inf",
+        Error::NonFinite { .. },
+        Exact::new(inf)
+    );
+    case!(
+        c,
+        f,
+        "exact law with error floor -0.1",
+        Error::OutOfRange { .. },
+        Exact::new(1.0)
+            .unwrap()
+            .with_policy(WeightPolicy::Error { floor: -0.1 })
+    );
+    case!(
+        c,
+        f,
+        "tangential ratio -0.2",
+        Error::OutOfRange { .. } | Error::NonPositive { .. },
+        Tangential::new(Raw::constant(1.0).unwrap(), -0.2)
+    );
+    case!(
+        c,
+        f,
+        "local law with kernel radius 0",
+        Error::NonPositive { .. },
+        Local::fourier(1.0, 0.0)
+    );
+    case!(
+        c,
+        f,
+        "local exact law with ridge NaN",
+        Error::NonFinite { .. } | Error::OutOfRange { .. },
+        Local::exact(1.0, 3.0, nan)
+    );
+    case!(
+        c,
+        f,
+        "tangential dashpots in the bounded engine",
+        Error::UnsupportedEffect { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "no law given",
+        Error::MissingLaw,
+        Simulation::builder(ok_particles(2)).build()
+    );
+    case!(
+        c,
+        f,
+        "corrected law stepped on a specimen with no contacts",
+        Error::Empty { .. },
+        Simulation::builder(ok_particles(1))
+            .law(Corrected::new(1.0).unwrap())
+            .build()?
+            .step()
+    );
+    case!(
+        c,
+        f,
+        "r floor 0 (a closing contact's dashpot infinite)",
+        Error::OutOfRange { .. },
+        Corrected::new(1.0).unwrap().with_r_floor(0.0)
+    );
+
+    // --- integrators ---------------------------------------------------------------
+    let f = "integrators";
+    case!(
+        c,
+        f,
+        "explicit dt = 0",
+        Error::NonPositive { .. },
+        Explicit::fixed(0.0)
+    );
+    case!(
+        c,
+        f,
+        "explicit dt = NaN",
+        Error::NonFinite { .. },
+        Explicit::fixed(nan)
+    );
+    case!(
+        c,
+        f,
+        "explicit fraction 1.5 of the bound",
+        Error::OutOfRange { .. },
+        Explicit::adaptive(1.5, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "explicit largest step NaN",
+        Error::NonPositive { .. } | Error::NonFinite { .. },
+        Explicit::adaptive(0.5, nan)
+    );
+    case!(
+        c,
+        f,
+        "explicit fixed step above the stability bound",
+        Error::StepAboveStabilityLimit { .. },
+        {
+            let s = small_lattice();
+            let mut sim = Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .integrator(Explicit::fixed(10.0).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "backward Euler dt = -1",
+        Error::NonPositive { .. },
+        BackwardEuler::new(-1.0)
+    );
+    case!(
+        c,
+        f,
+        "backward Euler reuse tolerance 0",
+        Error::NonPositive { .. },
+        BackwardEuler::new(1.0).unwrap().with_factor_reuse(0.0)
+    );
+    case!(
+        c,
+        f,
+        "inertia-free time step inf",
+        Error::NonFinite { .. },
+        InertiaFree::new(StepControl::Time(inf))
+    );
+    case!(
+        c,
+        f,
+        "inertia-free strain increment 0",
+        Error::NonPositive { .. },
+        InertiaFree::new(StepControl::Strain(0.0))
+    );
+    case!(
+        c,
+        f,
+        "inertia-free adaptive with min > max",
+        Error::OutOfRange { .. },
+        InertiaFree::new(StepControl::Adaptive {
+            tol: 1e-3,
+            initial: 1e-3,
+            min: 1e-2,
+            max: 1e-3
+        })
+    );
+    case!(
+        c,
+        f,
+        "inertia-free regularisation NaN",
+        Error::NonFinite { .. } | Error::OutOfRange { .. } | Error::NonPositive { .. },
+        InertiaFree::new(StepControl::Time(1.0))
+            .unwrap()
+            .with_regularisation(nan)
+    );
+    case!(
+        c,
+        f,
+        "strain step control without platen groups",
+        Error::MissingPlatenGroups { .. },
+        {
+            let p = ok_particles(3);
+            let mut sim = Simulation::builder(p)
+                .law(Raw::constant(1.0).unwrap())
+                .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "strain step control with platens at rest",
+        Error::PlatensAtRest { .. },
+        {
+            let s = small_lattice();
+            let mut sim = Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "inertia-free: a loaded particle with no contact",
+        Error::DisconnectedLoad { .. },
+        {
+            let p = ok_particles(3);
+            let mut sim = Simulation::builder(p)
+                .contacts(ContactList::default())
+                .law(Raw::constant(1.0).unwrap())
+                .loading(GroupForce::new(Group::Free, DVec2::new(1.0, 0.0)).unwrap())
+                .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "zero worker threads (taken for one before)",
+        Error::InvalidCount { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .threads(0)
+                .build()
+        }
+    );
+
+    // --- loadings ------------------------------------------------------------------
+    let f = "loadings";
+    case!(
+        c,
+        f,
+        "uniaxial stress NaN",
+        Error::NonFinite { .. },
+        UniaxialStress::new(nan, Transmission::Platens)
+    );
+    case!(
+        c,
+        f,
+        "strain rate inf",
+        Error::NonFinite { .. },
+        StrainRate::new(inf)
+    );
+    case!(
+        c,
+        f,
+        "gravity with a NaN component",
+        Error::NonFinite { .. },
+        Gravity::new(DVec2::new(0.0, nan))
+    );
+    case!(
+        c,
+        f,
+        "group force inf",
+        Error::NonFinite { .. },
+        GroupForce::new(Group::Top, DVec2::new(inf, 0.0))
+    );
+    case!(
+        c,
+        f,
+        "uniaxial loading without platen groups",
+        Error::MissingPlatenGroups { .. },
+        {
+            let mut sim = Simulation::builder(ok_particles(2))
+                .law(Raw::constant(1.0).unwrap())
+                .loading(UniaxialStress::new(1.0, Transmission::Platens).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "strain-rate loading without platen groups",
+        Error::MissingPlatenGroups { .. },
+        {
+            let mut sim = Simulation::builder(ok_particles(2))
+                .law(Raw::constant(1.0).unwrap())
+                .loading(StrainRate::new(1e-3).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "group force on an empty group (no force at all before)",
+        Error::Empty { .. },
+        {
+            let mut sim = Simulation::builder(ok_particles(2))
+                .law(Raw::constant(1.0).unwrap())
+                .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 1.0)).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
+        "row forces whose torque correction reverses a force",
+        Error::UnbalancedLoad { .. },
+        {
+            // Top row far to the right of the bottom row.
+            let x = vec![
+                DVec2::new(0.0, 0.0),
+                DVec2::new(1.0, 0.0),
+                DVec2::new(30.0, 1.0),
+                DVec2::new(40.0, 1.0),
+            ];
+            let g = vec![Group::Bottom, Group::Bottom, Group::Top, Group::Top];
+            let p = Particles::uniform(x, 0.5, 1.0, g).unwrap();
+            let mut sim = Simulation::builder(p)
+                .law(Raw::constant(1.0).unwrap())
+                .loading(UniaxialStress::new(1.0, Transmission::RowForces).unwrap())
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+
+    // --- scenes and packings ---------------------------------------------------------
+    let f = "scenes and packings";
+    case!(
+        c,
+        f,
+        "lattice with nx = 0",
+        Error::InvalidCount { .. },
+        hex_lattice(0, 4, 0.5, 1.0, 1.0, 0.0, 1)
+    );
+    case!(
+        c,
+        f,
+        "lattice with ny = 1",
+        Error::InvalidCount { .. },
+        hex_lattice(4, 1, 0.5, 1.0, 1.0, 0.0, 1)
+    );
+    case!(
+        c,
+        f,
+        "lattice jitter of half the spacing",
+        Error::OutOfRange { .. },
+        hex_lattice(4, 4, 0.5, 1.0, 1.0, 0.5, 1)
+    );
+    case!(
+        c,
+        f,
+        "lattice spacing NaN",
+        Error::NonFinite { .. },
+        hex_lattice(4, 4, 0.5, nan, 1.0, 0.0, 1)
+    );
+    case!(
+        c,
+        f,
+        "packing with n = 3",
+        Error::InvalidCount { .. },
+        disordered_packing(&packing(|p| p.n = 3))
+    );
+    case!(
+        c,
+        f,
+        "packing with 0 stages",
+        Error::InvalidCount { .. },
+        disordered_packing(&packing(|p| p.stages = 0))
+    );
+    case!(
+        c,
+        f,
+        "packing with 0 sweeps (taken as a packing before)",
+        Error::InvalidCount { .. },
+        disordered_packing(&packing(|p| p.sweeps = 0))
+    );
+    case!(
+        c,
+        f,
+        "packing fraction 1.2",
+        Error::OutOfRange { .. },
+        disordered_packing(&packing(|p| p.phi = 1.2))
+    );
+    case!(
+        c,
+        f,
+        "packing polydispersity NaN",
+        Error::OutOfRange { .. },
+        disordered_packing(&packing(|p| p.polydispersity = nan))
+    );
+    case!(
+        c,
+        f,
+        "packing aspect 0",
+        Error::NonPositive { .. },
+        disordered_packing(&packing(|p| p.aspect = 0.0))
+    );
+    case!(
+        c,
+        f,
+        "specimen scaled by -1",
+        Error::NonPositive { .. },
+        small_lattice().scaled(-1.0, 1.0)
+    );
+
+    // --- periodic --------------------------------------------------------------------
+    let f = "periodic";
+    case!(
+        c,
+        f,
+        "cell of width 0",
+        Error::NonPositive { .. },
+        Cell::rectangle(0.0, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "assembly with masses shorter than radii",
+        Error::LengthMismatch { .. },
+        PeriodicAssembly::new(
+            Cell::rectangle(4.0, 4.0).unwrap(),
+            &[DVec2::ZERO, DVec2::ONE],
+            vec![0.5; 2],
+            vec![1.0]
+        )
+    );
+    case!(
+        c,
+        f,
+        "assembly with a NaN position",
+        Error::NonFinite { .. },
+        PeriodicAssembly::new(
+            Cell::rectangle(4.0, 4.0).unwrap(),
+            &[DVec2::ZERO, DVec2::new(nan, 1.0)],
+            vec![0.5; 2],
+            vec![1.0; 2]
+        )
+    );
+    case!(
+        c,
+        f,
+        "periodic contact to a particle that does not exist",
+        Error::ContactIndexOutOfRange { .. },
+        periodic_lattice().push_contact(0, 999, [0, 0])
+    );
+    case!(
+        c,
+        f,
+        "periodic self contact without an image shift",
+        Error::SelfContact { .. },
+        periodic_lattice().push_contact(2, 2, [0, 0])
+    );
+    case!(
+        c,
+        f,
+        "cell too narrow for the search",
+        Error::CellTooNarrow { .. },
+        {
+            let mut a = PeriodicAssembly::new(
+                Cell::rectangle(2.0, 2.0).unwrap(),
+                &[DVec2::ZERO, DVec2::ONE],
+                vec![0.5; 2],
+                vec![1.0; 2],
+            )
+            .unwrap();
+            a.bond_within(1.05)
+        }
+    );
+    case!(
+        c,
+        f,
+        "periodic lattice with odd ny",
+        Error::InvalidCount { .. },
+        periodic_hex_lattice(6, 5, 0.5, 1.0, 1.0)
+    );
+    case!(
+        c,
+        f,
+        "periodic packing with n = 8",
+        Error::InvalidCount { .. },
+        periodic_packing(&packing(|p| p.n = 8))
+    );
+    case!(
+        c,
+        f,
+        "homogenise with coefficients of the wrong length",
+        Error::LengthMismatch { .. },
+        {
+            let a = periodic_lattice();
+            homogenise(&a, &[1.0; 3], 0.0)
+        }
+    );
+    case!(
+        c,
+        f,
+        "homogenise with a negative coefficient",
+        Error::NonPositive { .. },
+        {
+            let a = periodic_lattice();
+            let mut eta = vec![1.0; a.contacts.len()];
+            eta[0] = -1.0;
+            homogenise(&a, &eta, 0.0)
+        }
+    );
+    case!(
+        c,
+        f,
+        "homogenise with tangential ratio NaN",
+        Error::OutOfRange { .. } | Error::NonFinite { .. },
+        {
+            let a = periodic_lattice();
+            homogenise(&a, &vec![1.0; a.contacts.len()], nan)
+        }
+    );
+    case!(
+        c,
+        f,
+        "calibration every 0 steps",
+        Error::InvalidCount { .. },
+        Calibrator::new(1.0, 0)
+    );
+    case!(
+        c,
+        f,
+        "calibration initial beta inf",
+        Error::OutOfRange { .. },
+        Calibrator::new(1.0, 1).unwrap().with_tangential(inf)
+    );
+    case!(
+        c,
+        f,
+        "periodic control with a NaN stress",
+        Error::NonFinite { .. },
+        PeriodicSimulation::new(
+            periodic_lattice(),
+            Box::new(Raw::constant(1.0).unwrap()),
+            MacroControl::uniaxial_stress(nan),
+            PeriodicIntegrator::InertiaFree { dt: 1.0 }
+        )
+    );
+    case!(
+        c,
+        f,
+        "periodic inertia-free dt = 0",
+        Error::NonPositive { .. },
+        PeriodicSimulation::new(
+            periodic_lattice(),
+            Box::new(Raw::constant(1.0).unwrap()),
+            MacroControl::uniaxial_stress(1.0),
+            PeriodicIntegrator::InertiaFree { dt: 0.0 }
+        )
+    );
+    case!(
+        c,
+        f,
+        "periodic simulation without contacts",
+        Error::Empty { .. },
+        {
+            let a = PeriodicAssembly::new(
+                Cell::rectangle(4.0, 4.0).unwrap(),
+                &[DVec2::ZERO, DVec2::ONE],
+                vec![0.5; 2],
+                vec![1.0; 2],
+            )
+            .unwrap();
+            PeriodicSimulation::new(
+                a,
+                Box::new(Raw::constant(1.0).unwrap()),
+                MacroControl::uniaxial_stress(1.0),
+                PeriodicIntegrator::InertiaFree { dt: 1.0 },
+            )
+        }
+    );
+    case!(
+        c,
+        f,
+        "periodic stress control of every component with zero shear stiffness",
+        Error::Singular { .. } | Error::NotPositiveDefinite { .. },
+        {
+            // Two disks bonded along x: no stiffness in y or shear.
+            let mut a = PeriodicAssembly::new(
+                Cell::rectangle(8.0, 8.0).unwrap(),
+                &[DVec2::new(1.0, 4.0), DVec2::new(2.0, 4.0)],
+                vec![0.5; 2],
+                vec![1.0; 2],
+            )
+            .unwrap();
+            a.push_contact(0, 1, [0, 0]).unwrap();
+            let mut s = PeriodicSimulation::new(
+                a,
+                Box::new(Raw::constant(1.0).unwrap()),
+                MacroControl::uniaxial_stress(1.0),
+                PeriodicIntegrator::InertiaFree { dt: 1.0 },
+            )?;
+            s.step()
+        }
+    );
+    let _ = DMat2::IDENTITY;
+    let _: Option<&dyn ContactLaw> = None;
+    c
+}
+
+/// `psi = Z/(2 pi) (1 + 0.8 cos 2t + cos 4t)`: at the 9 trapezoid nodes of order 2
+/// (`t = 2 pi q / 9`) its bracket is at least 0.10, but its true minimum is -0.08: a
+/// quadrature that looks only at the nodes takes it for a density.
+fn between_nodes_psi() -> viscodem::Result<FourierPsi> {
+    FourierPsi::new(5.0, vec![0.8, 1.0], vec![0.0, 0.0])
+}
+
+fn spread_normals(n: usize) -> Vec<DVec2> {
+    (0..n)
+        .map(|k| DVec2::from_angle(std::f64::consts::PI * k as f64 / n as f64))
+        .collect()
+}
+
+#[test]
+fn bad_input_census() {
+    let cases = census();
+    let mut rows = vec![];
+    let mut panics = 0;
+    let mut accepted = 0;
+    let mut wrong = 0;
+    for case in &cases {
+        let outcome = catch_unwind(AssertUnwindSafe(|| (case.run)()));
+        let verdict = match outcome {
+            Err(_) => {
+                panics += 1;
+                "PANIC".to_string()
+            }
+            Ok(Ok(())) => {
+                accepted += 1;
+                "ACCEPTED".to_string()
+            }
+            Ok(Err(e)) if (case.matches)(&e) => format!("ok: {e}"),
+            Ok(Err(e)) => {
+                wrong += 1;
+                format!("WRONG VARIANT: {e:?}")
+            }
+        };
+        rows.push(format!(
+            "| {} | {} | `{}` | {} |",
+            case.family,
+            case.input,
+            case.expected.replace('|', "\\|"),
+            verdict.replace('|', "\\|")
+        ));
+    }
+    println!("| family | input | expected | outcome |\n|---|---|---|---|");
+    for r in &rows {
+        println!("{r}");
+    }
+    let mut families: Vec<&str> = cases.iter().map(|c| c.family).collect();
+    families.dedup();
+    for fam in &families {
+        let n = cases.iter().filter(|c| c.family == *fam).count();
+        println!("{fam}: {n} inputs");
+        assert!(n >= 5, "{fam}: only {n} inputs");
+    }
+    println!(
+        "{} inputs: {} panics, {} accepted, {} wrong variant",
+        cases.len(),
+        panics,
+        accepted,
+        wrong
+    );
+    assert!(cases.len() >= 60);
+    assert_eq!((panics, accepted, wrong), (0, 0, 0), "{}", rows.join("\n"));
+}
