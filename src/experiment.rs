@@ -162,8 +162,12 @@ pub struct UniaxialPoint {
     pub coordination: f64,
     /// Macroscopic density (kg/m^2).
     pub gamma: f64,
-    /// Relative power-balance residual `|P_ext - D| / P_ext` (kinetic-energy change is
-    /// negligible in a creeping test).
+    /// Relative power-balance residual `|P_ext - D - D_reg| / P_ext`, `D_reg` the
+    /// regularisation drag's share ([`Observation::regularisation_dissipation`]; zero
+    /// except inertia-free): round-off for the inertia-free integrator; for the others
+    /// the kinetic-energy change, negligible in a creeping test.
+    ///
+    /// [`Observation::regularisation_dissipation`]: crate::measure::Observation::regularisation_dissipation
     pub power_residual: f64,
 }
 
@@ -238,7 +242,9 @@ pub fn run_uniaxial_with(
                 lateral_ratio: o.lateral_ratio,
                 coordination: o.coordination,
                 gamma: o.gamma,
-                power_residual: (o.external_power - o.dissipation).abs() / o.external_power.abs(),
+                power_residual: (o.external_power - o.dissipation - o.regularisation_dissipation)
+                    .abs()
+                    / o.external_power.abs(),
             };
             on_record(&sim, &point);
             points.push(point);

@@ -80,8 +80,16 @@ pub struct Observation {
     pub eta_affine: f64,
     /// Lateral ratio of `eta_tensor` under uniaxial stress.
     pub affine_lateral_ratio: f64,
-    /// Dissipation `sum_c eta_hat ((V_j - V_i).n)^2` (W per unit thickness).
+    /// Dissipation `sum_c eta_hat ((V_j - V_i).n)^2` (W per unit thickness). With
+    /// [`external_power`](Self::external_power), paired with the geometry, coefficients
+    /// and loads the velocities were solved with (see
+    /// [`EnergyIdentity`](crate::integrate::EnergyIdentity)).
     pub dissipation: f64,
+    /// Power of the inertia-free regularisation drag paired with the same velocities
+    /// ([`StepInfo::regularisation_power`](crate::integrate::StepInfo::regularisation_power));
+    /// zero for the other integrators. Inertia-free: `external_power = dissipation +
+    /// regularisation_dissipation` to round-off.
+    pub regularisation_dissipation: f64,
     /// External power: loads and prescribed platens (W per unit thickness).
     pub external_power: f64,
     /// Kinetic energy (J per unit thickness).

@@ -215,8 +215,9 @@ pub struct Simulation<T: ParticleStorage> {
     /// Whether the last step used the stored normals (false: the integrator computed them
     /// from the positions, see [`Integrator::needs_geometry`]).
     last_geometry_fresh: bool,
-    /// `(external power, dissipation)` of the last step, once an observer computed it.
-    step_power: Option<(f64, f64)>,
+    /// `(external power, dissipation, regularisation dissipation)` of the last step, once
+    /// an observer computed it.
+    step_power: Option<(f64, f64, f64)>,
 }
 
 impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
@@ -489,6 +490,8 @@ impl<T: ParticleStorage> Simulation<T> {
     pub fn step(&mut self) -> Result<StepInfo> {
         self.prepare(true)?;
         let geometry_fresh = !self.geometry_skippable();
+        #[cfg(debug_assertions)]
+        let before = self.debug_before_step(geometry_fresh);
         let p = self.particles.split_mut();
         let info = self.integrator.step(StepSystem {
             x: p.x,
@@ -531,10 +534,112 @@ impl<T: ParticleStorage> Simulation<T> {
         }
         self.time += info.dt;
         self.last = info;
-        self.power_of_last_step = self.integrator.implicit_in_velocity();
+        #[cfg(debug_assertions)]
+        self.debug_after_step(before);
+        self.power_of_last_step = self.integrator.energy_identity().pairs_step_geometry();
         self.last_geometry_fresh = geometry_fresh;
         self.step_power = None;
         Ok(info)
+    }
+
+    /// Debug builds: what the invariants after the step compare with.
+    #[cfg(debug_assertions)]
+    fn debug_before_step(&self, geometry_fresh: bool) -> DebugBefore {
+        let p = &self.particles;
+        let v = p.velocities().to_vec();
+        let identity = self.integrator.energy_identity();
+        let prescribed = self
+            .motions
+            .iter()
+            .any(|m| matches!(m, GroupMotion::PrescribedY(_)));
+        // The explicit identity needs the start state's power, whose reactions are
+        // those of this step: checked when no group motion is prescribed.
+        let start_power = (identity == crate::integrate::EnergyIdentity::Explicit
+            && geometry_fresh
+            && !prescribed)
+            .then(|| self.power_with(false));
+        for (k, e) in self.contacts.eta_hat().iter().enumerate() {
+            debug_assert!(
+                e.is_finite() && *e > 0.0,
+                "invariant: dashpot {k} is {e} before the step"
+            );
+        }
+        DebugBefore {
+            kinetic: kinetic_energy(p.masses(), &v),
+            v,
+            start_power,
+            free: self.loadings.is_empty(),
+            momentum: momenta(p.positions(), p.velocities(), p.masses()),
+        }
+    }
+
+    /// Debug builds: the invariants of model.md section 7 after every step. A failure is
+    /// a defect of the crate, never of the input (inputs are refused with an error).
+    #[cfg(debug_assertions)]
+    fn debug_after_step(&self, before: DebugBefore) {
+        use crate::integrate::EnergyIdentity as E;
+        let p = &self.particles;
+        let (v, m) = (p.velocities(), p.masses());
+        let dt = self.last.dt;
+        let kinetic = kinetic_energy(m, v);
+        let dv2: f64 = v
+            .iter()
+            .zip(&before.v)
+            .zip(m)
+            .map(|((a, b), mi)| 0.5 * mi * (*a - *b).length_squared())
+            .sum();
+        // Round-off of an implicit solve grows with the condition number of M/dt + C,
+        // about 1 + dt / (m / sum eta_hat).
+        let kappa = match self.integrator.energy_identity() {
+            E::BackwardEuler { .. } => 1.0 + dt / self.last.stable_dt,
+            _ => 1.0,
+        };
+        let (lhs, rhs, scale, tol) = match self.integrator.energy_identity() {
+            E::Explicit => match before.start_power {
+                Some((pw, d)) => (
+                    kinetic - before.kinetic,
+                    dt * (pw - d) + dv2,
+                    dt * (pw.abs() + d) + dv2,
+                    1e-9,
+                ),
+                None => (0.0, 0.0, 0.0, 0.0),
+            },
+            E::BackwardEuler { tol } => {
+                let (pw, d) = self.power_with(!self.last_geometry_fresh);
+                (
+                    kinetic - before.kinetic,
+                    dt * (pw - d) - dv2,
+                    dt * (pw.abs() + d) + dv2 + kinetic + before.kinetic,
+                    tol.max(1e-13 * kappa),
+                )
+            }
+            E::InertiaFree { tol } => {
+                let (pw, d) = self.power_with(!self.last_geometry_fresh);
+                let r = self.last.regularisation_power;
+                (pw, d + r, pw.abs() + d + r, tol)
+            }
+            E::Unknown => (0.0, 0.0, 0.0, 0.0),
+        };
+        debug_assert!(
+            (lhs - rhs).abs() <= tol * scale + 1e-300,
+            "invariant: energy identity of {} at step {}: {lhs} vs {rhs} (scale {scale})",
+            self.integrator.name(),
+            self.counters.steps
+        );
+        if before.free && self.integrator.energy_identity() != E::Unknown {
+            // No external load: linear and angular momentum are conserved (central
+            // pairwise forces, model.md section 1), to round-off of their magnitudes.
+            let (p0, l0, s0, sl0) = before.momentum;
+            let (p1, l1, s1, sl1) = momenta(p.positions(), v, m);
+            debug_assert!(
+                (p1 - p0).length() <= 1e-10 * kappa * s0.max(s1) + 1e-300,
+                "invariant: linear momentum {p0} -> {p1} with no load"
+            );
+            debug_assert!(
+                (l1 - l0).abs() <= 1e-10 * kappa * sl0.max(sl1) + 1e-300,
+                "invariant: angular momentum {l0} -> {l1} with no load"
+            );
+        }
     }
 
     /// `(external power, dissipation)` of the velocities now held, paired with the
@@ -543,11 +648,17 @@ impl<T: ParticleStorage> Simulation<T> {
     /// the step's start positions `x - dt v` when the step did not store them), else the
     /// current ones (the caller refreshed them).
     fn power_balance(&self) -> (f64, f64) {
+        self.power_with(self.power_of_last_step && !self.last_geometry_fresh)
+    }
+
+    /// `(external power, dissipation)` from the stored coefficients, loads and
+    /// reactions, and the stored normals or (`from_positions`) normals recomputed at
+    /// `x - dt v`.
+    fn power_with(&self, from_positions: bool) -> (f64, f64) {
         let p = &self.particles;
         let (x, v) = (p.positions(), p.velocities());
         let c = &self.contacts;
         let dt = self.last.dt;
-        let from_positions = self.power_of_last_step && !self.last_geometry_fresh;
         let mut dissipation = 0.0;
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
@@ -579,14 +690,20 @@ impl<T: ParticleStorage> Simulation<T> {
     pub fn observe(&mut self) -> Result<Observation> {
         let step_power = match self.step_power {
             Some(pd) => Some(pd),
-            None if self.power_of_last_step => Some(self.power_balance()),
+            None if self.power_of_last_step => {
+                let (p, d) = self.power_balance();
+                Some((p, d, self.last.regularisation_power))
+            }
             None => None,
         };
         self.prepare(false)?;
         self.power_of_last_step = false;
-        let (external_power, dissipation) = match step_power {
+        let (external_power, dissipation, regularisation_dissipation) = match step_power {
             Some(pd) => pd,
-            None => self.power_balance(),
+            None => {
+                let (p, d) = self.power_balance();
+                (p, d, 0.0)
+            }
         };
         self.step_power = step_power;
         self.counters.stress_evaluations += 1;
@@ -648,12 +765,42 @@ impl<T: ParticleStorage> Simulation<T> {
             eta_affine,
             affine_lateral_ratio,
             dissipation,
+            regularisation_dissipation,
             external_power,
-            kinetic_energy: 0.5
-                * m.iter()
-                    .zip(v)
-                    .map(|(mi, u)| mi * u.length_squared())
-                    .sum::<f64>(),
+            kinetic_energy: kinetic_energy(m, v),
         })
     }
+}
+
+/// Kinetic energy `sum m |v|^2 / 2`.
+fn kinetic_energy(m: &[f64], v: &[DVec2]) -> f64 {
+    m.iter()
+        .zip(v)
+        .map(|(mi, u)| 0.5 * mi * u.length_squared())
+        .sum()
+}
+
+/// Linear momentum, angular momentum about the origin, and their scales `sum m |v|`,
+/// `sum m |x| |v|`.
+#[cfg(debug_assertions)]
+fn momenta(x: &[DVec2], v: &[DVec2], m: &[f64]) -> (DVec2, f64, f64, f64) {
+    let mut p = DVec2::ZERO;
+    let (mut l, mut s, mut sl) = (0.0, 0.0, 0.0);
+    for ((xi, vi), mi) in x.iter().zip(v).zip(m) {
+        p += *vi * *mi;
+        l += mi * xi.perp_dot(*vi);
+        s += mi * vi.length();
+        sl += mi * xi.length() * vi.length();
+    }
+    (p, l, s, sl)
+}
+
+/// Debug builds: the state before a step that the invariants after it compare with.
+#[cfg(debug_assertions)]
+struct DebugBefore {
+    v: Vec<DVec2>,
+    kinetic: f64,
+    start_power: Option<(f64, f64)>,
+    free: bool,
+    momentum: (DVec2, f64, f64, f64),
 }

@@ -84,13 +84,15 @@ fn paper_claims() {
             assert!(p.eta_meas < p.eta_affine);
         }
     }
-    // Inertia-free: external power equals dissipation at every record, up to the one-step
-    // lag between the observed velocities (solved at the previous positions) and the
-    // geometry (measured below 3e-3 with strain steps of 1e-3).
+    // Inertia-free: external power equals dissipation (plus the regularisation drag's
+    // share) at every record, the observer pairing the velocities with the geometry they
+    // were solved at: measured 4.2e-14 at most (it was 3e-3 when the observer paired them
+    // with the positions after the step). The bound is round-off times the conditioning
+    // of this well-connected specimen, with a margin of 2000.
     for run in &r {
         for p in &run.points {
             assert!(
-                p.power_residual < 1e-2,
+                p.power_residual < 1e-10,
                 "{} {} {}: {}",
                 run.case.law.name(),
                 run.case.mode(),

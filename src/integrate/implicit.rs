@@ -14,7 +14,7 @@
 //! contact pattern and the group motions are unchanged, and redone when contacts form or
 //! break; in the steady state a step allocates nothing.
 
-use super::{contact_forces, Integrator, StepInfo, StepSystem};
+use super::{contact_forces, EnergyIdentity, Integrator, StepInfo, StepSystem};
 use crate::contact::CellGrid;
 use crate::error::{positive, Error, Result};
 use crate::loading::GroupMotion;
@@ -625,6 +625,7 @@ impl DampingSolver {
             dt,
             stable_dt: bound,
             reaction,
+            regularisation_power: 0.0,
         })
     }
 }
@@ -636,6 +637,14 @@ impl DampingSolver {
 pub struct BackwardEuler {
     dt: f64,
     solver: DampingSolver,
+}
+
+impl DampingSolver {
+    /// Relative tolerance of the energy identity of a step solved here: round-off of a
+    /// direct solve, or the conjugate-gradient tolerance when the factor is reused.
+    fn identity_tolerance(&self) -> f64 {
+        self.reuse_tol.map_or(1e-9, |t| (1e3 * t).max(1e-9))
+    }
 }
 
 impl std::fmt::Debug for DampingSolver {
@@ -698,8 +707,10 @@ impl Integrator for BackwardEuler {
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.stats)
     }
-    fn implicit_in_velocity(&self) -> bool {
-        true
+    fn energy_identity(&self) -> EnergyIdentity {
+        EnergyIdentity::BackwardEuler {
+            tol: self.solver.identity_tolerance(),
+        }
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.solver.prepare(&sys)?;
@@ -755,6 +766,8 @@ pub struct InertiaFree {
     checked_version: Option<(u64, usize)>,
     solver: DampingSolver,
     parent: Vec<usize>,
+    /// `eps C_dd` of each regularised unknown of the last step.
+    reg_diag: Vec<f64>,
 }
 
 impl InertiaFree {
@@ -791,6 +804,7 @@ impl InertiaFree {
             checked_version: None,
             solver: DampingSolver::default(),
             parent: vec![],
+            reg_diag: vec![],
         })
     }
 
@@ -897,18 +911,27 @@ impl Integrator for InertiaFree {
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.stats)
     }
-    fn implicit_in_velocity(&self) -> bool {
-        true
+    fn energy_identity(&self) -> EnergyIdentity {
+        EnergyIdentity::InertiaFree {
+            // The regularised system's condition number is bounded by about 1 / eps.
+            tol: self
+                .solver
+                .identity_tolerance()
+                .max(10.0 * f64::EPSILON / self.eps),
+        }
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         self.check_connected(&sys)?;
         self.solver.prepare(&sys)?;
         self.solver.assemble(&sys, 0.0);
         let s = &mut self.solver;
+        self.reg_diag.clear();
+        self.reg_diag.resize(s.ndof, 0.0);
         for d in 0..s.ndof {
             let cdd = s.values[s.diag[d]];
             if cdd > 0.0 {
                 s.values[s.diag[d]] = cdd * (1.0 + self.eps);
+                self.reg_diag[d] = cdd * self.eps;
             } else if s.rhs[d] == 0.0 {
                 // No contact at all and no load: at rest.
                 s.values[s.diag[d]] = 1.0;
@@ -921,6 +944,13 @@ impl Integrator for InertiaFree {
             }
         }
         s.solve()?;
+        // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns.
+        let regularisation_power: f64 = self
+            .reg_diag
+            .iter()
+            .zip(&s.rhs)
+            .map(|(r, v)| r * v * v)
+            .sum();
         // The step: from the new velocities for strain control.
         let n = sys.x.len();
         let dt = match self.control {
@@ -958,6 +988,8 @@ impl Integrator for InertiaFree {
                 self.current * h / hdot.abs()
             }
         };
-        self.solver.finish(sys, dt, 0.0)
+        let mut info = self.solver.finish(sys, dt, 0.0)?;
+        info.regularisation_power = regularisation_power;
+        Ok(info)
     }
 }

@@ -56,6 +56,50 @@ pub struct StepInfo {
     /// Vertical force (N per unit thickness) the constraint exerts on each group with
     /// prescribed motion (zero for the others), from the force balance of the step.
     pub reaction: [f64; 3],
+    /// Power dissipated by the inertia-free regularisation drag `eps diag(C)`,
+    /// `V^T eps diag(C) V` (W per unit thickness); zero for the other integrators. A
+    /// sizeable fraction of the external power here means a loaded part of the network is
+    /// (nearly) floppy and the drag, not the dashpots, carries it.
+    pub regularisation_power: f64,
+}
+
+/// The exact discrete energy identity of an integration scheme (model.md section 7), with
+/// `P = F_ext . V + sum_g R_g V_g` the external power and `D = sum_c eta_hat ((V_j -
+/// V_i) . n)^2` the dissipation, `dV = V_new - V_old`, `|dV|_M^2 = sum m |dV|^2`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EnergyIdentity {
+    /// Symplectic Euler: `KE_new - KE_old = dt (P - D) + |dV|_M^2 / 2`, with `P`, `D` of
+    /// the step's start state (geometry and velocities `V_old`): observers pair the
+    /// velocities with the current positions. Holds to round-off.
+    Explicit,
+    /// Backward Euler: `KE_new - KE_old = dt (P - D) - |dV|_M^2 / 2`, with `P`, `D` of
+    /// the new velocities at the step's start geometry: observers pair the velocities
+    /// with the geometry they were solved at. Holds to `tol` (relative to the terms).
+    BackwardEuler {
+        /// Relative tolerance (the linear solve's).
+        tol: f64,
+    },
+    /// Creeping flow: `P = D` at the geometry the velocities were solved at (observers
+    /// pair them so), to `tol` relative to `P`: the regularisation `eps diag(C)` adds
+    /// `eps V^T diag(C) V` to `P`.
+    InertiaFree {
+        /// Relative tolerance.
+        tol: f64,
+    },
+    /// Not stated: observers pair the velocities with the current positions and nothing
+    /// is checked.
+    Unknown,
+}
+
+impl EnergyIdentity {
+    /// Whether observers pair the velocities with the geometry of the step that solved
+    /// them (implicit schemes) rather than with the current positions.
+    pub fn pairs_step_geometry(self) -> bool {
+        matches!(
+            self,
+            EnergyIdentity::BackwardEuler { .. } | EnergyIdentity::InertiaFree { .. }
+        )
+    }
 }
 
 /// An integrator. It is handed the whole system, so it may assemble and solve.
@@ -71,15 +115,11 @@ pub trait Integrator: Send {
     fn needs_geometry(&self) -> bool {
         true
     }
-    /// Whether the velocities a step leaves are solved at the step's start geometry
-    /// (implicit in the velocity: backward Euler, inertia-free). Observers then pair them
-    /// with that geometry, those coefficients and those loads for the power balance, the
-    /// pairing under which the scheme's balance closes (inertia-free: `P_ext = D`;
-    /// backward Euler: `dt (P_ext - D) = KE_new - KE_old + |dV|_M^2 / 2`). Default false
-    /// (explicit): the velocities are paired with the current positions, the state the
-    /// next step's forces start from (`dt (P_ext - D) = KE_new - KE_old - |dV|_M^2 / 2`).
-    fn implicit_in_velocity(&self) -> bool {
-        false
+    /// The discrete energy identity the scheme satisfies, which fixes how observers pair
+    /// the velocities with a geometry for the power balance (see [`EnergyIdentity`]);
+    /// debug builds check it after every step. Default [`EnergyIdentity::Unknown`].
+    fn energy_identity(&self) -> EnergyIdentity {
+        EnergyIdentity::Unknown
     }
     /// Linear-algebra counters and timings, for integrators that solve.
     fn solver_stats(&self) -> Option<SolverStats> {
@@ -386,6 +426,10 @@ impl Integrator for Explicit {
         false
     }
 
+    fn energy_identity(&self) -> EnergyIdentity {
+        EnergyIdentity::Explicit
+    }
+
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
@@ -504,6 +548,7 @@ impl Integrator for Explicit {
             dt,
             stable_dt: bound,
             reaction,
+            regularisation_power: 0.0,
         })
     }
 }
