@@ -116,7 +116,14 @@ fn implicit_step(c: &mut Criterion) {
             .contacts(spec.bonds.clone())
             .rule(ContactRule::bonded())
             .law(Raw::constant(1.0).unwrap())
-            .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+            // The lattice's loaded rows drive a mechanism (89 % of the power into the
+            // regularisation drag): timing only, the floppy check is off.
+            .integrator(
+                InertiaFree::new(StepControl::Time(1.0))
+                    .unwrap()
+                    .with_floppy_tolerance(1.0)
+                    .unwrap(),
+            )
             .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 5e-7)).unwrap())
             .loading(GroupForce::new(Group::Bottom, DVec2::new(0.0, -5e-7)).unwrap())
             .build()

@@ -40,9 +40,12 @@ fn main() -> viscodem::Result<()> {
             .rule(ContactRule::bonded())
             .law(Raw::constant(1.0)?)
             .integrator(if reuse {
-                InertiaFree::new(StepControl::Time(1.0))?.with_factor_reuse(1e-10)?
-            } else {
                 InertiaFree::new(StepControl::Time(1.0))?
+                    .with_factor_reuse(1e-10)?
+                    .with_floppy_tolerance(1.0)?
+            } else {
+                // The lattice's loaded rows drive a mechanism: timing only.
+                InertiaFree::new(StepControl::Time(1.0))?.with_floppy_tolerance(1.0)?
             })
             .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 5e-7))?)
             .loading(GroupForce::new(Group::Bottom, DVec2::new(0.0, -5e-7))?)

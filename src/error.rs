@@ -217,6 +217,15 @@ pub enum Error {
         /// Net external force on that part (N per unit thickness).
         net: f64,
     },
+    /// Inertia-free: the external load drives a mechanism of the contact network (a part
+    /// that is connected but not rigid, e.g. mean coordination below 4 in 2D): the
+    /// regularisation drag, not the dashpots, takes the power, and the velocity would grow
+    /// like `1 / eps` per step.
+    #[error("the load drives a floppy mechanism: the regularisation drag takes {fraction} of the external power (the inertia-free limit is undefined; use backward Euler or add contacts)")]
+    FloppyLoad {
+        /// Share of the external power dissipated by the regularisation drag.
+        fraction: f64,
+    },
     /// A damping matrix is not positive definite (a floppy part without mass or
     /// regularisation).
     #[error("{system} is not positive definite; a floppy part without mass or regularisation?")]

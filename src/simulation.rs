@@ -77,6 +77,11 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         self.loadings.push(Box::new(loading));
         self
     }
+    /// Adds a loading, already boxed (to choose loadings at run time).
+    pub fn loading_boxed(mut self, loading: Box<dyn Loading>) -> Self {
+        self.loadings.push(loading);
+        self
+    }
     /// Initial contacts (default: every touching pair, `|r| <= a_i + a_j`).
     pub fn contacts(mut self, contacts: ContactList) -> Self {
         self.contacts = Some(contacts);

@@ -151,7 +151,9 @@ fn psi_near_zero_in_a_sector() {
             .contacts(bonds.clone())
             .rule(ContactRule::bonded())
             .law(Corrected::new(1.0).unwrap().with_policy(policy).unwrap())
-            .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
+            // Without the contacts near the x axis the network is a mechanism in x: the
+            // inertia-free limit is undefined (FloppyLoad), backward Euler is not.
+            .integrator(BackwardEuler::new(1.0).unwrap())
             .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
             .build()
             .unwrap()
@@ -233,8 +235,10 @@ fn half_compression_heavy_overlap() {
 }
 
 /// Tension with a finite break ratio (2 %, no new contacts): bonds break until the
-/// specimen separates (measured: at 23 % strain); the inertia-free run then ends with
-/// `DisconnectedLoad`, never with an infinite velocity. (With new contacts on touch the
+/// specimen tears; the inertia-free run then ends with `FloppyLoad` (measured: at 18.3 %
+/// strain, when the torn network first sends 0.12 % of the power into the regularisation
+/// drag) or `DisconnectedLoad` (it separated at 23 % before the floppy check existed),
+/// never with an infinite velocity. (With new contacts on touch the
 /// creeping specimen re-bonds as it necks and does not separate by 50 %.)
 #[test]
 fn tension_with_breaking_bonds_separates() {
@@ -260,7 +264,14 @@ fn tension_with_breaking_bonds_separates() {
             Err(e) => break e,
         }
     };
-    assert!(matches!(err, Error::DisconnectedLoad { .. }), "{err:?}");
+    assert!(sim.strain() > 0.15, "tore at {}", sim.strain());
+    assert!(
+        matches!(
+            err,
+            Error::DisconnectedLoad { .. } | Error::FloppyLoad { .. }
+        ),
+        "{err:?}"
+    );
     assert!(sim.counters().contacts_broken > 0);
 }
 
@@ -341,13 +352,23 @@ fn isolated_particles_and_rattlers() {
         .rule(ContactRule::bonded())
         .law(Raw::constant(1.0).unwrap())
         .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
-        .loading(UniaxialStress::new(-1e-4, Transmission::RowForces).unwrap())
+        .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
         .build()
         .unwrap();
     for _ in 0..10 {
         sim.step().unwrap();
     }
     assert_eq!(*sim.particles().velocities().last().unwrap(), DVec2::ZERO);
+    // Row forces load the row's rattlers one by one: a loaded mechanism, refused.
+    let mut rows = Simulation::builder(extend(Group::Free))
+        .contacts(spec.bonds.clone())
+        .rule(ContactRule::bonded())
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
+        .loading(UniaxialStress::new(-1e-4, Transmission::RowForces).unwrap())
+        .build()
+        .unwrap();
+    assert!(matches!(rows.step(), Err(Error::FloppyLoad { fraction }) if fraction > 0.99));
     let o = sim.observe().unwrap();
     assert!(o.rattlers >= 1);
     // Under gravity with the platens held (zero strain rate) the specimen is supported,

@@ -99,6 +99,8 @@ struct DampingSolver {
     /// `l_values` holds a factor of the current pattern.
     factor_valid: bool,
     cg: [Vec<f64>; 5],
+    /// Dissipation of the dashpots at the last step's velocities (W per unit thickness).
+    dissipation: f64,
 }
 
 /// Sign of the `(a, b)` block of a contact's 4x4 damping matrix (`a, b` = particle 0/1).
@@ -602,6 +604,13 @@ impl DampingSolver {
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
         contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+        // Power of the contact forces on the particles: minus the dissipation.
+        self.dissipation = -self
+            .f
+            .iter()
+            .zip(sys.v.iter())
+            .map(|(f, v)| f.dot(*v))
+            .sum::<f64>();
         let mut bound = f64::INFINITY;
         let mut reaction = [0.0; 3];
         let mut fy = [0.0; 3];
@@ -768,7 +777,15 @@ pub struct InertiaFree {
     parent: Vec<usize>,
     /// `eps C_dd` of each regularised unknown of the last step.
     reg_diag: Vec<f64>,
+    /// Largest share of the power the drag may take ([`FLOPPY_FRACTION`]).
+    floppy: f64,
 }
+
+/// Default largest share of the external power the inertia-free regularisation drag may
+/// carry before a step is refused with [`Error::FloppyLoad`]
+/// ([`InertiaFree::with_floppy_tolerance`]): in a rigid network it carries `O(eps)`
+/// (1e-9 by default).
+pub const FLOPPY_FRACTION: f64 = 1e-3;
 
 impl InertiaFree {
     /// With step control `control` and the default regularisation.
@@ -805,6 +822,7 @@ impl InertiaFree {
             solver: DampingSolver::default(),
             parent: vec![],
             reg_diag: vec![],
+            floppy: FLOPPY_FRACTION,
         })
     }
 
@@ -814,6 +832,21 @@ impl InertiaFree {
     /// triangular solve and one product with `C`) replace a numeric factorisation.
     pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
         self.solver.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        Ok(self)
+    }
+
+    /// Same, refusing a step when the regularisation drag takes more than `fraction` of
+    /// the external power (`0 < fraction <= 1`; default [`FLOPPY_FRACTION`]; 1 never
+    /// refuses, for timing a scene whose loads drive a mechanism).
+    pub fn with_floppy_tolerance(mut self, fraction: f64) -> Result<Self> {
+        if !(fraction > 0.0 && fraction <= 1.0) {
+            return Err(Error::OutOfRange {
+                what: "floppy tolerance (share of the external power)",
+                value: fraction,
+                range: "(0, 1]",
+            });
+        }
+        self.floppy = fraction;
         Ok(self)
     }
 
@@ -990,6 +1023,12 @@ impl Integrator for InertiaFree {
         };
         let mut info = self.solver.finish(sys, dt, 0.0)?;
         info.regularisation_power = regularisation_power;
+        // V^T F = D + R: a loaded mechanism sends its power into the drag instead of the
+        // dashpots, and its velocity grows like 1/eps per step.
+        let fraction = regularisation_power / (regularisation_power + self.solver.dissipation);
+        if fraction > self.floppy {
+            return Err(Error::FloppyLoad { fraction });
+        }
         Ok(info)
     }
 }

@@ -9,7 +9,7 @@
 mod implicit;
 mod ordering;
 
-pub use implicit::{BackwardEuler, InertiaFree, SolverStats, StepControl};
+pub use implicit::{BackwardEuler, InertiaFree, SolverStats, StepControl, FLOPPY_FRACTION};
 
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
