@@ -76,9 +76,12 @@ pub struct Observation {
     pub stress: [[f64; 2]; 2],
     /// Discrete `eta_ijkl` of the current contacts (Love-Weber, eq. 4).
     pub eta_tensor: Tensor4<D2>,
-    /// Uniaxial (y) response of `eta_tensor`: the affine `eta` (Pa s).
+    /// Uniaxial (y) response of `eta_tensor`: the affine `eta` (Pa s). NaN, by design,
+    /// when the contacts define no uniaxial response (a singular tensor, e.g. no contact
+    /// left): the one observer value that is undefined rather than an error, so that an
+    /// observer loop over a specimen that tears keeps running.
     pub eta_affine: f64,
-    /// Lateral ratio of `eta_tensor` under uniaxial stress.
+    /// Lateral ratio of `eta_tensor` under uniaxial stress (NaN as `eta_affine`).
     pub affine_lateral_ratio: f64,
     /// Dissipation `sum_c eta_hat ((V_j - V_i).n)^2` (W per unit thickness). With
     /// [`external_power`](Self::external_power), paired with the geometry, coefficients

@@ -23,7 +23,7 @@ use viscodem::periodic::{
     PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
 };
 use viscodem::scene::{disordered_packing, hex_lattice, PackingParams, Specimen};
-use viscodem::{Error, Group, Particles, Simulation, Tensor4, D2};
+use viscodem::{Error, Group, ParticleStorage, Particles, Simulation, Tensor4, D2};
 
 type Run = Box<dyn Fn() -> Result<(), Error>>;
 
@@ -54,6 +54,11 @@ fn ok_particles(n: usize) -> Particles {
 
 fn small_lattice() -> Specimen {
     hex_lattice(6, 6, 0.5, 1.0, 1.0, 0.0, 1).unwrap()
+}
+
+/// A lattice whose rows overlap slightly, so that every neighbour is bonded.
+fn connected_lattice() -> Specimen {
+    hex_lattice(8, 8, 0.5, 0.98, 1.0, 0.02, 3).unwrap()
 }
 
 fn lattice_sim() -> viscodem::Result<Simulation<Particles>> {
@@ -504,7 +509,7 @@ fn census() -> Vec<Case> {
         {
             let mut sim = lattice_sim().unwrap();
             let r = sim.modify_particles(|p| {
-                let m = viscodem::ParticleStorage::split_mut(p);
+                let m = p.split_mut();
                 m.x[0].x = nan;
             });
             // The simulation is usable afterwards.
@@ -1242,4 +1247,155 @@ fn bad_input_census() {
     );
     assert!(cases.len() >= 60);
     assert_eq!((panics, accepted, wrong), (0, 0, 0), "{}", rows.join("\n"));
+}
+
+/// The model is scale-free: a specimen scaled in length, mass and viscosity by 1e-12 or
+/// 1e12 measures the same `eta_meas / eta` and lateral ratio (to 1e-9: the inertia-free
+/// solve in other units rounds differently), with every value finite.
+#[test]
+fn scale_free_from_1e_minus12_to_1e12() {
+    let base = connected_lattice();
+    let measure = |length: f64, mass: f64, eta: f64| {
+        let s = base.scaled(length, mass / length.powi(2)).unwrap();
+        let mut sim = Simulation::builder(s.particles.clone())
+            .contacts(s.bonds.clone())
+            .law(Corrected::new(eta).unwrap())
+            .integrator(InertiaFree::new(StepControl::Strain(1e-3)).unwrap())
+            .loading(UniaxialStress::new(1e-3 * eta, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..5 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        assert!(o.eta_meas.is_finite() && o.lateral_ratio.is_finite());
+        (o.eta_meas / eta, o.lateral_ratio, o.strain)
+    };
+    let reference = measure(1.0, 1.0, 1.0);
+    for l in [1e-12, 1e12] {
+        for m in [1e-12, 1e12] {
+            for eta in [1e-12, 1e12] {
+                let got = measure(l, m, eta);
+                for (a, b) in [
+                    (got.0, reference.0),
+                    (got.1, reference.1),
+                    (got.2, reference.2),
+                ] {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * b.abs(),
+                        "L {l} M {m} eta {eta}: {a} vs {b}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Valid but extreme: radii 1:100, a million explicit steps, every contact broken. Each
+/// runs with every value finite or ends in a clear error.
+#[test]
+fn extreme_but_valid_inputs() {
+    // Radii 1:100: small disks touching the big ones of a lattice.
+    let s = connected_lattice();
+    let p = &s.particles;
+    let mut x = p.positions().to_vec();
+    let mut r = p.radii().to_vec();
+    let mut g = p.groups().to_vec();
+    for k in 0..6 {
+        let c = x[k + 12];
+        x.push(c + DVec2::new(0.0, r[k + 12] + 0.004));
+        r.push(0.005);
+        g.push(Group::Free);
+    }
+    let m: Vec<f64> = r.iter().map(|a| std::f64::consts::PI * a * a).collect();
+    let q = Particles::new(x, vec![DVec2::ZERO; r.len()], r, m, g).unwrap();
+    for integrator in 0..3 {
+        let integ: Box<dyn viscodem::integrate::Integrator> = match integrator {
+            0 => Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+            1 => Box::new(BackwardEuler::new(1.0).unwrap()),
+            _ => Box::new(InertiaFree::new(StepControl::Strain(1e-3)).unwrap()),
+        };
+        let mut sim = Simulation::builder(q.clone())
+            .law(
+                Corrected::new(1.0)
+                    .unwrap()
+                    .with_policy(PsiPolicy::Floor(0.1))
+                    .unwrap(),
+            )
+            .integrator_boxed(integ)
+            .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..100 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        assert!(o.eta_meas.is_finite() && o.eta_affine.is_finite());
+        assert!(sim.particles().positions().iter().all(|x| x.is_finite()));
+    }
+    // A million explicit steps of two disks: the relative velocity decays to zero.
+    let pair = Particles::new(
+        vec![DVec2::ZERO, DVec2::new(0.98, 0.0)],
+        vec![DVec2::ZERO, DVec2::new(0.1, 0.05)],
+        vec![0.5; 2],
+        vec![1.0; 2],
+        vec![Group::Free; 2],
+    )
+    .unwrap();
+    let mut sim = Simulation::builder(pair)
+        .rule(ContactRule::bonded())
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(Explicit::fixed(0.1).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..1_000_000 {
+        sim.step().unwrap();
+    }
+    let (x, v) = (sim.particles().positions(), sim.particles().velocities());
+    assert!(v.iter().chain(x).all(|u| u.is_finite()));
+    // Normal dashpots only: the pair spirals apart, dissipating; momentum is kept.
+    let ke: f64 = v.iter().map(|u| 0.5 * u.length_squared()).sum();
+    assert!(ke < 0.5 * 0.1f64.hypot(0.05).powi(2));
+    assert!((v[0] + v[1] - DVec2::new(0.1, 0.05)).length() < 1e-10);
+    // Every contact broken: a lattice flying apart (radial initial velocities) with break
+    // ratio 0.
+    let s = hex_lattice(6, 6, 0.5, 0.999, 1.0, 0.0, 1).unwrap();
+    let p = &s.particles;
+    let centre = p.positions().iter().copied().sum::<DVec2>() / p.len() as f64;
+    let v: Vec<DVec2> = p.positions().iter().map(|x| (*x - centre) * 0.5).collect();
+    let flying = Particles::new(
+        p.positions().to_vec(),
+        v,
+        p.radii().to_vec(),
+        p.masses().to_vec(),
+        p.groups().to_vec(),
+    )
+    .unwrap();
+    let mut sim = Simulation::builder(flying)
+        .contacts(s.bonds.clone())
+        .rule(ContactRule {
+            break_ratio: Some(0.0),
+            form_on_touch: false,
+            ..ContactRule::default()
+        })
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(Explicit::adaptive(0.5, 0.1).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..200 {
+        sim.step().unwrap();
+    }
+    assert!(
+        sim.contacts().is_empty(),
+        "{} contacts left",
+        sim.contacts().len()
+    );
+    assert!(sim.particles().positions().iter().all(|x| x.is_finite()));
+    // With no contact the observers still answer: the affine tensor is zero, and the
+    // quantities it cannot define are reported as NaN (documented on Observation).
+    let o = sim.observe().unwrap();
+    assert_eq!(o.eta_tensor.norm(), 0.0);
+    assert!(o.dissipation == 0.0 && o.kinetic_energy > 0.0 && o.eta_affine.is_nan());
+    // Stepping on is still fine.
+    sim.step().unwrap();
 }
