@@ -312,7 +312,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "exact weights of contacts all along one axis",
-        Error::Singular { .. } | Error::WeightsNotPositive { .. },
+        Error::Singular { .. },
         solve_isotropic_weights(
             &[DVec2::X; 12],
             None,
@@ -406,7 +406,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "separation check with a NaN fraction",
-        Error::NonFinite { .. } | Error::OutOfRange { .. },
+        Error::OutOfRange { .. },
         ok_particles(2).check_separation(nan)
     );
     case!(
@@ -596,7 +596,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "tangential ratio -0.2",
-        Error::OutOfRange { .. } | Error::NonPositive { .. },
+        Error::OutOfRange { .. },
         Tangential::new(Raw::constant(1.0).unwrap(), -0.2)
     );
     case!(
@@ -610,7 +610,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "local exact law with ridge NaN",
-        Error::NonFinite { .. } | Error::OutOfRange { .. },
+        Error::OutOfRange { .. },
         Local::exact(1.0, 3.0, nan)
     );
     case!(
@@ -678,7 +678,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "explicit largest step NaN",
-        Error::NonPositive { .. } | Error::NonFinite { .. },
+        Error::NonFinite { .. },
         Explicit::adaptive(0.5, nan)
     );
     case!(
@@ -741,7 +741,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "inertia-free regularisation NaN",
-        Error::NonFinite { .. } | Error::OutOfRange { .. } | Error::NonPositive { .. },
+        Error::NonFinite { .. },
         InertiaFree::new(StepControl::Time(1.0))
             .unwrap()
             .with_regularisation(nan)
@@ -1088,7 +1088,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "homogenise with tangential ratio NaN",
-        Error::OutOfRange { .. } | Error::NonFinite { .. },
+        Error::OutOfRange { .. },
         {
             let a = periodic_lattice();
             homogenise(&a, &vec![1.0; a.contacts.len()], nan)
@@ -1157,7 +1157,7 @@ fn census() -> Vec<Case> {
         c,
         f,
         "periodic stress control of every component with zero shear stiffness",
-        Error::Singular { .. } | Error::NotPositiveDefinite { .. },
+        Error::Singular { .. },
         {
             // Two disks bonded along x: no stiffness in y or shear.
             let mut a = PeriodicAssembly::new(

@@ -202,7 +202,13 @@ impl Explicit {
                 range: "(0, 1]",
             });
         }
-        if max.is_nan() || max <= 0.0 {
+        if max.is_nan() {
+            return Err(Error::NonFinite {
+                what: "largest time step (may be infinite)",
+                value: max,
+            });
+        }
+        if max <= 0.0 {
             return Err(Error::NonPositive {
                 what: "largest time step (may be infinite)",
                 value: max,
