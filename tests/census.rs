@@ -1272,6 +1272,23 @@ fn scale_free_from_1e_minus12_to_1e12() {
         (o.eta_meas / eta, o.lateral_ratio, o.strain)
     };
     let reference = measure(1.0, 1.0, 1.0);
+    // The explicit step's fused normals (constant law, no break rule) at 1e-12 m: the
+    // coincidence tolerance is relative to the touching distance.
+    for l in [1e-12, 1e12] {
+        let s = base.scaled(l, 1.0 / (l * l)).unwrap();
+        let mut sim = Simulation::builder(s.particles.clone())
+            .contacts(s.bonds.clone())
+            .rule(ContactRule::bonded())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .loading(UniaxialStress::new(1e-3, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..20 {
+            sim.step().unwrap();
+        }
+        assert!(sim.particles().velocities().iter().all(|v| v.is_finite()));
+    }
     for l in [1e-12, 1e12] {
         for m in [1e-12, 1e12] {
             for eta in [1e-12, 1e12] {
