@@ -311,7 +311,6 @@ proptest! {
         // (stress ~ eta strain rate, eta ~ 1): 40 steps go to at most 8 % strain.
         let load = if tension { 1.0 } else { -1.0 } * strain_step / dt;
         run_bounded(n, seed, law_k, rule_k, int_k, load_k, dt, load, 40)?;
-        eprintln!("scene n {n} law {law_k} rule {rule_k} integrator {int_k} load {load_k}: done");
     }
 }
 
