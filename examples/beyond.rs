@@ -216,7 +216,7 @@ fn main() -> viscodem::Result<()> {
         })?;
         let z = asm.coordination();
         let rattlers = asm
-            .contacts
+            .contacts()
             .coordination(asm.len())
             .iter()
             .filter(|&&c| c == 0)

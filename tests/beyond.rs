@@ -174,7 +174,7 @@ fn sim(
 fn lattice_relaxed_equals_affine() {
     let lat = periodic_hex_lattice(8, 6, 0.5, 1.0, 1.0).unwrap();
     assert_eq!(lat.coordination(), 6.0);
-    let h = homogenise(&lat, &vec![1.0; lat.contacts.len()], 0.0).unwrap();
+    let h = homogenise(&lat, &vec![1.0; lat.contacts().len()], 0.0).unwrap();
     let l0 = 3f64.sqrt() / 4.0;
     assert!(h.affine.relative_difference(&Tensor4::lame(l0, l0)) < 1e-13);
     assert!(h.relaxed.relative_difference(&h.affine) < 1e-12);
@@ -183,7 +183,7 @@ fn lattice_relaxed_equals_affine() {
     assert!((r.bulk / a.bulk - 1.0).abs() < 1e-12 && (r.shear / a.shear - 1.0).abs() < 1e-12);
     // Also with tangential dashpots: Lame (1 - beta) l0, (1 + beta) l0, still affine.
     let beta = 0.3;
-    let h = homogenise(&lat, &vec![1.0; lat.contacts.len()], beta).unwrap();
+    let h = homogenise(&lat, &vec![1.0; lat.contacts().len()], beta).unwrap();
     assert!(
         h.affine
             .relative_difference(&Tensor4::lame((1.0 - beta) * l0, (1.0 + beta) * l0))
@@ -222,10 +222,9 @@ fn disordered_cell_relaxes_and_exact_law_stays_eq7() {
     assert!(r.lateral_ratio > 1.0 / 3.0);
     // Translation invariance.
     let mut moved = asm.clone();
-    for q in moved.s.iter_mut() {
-        *q += DVec2::new(0.37, 0.81);
-    }
-    moved.wrap();
+    moved
+        .translate(moved.cell().matrix() * DVec2::new(0.37, 0.81))
+        .unwrap();
     let mut s2 = sim(
         &moved,
         Box::new(Exact::new(eta).unwrap()),
@@ -261,12 +260,12 @@ fn stress_controlled_step_matches_a_dense_monolithic_solve() {
     let dim = nu + 3;
     let mut m = vec![vec![0.0; dim]; dim];
     let mut rhs = vec![0.0; dim];
-    let area = a.cell.area();
+    let area = a.cell().area();
     rhs[nu + 1] = area * s0;
-    for c in 0..a.contacts.len() {
+    for c in 0..a.contacts().len() {
         let (i, j) = (
-            a.contacts.first()[c] as usize,
-            a.contacts.second()[c] as usize,
+            a.contacts().first()[c] as usize,
+            a.contacts().second()[c] as usize,
         );
         let r = a.branch(c);
         let nn = r.normalize();
@@ -476,8 +475,7 @@ fn periodic_input_errors() {
     )
     .is_err());
     let mut empty = asm.clone();
-    empty.contacts = Default::default();
-    empty.shift.clear();
+    empty.clear_contacts();
     assert!(PeriodicSimulation::new(
         empty,
         law(),
@@ -522,7 +520,7 @@ fn periodic_input_errors() {
 #[test]
 fn periodic_compression_run_forms_contacts() {
     let asm = small_cell(200, 0.9, 17);
-    let nc0 = asm.contacts.len();
+    let nc0 = asm.contacts().len();
     let mut s = sim(
         &asm,
         Box::new(Exact::new(1.0).unwrap()),
@@ -530,21 +528,21 @@ fn periodic_compression_run_forms_contacts() {
     )
     .with_rule(ContactRule::default())
     .unwrap();
-    let a0 = s.assembly().cell.area();
+    let a0 = s.assembly().cell().area();
     let mut area_rate = 0.0;
     while s.strain_yy() > -0.10 {
         let st = s.step().unwrap();
         assert!((st.stress[1] / -1e-4 - 1.0).abs() < 1e-9);
         area_rate += (st.rate[0] + st.rate[1]) * st.dt;
     }
-    assert!(s.assembly().contacts.len() > nc0);
+    assert!(s.assembly().contacts().len() > nc0);
     assert!(s
         .assembly()
-        .s
+        .fractional()
         .iter()
         .all(|q| (0.0..=1.0).contains(&q.x) && (0.0..=1.0).contains(&q.y)));
     // ln(A/A0) = integral of the trace of L, to first order in the step.
-    let la = (s.assembly().cell.area() / a0).ln();
+    let la = (s.assembly().cell().area() / a0).ln();
     assert!(
         (la - area_rate).abs() < 0.02 * area_rate.abs(),
         "{la} vs {area_rate}"
@@ -694,7 +692,7 @@ fn local_law_runs_a_uniaxial_test() {
 #[test]
 fn simple_shear_of_a_lattice_is_affine_through_the_images() {
     let lat = periodic_hex_lattice(8, 8, 0.5, 1.0, 1.0).unwrap();
-    let r0: Vec<DVec2> = (0..lat.contacts.len()).map(|c| lat.branch(c)).collect();
+    let r0: Vec<DVec2> = (0..lat.contacts().len()).map(|c| lat.branch(c)).collect();
     let gamma_dot = 1e-2;
     let mut s = PeriodicSimulation::new(
         lat.clone(),
@@ -703,7 +701,7 @@ fn simple_shear_of_a_lattice_is_affine_through_the_images() {
         PeriodicIntegrator::InertiaFree { dt: 1.0 },
     )
     .unwrap();
-    let h = homogenise(&lat, &vec![1.0; lat.contacts.len()], 0.0).unwrap();
+    let h = homogenise(&lat, &vec![1.0; lat.contacts().len()], 0.0).unwrap();
     let mut first = None;
     for _ in 0..20 {
         let st = s.step().unwrap();

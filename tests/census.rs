@@ -990,6 +990,27 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "cell matrix with zero area (a public field before)",
+        Error::NonPositive { .. },
+        Cell::from_matrix(DMat2::from_cols(DVec2::X, DVec2::X))
+    );
+    case!(
+        c,
+        f,
+        "cell matrix with a NaN entry",
+        Error::NonFinite { .. },
+        Cell::from_matrix(DMat2::from_cols(DVec2::new(nan, 0.0), DVec2::Y))
+    );
+    case!(
+        c,
+        f,
+        "translating a periodic assembly by NaN",
+        Error::NonFinite { .. },
+        periodic_lattice().translate(DVec2::new(nan, 0.0))
+    );
+    case!(
+        c,
+        f,
         "cell of width 0",
         Error::NonPositive { .. },
         Cell::rectangle(0.0, 1.0)
@@ -1079,7 +1100,7 @@ fn census() -> Vec<Case> {
         Error::NonPositive { .. },
         {
             let a = periodic_lattice();
-            let mut eta = vec![1.0; a.contacts.len()];
+            let mut eta = vec![1.0; a.contacts().len()];
             eta[0] = -1.0;
             homogenise(&a, &eta, 0.0)
         }
@@ -1091,7 +1112,7 @@ fn census() -> Vec<Case> {
         Error::OutOfRange { .. },
         {
             let a = periodic_lattice();
-            homogenise(&a, &vec![1.0; a.contacts.len()], nan)
+            homogenise(&a, &vec![1.0; a.contacts().len()], nan)
         }
     );
     case!(
@@ -1177,7 +1198,6 @@ fn census() -> Vec<Case> {
             s.step()
         }
     );
-    let _ = DMat2::IDENTITY;
     let _: Option<&dyn ContactLaw> = None;
     c
 }

@@ -264,7 +264,7 @@ fn golden_integrators() {
 #[test]
 fn golden_periodic() {
     let asm = periodic();
-    let eta: Vec<f64> = (0..asm.contacts.len())
+    let eta: Vec<f64> = (0..asm.contacts().len())
         .map(|c| 1.0 + 0.5 * ((c * 7919) % 13) as f64 / 13.0)
         .collect();
     let mut r = Record::new();

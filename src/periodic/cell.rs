@@ -16,10 +16,27 @@ use std::collections::HashSet;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Cell {
     /// Cell matrix, columns the cell vectors (m).
-    pub h: DMat2,
+    pub(crate) h: DMat2,
 }
 
 impl Cell {
+    /// A cell from its matrix (columns the cell vectors, m).
+    ///
+    /// Errors: a non-finite entry ([`Error::NonFinite`]), a matrix that is not
+    /// right-handed with positive area ([`Error::NonPositive`]).
+    pub fn from_matrix(h: DMat2) -> Result<Self> {
+        for v in h.to_cols_array() {
+            crate::error::finite("cell matrix entry (m)", v)?;
+        }
+        positive("cell area det(h) (m^2)", h.determinant())?;
+        Ok(Self { h })
+    }
+
+    /// The cell matrix, columns the cell vectors (m).
+    pub fn matrix(&self) -> DMat2 {
+        self.h
+    }
+
     /// A rectangular cell `lx x ly` (m).
     pub fn rectangle(lx: f64, ly: f64) -> Result<Self> {
         positive("cell width", lx)?;
@@ -53,24 +70,68 @@ impl Cell {
 /// `i = first[c]` to the image `shift[c]` of `j = second[c]`, with branch vector
 /// `r = h (s_j + shift - s_i)`.
 #[derive(Debug, Clone, PartialEq)]
+///
+/// The fields are private: a contact and its image shift are added together
+/// ([`Self::push_contact`]), and the constructor's validation cannot be bypassed.
 pub struct PeriodicAssembly {
-    /// The cell.
-    pub cell: Cell,
-    /// Fractional coordinates, wrapped into `[0, 1)^2`.
-    pub s: Vec<DVec2>,
-    /// Fluctuation velocities `u = V - L x` (m/s).
-    pub u: Vec<DVec2>,
-    /// Radii (m).
-    pub radii: Vec<f64>,
-    /// Masses (kg per unit thickness).
-    pub masses: Vec<f64>,
-    /// Contacts: pairs, touching distances, current normals and lengths, `eta_hat`.
-    pub contacts: ContactList,
-    /// Image shift of each contact's second particle.
-    pub shift: Vec<[i32; 2]>,
+    pub(crate) cell: Cell,
+    pub(crate) s: Vec<DVec2>,
+    pub(crate) u: Vec<DVec2>,
+    pub(crate) radii: Vec<f64>,
+    pub(crate) masses: Vec<f64>,
+    pub(crate) contacts: ContactList,
+    pub(crate) shift: Vec<[i32; 2]>,
 }
 
 impl PeriodicAssembly {
+    /// The cell.
+    pub fn cell(&self) -> &Cell {
+        &self.cell
+    }
+    /// Fractional coordinates, wrapped into `[0, 1)^2`.
+    pub fn fractional(&self) -> &[DVec2] {
+        &self.s
+    }
+    /// Fluctuation velocities `u = V - L x` (m/s).
+    pub fn fluctuation_velocities(&self) -> &[DVec2] {
+        &self.u
+    }
+    /// Radii (m).
+    pub fn radii(&self) -> &[f64] {
+        &self.radii
+    }
+    /// Masses (kg per unit thickness).
+    pub fn masses(&self) -> &[f64] {
+        &self.masses
+    }
+    /// Contacts: pairs, touching distances, current normals and lengths, `eta_hat`.
+    pub fn contacts(&self) -> &ContactList {
+        &self.contacts
+    }
+    /// Image shift of each contact's second particle.
+    pub fn shifts(&self) -> &[[i32; 2]] {
+        &self.shift
+    }
+    /// Translates every particle by `d` (m) and wraps them back into the cell (contacts
+    /// follow with their image shifts).
+    ///
+    /// Errors: a non-finite `d`.
+    pub fn translate(&mut self, d: DVec2) -> Result<()> {
+        finite_vec("translation (m)", d)?;
+        let ds = self.cell.h.inverse() * d;
+        for q in self.s.iter_mut() {
+            *q += ds;
+        }
+        self.wrap();
+        Ok(())
+    }
+
+    /// Removes every contact (and its image shift).
+    pub fn clear_contacts(&mut self) {
+        self.contacts = ContactList::default();
+        self.shift.clear();
+    }
+
     /// An assembly from Cartesian positions inside or outside the cell (they are wrapped)
     /// with no contacts.
     ///
