@@ -601,10 +601,12 @@ impl<T: ParticleStorage> Simulation<T> {
         };
         let (lhs, rhs, scale, tol) = match self.integrator.energy_identity() {
             E::Explicit => match before.start_power {
+                // `KE_new - KE_old` carries the round-off of the kinetic energies
+                // themselves (a fast-moving assembly with weak dashpots): 1e-12 of them.
                 Some((pw, d)) => (
                     kinetic - before.kinetic,
                     dt * (pw - d) + dv2,
-                    dt * (pw.abs() + d) + dv2,
+                    dt * (pw.abs() + d) + dv2 + 1e-3 * (kinetic + before.kinetic),
                     1e-9,
                 ),
                 None => (0.0, 0.0, 0.0, 0.0),

@@ -1370,6 +1370,49 @@ fn extreme_but_valid_inputs() {
         assert!(o.eta_meas.is_finite() && o.eta_affine.is_finite());
         assert!(sim.particles().positions().iter().all(|x| x.is_finite()));
     }
+    // A fast-moving specimen with weak dashpots: a translation of 1e3 m/s (and relative
+    // velocities of 1e-3) under dashpots of 1e-9: the debug energy check must allow for
+    // the kinetic energy's own round-off (it panicked before).
+    let s = connected_lattice();
+    let p = &s.particles;
+    let moving = Particles::new(
+        p.positions().to_vec(),
+        (0..p.len())
+            .map(|i| DVec2::new(1e3, -2e3) + DVec2::from_angle(i as f64) * 1e-3)
+            .collect(),
+        p.radii().to_vec(),
+        p.masses().to_vec(),
+        p.groups().to_vec(),
+    )
+    .unwrap();
+    for integrator in 0..2 {
+        let integ: Box<dyn viscodem::integrate::Integrator> = if integrator == 0 {
+            Box::new(Explicit::adaptive(0.5, 1e-3).unwrap())
+        } else {
+            Box::new(BackwardEuler::new(1e-3).unwrap())
+        };
+        let mut sim = Simulation::builder(moving.clone())
+            .contacts(s.bonds.clone())
+            // A break rule that never fires makes the step store its geometry, so the
+            // debug energy check runs on the explicit step too.
+            .rule(ContactRule {
+                break_ratio: Some(10.0),
+                form_on_touch: false,
+                ..ContactRule::default()
+            })
+            .law(Raw::constant(1e-9).unwrap())
+            .integrator_boxed(integ)
+            .build()
+            .unwrap();
+        for _ in 0..100 {
+            sim.step().unwrap();
+        }
+        assert!(sim
+            .particles()
+            .velocities()
+            .iter()
+            .all(|v| (v.x - 1e3).abs() < 1e-2));
+    }
     // A million explicit steps of two disks: the relative velocity decays to zero.
     let pair = Particles::new(
         vec![DVec2::ZERO, DVec2::new(0.98, 0.0)],
