@@ -629,6 +629,20 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "exact law with r floor 1.5",
+        Error::OutOfRange { .. },
+        Exact::new(1.0).unwrap().with_r_floor(1.5)
+    );
+    case!(
+        c,
+        f,
+        "local law with r floor NaN",
+        Error::OutOfRange { .. },
+        Local::fourier(1.0, 3.0).unwrap().with_r_floor(f64::NAN)
+    );
+    case!(
+        c,
+        f,
         "no law given",
         Error::MissingLaw,
         Simulation::builder(ok_particles(2)).build()
@@ -807,6 +821,25 @@ fn census() -> Vec<Case> {
                 .threads(0)
                 .build()
         }
+    );
+
+    case!(
+        c,
+        f,
+        "floppy tolerance 0",
+        Error::OutOfRange { .. },
+        InertiaFree::new(StepControl::Time(1.0))
+            .unwrap()
+            .with_floppy_tolerance(0.0)
+    );
+    case!(
+        c,
+        f,
+        "floppy tolerance 1.5",
+        Error::OutOfRange { .. },
+        InertiaFree::new(StepControl::Time(1.0))
+            .unwrap()
+            .with_floppy_tolerance(1.5)
     );
 
     // --- loadings ------------------------------------------------------------------
@@ -1478,4 +1511,123 @@ fn extreme_but_valid_inputs() {
     assert!(o.dissipation == 0.0 && o.kinetic_energy > 0.0 && o.eta_affine.is_nan());
     // Stepping on is still fine.
     sim.step().unwrap();
+}
+
+/// What the validating setters set is what the accessors report, the integrators declare
+/// their energy identities, and the `Debug` output of the engine's parts names them.
+#[test]
+fn accessors_and_debug_report_what_was_set() {
+    let c = Corrected::new(2.0)
+        .unwrap()
+        .with_order(3)
+        .unwrap()
+        .with_policy(PsiPolicy::Floor(0.3))
+        .unwrap()
+        .with_r_floor(0.2)
+        .unwrap();
+    assert_eq!(
+        (c.eta(), c.order(), c.policy(), c.r_floor()),
+        (2.0, 3, PsiPolicy::Floor(0.3), 0.2)
+    );
+    let e = Exact::new(3.0)
+        .unwrap()
+        .with_policy(WeightPolicy::Error { floor: 0.2 })
+        .unwrap()
+        .with_r_floor(0.3)
+        .unwrap();
+    assert_eq!(
+        (e.eta(), e.policy(), e.r_floor()),
+        (3.0, WeightPolicy::Error { floor: 0.2 }, 0.3)
+    );
+    let l = Local::fourier(4.0, 5.0).unwrap().with_r_floor(0.4).unwrap();
+    assert_eq!((l.eta(), l.radius(), l.r_floor()), (4.0, 5.0, 0.4));
+    assert!(matches!(
+        l.variant(),
+        viscodem::contact::LocalVariant::Fourier { .. }
+    ));
+    // The energy identities the integrators declare.
+    use viscodem::integrate::{EnergyIdentity, Integrator};
+    assert_eq!(
+        Explicit::fixed(0.1).unwrap().energy_identity(),
+        EnergyIdentity::Explicit
+    );
+    assert_eq!(
+        BackwardEuler::new(1.0).unwrap().energy_identity(),
+        EnergyIdentity::BackwardEuler { tol: 1e-9 }
+    );
+    assert_eq!(
+        BackwardEuler::new(1.0)
+            .unwrap()
+            .with_factor_reuse(1e-10)
+            .unwrap()
+            .energy_identity(),
+        EnergyIdentity::BackwardEuler { tol: 1e3 * 1e-10 }
+    );
+    assert_eq!(
+        InertiaFree::new(StepControl::Time(1.0))
+            .unwrap()
+            .energy_identity(),
+        EnergyIdentity::InertiaFree {
+            tol: 10.0 * f64::EPSILON / 1e-9
+        }
+    );
+    assert!(EnergyIdentity::InertiaFree { tol: 1.0 }.pairs_step_geometry());
+    assert!(EnergyIdentity::BackwardEuler { tol: 1.0 }.pairs_step_geometry());
+    assert!(!EnergyIdentity::Explicit.pairs_step_geometry());
+    assert!(!EnergyIdentity::Unknown.pairs_step_geometry());
+    // Debug output.
+    let f = InertiaFree::new(StepControl::Strain(1e-3)).unwrap();
+    let d = format!("{f:?}");
+    assert!(
+        d.contains("InertiaFree") && d.contains("Strain") && d.contains("regularisation: 1e-9"),
+        "{d}"
+    );
+    assert!(d.contains("DampingSolver") && d.contains("unknowns"), "{d}");
+    let b = format!("{:?}", BackwardEuler::new(0.5).unwrap());
+    assert!(
+        b.contains("BackwardEuler") && b.contains("dt: 0.5") && b.contains("DampingSolver"),
+        "{b}"
+    );
+    let s = small_lattice();
+    let builder = Simulation::builder(s.particles.clone())
+        .contacts(s.bonds.clone())
+        .law(Raw::constant(1.0).unwrap());
+    let bd = format!("{builder:?}");
+    assert!(
+        bd.contains("SimulationBuilder") && bd.contains("raw"),
+        "{bd}"
+    );
+    let sim = builder.build().unwrap();
+    let sd = format!("{sim:?}");
+    assert!(
+        sd.contains("Simulation") && sd.contains("particles: 36") && sd.contains("raw"),
+        "{sd}"
+    );
+    // The periodic assembly's accessors.
+    let a = periodic_lattice();
+    assert_eq!(a.radii().len(), a.len());
+    assert!(a.radii().iter().all(|&r| r == 0.5));
+    assert!(a
+        .masses()
+        .iter()
+        .all(|&m| (m - std::f64::consts::PI * 0.25).abs() < 1e-15));
+    assert_eq!(a.fractional().len(), a.len());
+    assert_eq!(a.fluctuation_velocities().len(), a.len());
+    assert!(a.fluctuation_velocities().iter().all(|u| *u == DVec2::ZERO));
+    assert_eq!(a.shifts().len(), a.contacts().len());
+    assert!(
+        a.shifts().iter().any(|k| *k != [0, 0]),
+        "a periodic lattice bonds across the cell"
+    );
+    let m = a.cell().matrix();
+    assert_eq!(Cell::from_matrix(m).unwrap(), *a.cell());
+    let mut b = a.clone();
+    b.clear_contacts();
+    assert!(b.contacts().is_empty() && b.shifts().is_empty());
+    let mut t = a.clone();
+    t.translate(m * DVec2::new(0.25, 0.0)).unwrap();
+    for (p, q) in t.fractional().iter().zip(a.fractional()) {
+        let d = (*p - *q).x.rem_euclid(1.0);
+        assert!((d - 0.25).abs() < 1e-12 && (p.y - q.y).abs() < 1e-12);
+    }
 }

@@ -166,7 +166,8 @@ impl ContactList {
         Ok(())
     }
 
-    /// Checks that every contact joins two distinct particles below `n`.
+    /// Checks that every contact names particles below `n` (that they are distinct is
+    /// guaranteed by [`Self::push`]).
     pub fn check_indices(&self, n: usize) -> Result<()> {
         for (contact, (&i, &j)) in self.i.iter().zip(&self.j).enumerate() {
             for particle in [i as usize, j as usize] {
@@ -177,12 +178,6 @@ impl ContactList {
                         particles: n,
                     });
                 }
-            }
-            if i == j {
-                return Err(Error::SelfContact {
-                    contact,
-                    particle: i as usize,
-                });
             }
         }
         Ok(())
