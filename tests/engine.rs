@@ -470,12 +470,13 @@ fn bad_input_is_an_error() {
 /// Results are bitwise identical for 1, 2 and 3 threads (explicit integrator, raw and
 /// corrected law, with loads, new contacts and an observer). 20,000 disks: above the
 /// serial threshold (16,384), several parallel chunks of particles (4096) and contacts.
+/// (It built 10,000 until mutation testing found that the threaded path never ran.)
 #[test]
 fn bitwise_identical_across_thread_counts() {
     let spec = disordered_packing(&PackingParams {
-        n: 10_000,
-        stages: 20,
-        sweeps: 40,
+        n: 20_000,
+        stages: 10,
+        sweeps: 30,
         ..PackingParams::default()
     })
     .unwrap();
