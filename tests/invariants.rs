@@ -463,3 +463,25 @@ fn renumbering_changes_nothing() {
     }
     let _ = Group::Free;
 }
+
+/// Under an imposed strain rate (no prescribed stress) the observer's axial stress is the
+/// Love-Weber `sigma_yy` of the contact forces, and `eta_meas` is it over the strain rate.
+#[test]
+fn strain_rate_axial_stress_is_love_weber() {
+    let spec = specimen(60, 2);
+    let mut sim = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .law(Exact::new(1.0).unwrap())
+        .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+        .loading(StrainRate::new(-1e-3).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..5 {
+        sim.step().unwrap();
+    }
+    let o = sim.observe().unwrap();
+    assert!(o.stress[1][1] < 0.0, "compression: {:?}", o.stress);
+    assert_eq!(o.axial_stress, o.stress[1][1]);
+    assert_eq!(o.eta_meas, o.axial_stress / o.strain_rate);
+    assert!(o.eta_meas > 0.3 && o.eta_meas < 1.2, "{}", o.eta_meas);
+}
