@@ -152,3 +152,53 @@ pub fn affine_fit(x: &[DVec2], v: &[DVec2]) -> [[f64; 2]; 2] {
     }
     l
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Group;
+
+    /// A velocity field that is exactly affine, `v = L x + c`, gives back `L` to round-off.
+    #[test]
+    fn affine_fit_recovers_an_affine_field() {
+        let l = [[0.3, -0.7], [0.2, 1.1]];
+        let c = DVec2::new(0.5, -2.0);
+        let x: Vec<DVec2> = (0..40)
+            .map(|k| DVec2::new((k as f64 * 0.37).sin() * 3.0, (k as f64 * 0.91).cos() * 2.0))
+            .collect();
+        let v: Vec<DVec2> = x
+            .iter()
+            .map(|p| DVec2::new(l[0][0] * p.x + l[0][1] * p.y, l[1][0] * p.x + l[1][1] * p.y) + c)
+            .collect();
+        let fit = affine_fit(&x, &v);
+        for i in 0..2 {
+            for j in 0..2 {
+                assert!((fit[i][j] - l[i][j]).abs() < 1e-13, "{fit:?}");
+            }
+        }
+        // Collinear points: no fit, zero gradient.
+        let line: Vec<DVec2> = (0..5).map(|k| DVec2::splat(k as f64)).collect();
+        assert_eq!(affine_fit(&line, &line), [[0.0; 2]; 2]);
+    }
+
+    /// The platen height needs both groups; the mass-weighted means otherwise.
+    #[test]
+    fn platen_height_needs_both_groups() {
+        let x = [
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.0, 4.0),
+            DVec2::new(0.0, 6.0),
+        ];
+        let v = [DVec2::ZERO, DVec2::new(0.0, 1.0), DVec2::new(0.0, 3.0)];
+        let m = [1.0, 1.0, 3.0];
+        let free = [Group::Free; 3];
+        assert_eq!(platen_height(&x, &v, &m, &free), None);
+        let top_only = [Group::Free, Group::Top, Group::Top];
+        assert_eq!(platen_height(&x, &v, &m, &top_only), None);
+        let g = [Group::Bottom, Group::Top, Group::Top];
+        // Top: (4 + 3 * 6) / 4 = 5.5, rate (1 + 9) / 4 = 2.5.
+        assert_eq!(platen_height(&x, &v, &m, &g), Some((5.5, 2.5)));
+        let e = Extent::of(&x, &[0.5, 0.5, 1.0]);
+        assert_eq!((e.width(), e.height(), e.area()), (2.5, 7.5, 18.75));
+    }
+}

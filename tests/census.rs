@@ -1325,23 +1325,6 @@ fn scale_free_from_1e_minus12_to_1e12() {
         (o.eta_meas / eta, o.lateral_ratio, o.strain)
     };
     let reference = measure(1.0, 1.0, 1.0);
-    // The explicit step's fused normals (constant law, no break rule) at 1e-12 m: the
-    // coincidence tolerance is relative to the touching distance.
-    for l in [1e-12, 1e12] {
-        let s = base.scaled(l, 1.0 / (l * l)).unwrap();
-        let mut sim = Simulation::builder(s.particles.clone())
-            .contacts(s.bonds.clone())
-            .rule(ContactRule::bonded())
-            .law(Raw::constant(1.0).unwrap())
-            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
-            .loading(UniaxialStress::new(1e-3, Transmission::Platens).unwrap())
-            .build()
-            .unwrap();
-        for _ in 0..20 {
-            sim.step().unwrap();
-        }
-        assert!(sim.particles().velocities().iter().all(|v| v.is_finite()));
-    }
     for l in [1e-12, 1e12] {
         for m in [1e-12, 1e12] {
             for eta in [1e-12, 1e12] {
@@ -1358,6 +1341,28 @@ fn scale_free_from_1e_minus12_to_1e12() {
                 }
             }
         }
+    }
+    // The explicit step's fused normals (constant law, no break rule) at 1e-12 m: the
+    // coincidence tolerance is relative to the touching distance; row forces of 1e3 at
+    // 1e12 m (a total force of 1e16): the balance check is relative to the force.
+    for (l, t, stress) in [
+        (1e-12, Transmission::Platens, 1e-3),
+        (1e12, Transmission::Platens, 1e-3),
+        (1e12, Transmission::RowForces, 1e3),
+    ] {
+        let s = base.scaled(l, 1.0 / (l * l)).unwrap();
+        let mut sim = Simulation::builder(s.particles.clone())
+            .contacts(s.bonds.clone())
+            .rule(ContactRule::bonded())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .loading(UniaxialStress::new(stress, t).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..20 {
+            sim.step().unwrap();
+        }
+        assert!(sim.particles().velocities().iter().all(|v| v.is_finite()));
     }
 }
 
@@ -1575,6 +1580,47 @@ fn accessors_and_debug_report_what_was_set() {
     assert!(EnergyIdentity::BackwardEuler { tol: 1.0 }.pairs_step_geometry());
     assert!(!EnergyIdentity::Explicit.pairs_step_geometry());
     assert!(!EnergyIdentity::Unknown.pairs_step_geometry());
+    // Names, as counters, Debug output and CSV files show them.
+    use viscodem::loading::Loading;
+    let names = [
+        UniaxialStress::new(1.0, Transmission::Platens)
+            .unwrap()
+            .name(),
+        StrainRate::new(1.0).unwrap().name(),
+        Gravity::new(DVec2::Y).unwrap().name(),
+        GroupForce::new(Group::Top, DVec2::Y).unwrap().name(),
+    ];
+    assert_eq!(
+        names,
+        ["uniaxial stress", "strain rate", "gravity", "group force"]
+    );
+    let laws = [
+        Raw::constant(1.0).unwrap().name(),
+        Corrected::new(1.0).unwrap().name(),
+        Exact::new(1.0).unwrap().name(),
+        Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
+            .unwrap()
+            .name(),
+        Local::fourier(1.0, 3.0).unwrap().name(),
+        Local::exact(1.0, 3.0, 0.1).unwrap().name(),
+    ];
+    assert_eq!(
+        laws,
+        [
+            "raw",
+            "corrected",
+            "exact",
+            "tangential",
+            "local",
+            "local-exact"
+        ]
+    );
+    let integrators = [
+        Explicit::fixed(1.0).unwrap().name(),
+        BackwardEuler::new(1.0).unwrap().name(),
+        InertiaFree::new(StepControl::Time(1.0)).unwrap().name(),
+    ];
+    assert_eq!(integrators, ["explicit", "backward Euler", "inertia-free"]);
     // Debug output.
     let f = InertiaFree::new(StepControl::Strain(1e-3)).unwrap();
     let d = format!("{f:?}");
