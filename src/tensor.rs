@@ -385,7 +385,7 @@ pub(crate) fn solve_small(mut a: [[f64; 6]; 6], mut b: [f64; 6], n: usize) -> Op
         .take(n)
         .flat_map(|r| r.iter().take(n))
         .fold(0.0f64, |m, x| m.max(x.abs()));
-    if scale.is_nan() || scale <= 0.0 || !scale.is_finite() {
+    if !(scale.is_finite() && scale > 0.0) {
         return None;
     }
     for col in 0..n {

@@ -483,6 +483,49 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "contact rule: skin -1",
+        Error::NonPositive { .. },
+        ContactRule {
+            skin: -1.0,
+            ..ContactRule::default()
+        }
+        .validate()
+    );
+    case!(
+        c,
+        f,
+        "contact detection with a negative radius",
+        Error::InvalidParticle { index: 1, .. },
+        ContactList::detect(&[DVec2::ZERO, DVec2::X], &[0.5, -0.5])
+    );
+    case!(
+        c,
+        f,
+        "contact detection with a NaN radius",
+        Error::InvalidParticle { index: 0, .. },
+        ContactList::detect(&[DVec2::ZERO, DVec2::X], &[nan, 0.5])
+    );
+    case!(
+        c,
+        f,
+        "contact detection with a NaN position",
+        Error::InvalidParticle {
+            index: 1,
+            what: "position",
+            ..
+        },
+        ContactList::detect(&[DVec2::ZERO, DVec2::new(0.0, nan)], &[0.5, 0.5])
+    );
+    case!(
+        c,
+        f,
+        "contact detection within a factor 0.5",
+        Error::OutOfRange { .. },
+        ContactList::detect_within(&[DVec2::ZERO, DVec2::X], &[0.5, 0.5], 0.5)
+    );
+    case!(
+        c,
+        f,
         "contact rule: skin NaN",
         Error::NonPositive { .. },
         ContactRule {
@@ -1676,4 +1719,76 @@ fn accessors_and_debug_report_what_was_set() {
         let d = (*p - *q).x.rem_euclid(1.0);
         assert!((d - 0.25).abs() < 1e-12 && (p.y - q.y).abs() < 1e-12);
     }
+}
+
+/// The cell-list pair search finds exactly the pairs a brute-force search finds, for
+/// points far from the origin and a cell size smaller than the spread.
+#[test]
+fn cell_grid_pairs_equal_brute_force() {
+    use viscodem::contact::CellGrid;
+    let mut rng = viscodem::scene::SplitMix64::new(9);
+    for (offset, h) in [(DVec2::new(1e3, -5e2), 0.7), (DVec2::new(-3.0, 2.0), 0.25)] {
+        let x: Vec<DVec2> = (0..300)
+            .map(|_| offset + DVec2::new(10.0 * rng.uniform(), 4.0 * rng.uniform()))
+            .collect();
+        let grid = CellGrid::build(&x, h);
+        let mut found = vec![];
+        grid.for_each_pair(&x, |i, j, d2| {
+            if d2 <= h * h {
+                found.push((i.min(j), i.max(j)));
+            }
+        });
+        found.sort_unstable();
+        let mut brute = vec![];
+        for i in 0..x.len() {
+            for j in i + 1..x.len() {
+                if (x[i] - x[j]).length_squared() <= h * h {
+                    brute.push((i, j));
+                }
+            }
+        }
+        assert!(!brute.is_empty());
+        assert_eq!(found, brute, "offset {offset}, h {h}");
+    }
+}
+
+/// Laws report what they are: the raw coefficient, the exact law's weight report, and
+/// whether the coefficients stay constant while the contacts do.
+#[test]
+fn laws_report_their_state() {
+    use viscodem::contact::ContactLaw;
+    assert_eq!(Raw::constant(2.5).unwrap().eta_hat(), 2.5);
+    assert!(Raw::constant(1.0).unwrap().is_constant());
+    assert!(!Corrected::new(1.0).unwrap().is_constant());
+    assert!(!Exact::new(1.0).unwrap().is_constant());
+    assert!(Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
+        .unwrap()
+        .is_constant());
+    assert!(!Tangential::new(Exact::new(1.0).unwrap(), 0.1)
+        .unwrap()
+        .is_constant());
+    assert_eq!(
+        Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
+            .unwrap()
+            .tangential_ratio(),
+        Some(0.1)
+    );
+    // The exact law's report of its last evaluation.
+    let s = connected_lattice();
+    let p = &s.particles;
+    let mut c = s.bonds.clone();
+    c.update_geometry(p.positions()).unwrap();
+    let law = Exact::new(1.0).unwrap();
+    assert!(law.last_report().is_none(), "no evaluation yet");
+    let state = viscodem::contact::AssemblyState {
+        gamma: Some(1.0),
+        mean_mass: 1.0,
+        particles: p.len(),
+        ..Default::default()
+    };
+    let (g, eta) = c.split_for_law(p.positions(), p.radii(), p.masses());
+    law.dashpots(g, &state, eta).unwrap();
+    let report = law.last_report().expect("a report after an evaluation");
+    assert!(report.residual < 1e-10 && report.clipped == 0, "{report:?}");
+    assert!(c.eta_hat().iter().all(|e| e.is_finite() && *e > 0.0));
 }
