@@ -298,6 +298,19 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "exact weights with a negative kernel weight",
+        Error::NonPositive { .. },
+        solve_isotropic_weights(
+            &spread_normals(4),
+            Some(&[1.0, -1.0, 1.0, 1.0]),
+            1.0,
+            None,
+            WeightPolicy::default()
+        )
+    );
+    case!(
+        c,
+        f,
         "exact weights with clip floor 1",
         Error::OutOfRange { .. },
         solve_isotropic_weights(
@@ -1791,4 +1804,54 @@ fn laws_report_their_state() {
     let report = law.last_report().expect("a report after an evaluation");
     assert!(report.residual < 1e-10 && report.clipped == 0, "{report:?}");
     assert!(c.eta_hat().iter().all(|e| e.is_finite() && *e > 0.0));
+}
+
+/// The error policy of the exact weights names how far below the floor the lowest weight
+/// is; the default positivity check of a contact density applies its policy.
+#[test]
+fn weight_and_density_errors_carry_their_values() {
+    // Directions crowded near the x axis: the weights must be low there, high near y.
+    let n: Vec<DVec2> = (0..40)
+        .map(|k| {
+            DVec2::from_angle(0.3 * ((k as f64) / 40.0 - 0.5) + if k % 4 == 0 { 1.57 } else { 0.0 })
+        })
+        .collect();
+    match solve_isotropic_weights(&n, None, 1.0, None, WeightPolicy::Error { floor: 0.5 }) {
+        Err(Error::WeightsNotPositive { ratio, floor, .. }) => {
+            assert_eq!(floor, 0.5);
+            assert!(ratio < 0.5 && ratio > -100.0, "ratio {ratio}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // A density that implements only what the trait requires (isotropic level
+    // Z / 2 pi = 1 whatever its value).
+    struct Flat(f64);
+    impl viscodem::fabric::ContactDensity<D2> for Flat {
+        fn coordination(&self) -> f64 {
+            2.0 * std::f64::consts::PI
+        }
+        fn density(&self, _n: DVec2) -> f64 {
+            self.0
+        }
+        fn quadrature(&self) -> Vec<(DVec2, f64)> {
+            vec![(DVec2::X, 2.0 * std::f64::consts::PI)]
+        }
+    }
+    use viscodem::fabric::ContactDensity;
+    assert_eq!(
+        Flat(0.8)
+            .density_checked(DVec2::X, PsiPolicy::Error)
+            .unwrap(),
+        0.8
+    );
+    assert!(matches!(
+        Flat(-0.8).density_checked(DVec2::Y, PsiPolicy::Error),
+        Err(Error::PsiNotPositive { value, .. }) if value == -0.8
+    ));
+    // A floor lifts it to its fraction of the isotropic level.
+    let lifted = Flat(0.01)
+        .density_checked(DVec2::Y, PsiPolicy::Floor(0.5))
+        .unwrap();
+    assert_eq!(lifted, 0.5);
+    assert!(Flat(1.0).minimum_density().is_none());
 }

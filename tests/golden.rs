@@ -138,6 +138,10 @@ fn laws() -> Vec<(&'static str, Box<dyn ContactLaw>)> {
         ("corrected", Box::new(Corrected::new(1.0).unwrap())),
         ("exact", Box::new(Exact::new(1.0).unwrap())),
         ("local", Box::new(Local::fourier(1.0, 3.0).unwrap())),
+        (
+            "local_exact",
+            Box::new(Local::exact(1.0, 3.0, 0.1).unwrap()),
+        ),
     ]
 }
 
