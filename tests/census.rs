@@ -6,6 +6,10 @@
 //! Then valid but extreme inputs: length, mass and viscosity scales from 1e-12 to 1e12
 //! give the scaled answer (the model is scale-free), radii 1:100, 50 % compression, every
 //! contact broken: each runs or ends in a clear error, never a NaN.
+//!
+//! Last, the documented contracts of the public API that mutation testing found
+//! unasserted (accessors, names, declared energy identities, Debug output, the cell-list
+//! search against brute force, the solver's pattern reuse).
 
 use glam::{DMat2, DVec2};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -1854,4 +1858,43 @@ fn weight_and_density_errors_carry_their_values() {
         .unwrap();
     assert_eq!(lifted, 0.5);
     assert!(Flat(1.0).minimum_density().is_none());
+}
+
+/// The implicit solver keeps its symbolic analysis while contacts form within its
+/// pattern's margin (pairs within 1.25 x touching), and a Fourier density reports its
+/// harmonics' amplitudes.
+#[test]
+fn symbolic_analysis_survives_nearby_contacts() {
+    let spec = disordered_packing(&PackingParams {
+        n: 120,
+        stages: 6,
+        sweeps: 80,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let mut sim = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .rule(ContactRule::default())
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(InertiaFree::new(StepControl::Strain(2e-3)).unwrap())
+        .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..10 {
+        sim.step().unwrap();
+    }
+    let stats = sim.solver_stats().unwrap();
+    assert!(sim.counters().contacts_formed > 0, "contacts formed");
+    assert_eq!(stats.symbolic, 1, "{stats:?}");
+    assert_eq!(stats.numeric, 10);
+    let psi = FourierPsi::new(5.0, vec![0.3, 0.0], vec![0.4, 0.1]).unwrap();
+    assert_eq!(
+        (
+            psi.amplitude(0),
+            psi.amplitude(1),
+            psi.amplitude(2),
+            psi.amplitude(3)
+        ),
+        (0.0, 0.5, 0.1, 0.0)
+    );
 }
