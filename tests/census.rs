@@ -1898,3 +1898,32 @@ fn symbolic_analysis_survives_nearby_contacts() {
         (0.0, 0.5, 0.1, 0.0)
     );
 }
+
+/// A periodic lattice bonds its six nearest neighbours whatever the radius-to-spacing
+/// ratio, and contacts formed on touch get their geometry at once.
+#[test]
+fn periodic_lattice_and_formed_contacts() {
+    for (a, spacing) in [(0.5, 1.0), (0.4, 1.0), (0.45, 0.98)] {
+        let lat = periodic_hex_lattice(6, 6, a, spacing, 1.0).unwrap();
+        assert_eq!(
+            lat.contacts().len(),
+            3 * lat.len(),
+            "a {a}, spacing {spacing}"
+        );
+        assert!((lat.coordination() - 6.0).abs() < 1e-12);
+    }
+    // Two disks inside a cell, touching through the periodic boundary in x.
+    let mut asm = PeriodicAssembly::new(
+        Cell::rectangle(10.0, 10.0).unwrap(),
+        &[DVec2::new(0.2, 5.0), DVec2::new(9.4, 5.0)],
+        vec![0.5; 2],
+        vec![1.0; 2],
+    )
+    .unwrap();
+    assert_eq!(asm.form_touching().unwrap(), 1);
+    let c = asm.contacts();
+    assert_eq!(asm.shifts().len(), 1);
+    assert!((c.lengths()[0] - 0.8).abs() < 1e-12, "{:?}", c.lengths());
+    assert!((c.normals()[0].x.abs() - 1.0).abs() < 1e-12 && c.normals()[0].y.abs() < 1e-12);
+    assert_eq!(asm.form_touching().unwrap(), 0, "no duplicate");
+}
