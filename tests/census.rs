@@ -1927,3 +1927,85 @@ fn periodic_lattice_and_formed_contacts() {
     assert!((c.normals()[0].x.abs() - 1.0).abs() < 1e-12 && c.normals()[0].y.abs() < 1e-12);
     assert_eq!(asm.form_touching().unwrap(), 0, "no duplicate");
 }
+
+/// Periodic cells: a mixed control (an imposed lateral rate, stress-free otherwise) meets
+/// both its rate and its stresses; the break rule removes only the contacts stretched
+/// past it.
+#[test]
+fn periodic_mixed_control_and_break_rule() {
+    use viscodem::periodic::Macro;
+    let asm = periodic_packing(&PackingParams {
+        n: 60,
+        seed: 4,
+        stages: 6,
+        sweeps: 80,
+        ..PackingParams::default()
+    })
+    .map(|mut a| {
+        a.bond_within(1.05).unwrap();
+        a
+    })
+    .unwrap();
+    let control = MacroControl {
+        components: [Macro::Rate(2e-3), Macro::Stress(0.0), Macro::Stress(0.0)],
+    };
+    let mut sim = PeriodicSimulation::new(
+        asm.clone(),
+        Box::new(Exact::new(1.0).unwrap()),
+        control,
+        PeriodicIntegrator::InertiaFree { dt: 1.0 },
+    )
+    .unwrap();
+    for _ in 0..3 {
+        let s = sim.step().unwrap();
+        assert_eq!(s.rate[0], 2e-3);
+        assert!(
+            s.stress[1].abs() < 1e-12 && s.stress[2].abs() < 1e-12,
+            "{:?}",
+            s.stress
+        );
+        assert!(
+            s.stress[0] > 0.0 && s.rate[1] < 0.0,
+            "tension along x contracts y"
+        );
+    }
+    // Break rule: 6 % stretch (bonds span gaps up to 5 %). The first small step breaks
+    // nothing; tension at 10 % per step then breaks contacts.
+    let mut sim = PeriodicSimulation::new(
+        asm,
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::strain_rate([0.0, 0.1, 0.0]),
+        PeriodicIntegrator::InertiaFree { dt: 1e-3 },
+    )
+    .unwrap()
+    .with_rule(ContactRule {
+        break_ratio: Some(0.06),
+        form_on_touch: false,
+        ..ContactRule::default()
+    })
+    .unwrap();
+    let n0 = sim.assembly().contacts().len();
+    sim.step().unwrap();
+    assert_eq!(
+        sim.assembly().contacts().len(),
+        n0,
+        "nothing stretched 6 % yet"
+    );
+    let mut sim = PeriodicSimulation::new(
+        sim.assembly().clone(),
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::strain_rate([0.0, 0.1, 0.0]),
+        PeriodicIntegrator::InertiaFree { dt: 1.0 },
+    )
+    .unwrap()
+    .with_rule(ContactRule {
+        break_ratio: Some(0.06),
+        form_on_touch: false,
+        ..ContactRule::default()
+    })
+    .unwrap();
+    sim.step().unwrap();
+    sim.step().unwrap();
+    let c = sim.assembly().contacts();
+    assert!(c.len() < n0 && !c.is_empty(), "{} of {n0}", c.len());
+}
