@@ -1744,7 +1744,13 @@ fn accessors_and_debug_report_what_was_set() {
 fn cell_grid_pairs_equal_brute_force() {
     use viscodem::contact::CellGrid;
     let mut rng = viscodem::scene::SplitMix64::new(9);
-    for (offset, h) in [(DVec2::new(1e3, -5e2), 0.7), (DVec2::new(-3.0, 2.0), 0.25)] {
+    for (offset, h) in [
+        (DVec2::new(1e3, -5e2), 0.7),
+        (DVec2::new(-3.0, 2.0), 0.25),
+        // The lower corner near the origin: a binning that divided by it would spread
+        // neighbours over far-apart cells.
+        (DVec2::new(0.01, 0.02), 0.3),
+    ] {
         let x: Vec<DVec2> = (0..300)
             .map(|_| offset + DVec2::new(10.0 * rng.uniform(), 4.0 * rng.uniform()))
             .collect();
@@ -2008,4 +2014,43 @@ fn periodic_mixed_control_and_break_rule() {
     sim.step().unwrap();
     let c = sim.assembly().contacts();
     assert!(c.len() < n0 && !c.is_empty(), "{} of {n0}", c.len());
+}
+
+/// Contacts form on the step that first sees two disks touch, however fast they close:
+/// the Verlet candidates are rebuilt whenever a disk moved half the skin.
+#[test]
+fn contacts_form_when_disks_first_touch() {
+    for speed in [0.02, 0.1, 0.4] {
+        let p = Particles::new(
+            vec![DVec2::ZERO, DVec2::new(3.0, 0.0)],
+            vec![DVec2::ZERO, DVec2::new(-speed, 0.0)],
+            vec![0.5; 2],
+            vec![1.0; 2],
+            vec![Group::Free; 2],
+        )
+        .unwrap();
+        let mut sim = Simulation::builder(p)
+            .rule(ContactRule::default())
+            .law(Raw::constant(1e-3).unwrap())
+            .integrator(Explicit::fixed(1.0).unwrap())
+            .build()
+            .unwrap();
+        assert!(sim.contacts().is_empty());
+        let mut formed_at = None;
+        for step in 0..200 {
+            let x = sim.particles().positions().to_vec();
+            let touching = (x[1] - x[0]).length() <= 1.0;
+            sim.step().unwrap();
+            // The step forms the contacts of the positions it starts from.
+            assert_eq!(
+                sim.contacts().len(),
+                usize::from(touching || formed_at.is_some()),
+                "speed {speed}, step {step}"
+            );
+            if touching && formed_at.is_none() {
+                formed_at = Some(step);
+            }
+        }
+        assert!(formed_at.is_some(), "speed {speed}: never touched");
+    }
 }
