@@ -1826,12 +1826,37 @@ fn weight_and_density_errors_carry_their_values() {
             DVec2::from_angle(0.3 * ((k as f64) / 40.0 - 0.5) + if k % 4 == 0 { 1.57 } else { 0.0 })
         })
         .collect();
-    match solve_isotropic_weights(&n, None, 1.0, None, WeightPolicy::Error { floor: 0.5 }) {
+    let ratio_at = |mean: f64| match solve_isotropic_weights(
+        &n,
+        None,
+        mean,
+        None,
+        WeightPolicy::Error { floor: 0.5 },
+    ) {
         Err(Error::WeightsNotPositive { ratio, floor, .. }) => {
             assert_eq!(floor, 0.5);
             assert!(ratio < 0.5 && ratio > -100.0, "ratio {ratio}");
+            ratio
         }
         other => panic!("{other:?}"),
+    };
+    // The ratio is relative to the mean weight: the same for any mean.
+    assert!((ratio_at(1.0) - ratio_at(2.0)).abs() < 1e-12);
+    // Unit kernel weights are no weights at all.
+    let spread: Vec<DVec2> = (0..12)
+        .map(|k| DVec2::from_angle(std::f64::consts::PI * k as f64 / 12.0 + 0.1 * (k % 3) as f64))
+        .collect();
+    let plain = solve_isotropic_weights(&spread, None, 1.0, None, WeightPolicy::default()).unwrap();
+    let unit = solve_isotropic_weights(
+        &spread,
+        Some(&[1.0; 12]),
+        1.0,
+        None,
+        WeightPolicy::default(),
+    )
+    .unwrap();
+    for (a, b) in plain.1.iter().zip(&unit.1) {
+        assert!((a - b).abs() < 1e-12);
     }
     // A density that implements only what the trait requires (isotropic level
     // Z / 2 pi = 1 whatever its value).
