@@ -2079,3 +2079,83 @@ fn contacts_form_when_disks_first_touch() {
         assert!(formed_at.is_some(), "speed {speed}: never touched");
     }
 }
+
+/// The floor on `r` binds for a nearly coincident pair: its dashpot scales as
+/// `1 / (f (a_i + a_j))^2` with the floor fraction `f`, for every law that applies it.
+#[test]
+fn r_floor_binds_on_a_nearly_coincident_pair() {
+    let s = hex_lattice(8, 8, 0.3, 0.59, 1.0, 0.0, 2).unwrap();
+    let p = &s.particles;
+    // Move particle 20 to 1 % of the touching distance from its first neighbour.
+    let c0 = (0..s.bonds.len())
+        .find(|&c| s.bonds.first()[c] == 20 || s.bonds.second()[c] == 20)
+        .unwrap();
+    let other = if s.bonds.first()[c0] == 20 {
+        s.bonds.second()[c0]
+    } else {
+        s.bonds.first()[c0]
+    } as usize;
+    let mut x = p.positions().to_vec();
+    let d = (x[20] - x[other]).normalize();
+    x[20] = x[other] + d * 0.006;
+    let q = Particles::new(
+        x,
+        p.velocities().to_vec(),
+        p.radii().to_vec(),
+        p.masses().to_vec(),
+        p.groups().to_vec(),
+    )
+    .unwrap();
+    let coefficient = |law: Box<dyn viscodem::contact::ContactLaw>| {
+        let mut sim = Simulation::builder(q.clone())
+            .contacts(s.bonds.clone())
+            .law_boxed(law)
+            .build()
+            .unwrap();
+        sim.observe().unwrap(); // evaluates the law
+        sim.contacts().eta_hat()[c0]
+    };
+    // 0.005 of the touching distance does not bind (the pair is at 1 %), 0.05 does: the
+    // coefficients differ by (0.05 t / r)^2.
+    let (touch, len) = (0.6, 0.006);
+    let floors = [0.005, 0.05];
+    let laws: Vec<Box<dyn Fn(f64) -> Box<dyn viscodem::contact::ContactLaw>>> = vec![
+        Box::new(|f| {
+            Box::new(
+                Corrected::new(1.0)
+                    .unwrap()
+                    .with_policy(PsiPolicy::Floor(0.2))
+                    .unwrap()
+                    .with_r_floor(f)
+                    .unwrap(),
+            )
+        }),
+        Box::new(|f| Box::new(Exact::new(1.0).unwrap().with_r_floor(f).unwrap())),
+        Box::new(|f| Box::new(Local::fourier(1.0, 3.0).unwrap().with_r_floor(f).unwrap())),
+    ];
+    for law in &laws {
+        let (a, b) = (coefficient(law(floors[0])), coefficient(law(floors[1])));
+        let want = (0.05 * touch / len) * (0.05 * touch / len);
+        assert!((a / b / want - 1.0).abs() < 1e-9, "{a} / {b} vs {want}");
+    }
+}
+
+/// The ridge of the exact weights pulls them toward the mean: a very large ridge gives
+/// the constant weight.
+#[test]
+fn exact_weight_ridge_pulls_toward_the_mean() {
+    // Uniform directions plus a cluster near the x axis: uneven, positive weights.
+    let n: Vec<DVec2> = (0..24)
+        .map(|k| std::f64::consts::PI * k as f64 / 24.0)
+        .chain((0..12).map(|k| 0.4 * (k as f64 / 12.0 - 0.5)))
+        .map(DVec2::from_angle)
+        .collect();
+    let free =
+        solve_isotropic_weights(&n, None, 2.0, None, WeightPolicy::Clip { floor: 0.01 }).unwrap();
+    let stiff =
+        solve_isotropic_weights(&n, None, 2.0, Some(1e9), WeightPolicy::Clip { floor: 0.01 })
+            .unwrap();
+    let spread = |w: &[f64]| w.iter().fold(0.0f64, |m, v| m.max((v - 2.0).abs()));
+    assert!(spread(&free.1) > 0.5, "{}", spread(&free.1));
+    assert!(spread(&stiff.1) < 1e-6, "{}", spread(&stiff.1));
+}
