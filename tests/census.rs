@@ -2119,7 +2119,8 @@ fn r_floor_binds_on_a_nearly_coincident_pair() {
     // coefficients differ by (0.05 t / r)^2.
     let (touch, len) = (0.6, 0.006);
     let floors = [0.005, 0.05];
-    let laws: Vec<Box<dyn Fn(f64) -> Box<dyn viscodem::contact::ContactLaw>>> = vec![
+    type LawWithFloor = Box<dyn Fn(f64) -> Box<dyn viscodem::contact::ContactLaw>>;
+    let laws: Vec<LawWithFloor> = vec![
         Box::new(|f| {
             Box::new(
                 Corrected::new(1.0)
