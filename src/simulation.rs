@@ -171,7 +171,6 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             pool,
             law_topology: None,
             power_of_last_step: false,
-            last_geometry_fresh: true,
             step_power: None,
             particles,
             contacts,
@@ -213,13 +212,11 @@ pub struct Simulation<T: ParticleStorage> {
     pool: Option<Arc<rayon::ThreadPool>>,
     /// Contact topology the coefficients of a constant law were computed for.
     law_topology: Option<(u64, usize)>,
-    /// True from the end of a step until an observer or a modification refreshes the
-    /// contacts: their coefficients, the external forces and the group motions are still
-    /// those the step's velocities were solved with.
+    /// True from the end of a step of an implicit scheme (one that stored the geometry it
+    /// solved with) until an observer or a modification refreshes the contacts: their
+    /// normals, coefficients, the external forces and the group motions are still those
+    /// the step's velocities were solved with.
     power_of_last_step: bool,
-    /// Whether the last step used the stored normals (false: the integrator computed them
-    /// from the positions, see [`Integrator::needs_geometry`]).
-    last_geometry_fresh: bool,
     /// `(external power, dissipation, regularisation dissipation)` of the last step, once
     /// an observer computed it.
     step_power: Option<(f64, f64, f64)>,
@@ -541,8 +538,8 @@ impl<T: ParticleStorage> Simulation<T> {
         self.last = info;
         #[cfg(debug_assertions)]
         self.debug_after_step(before);
-        self.power_of_last_step = self.integrator.energy_identity().pairs_step_geometry();
-        self.last_geometry_fresh = geometry_fresh;
+        self.power_of_last_step =
+            geometry_fresh && self.integrator.energy_identity().pairs_step_geometry();
         self.step_power = None;
         Ok(info)
     }
@@ -562,7 +559,7 @@ impl<T: ParticleStorage> Simulation<T> {
         let start_power = (identity == crate::integrate::EnergyIdentity::Explicit
             && geometry_fresh
             && !prescribed)
-            .then(|| self.power_with(false));
+            .then(|| self.power_balance());
         for (k, e) in self.contacts.eta_hat().iter().enumerate() {
             debug_assert!(
                 e.is_finite() && *e > 0.0,
@@ -612,7 +609,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 None => (0.0, 0.0, 0.0, 0.0),
             },
             E::BackwardEuler { tol } => {
-                let (pw, d) = self.power_with(!self.last_geometry_fresh);
+                let (pw, d) = self.power_balance();
                 (
                     kinetic - before.kinetic,
                     dt * (pw - d) - dv2,
@@ -621,7 +618,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 )
             }
             E::InertiaFree { tol } => {
-                let (pw, d) = self.power_with(!self.last_geometry_fresh);
+                let (pw, d) = self.power_balance();
                 let r = self.last.regularisation_power;
                 (pw, d + r, pw.abs() + d + r, tol)
             }
@@ -649,33 +646,16 @@ impl<T: ParticleStorage> Simulation<T> {
         }
     }
 
-    /// `(external power, dissipation)` of the velocities now held, paired with the
-    /// geometry, coefficients, loads and reactions they were computed with: those of the
-    /// last step until something refreshed them (the normals recomputed from
-    /// the step's start positions `x - dt v` when the step did not store them), else the
-    /// current ones (the caller refreshed them).
+    /// `(external power, dissipation)` of the velocities now held, from the stored
+    /// normals, coefficients, loads and reactions: those of the last step while
+    /// `power_of_last_step` holds, else the ones the caller refreshed.
     fn power_balance(&self) -> (f64, f64) {
-        self.power_with(self.power_of_last_step && !self.last_geometry_fresh)
-    }
-
-    /// `(external power, dissipation)` from the stored coefficients, loads and
-    /// reactions, and the stored normals or (`from_positions`) normals recomputed at
-    /// `x - dt v`.
-    fn power_with(&self, from_positions: bool) -> (f64, f64) {
-        let p = &self.particles;
-        let (x, v) = (p.positions(), p.velocities());
+        let v = self.particles.velocities();
         let c = &self.contacts;
-        let dt = self.last.dt;
         let mut dissipation = 0.0;
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
-            let n = if from_positions {
-                let r = (x[j] - v[j] * dt) - (x[i] - v[i] * dt);
-                r / r.length()
-            } else {
-                c.normals()[k]
-            };
-            let rel = (v[j] - v[i]).dot(n);
+            let rel = (v[j] - v[i]).dot(c.normals()[k]);
             dissipation += c.eta_hat()[k] * rel * rel;
         }
         let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();

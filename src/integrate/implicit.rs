@@ -775,8 +775,6 @@ pub struct InertiaFree {
     checked_version: Option<(u64, usize)>,
     solver: DampingSolver,
     parent: Vec<usize>,
-    /// `eps C_dd` of each regularised unknown of the last step.
-    reg_diag: Vec<f64>,
     /// Largest share of the power the drag may take ([`FLOPPY_FRACTION`]).
     floppy: f64,
 }
@@ -821,7 +819,6 @@ impl InertiaFree {
             checked_version: None,
             solver: DampingSolver::default(),
             parent: vec![],
-            reg_diag: vec![],
             floppy: FLOPPY_FRACTION,
         })
     }
@@ -958,13 +955,10 @@ impl Integrator for InertiaFree {
         self.solver.prepare(&sys)?;
         self.solver.assemble(&sys, 0.0);
         let s = &mut self.solver;
-        self.reg_diag.clear();
-        self.reg_diag.resize(s.ndof, 0.0);
         for d in 0..s.ndof {
             let cdd = s.values[s.diag[d]];
             if cdd > 0.0 {
                 s.values[s.diag[d]] = cdd * (1.0 + self.eps);
-                self.reg_diag[d] = cdd * self.eps;
             } else if s.rhs[d] == 0.0 {
                 // No contact at all and no load: at rest.
                 s.values[s.diag[d]] = 1.0;
@@ -977,12 +971,11 @@ impl Integrator for InertiaFree {
             }
         }
         s.solve()?;
-        // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns.
-        let regularisation_power: f64 = self
-            .reg_diag
-            .iter()
-            .zip(&s.rhs)
-            .map(|(r, v)| r * v * v)
+        // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns
+        // (the diagonal now holds `(1 + eps) C_dd`; unknowns without contact are at rest).
+        let reg = self.eps / (1.0 + self.eps);
+        let regularisation_power: f64 = (0..s.ndof)
+            .map(|d| reg * s.values[s.diag[d]] * s.rhs[d] * s.rhs[d])
             .sum();
         // The step: from the new velocities for strain control.
         let n = sys.x.len();
