@@ -71,6 +71,7 @@
 
 pub mod contact;
 pub mod counters;
+pub mod damping;
 pub mod error;
 pub mod experiment;
 pub mod fabric;

@@ -16,61 +16,16 @@
 
 use super::{contact_forces, EnergyIdentity, Integrator, StepInfo, StepSystem};
 use crate::contact::CellGrid;
+use crate::damping::{block, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::loading::GroupMotion;
 use crate::measure::platen_height;
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::perm::PermRef;
-use faer::sparse::linalg::cholesky::SymmetricOrdering;
-use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky,
-};
-use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{Conj, MatMut, Par, Side};
 use glam::DVec2;
 use std::collections::HashSet;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Dof {
-    Free(u32),
-    Fixed(f64),
-}
-
-const NONE: u32 = u32::MAX;
-const COUPLED: u32 = u32::MAX - 1;
-
-/// How much linear-algebra work an implicit integrator has done.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SolverStats {
-    /// Symbolic analyses (pattern changes).
-    pub symbolic: u64,
-    /// Numeric factorisations.
-    pub numeric: u64,
-    /// Unknowns of the last system.
-    pub unknowns: usize,
-    /// Stored lower-triangle entries of the last matrix.
-    pub nonzeros: usize,
-    /// Entries of the last Cholesky factor.
-    pub factor_entries: usize,
-    /// Whether the last symbolic analysis kept the nested-dissection ordering (else AMD).
-    pub nested_dissection: bool,
-    /// Cumulative seconds assembling matrix and right-hand side.
-    pub assemble_s: f64,
-    /// Cumulative seconds in pattern builds and symbolic analyses.
-    pub symbolic_s: f64,
-    /// Cumulative seconds in numeric factorisations.
-    pub numeric_s: f64,
-    /// Cumulative seconds in triangular solves.
-    pub solve_s: f64,
-    /// Steps solved by conjugate gradients preconditioned with an earlier factor.
-    pub reused_factor_solves: u64,
-    /// Their conjugate-gradient iterations in total.
-    pub cg_iterations: u64,
-}
-
-/// The reduced damping system and its factorisation, reused between steps.
+/// The reduced damping system of a bounded specimen and its factorisation, reused
+/// between steps: the dof map of the group motions on the one damping layer
+/// ([`crate::damping`]).
 #[derive(Default)]
 struct DampingSolver {
     /// Particle count and group-motion kinds of the dof map.
@@ -79,32 +34,14 @@ struct DampingSolver {
     contact_key: Option<(u64, usize)>,
     /// Particle pairs the sparsity pattern covers (a superset of the contacts).
     pattern_pairs: HashSet<(u32, u32)>,
-    dof_x: Vec<u32>,
-    dof_y: Vec<Dof>,
-    ndof: usize,
-    mass: Vec<f64>,
-    symbolic: Option<SymbolicSparseColMat<usize>>,
-    chol: Option<SymbolicCholesky<usize>>,
-    values: Vec<f64>,
-    diag: Vec<usize>,
-    slots: Vec<u32>,
-    l_values: Vec<f64>,
-    mem: Option<MemBuffer>,
+    dofs: DofMap,
+    sys: SparseSystem,
     rhs: Vec<f64>,
     f: Vec<DVec2>,
     load: Vec<f64>,
-    stats: SolverStats,
-    /// Relative residual tolerance for reusing the last factor as a preconditioner.
-    reuse_tol: Option<f64>,
-    /// `l_values` holds a factor of the current pattern.
-    factor_valid: bool,
-    cg: [Vec<f64>; 5],
     /// Dissipation of the dashpots at the last step's velocities (W per unit thickness).
     dissipation: f64,
 }
-
-/// Sign of the `(a, b)` block of a contact's 4x4 damping matrix (`a, b` = particle 0/1).
-const SIGN: [[f64; 2]; 2] = [[1.0, -1.0], [-1.0, 1.0]];
 
 fn kind(m: GroupMotion) -> u8 {
     match m {
@@ -115,14 +52,6 @@ fn kind(m: GroupMotion) -> u8 {
 }
 
 impl DampingSolver {
-    fn dof(&self, i: usize, comp: usize) -> Dof {
-        if comp == 0 {
-            Dof::Free(self.dof_x[i])
-        } else {
-            self.dof_y[i]
-        }
-    }
-
     /// Rebuilds the dof map and the symbolic analysis if the pattern changed; refreshes
     /// the prescribed velocities in any case.
     fn prepare(&mut self, sys: &StepSystem<'_>) -> Result<()> {
@@ -152,23 +81,27 @@ impl DampingSolver {
         }
         for i in 0..n {
             if let (Dof::Fixed(_), GroupMotion::PrescribedY(v)) =
-                (self.dof_y[i], sys.motions[sys.groups[i].index()])
+                (self.dofs.get(i, 1), sys.motions[sys.groups[i].index()])
             {
-                self.dof_y[i] = Dof::Fixed(v);
+                self.dofs.dof[2 * i + 1] = Dof::Fixed(v);
             }
         }
         Ok(())
     }
 
+    /// Unknowns: every particle's x velocity (`0..N`), then in particle order the y
+    /// velocity of each free particle and one per rigid group.
     fn build_dofs(&mut self, sys: &StepSystem<'_>) {
         let n = sys.x.len();
-        self.dof_x = (0..n as u32).collect();
-        self.dof_y.clear();
+        let d = &mut self.dofs;
+        d.comps = 2;
+        d.dof.clear();
         let mut next = n as u32;
         let mut group_dof = [None::<u32>; 3];
         for i in 0..n {
+            d.dof.push(Dof::Free(i as u32));
             let g = sys.groups[i].index();
-            self.dof_y.push(match sys.motions[g] {
+            d.dof.push(match sys.motions[g] {
                 GroupMotion::Free => {
                     next += 1;
                     Dof::Free(next - 1)
@@ -180,38 +113,16 @@ impl DampingSolver {
                 GroupMotion::PrescribedY(v) => Dof::Fixed(v),
             });
         }
-        let nd = next as usize;
-        self.ndof = nd;
-        self.mass.clear();
-        self.mass.resize(nd, 0.0);
-        for i in 0..n {
-            self.mass[self.dof_x[i] as usize] += sys.masses[i];
-            if let Dof::Free(d) = self.dof_y[i] {
-                self.mass[d as usize] += sys.masses[i];
-            }
-        }
-    }
-
-    /// The 16 entries of the 4x4 block of particle pair `(pi, pj)`, as dof pairs.
-    fn block(&self, pi: usize, pj: usize, e: usize) -> (Dof, Dof) {
-        let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
-        let pa = [pi, pj];
-        (self.dof(pa[a], p), self.dof(pa[b], q))
+        d.ndof = next as usize;
+        d.finish(sys.masses, None);
     }
 
     /// Sparsity pattern and symbolic analysis for the current contacts plus every pair
     /// within `(a_i + a_j)(1 + PATTERN_MARGIN)`, so that contacts forming nearby keep the
     /// symbolic analysis valid.
     fn build_pattern(&mut self, sys: &StepSystem<'_>) -> Result<()> {
-        let t = std::time::Instant::now();
-        let r = self.build_pattern_inner(sys);
-        self.stats.symbolic_s += t.elapsed().as_secs_f64();
-        r
-    }
-
-    fn build_pattern_inner(&mut self, sys: &StepSystem<'_>) -> Result<()> {
         const PATTERN_MARGIN: f64 = 0.25;
-        let nd = self.ndof;
+        let t = std::time::Instant::now();
         let c = sys.contacts;
         self.pattern_pairs.clear();
         for k in 0..c.len() {
@@ -227,199 +138,56 @@ impl DampingSolver {
                 pp.insert((i.min(j) as u32, i.max(j) as u32));
             }
         });
-        // Lower-triangle pattern: every diagonal, and the free-free entries of each pair.
-        let mut pairs: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
-        for &(i, j) in &self.pattern_pairs {
-            for e in 0..16 {
-                if let (Dof::Free(r), Dof::Free(col)) = self.block(i as usize, j as usize, e) {
-                    if r >= col {
-                        pairs.push((col, r));
-                    }
-                }
-            }
-        }
-        let (col_ptr, row_idx) = crate::integrate::lower_csc(&mut pairs, nd);
-        // Rows are sorted within each column of the lower triangle: the diagonal comes first.
-        self.diag = (0..nd).map(|d| col_ptr[d]).collect();
-        self.values.clear();
-        self.values.resize(row_idx.len(), 0.0);
-        self.stats.nonzeros = row_idx.len();
-        self.stats.unknowns = nd;
-        let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
-        // Supernodal even where faer's flop heuristic picks simplicial: on the 1056-disk
-        // paper experiment (2200 unknowns) it measured 1.55x faster per step.
-        let params = CholeskySymbolicParams {
-            supernodal_flop_ratio_threshold: if nd >= 500 {
-                SupernodalThreshold::FORCE_SUPERNODAL
-            } else {
-                SupernodalThreshold::AUTO
-            },
-            ..Default::default()
-        };
-        let (fwd, inv) = self.dof_ordering(sys);
-        // Two fill-reducing orderings, keep the sparser factor: geometric nested dissection
-        // (25-35 % less fill than AMD on the peer lattice, 1.7-2.7x faster factorisation)
-        // and approximate minimum degree (7 % less fill on a 16,000-disk disordered
-        // packing). The symbolic analyses are cheap next to the factorisations they save.
-        let nd_order = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
-        let err = |_| Error::OutOfMemory {
-            what: "symbolic Cholesky of the damping matrix",
-        };
-        let by_nd = factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, nd_order, params)
-            .map_err(err)?;
-        let by_amd = factorize_symbolic_cholesky(
-            symbolic.as_ref(),
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            params,
-        )
-        .map_err(err)?;
-        self.stats.nested_dissection = by_nd.len_val() <= by_amd.len_val();
-        let chol = if self.stats.nested_dissection {
-            by_nd
-        } else {
-            by_amd
-        };
-        self.l_values.clear();
-        self.l_values.resize(chol.len_val(), 0.0);
-        self.stats.factor_entries = chol.len_val();
-        let req = StackReq::any_of(&[
-            chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-            chol.solve_in_place_scratch::<f64>(1, Par::Seq),
-        ]);
-        self.mem = Some(MemBuffer::try_new(req).map_err(|_| Error::OutOfMemory {
-            what: "Cholesky workspace of the damping matrix",
-        })?);
-        self.symbolic = Some(symbolic);
-        self.chol = Some(chol);
-        self.rhs.resize(nd, 0.0);
-        self.stats.symbolic += 1;
-        self.factor_valid = false;
+        let pairs: Vec<(u32, u32)> = self.pattern_pairs.iter().copied().collect();
+        self.sys.stats.symbolic_s += t.elapsed().as_secs_f64();
+        self.sys.build(
+            &self.dofs,
+            &pairs,
+            OrderingPolicy::BestOfNestedDissectionAndAmd,
+            sys.x,
+        )?;
+        self.rhs.resize(self.dofs.ndof, 0.0);
         self.compute_slots(sys);
         Ok(())
     }
 
-    /// Dof elimination order from the geometric nested dissection of the particles: each
-    /// particle's x then y unknown, the shared platen unknowns last.
-    fn dof_ordering(&self, sys: &StepSystem<'_>) -> (Vec<usize>, Vec<usize>) {
-        let n = sys.x.len();
-        let mut start = vec![0usize; n + 1];
-        for &(i, j) in &self.pattern_pairs {
-            start[i as usize + 1] += 1;
-            start[j as usize + 1] += 1;
-        }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
-        let mut fill = start.clone();
-        let mut nbr = vec![0u32; start[n]];
-        for &(i, j) in &self.pattern_pairs {
-            nbr[fill[i as usize]] = j;
-            fill[i as usize] += 1;
-            nbr[fill[j as usize]] = i;
-            fill[j as usize] += 1;
-        }
-        let order = super::ordering::nested_dissection(sys.x, &start, &nbr);
-        let nd = self.ndof;
-        let mut count = vec![0u32; nd];
-        for dy in &self.dof_y {
-            if let Dof::Free(d) = *dy {
-                count[d as usize] += 1;
-            }
-        }
-        let mut fwd = Vec::with_capacity(nd);
-        let mut seen = vec![false; nd];
-        for &p in &order {
-            let p = p as usize;
-            let dx = self.dof_x[p] as usize;
-            fwd.push(dx);
-            seen[dx] = true;
-            if let Dof::Free(d) = self.dof_y[p] {
-                if count[d as usize] == 1 {
-                    fwd.push(d as usize);
-                    seen[d as usize] = true;
-                }
-            }
-        }
-        // Shared platen unknowns couple to a whole row of particles: eliminate them last.
-        fwd.extend((0..nd).filter(|&d| !seen[d]));
-        let mut inv = vec![0usize; nd];
-        for (k, &d) in fwd.iter().enumerate() {
-            inv[d] = k;
-        }
-        (fwd, inv)
-    }
-
-    /// Where each contact's 16 block entries go in the values array (or that they couple
-    /// to a prescribed velocity, or drop out).
     fn compute_slots(&mut self, sys: &StepSystem<'_>) {
-        let Some(sym) = self.symbolic.as_ref() else {
-            return;
-        };
-        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
-        let pos = |r: u32, col: u32| -> u32 {
-            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-            (s + row_idx[s..e]
-                .binary_search(&(r as usize))
-                .expect("pair in pattern")) as u32
-        };
         let c = sys.contacts;
-        let mut slots = std::mem::take(&mut self.slots);
-        slots.clear();
-        for k in 0..c.len() {
-            for e in 0..16 {
-                slots.push(
-                    match self.block(c.first()[k] as usize, c.second()[k] as usize, e) {
-                        (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
-                        (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
-                        _ => NONE,
-                    },
-                );
-            }
-        }
-        self.slots = slots;
+        self.sys.compute_slots(
+            &self.dofs,
+            (0..c.len()).map(|k| (c.first()[k] as usize, c.second()[k] as usize)),
+        );
     }
 
     /// Assembles `mass_scale M + C` and the right-hand side
-    /// `mass_scale M V_old + F_ext - C_free,fixed V_fixed`. Returns the largest diagonal
-    /// of `C` (for the regularisation).
+    /// `mass_scale M V_old + F_ext - C_free,fixed V_fixed`.
     fn assemble(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
         let t = std::time::Instant::now();
         self.assemble_inner(sys, mass_scale);
-        self.stats.assemble_s += t.elapsed().as_secs_f64();
+        self.sys.stats.assemble_s += t.elapsed().as_secs_f64();
     }
 
     fn assemble_inner(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
-        self.values.fill(0.0);
+        let s = &mut self.sys;
+        s.values.fill(0.0);
         self.rhs.fill(0.0);
-        for d in 0..self.ndof {
-            self.values[self.diag[d]] += mass_scale * self.mass[d];
+        for d in 0..self.dofs.ndof {
+            s.values[s.diag[d]] += mass_scale * self.dofs.mass[d];
         }
         let c = sys.contacts;
+        let mut b = [0.0; 36];
         for k in 0..c.len() {
-            let n = c.normals()[k];
-            let eta = c.eta_hat()[k];
-            let kk = [
-                [eta * n.x * n.x, eta * n.x * n.y],
-                [eta * n.y * n.x, eta * n.y * n.y],
-            ];
-            let pa = [c.first()[k] as usize, c.second()[k] as usize];
-            for e in 0..16 {
-                let slot = self.slots[k * 16 + e];
-                if slot == NONE {
-                    continue;
-                }
-                let (a, p, b, q) = (e >> 3, (e >> 2) & 1, (e >> 1) & 1, e & 1);
-                let v = SIGN[a][b] * kk[p][q];
-                if slot == COUPLED {
-                    if let (Dof::Free(r), Dof::Fixed(vf)) = (self.dof(pa[a], p), self.dof(pa[b], q))
-                    {
-                        self.rhs[r as usize] -= v * vf;
-                    }
-                } else {
-                    self.values[slot as usize] += v;
-                }
-            }
+            let pair = (c.first()[k] as usize, c.second()[k] as usize);
+            block(
+                2,
+                c.normals()[k],
+                c.eta_hat()[k],
+                0.0,
+                [0.0; 2],
+                false,
+                &mut b,
+            );
+            s.add_block(&self.dofs, k, pair, &b[..16], &mut self.rhs);
         }
         for i in 0..sys.x.len() {
             let m = sys.masses[i] * mass_scale;
@@ -427,155 +195,27 @@ impl DampingSolver {
                 Some(f) => (f.x, f.y),
                 None => (0.0, 0.0),
             };
-            self.rhs[self.dof_x[i] as usize] += m * sys.v[i].x + fx;
-            if let Dof::Free(d) = self.dof_y[i] {
+            if let Dof::Free(d) = self.dofs.get(i, 0) {
+                self.rhs[d as usize] += m * sys.v[i].x + fx;
+            }
+            if let Dof::Free(d) = self.dofs.get(i, 1) {
                 self.rhs[d as usize] += m * sys.v[i].y + fy;
             }
         }
     }
 
-    /// Factorises the assembled matrix and solves in place; the solution is in `rhs`.
-    fn factor_solve(&mut self) -> Result<()> {
-        let (Some(sym), Some(chol), Some(mem)) = (
-            self.symbolic.as_ref(),
-            self.chol.as_ref(),
-            self.mem.as_mut(),
-        ) else {
-            return Err(Error::NotFactorised {
-                what: "damping solve",
-            });
-        };
-        let a = SparseColMatRef::new(sym.as_ref(), &self.values);
-        let stack = MemStack::new(mem);
-        let t = std::time::Instant::now();
-        let llt = chol
-            .factorize_numeric_llt(
-                &mut self.l_values,
-                a,
-                Side::Lower,
-                LltRegularization::default(),
-                Par::Seq,
-                stack,
-                Default::default(),
-            )
-            .map_err(|_| Error::NotPositiveDefinite {
-                system: "damping matrix",
-            })?;
-        let nd = self.ndof;
-        let t_solve = std::time::Instant::now();
-        self.stats.numeric_s += (t_solve - t).as_secs_f64();
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut self.rhs, nd, 1),
-            Par::Seq,
-            MemStack::new(self.mem.as_mut().expect("buffer")),
-        );
-        self.stats.solve_s += t_solve.elapsed().as_secs_f64();
-        self.stats.numeric += 1;
-        self.factor_valid = true;
-        Ok(())
-    }
-
-    /// Solves the assembled system: with factor reuse enabled and a factor of the same
-    /// pattern at hand, by conjugate gradients preconditioned with that (older) factor,
-    /// falling back to a fresh factorisation when they do not reach the tolerance within
-    /// `MAX_CG` iterations; else by a fresh factorisation.
+    /// Solves the assembled system (factor reuse where enabled); the solution is in `rhs`.
     fn solve(&mut self) -> Result<()> {
-        const MAX_CG: usize = 8;
-        let Some(tol) = self.reuse_tol.filter(|_| self.factor_valid) else {
-            return self.factor_solve();
-        };
-        let t = std::time::Instant::now();
-        let nd = self.ndof;
-        let (Some(sym), Some(chol), Some(mem)) = (
-            self.symbolic.as_ref(),
-            self.chol.as_ref(),
-            self.mem.as_mut(),
-        ) else {
-            return self.factor_solve();
-        };
-        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(chol, &self.l_values);
-        let [x, r, z, p, q] = &mut self.cg;
-        for v in [&mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
-            v.clear();
-            v.resize(nd, 0.0);
-        }
-        let values = &self.values;
-        // y = A v from the stored lower triangle.
-        let matvec = |v: &[f64], y: &mut [f64]| {
-            y.iter_mut().for_each(|e| *e = 0.0);
-            for j in 0..nd {
-                for e in col_ptr[j]..col_ptr[j + 1] {
-                    let (i, a) = (row_idx[e], values[e]);
-                    y[i] += a * v[j];
-                    if i != j {
-                        y[j] += a * v[i];
-                    }
-                }
-            }
-        };
-        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-        r.copy_from_slice(&self.rhs);
-        let bnorm = dot(r, r).sqrt();
-        let mut converged = bnorm == 0.0;
-        let mut iters = 0;
-        if !converged {
-            z.copy_from_slice(r);
-            llt.solve_in_place_with_conj(
-                Conj::No,
-                MatMut::from_column_major_slice_mut(z, nd, 1),
-                Par::Seq,
-                MemStack::new(mem),
-            );
-            p.copy_from_slice(z);
-            let mut rz = dot(r, z);
-            for _ in 0..MAX_CG {
-                iters += 1;
-                matvec(p, q);
-                let alpha = rz / dot(p, q);
-                for k in 0..nd {
-                    x[k] += alpha * p[k];
-                    r[k] -= alpha * q[k];
-                }
-                if dot(r, r).sqrt() <= tol * bnorm {
-                    converged = true;
-                    break;
-                }
-                z.copy_from_slice(r);
-                llt.solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(z, nd, 1),
-                    Par::Seq,
-                    MemStack::new(mem),
-                );
-                let rz_new = dot(r, z);
-                let beta = rz_new / rz;
-                rz = rz_new;
-                for k in 0..nd {
-                    p[k] = z[k] + beta * p[k];
-                }
-            }
-        }
-        self.stats.solve_s += t.elapsed().as_secs_f64();
-        self.stats.cg_iterations += iters as u64;
-        if converged && x.iter().all(|v| v.is_finite()) {
-            self.rhs.copy_from_slice(x);
-            self.stats.reused_factor_solves += 1;
-            Ok(())
-        } else {
-            // The factor is too old for this matrix: `rhs` still holds the right-hand side.
-            self.factor_solve()
-        }
+        self.sys.solve(&mut self.rhs)
     }
 
     /// Velocity of particle `i` from the solution in `rhs` (prescribed components as given).
     fn solved_velocity(&self, i: usize) -> DVec2 {
-        let vy = match self.dof_y[i] {
+        let comp = |p: usize| match self.dofs.get(i, p) {
             Dof::Free(d) => self.rhs[d as usize],
             Dof::Fixed(v) => v,
         };
-        DVec2::new(self.rhs[self.dof_x[i] as usize], vy)
+        DVec2::new(comp(0), comp(1))
     }
 
     /// Writes the solution into the velocities, advances the positions, and returns the
@@ -652,17 +292,15 @@ impl DampingSolver {
     /// Relative tolerance of the energy identity of a step solved here: round-off of a
     /// direct solve, or the conjugate-gradient tolerance when the factor is reused.
     fn identity_tolerance(&self) -> f64 {
-        self.reuse_tol.map_or(1e-9, |t| (1e3 * t).max(1e-9))
+        self.sys.reuse_tol.map_or(1e-9, |t| (1e3 * t).max(1e-9))
     }
 }
 
 impl std::fmt::Debug for DampingSolver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DampingSolver")
-            .field("unknowns", &self.ndof)
-            .field("factor_entries", &self.stats.factor_entries)
-            .field("factor_reuse_tolerance", &self.reuse_tol)
-            .field("stats", &self.stats)
+            .field("unknowns", &self.dofs.ndof)
+            .field("system", &self.sys)
             .finish_non_exhaustive()
     }
 }
@@ -698,13 +336,13 @@ impl BackwardEuler {
     }
     /// The linear-algebra counters.
     pub fn stats(&self) -> SolverStats {
-        self.solver.stats
+        self.solver.sys.stats
     }
 
     /// Reuse the last factorisation as a preconditioner for conjugate gradients (relative
     /// residual `tol`), refactorising when 8 iterations do not reach it.
     pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
-        self.solver.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        self.solver.sys.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
         Ok(self)
     }
 }
@@ -714,7 +352,7 @@ impl Integrator for BackwardEuler {
         "backward Euler"
     }
     fn solver_stats(&self) -> Option<SolverStats> {
-        Some(self.solver.stats)
+        Some(self.solver.sys.stats)
     }
     fn energy_identity(&self) -> EnergyIdentity {
         EnergyIdentity::BackwardEuler {
@@ -828,7 +466,7 @@ impl InertiaFree {
     /// damping matrix changes little from step to step, so a few iterations (each one
     /// triangular solve and one product with `C`) replace a numeric factorisation.
     pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
-        self.solver.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        self.solver.sys.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
         Ok(self)
     }
 
@@ -855,7 +493,7 @@ impl InertiaFree {
 
     /// The linear-algebra counters.
     pub fn stats(&self) -> SolverStats {
-        self.solver.stats
+        self.solver.sys.stats
     }
 
     /// The current strain increment (adaptive and strain control) or time step.
@@ -939,7 +577,7 @@ impl Integrator for InertiaFree {
         "inertia-free"
     }
     fn solver_stats(&self) -> Option<SolverStats> {
-        Some(self.solver.stats)
+        Some(self.solver.sys.stats)
     }
     fn energy_identity(&self) -> EnergyIdentity {
         EnergyIdentity::InertiaFree {
@@ -955,18 +593,19 @@ impl Integrator for InertiaFree {
         self.solver.prepare(&sys)?;
         self.solver.assemble(&sys, 0.0);
         let s = &mut self.solver;
-        for d in 0..s.ndof {
-            let cdd = s.values[s.diag[d]];
+        let (m, rhs) = (&mut s.sys, &s.rhs);
+        for (d, &r) in rhs.iter().enumerate().take(s.dofs.ndof) {
+            let cdd = m.values[m.diag[d]];
             if cdd > 0.0 {
-                s.values[s.diag[d]] = cdd * (1.0 + self.eps);
-            } else if s.rhs[d] == 0.0 {
+                m.values[m.diag[d]] = cdd * (1.0 + self.eps);
+            } else if r == 0.0 {
                 // No contact at all and no load: at rest.
-                s.values[s.diag[d]] = 1.0;
+                m.values[m.diag[d]] = 1.0;
             } else {
                 return Err(Error::DisconnectedLoad {
                     particle: d.min(sys.x.len() - 1),
                     size: 1,
-                    net: s.rhs[d].abs(),
+                    net: r.abs(),
                 });
             }
         }
@@ -974,8 +613,8 @@ impl Integrator for InertiaFree {
         // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns
         // (the diagonal now holds `(1 + eps) C_dd`; unknowns without contact are at rest).
         let reg = self.eps / (1.0 + self.eps);
-        let regularisation_power: f64 = (0..s.ndof)
-            .map(|d| reg * s.values[s.diag[d]] * s.rhs[d] * s.rhs[d])
+        let regularisation_power: f64 = (0..s.dofs.ndof)
+            .map(|d| reg * s.sys.values[s.sys.diag[d]] * s.rhs[d] * s.rhs[d])
             .sum();
         // The step: from the new velocities for strain control.
         let n = sys.x.len();

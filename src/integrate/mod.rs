@@ -7,9 +7,9 @@
 //! integrator can assemble `C` and solve `(M/dt + C) V = M V_old / dt + F_ext`.
 
 mod implicit;
-mod ordering;
 
-pub use implicit::{BackwardEuler, InertiaFree, SolverStats, StepControl, FLOPPY_FRACTION};
+pub use crate::damping::SolverStats;
+pub use implicit::{BackwardEuler, InertiaFree, StepControl, FLOPPY_FRACTION};
 
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
@@ -224,23 +224,6 @@ impl Explicit {
 }
 
 /// Contact forces `f` and per-particle dashpot sums `load`, from the stored normals.
-/// Compressed-column pattern of a lower triangle from its `(column, row)` entries
-/// (sorted and deduplicated in place): `(col_ptr, row_idx)`, rows ascending within each
-/// column, for faer's symbolic Cholesky.
-pub(crate) fn lower_csc(pairs: &mut Vec<(u32, u32)>, n: usize) -> (Vec<usize>, Vec<usize>) {
-    pairs.sort_unstable();
-    pairs.dedup();
-    let mut col_ptr = vec![0usize; n + 1];
-    for &(col, _) in pairs.iter() {
-        col_ptr[col as usize + 1] += 1;
-    }
-    for j in 0..n {
-        col_ptr[j + 1] += col_ptr[j];
-    }
-    let row_idx = pairs.iter().map(|&(_, r)| r as usize).collect();
-    (col_ptr, row_idx)
-}
-
 pub(crate) fn contact_forces(
     contacts: &ContactList,
     v: &[DVec2],

@@ -18,16 +18,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::contact::ContactList;
+use crate::damping::{block, Dof, DofMap, OrderingPolicy, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::space::D2;
 use crate::tensor::Tensor4;
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
-use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
-};
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{Conj, MatMut, Par, Side};
 use glam::DVec2;
 
 use super::cell::PeriodicAssembly;
@@ -141,19 +135,15 @@ impl Homogenised {
 /// a periodic cell (the right-hand sides carry no net force, so they are not excited).
 pub const REGULARISATION: f64 = 1e-9;
 
-/// The assembled damping system of a periodic cell, with its factorisation. The sparse
-/// pattern and the symbolic analysis are kept while the contact topology is unchanged.
+/// The assembled damping system of a periodic cell (on the one damping layer,
+/// [`crate::damping`]), with its factorisation and the homogenisation's `B`, `D` and
+/// `X = C^-1 B`. The sparse pattern and the symbolic analysis are kept while the contact
+/// topology is unchanged.
 #[derive(Default)]
 pub struct DampingSystem {
-    ndof: usize,
     key: Option<(u64, usize, usize)>,
-    values: Vec<f64>,
-    diag: Vec<usize>,
-    slots: Vec<[usize; 4]>,
-    symbolic: Option<SymbolicSparseColMat<usize>>,
-    chol: Option<SymbolicCholesky<usize>>,
-    l_values: Vec<f64>,
-    mem: Option<MemBuffer>,
+    dofs: DofMap,
+    sys: SparseSystem,
     /// Coupling `B`, column-major `ndof x 3`.
     pub(crate) b: Vec<f64>,
     /// `D` (affine Voigt matrix times the area).
@@ -167,81 +157,37 @@ pub struct DampingSystem {
 impl std::fmt::Debug for DampingSystem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DampingSystem")
-            .field("unknowns", &self.ndof)
-            .field("nonzeros", &self.values.len())
+            .field("unknowns", &self.dofs.ndof)
+            .field("nonzeros", &self.sys.values.len())
             .field("factorisations", &self.factorisations)
             .finish()
     }
 }
 
 impl DampingSystem {
-    fn build_pattern(&mut self, c: &ContactList, n: usize) -> Result<()> {
-        let nd = 2 * n;
-        let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(nd + 4 * c.len());
-        for p in 0..n as u32 {
-            pairs.push((2 * p, 2 * p));
-            pairs.push((2 * p, 2 * p + 1));
-            pairs.push((2 * p + 1, 2 * p + 1));
-        }
+    /// Unknowns `2p, 2p + 1` per particle, the pattern of every particle's own block and
+    /// of each contact pair, ordered by AMD (on a periodic cell the geometric dissection
+    /// of the wrapped positions cuts across the images).
+    fn build_pattern(&mut self, c: &ContactList, n: usize, masses: &[f64]) -> Result<()> {
+        let d = &mut self.dofs;
+        d.comps = 2;
+        d.dof = (0..2 * n as u32).map(Dof::Free).collect();
+        d.ndof = 2 * n;
+        d.finish(masses, None);
+        let mut pairs: Vec<(u32, u32)> = (0..n as u32).map(|p| (p, p)).collect();
         for k in 0..c.len() {
             let (i, j) = (c.i[k], c.j[k]);
-            if i == j {
-                continue;
-            }
-            let (lo, hi) = (i.min(j), i.max(j));
-            for a in 0..2 {
-                for b in 0..2 {
-                    pairs.push((2 * lo + b, 2 * hi + a));
-                }
+            if i != j {
+                pairs.push((i.min(j), i.max(j)));
             }
         }
-        let (col_ptr, row_idx) = crate::integrate::lower_csc(&mut pairs, nd);
-        let find = |col: u32, row: u32| -> usize {
-            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-            s + row_idx[s..e]
-                .binary_search(&(row as usize))
-                .expect("entry in pattern")
-        };
-        self.diag = (0..nd as u32).map(|d| find(d, d)).collect();
-        self.slots = (0..c.len())
-            .map(|k| {
-                let (i, j) = (c.i[k], c.j[k]);
-                if i == j {
-                    return [usize::MAX; 4];
-                }
-                let (lo, hi) = (i.min(j), i.max(j));
-                // slot[2a + b]: row 2 hi + a, column 2 lo + b.
-                let mut s = [0; 4];
-                for a in 0..2u32 {
-                    for b in 0..2u32 {
-                        s[(2 * a + b) as usize] = find(2 * lo + b, 2 * hi + a);
-                    }
-                }
-                s
-            })
-            .collect();
-        self.values = vec![0.0; row_idx.len()];
-        let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
-        let chol = factorize_symbolic_cholesky(
-            symbolic.as_ref(),
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
-        )
-        .map_err(|_| Error::OutOfMemory {
-            what: "symbolic Cholesky of the periodic damping matrix",
-        })?;
-        self.l_values = vec![0.0; chol.len_val()];
-        let req = StackReq::any_of(&[
-            chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
-            chol.solve_in_place_scratch::<f64>(4, Par::Seq),
-        ]);
-        self.mem = Some(MemBuffer::try_new(req).map_err(|_| Error::OutOfMemory {
-            what: "Cholesky workspace of the periodic damping matrix",
-        })?);
-        self.symbolic = Some(symbolic);
-        self.chol = Some(chol);
-        self.ndof = nd;
+        self.sys
+            .build(&self.dofs, &pairs, OrderingPolicy::Amd, &[])?;
+        // A self-image contact (i == j) adds nothing to C.
+        self.sys.compute_slots(
+            &self.dofs,
+            (0..c.len()).map(|k| (c.i[k] as usize, c.j[k] as usize)),
+        );
         Ok(())
     }
 
@@ -285,15 +231,16 @@ impl DampingSystem {
         let n = asm.len();
         let key = (c.topology_version(), c.len(), n);
         if self.key != Some(key) {
-            self.build_pattern(c, n)?;
+            self.build_pattern(c, n, &asm.masses)?;
             self.key = Some(key);
         }
-        let nd = self.ndof;
-        self.values.fill(0.0);
+        let nd = self.dofs.ndof;
+        self.sys.values.fill(0.0);
         self.b.clear();
         self.b.resize(3 * nd, 0.0);
         self.d = [[0.0; 3]; 3];
-        // The lower-triangle xy entry of each diagonal block sits right after the xx one.
+        let mut blk = [0.0; 36];
+        let mut no_rhs: [f64; 0] = [];
         for k in 0..c.len() {
             let (i, j) = (c.i[k] as usize, c.j[k] as usize);
             let nrm = c.normal[k];
@@ -309,20 +256,9 @@ impl DampingSystem {
             if i == j {
                 continue;
             }
-            // K as a 2x2 matrix.
-            let kxx = et + (en - et) * nrm.x * nrm.x;
-            let kyy = et + (en - et) * nrm.y * nrm.y;
-            let kxy = (en - et) * nrm.x * nrm.y;
-            for p in [i, j] {
-                self.values[self.diag[2 * p]] += kxx;
-                self.values[self.diag[2 * p] + 1] += kxy;
-                self.values[self.diag[2 * p + 1]] += kyy;
-            }
-            let s = self.slots[k];
-            self.values[s[0]] -= kxx;
-            self.values[s[1]] -= kxy;
-            self.values[s[2]] -= kxy;
-            self.values[s[3]] -= kyy;
+            block(2, nrm, en, et, [0.0; 2], true, &mut blk);
+            self.sys
+                .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
             // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
             for (m, v) in kg.iter().enumerate() {
                 self.b[m * nd + 2 * j] += v.x;
@@ -331,60 +267,26 @@ impl DampingSystem {
                 self.b[m * nd + 2 * i + 1] -= v.y;
             }
         }
-        let mean_diag = self.diag.iter().map(|&d| self.values[d]).sum::<f64>() / nd as f64;
-        for (dof, &d) in self.diag.iter().enumerate() {
-            let v = self.values[d];
+        let s = &mut self.sys;
+        let mean_diag = s.diag.iter().map(|&d| s.values[d]).sum::<f64>() / nd as f64;
+        for (dof, &d) in s.diag.iter().enumerate() {
+            let v = s.values[d];
             let reg = if v > 0.0 { v } else { mean_diag.max(1e-300) };
-            self.values[d] += REGULARISATION * reg + mass_over_dt * asm.masses[dof / 2];
+            s.values[d] += REGULARISATION * reg + mass_over_dt * self.dofs.mass[dof];
         }
-        let (Some(sym), Some(chol), Some(mem)) = (
-            self.symbolic.as_ref(),
-            self.chol.as_ref(),
-            self.mem.as_mut(),
-        ) else {
-            return Err(Error::NotFactorised {
-                what: "periodic factorisation",
-            });
-        };
-        let a = SparseColMatRef::new(sym.as_ref(), &self.values);
-        chol.factorize_numeric_llt(
-            &mut self.l_values,
-            a,
-            Side::Lower,
-            LltRegularization::default(),
-            Par::Seq,
-            MemStack::new(mem),
-            Default::default(),
-        )
-        .map_err(|_| Error::NotPositiveDefinite {
-            system: "periodic damping matrix",
+        s.factorise().map_err(|e| match e {
+            Error::NotPositiveDefinite { .. } => Error::NotPositiveDefinite {
+                system: "periodic damping matrix",
+            },
+            e => e,
         })?;
         self.factorisations += 1;
         Ok(())
     }
 
-    /// Solves `C y = rhs` in place for `ncols` column-major right-hand sides (at most 4).
+    /// Solves `C y = rhs` in place for `ncols` column-major right-hand sides.
     pub fn solve_in_place(&mut self, rhs: &mut [f64], ncols: usize) -> Result<()> {
-        let (Some(chol), Some(mem)) = (self.chol.as_ref(), self.mem.as_mut()) else {
-            return Err(Error::NotFactorised {
-                what: "DampingSystem::solve_in_place",
-            });
-        };
-        if ncols > 4 || rhs.len() != ncols * self.ndof {
-            return Err(Error::LengthMismatch {
-                what: "right-hand sides",
-                got: rhs.len(),
-                expected: ncols * self.ndof,
-            });
-        }
-        let llt = faer::sparse::linalg::cholesky::LltRef::new(chol, &self.l_values);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(rhs, self.ndof, ncols),
-            Par::Seq,
-            MemStack::new(mem),
-        );
-        Ok(())
+        self.sys.solve_in_place(rhs, ncols)
     }
 
     /// Solves `C X = B` and returns the Schur complement `S = D - B^T X` (Voigt matrix
@@ -394,7 +296,7 @@ impl DampingSystem {
         x.clear();
         x.extend_from_slice(&self.b);
         self.solve_in_place(&mut x, 3)?;
-        let nd = self.ndof;
+        let nd = self.dofs.ndof;
         let mut s = self.d;
         for a in 0..3 {
             for b in 0..3 {
@@ -420,7 +322,7 @@ impl DampingSystem {
 
     /// Unknowns (`2 N`).
     pub fn unknowns(&self) -> usize {
-        self.ndof
+        self.dofs.ndof
     }
 }
 

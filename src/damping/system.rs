@@ -1,0 +1,502 @@
+//! [`SparseSystem`]: pattern, ordering, assembly, factorisation and solves of a damping
+//! system (module docs of `damping`).
+
+use super::{lower_csc, Dof, DofMap};
+use crate::error::{Error, Result};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+use glam::DVec2;
+
+/// How much linear-algebra work an implicit integrator has done.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SolverStats {
+    /// Symbolic analyses (pattern changes).
+    pub symbolic: u64,
+    /// Numeric factorisations.
+    pub numeric: u64,
+    /// Unknowns of the last system.
+    pub unknowns: usize,
+    /// Stored lower-triangle entries of the last matrix.
+    pub nonzeros: usize,
+    /// Entries of the last Cholesky factor.
+    pub factor_entries: usize,
+    /// Whether the last symbolic analysis kept the nested-dissection ordering (else AMD).
+    pub nested_dissection: bool,
+    /// Cumulative seconds assembling matrix and right-hand side.
+    pub assemble_s: f64,
+    /// Cumulative seconds in pattern builds and symbolic analyses.
+    pub symbolic_s: f64,
+    /// Cumulative seconds in numeric factorisations.
+    pub numeric_s: f64,
+    /// Cumulative seconds in triangular solves.
+    pub solve_s: f64,
+    /// Steps solved by conjugate gradients preconditioned with an earlier factor.
+    pub reused_factor_solves: u64,
+    /// Their conjugate-gradient iterations in total.
+    pub cg_iterations: u64,
+}
+
+/// Entry of a contact block that is not stored (upper triangle, or prescribed on both
+/// sides).
+pub(crate) const NONE: u32 = u32::MAX;
+/// Entry of a contact block that couples an unknown to a prescribed velocity: it goes to
+/// the right-hand side.
+pub(crate) const COUPLED: u32 = u32::MAX - 1;
+
+/// Fill-reducing ordering of the symbolic analysis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum OrderingPolicy {
+    /// Approximate minimum degree only, faer's default supernodal choice.
+    Amd,
+    /// Geometric nested dissection of the particle positions and AMD, the sparser factor
+    /// kept; supernodal from 500 unknowns on (measured 1.55x faster per step on the
+    /// 1056-disk paper experiment, 2200 unknowns).
+    BestOfNestedDissectionAndAmd,
+}
+
+/// A sparse symmetric positive definite damping system: lower-triangle pattern over a set
+/// of particle pairs, each contact's entry positions, values, factor, workspace, and the
+/// conjugate-gradient buffers of factor reuse.
+#[derive(Default)]
+pub(crate) struct SparseSystem {
+    ndof: usize,
+    symbolic: Option<SymbolicSparseColMat<usize>>,
+    chol: Option<SymbolicCholesky<usize>>,
+    /// Lower-triangle values of the assembled matrix.
+    pub values: Vec<f64>,
+    /// Position of each unknown's diagonal entry in `values`.
+    pub diag: Vec<usize>,
+    /// Per contact, `(2 comps)^2` entry positions (or [`NONE`], [`COUPLED`]).
+    slots: Vec<u32>,
+    l_values: Vec<f64>,
+    mem: Option<MemBuffer>,
+    mem_cols: usize,
+    /// Counters and timings.
+    pub stats: SolverStats,
+    /// Relative residual tolerance for reusing the last factor as a preconditioner.
+    pub reuse_tol: Option<f64>,
+    /// `l_values` holds a factor of the current pattern.
+    factor_valid: bool,
+    cg: [Vec<f64>; 5],
+}
+
+impl std::fmt::Debug for SparseSystem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SparseSystem")
+            .field("unknowns", &self.ndof)
+            .field("factor_entries", &self.stats.factor_entries)
+            .field("factor_reuse_tolerance", &self.reuse_tol)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+/// The `(row, column)` dofs of entry `e` of the block of particle pair `(pi, pj)`.
+#[inline]
+fn entry(dofs: &DofMap, pi: usize, pj: usize, e: usize) -> (Dof, Dof) {
+    let c = dofs.comps;
+    let w = 2 * c;
+    let (row, col) = (e / w, e % w);
+    let pa = [pi, pj];
+    (
+        dofs.get(pa[row / c], row % c),
+        dofs.get(pa[col / c], col % c),
+    )
+}
+
+impl SparseSystem {
+    /// Builds the pattern of `dofs` over the particle `pairs` (every diagonal entry, and
+    /// every free-free entry of each pair's block; a pair `(i, i)` covers particle `i`'s
+    /// own block) and its symbolic analysis with `ordering` (`positions` for nested
+    /// dissection). Contact slots must be recomputed afterwards ([`Self::compute_slots`]).
+    pub fn build(
+        &mut self,
+        dofs: &DofMap,
+        pairs: &[(u32, u32)],
+        ordering: OrderingPolicy,
+        positions: &[DVec2],
+    ) -> Result<()> {
+        let t = std::time::Instant::now();
+        let r = self.build_inner(dofs, pairs, ordering, positions);
+        self.stats.symbolic_s += t.elapsed().as_secs_f64();
+        r
+    }
+
+    fn build_inner(
+        &mut self,
+        dofs: &DofMap,
+        pairs: &[(u32, u32)],
+        ordering: OrderingPolicy,
+        positions: &[DVec2],
+    ) -> Result<()> {
+        let nd = dofs.ndof;
+        let w = 2 * dofs.comps;
+        let mut entries: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
+        for &(i, j) in pairs {
+            for e in 0..w * w {
+                if let (Dof::Free(r), Dof::Free(col)) = entry(dofs, i as usize, j as usize, e) {
+                    if r >= col {
+                        entries.push((col, r));
+                    }
+                }
+            }
+        }
+        let (col_ptr, row_idx) = lower_csc(&mut entries, nd);
+        // Rows are sorted within each column of the lower triangle: the diagonal comes first.
+        self.diag = (0..nd).map(|d| col_ptr[d]).collect();
+        self.values.clear();
+        self.values.resize(row_idx.len(), 0.0);
+        self.stats.nonzeros = row_idx.len();
+        self.stats.unknowns = nd;
+        let symbolic = SymbolicSparseColMat::<usize>::new_checked(nd, nd, col_ptr, None, row_idx);
+        let err = |_| Error::OutOfMemory {
+            what: "symbolic Cholesky of the damping matrix",
+        };
+        let chol = match ordering {
+            OrderingPolicy::Amd => factorize_symbolic_cholesky(
+                symbolic.as_ref(),
+                Side::Lower,
+                SymmetricOrdering::Amd,
+                CholeskySymbolicParams::default(),
+            )
+            .map_err(err)?,
+            OrderingPolicy::BestOfNestedDissectionAndAmd => {
+                let params = CholeskySymbolicParams {
+                    supernodal_flop_ratio_threshold: if nd >= 500 {
+                        SupernodalThreshold::FORCE_SUPERNODAL
+                    } else {
+                        SupernodalThreshold::AUTO
+                    },
+                    ..Default::default()
+                };
+                let (fwd, inv) = dof_ordering(dofs, pairs, positions);
+                // Geometric nested dissection (25-35 % less fill than AMD on the peer
+                // lattice, 1.7-2.7x faster factorisation) and approximate minimum degree
+                // (7 % less fill on a 16,000-disk disordered packing): the symbolic
+                // analyses are cheap next to the factorisations they save.
+                let nd_order = SymmetricOrdering::Custom(PermRef::new_checked(&fwd, &inv, nd));
+                let by_nd =
+                    factorize_symbolic_cholesky(symbolic.as_ref(), Side::Lower, nd_order, params)
+                        .map_err(err)?;
+                let by_amd = factorize_symbolic_cholesky(
+                    symbolic.as_ref(),
+                    Side::Lower,
+                    SymmetricOrdering::Amd,
+                    params,
+                )
+                .map_err(err)?;
+                self.stats.nested_dissection = by_nd.len_val() <= by_amd.len_val();
+                if self.stats.nested_dissection {
+                    by_nd
+                } else {
+                    by_amd
+                }
+            }
+        };
+        self.l_values.clear();
+        self.l_values.resize(chol.len_val(), 0.0);
+        self.stats.factor_entries = chol.len_val();
+        self.mem = None;
+        self.chol = Some(chol);
+        self.reserve_solves(1)?;
+        self.symbolic = Some(symbolic);
+        self.ndof = nd;
+        self.stats.symbolic += 1;
+        self.factor_valid = false;
+        Ok(())
+    }
+
+    /// Workspace for a factorisation and solves with `ncols` right-hand sides.
+    fn reserve_solves(&mut self, ncols: usize) -> Result<()> {
+        if self.mem.is_some() && self.mem_cols >= ncols {
+            return Ok(());
+        }
+        let Some(chol) = self.chol.as_ref() else {
+            return Err(Error::NotFactorised {
+                what: "damping system workspace",
+            });
+        };
+        let req = StackReq::any_of(&[
+            chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            chol.solve_in_place_scratch::<f64>(ncols, Par::Seq),
+        ]);
+        self.mem = Some(MemBuffer::try_new(req).map_err(|_| Error::OutOfMemory {
+            what: "Cholesky workspace of the damping matrix",
+        })?);
+        self.mem_cols = ncols;
+        Ok(())
+    }
+
+    /// Where each contact's block entries go in `values` (or that they couple to a
+    /// prescribed velocity, or drop out), for the contacts `pairs` in order.
+    pub fn compute_slots(&mut self, dofs: &DofMap, pairs: impl Iterator<Item = (usize, usize)>) {
+        let Some(sym) = self.symbolic.as_ref() else {
+            return;
+        };
+        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
+        let pos = |r: u32, col: u32| -> u32 {
+            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+            (s + row_idx[s..e]
+                .binary_search(&(r as usize))
+                .expect("pair in pattern")) as u32
+        };
+        let w = 2 * dofs.comps;
+        let mut slots = std::mem::take(&mut self.slots);
+        slots.clear();
+        for (i, j) in pairs {
+            for e in 0..w * w {
+                slots.push(match entry(dofs, i, j, e) {
+                    (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
+                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                    _ => NONE,
+                });
+            }
+        }
+        self.slots = slots;
+    }
+
+    /// Adds contact `k`'s block (row-major, `(2 comps)^2` entries, [`super::block`])
+    /// between particles `i` and `j`: stored entries into `values`, couplings to prescribed
+    /// velocities into `rhs` (`rhs_r -= C_rf v_f`).
+    #[inline]
+    pub fn add_block(
+        &mut self,
+        dofs: &DofMap,
+        k: usize,
+        (i, j): (usize, usize),
+        block: &[f64],
+        rhs: &mut [f64],
+    ) {
+        let w = 2 * dofs.comps;
+        let ww = w * w;
+        for e in 0..ww {
+            let slot = self.slots[k * ww + e];
+            if slot == NONE {
+                continue;
+            }
+            let v = block[e];
+            if slot == COUPLED {
+                if let (Dof::Free(r), Dof::Fixed(vf)) = entry(dofs, i, j, e) {
+                    rhs[r as usize] -= v * vf;
+                }
+            } else {
+                self.values[slot as usize] += v;
+            }
+        }
+    }
+
+    /// Numeric factorisation of the assembled `values`.
+    pub fn factorise(&mut self) -> Result<()> {
+        let (Some(sym), Some(chol), Some(mem)) = (
+            self.symbolic.as_ref(),
+            self.chol.as_ref(),
+            self.mem.as_mut(),
+        ) else {
+            return Err(Error::NotFactorised {
+                what: "damping factorisation",
+            });
+        };
+        let a = SparseColMatRef::new(sym.as_ref(), &self.values);
+        let t = std::time::Instant::now();
+        chol.factorize_numeric_llt(
+            &mut self.l_values,
+            a,
+            Side::Lower,
+            LltRegularization::default(),
+            Par::Seq,
+            MemStack::new(mem),
+            Default::default(),
+        )
+        .map_err(|_| Error::NotPositiveDefinite {
+            system: "damping matrix",
+        })?;
+        self.stats.numeric_s += t.elapsed().as_secs_f64();
+        self.stats.numeric += 1;
+        self.factor_valid = true;
+        Ok(())
+    }
+
+    /// Solves with the current factor, in place, for `ncols` column-major right-hand sides.
+    pub fn solve_in_place(&mut self, rhs: &mut [f64], ncols: usize) -> Result<()> {
+        if rhs.len() != ncols * self.ndof {
+            return Err(Error::LengthMismatch {
+                what: "right-hand sides",
+                got: rhs.len(),
+                expected: ncols * self.ndof,
+            });
+        }
+        if !self.factor_valid {
+            return Err(Error::NotFactorised {
+                what: "damping solve",
+            });
+        }
+        self.reserve_solves(ncols)?;
+        let (Some(chol), Some(mem)) = (self.chol.as_ref(), self.mem.as_mut()) else {
+            return Err(Error::NotFactorised {
+                what: "damping solve",
+            });
+        };
+        let t = std::time::Instant::now();
+        let llt = LltRef::new(chol, &self.l_values);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, self.ndof, ncols),
+            Par::Seq,
+            MemStack::new(mem),
+        );
+        self.stats.solve_s += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// Factorises and solves one right-hand side in place.
+    pub fn factor_solve(&mut self, rhs: &mut [f64]) -> Result<()> {
+        self.factorise()?;
+        self.solve_in_place(rhs, 1)
+    }
+
+    /// Solves the assembled system for one right-hand side in place: with factor reuse
+    /// enabled and a factor of the same pattern at hand, by conjugate gradients
+    /// preconditioned with that (older) factor, falling back to a fresh factorisation when
+    /// they do not reach the tolerance within `MAX_CG` iterations; else by a fresh
+    /// factorisation.
+    pub fn solve(&mut self, rhs: &mut [f64]) -> Result<()> {
+        const MAX_CG: usize = 8;
+        let Some(tol) = self.reuse_tol.filter(|_| self.factor_valid) else {
+            return self.factor_solve(rhs);
+        };
+        let t = std::time::Instant::now();
+        let nd = self.ndof;
+        let (Some(sym), Some(chol), Some(mem)) = (
+            self.symbolic.as_ref(),
+            self.chol.as_ref(),
+            self.mem.as_mut(),
+        ) else {
+            return self.factor_solve(rhs);
+        };
+        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
+        let llt = LltRef::new(chol, &self.l_values);
+        let [x, r, z, p, q] = &mut self.cg;
+        for v in [&mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
+            v.clear();
+            v.resize(nd, 0.0);
+        }
+        let values = &self.values;
+        // y = A v from the stored lower triangle.
+        let matvec = |v: &[f64], y: &mut [f64]| {
+            y.iter_mut().for_each(|e| *e = 0.0);
+            for j in 0..nd {
+                for e in col_ptr[j]..col_ptr[j + 1] {
+                    let (i, a) = (row_idx[e], values[e]);
+                    y[i] += a * v[j];
+                    if i != j {
+                        y[j] += a * v[i];
+                    }
+                }
+            }
+        };
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        r.copy_from_slice(rhs);
+        let bnorm = dot(r, r).sqrt();
+        let mut converged = bnorm == 0.0;
+        let mut iters = 0;
+        if !converged {
+            z.copy_from_slice(r);
+            llt.solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(z, nd, 1),
+                Par::Seq,
+                MemStack::new(mem),
+            );
+            p.copy_from_slice(z);
+            let mut rz = dot(r, z);
+            for _ in 0..MAX_CG {
+                iters += 1;
+                matvec(p, q);
+                let alpha = rz / dot(p, q);
+                for k in 0..nd {
+                    x[k] += alpha * p[k];
+                    r[k] -= alpha * q[k];
+                }
+                if dot(r, r).sqrt() <= tol * bnorm {
+                    converged = true;
+                    break;
+                }
+                z.copy_from_slice(r);
+                llt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(z, nd, 1),
+                    Par::Seq,
+                    MemStack::new(mem),
+                );
+                let rz_new = dot(r, z);
+                let beta = rz_new / rz;
+                rz = rz_new;
+                for k in 0..nd {
+                    p[k] = z[k] + beta * p[k];
+                }
+            }
+        }
+        self.stats.solve_s += t.elapsed().as_secs_f64();
+        self.stats.cg_iterations += iters as u64;
+        if converged && x.iter().all(|v| v.is_finite()) {
+            rhs.copy_from_slice(x);
+            self.stats.reused_factor_solves += 1;
+            Ok(())
+        } else {
+            // The factor is too old for this matrix: `rhs` still holds the right-hand side.
+            self.factor_solve(rhs)
+        }
+    }
+}
+
+/// Dof elimination order from the geometric nested dissection of the particles: each
+/// particle's own unknowns in component order, the unknowns several particles share (rigid
+/// platens) last.
+fn dof_ordering(dofs: &DofMap, pairs: &[(u32, u32)], x: &[DVec2]) -> (Vec<usize>, Vec<usize>) {
+    let n = x.len();
+    let mut start = vec![0usize; n + 1];
+    for &(i, j) in pairs {
+        start[i as usize + 1] += 1;
+        start[j as usize + 1] += 1;
+    }
+    for i in 0..n {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut nbr = vec![0u32; start[n]];
+    for &(i, j) in pairs {
+        nbr[fill[i as usize]] = j;
+        fill[i as usize] += 1;
+        nbr[fill[j as usize]] = i;
+        fill[j as usize] += 1;
+    }
+    let order = super::ordering::nested_dissection(x, &start, &nbr);
+    let nd = dofs.ndof;
+    let mut fwd = Vec::with_capacity(nd);
+    let mut seen = vec![false; nd];
+    for &p in &order {
+        for c in 0..dofs.comps {
+            if let Dof::Free(d) = dofs.get(p as usize, c) {
+                if dofs.share[d as usize] == 1 {
+                    fwd.push(d as usize);
+                    seen[d as usize] = true;
+                }
+            }
+        }
+    }
+    // Shared platen unknowns couple to a whole row of particles: eliminate them last.
+    fwd.extend((0..nd).filter(|&d| !seen[d]));
+    let mut inv = vec![0usize; nd];
+    for (k, &d) in fwd.iter().enumerate() {
+        inv[d] = k;
+    }
+    (fwd, inv)
+}
