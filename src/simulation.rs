@@ -19,8 +19,8 @@ use crate::contact::{
 };
 use crate::counters::Counters;
 use crate::error::{Error, Result};
-use crate::fabric::{love_weber_iter, ContactSample, FourierPsi};
-use crate::integrate::{Explicit, Integrator, StepInfo, StepSystem};
+use crate::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample, FourierPsi};
+use crate::integrate::{Explicit, Integrator, SpinSystem, StepInfo, StepSystem};
 use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
 use crate::measure::{affine_fit, platen_height, Extent, Observation};
 use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
@@ -119,13 +119,19 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             .form_on_touch
             .then(|| NeighbourSearch::new(self.rule.skin * mean_radius));
         let law = self.law.ok_or(Error::MissingLaw)?;
-        if law.tangential_ratio().is_some() {
-            return Err(Error::UnsupportedEffect {
-                effect: "tangential dashpots",
-                engine: "the bounded Simulation",
-                hint: "they are applied in the periodic cell (periodic::PeriodicSimulation) only",
-            });
-        }
+        // Tangential dashpots are an effect the law declares: the scene gets particle
+        // spins (one rotational unknown per particle) and pays nothing for them otherwise.
+        let rot = law.tangential_ratio().map(|beta| Rotation {
+            omega: vec![0.0; n],
+            angle: vec![0.0; n],
+            inertia: particles
+                .masses()
+                .iter()
+                .zip(particles.radii())
+                .map(|(m, a)| <D2 as crate::space::Space>::INERTIA_FACTOR * m * a * a)
+                .collect(),
+            beta,
+        });
         let mut integrator = match self.integrator {
             Some(i) => i,
             None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
@@ -176,6 +182,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             contacts,
             rule: self.rule,
             search,
+            rot,
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
@@ -220,6 +227,32 @@ pub struct Simulation<T: ParticleStorage> {
     /// `(external power, dissipation, regularisation dissipation)` of the last step, once
     /// an observer computed it.
     step_power: Option<(f64, f64, f64)>,
+    /// Particle spins, when the law declares tangential dashpots.
+    rot: Option<Rotation>,
+}
+
+/// The rotational state of a scene with tangential dashpots.
+#[derive(Debug, Clone)]
+struct Rotation {
+    /// Angular velocities (rad/s).
+    omega: Vec<f64>,
+    /// Orientation angles (rad).
+    angle: Vec<f64>,
+    /// Moments of inertia (kg m^2 per unit thickness).
+    inertia: Vec<f64>,
+    /// Tangential ratio `eta_t / eta_hat`.
+    beta: f64,
+}
+
+impl Rotation {
+    fn system(&mut self) -> SpinSystem<'_> {
+        SpinSystem {
+            omega: &mut self.omega,
+            angle: &mut self.angle,
+            inertia: &self.inertia,
+            beta: self.beta,
+        }
+    }
 }
 
 impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
@@ -234,6 +267,7 @@ impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
                 "loadings",
                 &self.loadings.iter().map(|l| l.name()).collect::<Vec<_>>(),
             )
+            .field("spins", &self.rot.is_some())
             .field("time", &self.time)
             .field("steps", &self.counters.steps)
             .field(
@@ -402,7 +436,8 @@ impl<T: ParticleStorage> Simulation<T> {
     /// True when no stage but the integrator reads the contact geometry on a step, and the
     /// integrator computes it itself.
     fn geometry_skippable(&self) -> bool {
-        !self.integrator.needs_geometry()
+        self.rot.is_none()
+            && !self.integrator.needs_geometry()
             && self.law.is_constant()
             && self.needs == Needs::NONE
             && self.rule.break_ratio.is_none()
@@ -505,6 +540,7 @@ impl<T: ParticleStorage> Simulation<T> {
             f_ext: &self.f_ext,
             motions: &self.motions,
             geometry_fresh,
+            spins: self.rot.as_mut().map(Rotation::system),
         })?;
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());
@@ -530,6 +566,17 @@ impl<T: ParticleStorage> Simulation<T> {
             };
             return Err(Error::NonFiniteState {
                 what,
+                index: i,
+                step: self.counters.steps,
+            });
+        }
+        if let Some(i) = self
+            .rot
+            .as_ref()
+            .and_then(|r| r.omega.iter().position(|w| !w.is_finite()))
+        {
+            return Err(Error::NonFiniteState {
+                what: "spin",
                 index: i,
                 step: self.counters.steps,
             });
@@ -567,11 +614,12 @@ impl<T: ParticleStorage> Simulation<T> {
             );
         }
         DebugBefore {
-            kinetic: kinetic_energy(p.masses(), &v),
+            kinetic: self.kinetic(),
             v,
+            omega: self.rot.as_ref().map(|r| r.omega.clone()),
             start_power,
             free: self.loadings.is_empty(),
-            momentum: momenta(p.positions(), p.velocities(), p.masses()),
+            momentum: self.momenta(),
         }
     }
 
@@ -583,13 +631,22 @@ impl<T: ParticleStorage> Simulation<T> {
         let p = &self.particles;
         let (v, m) = (p.velocities(), p.masses());
         let dt = self.last.dt;
-        let kinetic = kinetic_energy(m, v);
-        let dv2: f64 = v
+        let kinetic = self.kinetic();
+        let mut dv2: f64 = v
             .iter()
             .zip(&before.v)
             .zip(m)
             .map(|((a, b), mi)| 0.5 * mi * (*a - *b).length_squared())
             .sum();
+        if let (Some(r), Some(w0)) = (self.rot.as_ref(), before.omega.as_ref()) {
+            dv2 += r
+                .omega
+                .iter()
+                .zip(w0)
+                .zip(&r.inertia)
+                .map(|((a, b), i)| 0.5 * i * (a - b) * (a - b))
+                .sum::<f64>();
+        }
         // Round-off of an implicit solve grows with the condition number of M/dt + C,
         // about 1 + dt / (m / sum eta_hat).
         let kappa = match self.integrator.energy_identity() {
@@ -634,7 +691,7 @@ impl<T: ParticleStorage> Simulation<T> {
             // No external load: linear and angular momentum are conserved (central
             // pairwise forces, model.md section 1), to round-off of their magnitudes.
             let (p0, l0, s0, sl0) = before.momentum;
-            let (p1, l1, s1, sl1) = momenta(p.positions(), v, m);
+            let (p1, l1, s1, sl1) = self.momenta();
             debug_assert!(
                 (p1 - p0).length() <= 1e-10 * kappa * s0.max(s1) + 1e-300,
                 "invariant: linear momentum {p0} -> {p1} with no load"
@@ -646,6 +703,87 @@ impl<T: ParticleStorage> Simulation<T> {
         }
     }
 
+    /// Kinetic energy, translational plus (with spins) rotational (J per unit thickness).
+    fn kinetic(&self) -> f64 {
+        let p = &self.particles;
+        let mut e = kinetic_energy(p.masses(), p.velocities());
+        if let Some(r) = self.rot.as_ref() {
+            e += r
+                .omega
+                .iter()
+                .zip(&r.inertia)
+                .map(|(w, i)| 0.5 * i * w * w)
+                .sum::<f64>();
+        }
+        e
+    }
+
+    /// Normal and tangential relative velocity of contact `k` (stored geometry), the
+    /// tangential one of the contact point with the spins (`crate::damping` docs).
+    fn relative_velocity(&self, r: &Rotation, k: usize) -> (f64, f64) {
+        let (v, a) = (self.particles.velocities(), self.particles.radii());
+        let c = &self.contacts;
+        let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+        let n = c.normals()[k];
+        let l = crate::damping::lever_arms(c.lengths()[k], a[i], a[j]);
+        let dv = v[j] - v[i];
+        (
+            dv.dot(n),
+            n.perp().dot(dv) - (l[0] * r.omega[i] + l[1] * r.omega[j]),
+        )
+    }
+
+    /// Linear momentum, angular momentum about the origin (orbital plus spin), and their
+    /// scales.
+    #[cfg(debug_assertions)]
+    fn momenta(&self) -> (DVec2, f64, f64, f64) {
+        let p = &self.particles;
+        let (lin, mut ang, s, mut sl) = momenta(p.positions(), p.velocities(), p.masses());
+        if let Some(r) = self.rot.as_ref() {
+            for (w, i) in r.omega.iter().zip(&r.inertia) {
+                ang += i * w;
+                sl += (i * w).abs();
+            }
+        }
+        (lin, ang, s, sl)
+    }
+
+    /// Angular velocities (rad/s, counter-clockwise) of the particles, when the scene has
+    /// spins (its law declares tangential dashpots); `None` otherwise.
+    pub fn spins(&self) -> Option<&[f64]> {
+        self.rot.as_ref().map(|r| r.omega.as_slice())
+    }
+
+    /// Orientation angles (rad) integrated from the spins, when the scene has spins.
+    pub fn angles(&self) -> Option<&[f64]> {
+        self.rot.as_ref().map(|r| r.angle.as_slice())
+    }
+
+    /// Modifies the angular velocities (rad/s). A change to a non-finite value is rolled
+    /// back with [`Error::NonFinite`]; a scene without spins refuses with
+    /// [`Error::UnsupportedEffect`].
+    pub fn modify_spins(&mut self, f: impl FnOnce(&mut [f64])) -> Result<()> {
+        let Some(r) = self.rot.as_mut() else {
+            return Err(Error::UnsupportedEffect {
+                effect: "particle spins",
+                engine: "a scene without tangential dashpots",
+                hint: "declare tangential dashpots (contact::Tangential) to get spins",
+            });
+        };
+        let backup = r.omega.clone();
+        f(&mut r.omega);
+        if let Some(&w) = r.omega.iter().find(|w| !w.is_finite()) {
+            r.omega = backup;
+            return Err(Error::NonFinite {
+                what: "angular velocity",
+                value: w,
+            });
+        }
+        self.step_power = None;
+        self.power_of_last_step = false;
+        Ok(())
+    }
+
     /// `(external power, dissipation)` of the velocities now held, from the stored
     /// normals, coefficients, loads and reactions: those of the last step while
     /// `power_of_last_step` holds, else the ones the caller refreshed.
@@ -653,10 +791,21 @@ impl<T: ParticleStorage> Simulation<T> {
         let v = self.particles.velocities();
         let c = &self.contacts;
         let mut dissipation = 0.0;
-        for k in 0..c.len() {
-            let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
-            let rel = (v[j] - v[i]).dot(c.normals()[k]);
-            dissipation += c.eta_hat()[k] * rel * rel;
+        match self.rot.as_ref() {
+            None => {
+                for k in 0..c.len() {
+                    let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+                    let rel = (v[j] - v[i]).dot(c.normals()[k]);
+                    dissipation += c.eta_hat()[k] * rel * rel;
+                }
+            }
+            Some(r) => {
+                for k in 0..c.len() {
+                    let (vn, s) = self.relative_velocity(r, k);
+                    let e = c.eta_hat()[k];
+                    dissipation += e * vn * vn + r.beta * e * s * s;
+                }
+            }
         }
         let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
         for g in Group::ALL {
@@ -695,7 +844,7 @@ impl<T: ParticleStorage> Simulation<T> {
         self.step_power = step_power;
         self.counters.stress_evaluations += 1;
         let p = &self.particles;
-        let (x, v, m, r) = (p.positions(), p.velocities(), p.masses(), p.radii());
+        let (x, v, r) = (p.positions(), p.velocities(), p.radii());
         let ext = Extent::of(x, r);
         let area = ext.area();
         let (h, hdot) = self.height();
@@ -705,8 +854,17 @@ impl<T: ParticleStorage> Simulation<T> {
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
             let n = c.normals()[k];
-            let rel = (v[j] - v[i]).dot(n);
-            let f = n * (c.eta_hat()[k] * rel); // force on i
+            let f = match self.rot.as_ref() {
+                None => {
+                    let rel = (v[j] - v[i]).dot(n);
+                    n * (c.eta_hat()[k] * rel) // force on i
+                }
+                Some(r) => {
+                    let (vn, s) = self.relative_velocity(r, k);
+                    let e = c.eta_hat()[k];
+                    n * (e * vn) + n.perp() * (r.beta * e * s)
+                }
+            };
             let rv = n * c.lengths()[k];
             stress[0][0] += f.x * rv.x;
             stress[0][1] += f.x * rv.y;
@@ -714,14 +872,15 @@ impl<T: ParticleStorage> Simulation<T> {
             stress[1][1] += f.y * rv.y;
         }
         stress.iter_mut().flatten().for_each(|s| *s /= area);
-        let eta_tensor = love_weber_iter(
-            (0..c.len()).map(|k| ContactSample::<D2> {
-                normal: c.normals()[k],
-                length: c.lengths()[k],
-                eta_hat: c.eta_hat()[k],
-            }),
-            area,
-        )?;
+        let samples = (0..c.len()).map(|k| ContactSample::<D2> {
+            normal: c.normals()[k],
+            length: c.lengths()[k],
+            eta_hat: c.eta_hat()[k],
+        });
+        let eta_tensor = match self.rot.as_ref() {
+            None => love_weber_iter(samples, area)?,
+            Some(r) => love_weber_tangential_iter(samples, r.beta, area)?,
+        };
         let (eta_affine, affine_lateral_ratio) = match eta_tensor.uniaxial(1) {
             Ok(u) => (u.viscosity, u.lateral_ratio),
             Err(_) => (f64::NAN, f64::NAN),
@@ -754,7 +913,7 @@ impl<T: ParticleStorage> Simulation<T> {
             dissipation,
             regularisation_dissipation,
             external_power,
-            kinetic_energy: kinetic_energy(m, v),
+            kinetic_energy: self.kinetic(),
         })
     }
 }
@@ -786,6 +945,7 @@ fn momenta(x: &[DVec2], v: &[DVec2], m: &[f64]) -> (DVec2, f64, f64, f64) {
 #[cfg(debug_assertions)]
 struct DebugBefore {
     v: Vec<DVec2>,
+    omega: Option<Vec<f64>>,
     kinetic: f64,
     start_power: Option<(f64, f64)>,
     free: bool,

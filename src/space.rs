@@ -22,6 +22,10 @@ pub trait Space: Copy + Clone + Debug + Default + Send + Sync + 'static {
     /// viscosity `eta` and Poisson ratio 1/4 (eq. 7 = eq. 8): `8/(5 pi)` in 2D,
     /// `3/(2 pi)` in 3D.
     const C_PER_ETA: f64;
+    /// Moment of inertia of a uniform particle about its centre per `m a^2`: `1/2` for a
+    /// disk, `2/5` for a sphere (the spin's inertia where tangential dashpots are
+    /// declared).
+    const INERTIA_FACTOR: f64;
 
     /// The vector type (f64 components).
     type Vector: Copy
@@ -65,6 +69,7 @@ impl Space for D2 {
     const TOTAL_SOLID_ANGLE: f64 = 2.0 * std::f64::consts::PI;
     const MOMENT4: f64 = std::f64::consts::FRAC_PI_4;
     const C_PER_ETA: f64 = 8.0 / (5.0 * std::f64::consts::PI);
+    const INERTIA_FACTOR: f64 = 0.5;
     type Vector = DVec2;
 
     fn particle_measure(a: f64) -> f64 {
@@ -91,6 +96,7 @@ impl Space for D3 {
     const TOTAL_SOLID_ANGLE: f64 = 4.0 * std::f64::consts::PI;
     const MOMENT4: f64 = 4.0 * std::f64::consts::PI / 15.0;
     const C_PER_ETA: f64 = 3.0 / (2.0 * std::f64::consts::PI);
+    const INERTIA_FACTOR: f64 = 0.4;
     type Vector = DVec3;
 
     fn particle_measure(a: f64) -> f64 {

@@ -181,6 +181,32 @@ impl<S: Space> Tensor4<S> {
         }
     }
 
+    /// Adds `w sym(d_ik n_j n_l)`, the symmetrisation over `(ij)` and `(kl)` of
+    /// `d_ik n_j n_l`: `w/4 (d_ik n_j n_l + d_jk n_i n_l + d_il n_j n_k + d_jl n_i n_k)`, the
+    /// tangential part of the affine tensor of a contact (docs/theory.md).
+    pub fn add_tangential(&mut self, n: S::Vector, w: f64) {
+        let d = S::DIM;
+        let mut c = [0.0; 3];
+        for (i, ci) in c.iter_mut().enumerate().take(d) {
+            *ci = S::component(n, i);
+        }
+        let delta = |a: usize, b: usize| if a == b { 1.0 } else { 0.0 };
+        for i in 0..d {
+            for j in 0..d {
+                for k in 0..d {
+                    for l in 0..d {
+                        self.data[flat(i, j, k, l)] += 0.25
+                            * w
+                            * (delta(i, k) * c[j] * c[l]
+                                + delta(j, k) * c[i] * c[l]
+                                + delta(i, l) * c[j] * c[k]
+                                + delta(j, l) * c[i] * c[k]);
+                    }
+                }
+            }
+        }
+    }
+
     /// `self * s`.
     pub fn scaled(&self, s: f64) -> Self {
         let mut t = *self;

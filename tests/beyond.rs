@@ -445,11 +445,15 @@ fn tangential_law_affine_tensor_and_refusals() {
         ..PackingParams::default()
     })
     .unwrap();
+    // Bounded specimens take tangential dashpots too: the scene gets particle spins
+    // (objective dashpots; tests/tangential.rs).
     let bounded = Simulation::builder(spec.particles.clone())
         .contacts(spec.bonds.clone())
         .law(Tangential::new(Raw::constant(1.0).unwrap(), 0.2).unwrap())
-        .build();
-    assert!(matches!(bounded, Err(Error::UnsupportedEffect { .. })));
+        .build()
+        .unwrap();
+    use viscodem::ParticleStorage;
+    assert_eq!(bounded.spins().map(|s| s.len()), Some(spec.particles.len()));
 }
 
 #[test]

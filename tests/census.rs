@@ -676,16 +676,31 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
-        "tangential dashpots in the bounded engine",
+        "spins of a scene without tangential dashpots",
         Error::UnsupportedEffect { .. },
         {
             let s = small_lattice();
-            Simulation::builder(s.particles)
+            let mut sim = Simulation::builder(s.particles)
                 .contacts(s.bonds)
-                .law(Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap())
+                .law(Raw::constant(1.0).unwrap())
                 .build()
+                .unwrap();
+            sim.modify_spins(|w| w.fill(1.0))
         }
     );
+    case!(c, f, "spin NaN", Error::NonFinite { .. }, {
+        let s = small_lattice();
+        let mut sim = Simulation::builder(s.particles)
+            .contacts(s.bonds)
+            .law(Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap())
+            .build()
+            .unwrap();
+        let r = sim.modify_spins(|w| w[0] = f64::NAN);
+        // Rolled back: the scene steps on.
+        assert!(sim.spins().unwrap().iter().all(|w| *w == 0.0));
+        sim.step().unwrap();
+        r
+    });
     case!(
         c,
         f,

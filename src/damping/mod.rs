@@ -169,7 +169,6 @@ pub(crate) fn block(
 /// Lever arms `[l_i, l_j]` of a contact of branch length `length` between radii `a_i`,
 /// `a_j`: the contact point divides the branch in the ratio of the radii.
 #[inline]
-#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) fn lever_arms(length: f64, a_i: f64, a_j: f64) -> [f64; 2] {
     let s = length / (a_i + a_j);
     [a_i * s, a_j * s]

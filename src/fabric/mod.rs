@@ -20,5 +20,5 @@ pub use exact::{
 pub use psi::{ContactDensity, FourierPsi, PsiPolicy};
 pub use viscosity::{
     dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, love_weber_iter,
-    ContactSample, DashpotRule, PackingState,
+    love_weber_tangential_iter, ContactSample, DashpotRule, PackingState,
 };

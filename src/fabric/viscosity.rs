@@ -209,3 +209,41 @@ pub fn love_weber_iter<S: Space>(
     }
     Ok(t.scaled(1.0 / area))
 }
+
+/// Discrete eq. 4 with tangential dashpots `eta_t = beta eta_hat` (docs/theory.md):
+/// `eta_ijkl = (1/A) sum_c eta_hat r^2 [(1 - beta) n_i n_j n_k n_l + beta sym(d_ik n_j n_l)]`,
+/// the affine tensor (particles moving with `V = L x`, spins at the macroscopic spin, zero
+/// for a symmetric `L`). `beta = 0` gives [`love_weber_iter`] exactly.
+///
+/// Errors: those of [`love_weber_iter`]; `beta` negative or not finite.
+pub fn love_weber_tangential_iter<S: Space>(
+    contacts: impl IntoIterator<Item = ContactSample<S>>,
+    beta: f64,
+    area: f64,
+) -> Result<Tensor4<S>> {
+    if !(beta.is_finite() && beta >= 0.0) {
+        return Err(Error::OutOfRange {
+            what: "tangential ratio beta",
+            value: beta,
+            range: "[0, inf)",
+        });
+    }
+    if beta == 0.0 {
+        return love_weber_iter(contacts, area);
+    }
+    positive("assembly area", area)?;
+    let mut t = Tensor4::zero();
+    for (i, c) in contacts.into_iter().enumerate() {
+        let len = S::length(c.normal);
+        if !(len.is_finite() && len > 0.0) {
+            return Err(Error::DegenerateDirection { index: i });
+        }
+        positive("contact length r", c.length)?;
+        positive("dashpot coefficient eta_hat", c.eta_hat)?;
+        let n = c.normal * (1.0 / len);
+        let w = c.eta_hat * c.length * c.length;
+        t.add_n4(n, (1.0 - beta) * w);
+        t.add_tangential(n, beta * w);
+    }
+    Ok(t.scaled(1.0 / area))
+}

@@ -14,9 +14,11 @@
 //! contact pattern and the group motions are unchanged, and redone when contacts form or
 //! break; in the steady state a step allocates nothing.
 
-use super::{contact_forces, EnergyIdentity, Integrator, StepInfo, StepSystem};
+use super::{
+    contact_forces, contact_forces_spin, EnergyIdentity, Integrator, StepInfo, StepSystem,
+};
 use crate::contact::CellGrid;
-use crate::damping::{block, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
+use crate::damping::{block, lever_arms, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::loading::GroupMotion;
 use crate::measure::platen_height;
@@ -28,8 +30,8 @@ use std::collections::HashSet;
 /// ([`crate::damping`]).
 #[derive(Default)]
 struct DampingSolver {
-    /// Particle count and group-motion kinds of the dof map.
-    dof_key: Option<(usize, [u8; 3])>,
+    /// Particle count, group-motion kinds and spins of the dof map.
+    dof_key: Option<(usize, [u8; 3], bool)>,
     /// Contact topology the slots were computed for.
     contact_key: Option<(u64, usize)>,
     /// Particle pairs the sparsity pattern covers (a superset of the contacts).
@@ -39,6 +41,8 @@ struct DampingSolver {
     rhs: Vec<f64>,
     f: Vec<DVec2>,
     load: Vec<f64>,
+    torque: Vec<f64>,
+    load_rot: Vec<f64>,
     /// Dissipation of the dashpots at the last step's velocities (W per unit thickness).
     dissipation: f64,
 }
@@ -61,10 +65,11 @@ impl DampingSolver {
             kind(sys.motions[1]),
             kind(sys.motions[2]),
         ];
-        if self.dof_key != Some((n, kinds)) {
+        let key = (n, kinds, sys.spins.is_some());
+        if self.dof_key != Some(key) {
             self.build_dofs(sys);
             self.build_pattern(sys)?;
-            self.dof_key = Some((n, kinds));
+            self.dof_key = Some(key);
         }
         let ckey = (sys.contacts.topology_version(), sys.contacts.len());
         if self.contact_key != Some(ckey) {
@@ -83,25 +88,34 @@ impl DampingSolver {
             if let (Dof::Fixed(_), GroupMotion::PrescribedY(v)) =
                 (self.dofs.get(i, 1), sys.motions[sys.groups[i].index()])
             {
-                self.dofs.dof[2 * i + 1] = Dof::Fixed(v);
+                self.dofs.dof[self.dofs.comps * i + 1] = Dof::Fixed(v);
             }
         }
         Ok(())
     }
 
     /// Unknowns: every particle's x velocity (`0..N`), then in particle order the y
-    /// velocity of each free particle and one per rigid group.
+    /// velocity of each free particle and one per rigid group, then (with spins) every
+    /// particle's spin.
     fn build_dofs(&mut self, sys: &StepSystem<'_>) {
         let n = sys.x.len();
         let d = &mut self.dofs;
-        d.comps = 2;
+        let spins = sys.spins.is_some();
+        d.comps = if spins { 3 } else { 2 };
         d.dof.clear();
         let mut next = n as u32;
         let mut group_dof = [None::<u32>; 3];
         for i in 0..n {
             d.dof.push(Dof::Free(i as u32));
+            if spins {
+                // Placeholder, numbered below.
+                d.dof.push(Dof::Fixed(0.0));
+                d.dof.push(Dof::Fixed(0.0));
+            } else {
+                d.dof.push(Dof::Fixed(0.0));
+            }
             let g = sys.groups[i].index();
-            d.dof.push(match sys.motions[g] {
+            d.dof[d.comps * i + 1] = match sys.motions[g] {
                 GroupMotion::Free => {
                     next += 1;
                     Dof::Free(next - 1)
@@ -111,10 +125,16 @@ impl DampingSolver {
                     next - 1
                 })),
                 GroupMotion::PrescribedY(v) => Dof::Fixed(v),
-            });
+            };
+        }
+        if spins {
+            for i in 0..n {
+                d.dof[3 * i + 2] = Dof::Free(next);
+                next += 1;
+            }
         }
         d.ndof = next as usize;
-        d.finish(sys.masses, None);
+        d.finish(sys.masses, sys.spins.as_ref().map(|s| s.inertia));
     }
 
     /// Sparsity pattern and symbolic analysis for the current contacts plus every pair
@@ -176,18 +196,36 @@ impl DampingSolver {
         }
         let c = sys.contacts;
         let mut b = [0.0; 36];
-        for k in 0..c.len() {
-            let pair = (c.first()[k] as usize, c.second()[k] as usize);
-            block(
-                2,
-                c.normals()[k],
-                c.eta_hat()[k],
-                0.0,
-                [0.0; 2],
-                false,
-                &mut b,
-            );
-            s.add_block(&self.dofs, k, pair, &b[..16], &mut self.rhs);
+        match sys.spins.as_ref() {
+            None => {
+                for k in 0..c.len() {
+                    let pair = (c.first()[k] as usize, c.second()[k] as usize);
+                    block(
+                        2,
+                        c.normals()[k],
+                        c.eta_hat()[k],
+                        0.0,
+                        [0.0; 2],
+                        false,
+                        &mut b,
+                    );
+                    s.add_block(&self.dofs, k, pair, &b[..16], &mut self.rhs);
+                }
+            }
+            Some(sp) => {
+                for k in 0..c.len() {
+                    let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+                    let (en, l) = (c.eta_hat()[k], c.lengths()[k]);
+                    let arms = lever_arms(l, sys.radii[i], sys.radii[j]);
+                    block(3, c.normals()[k], en, sp.beta * en, arms, false, &mut b);
+                    s.add_block(&self.dofs, k, (i, j), &b, &mut self.rhs);
+                }
+                for i in 0..sys.x.len() {
+                    if let Dof::Free(d) = self.dofs.get(i, 2) {
+                        self.rhs[d as usize] += mass_scale * sp.inertia[i] * sp.omega[i];
+                    }
+                }
+            }
         }
         for i in 0..sys.x.len() {
             let m = sys.masses[i] * mass_scale;
@@ -218,9 +256,17 @@ impl DampingSolver {
         DVec2::new(comp(0), comp(1))
     }
 
+    /// Spin of particle `i` from the solution in `rhs` (scenes with spins).
+    fn solved_spin(&self, i: usize) -> f64 {
+        match self.dofs.get(i, 2) {
+            Dof::Free(d) => self.rhs[d as usize],
+            Dof::Fixed(v) => v,
+        }
+    }
+
     /// Writes the solution into the velocities, advances the positions, and returns the
     /// report (explicit bound of the new state and the reactions of prescribed groups).
-    fn finish(&mut self, sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
+    fn finish(&mut self, mut sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
         let n = sys.x.len();
         let mut vy_old = [0.0; 3];
         let mut my = [0.0; 3];
@@ -243,15 +289,55 @@ impl DampingSolver {
         }
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
-        contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+        let mut bound = f64::INFINITY;
+        if let Some(sp) = sys.spins.as_mut() {
+            for i in 0..n {
+                sp.omega[i] = self.solved_spin(i);
+                if !sp.omega[i].is_finite() {
+                    return Err(Error::NonFiniteState {
+                        what: "spin (implicit solve)",
+                        index: i,
+                        step: 0,
+                    });
+                }
+            }
+            self.torque.resize(n, 0.0);
+            self.load_rot.resize(n, 0.0);
+            contact_forces_spin(
+                sys.contacts,
+                sys.radii,
+                sys.v,
+                sp.omega,
+                sp.beta,
+                &mut self.f,
+                &mut self.torque,
+                &mut self.load,
+                &mut self.load_rot,
+            );
+            let rot: f64 = self
+                .torque
+                .iter()
+                .zip(sp.omega.iter())
+                .map(|(t, w)| t * w)
+                .sum();
+            for i in 0..n {
+                if self.load_rot[i] > 0.0 {
+                    bound = bound.min(sp.inertia[i] / self.load_rot[i]);
+                }
+                sp.angle[i] += sp.omega[i] * dt;
+            }
+            self.dissipation = -rot;
+        } else {
+            contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+            self.dissipation = 0.0;
+        }
         // Power of the contact forces on the particles: minus the dissipation.
-        self.dissipation = -self
+        self.dissipation -= self
             .f
             .iter()
             .zip(sys.v.iter())
             .map(|(f, v)| f.dot(*v))
             .sum::<f64>();
-        let mut bound = f64::INFINITY;
         let mut reaction = [0.0; 3];
         let mut fy = [0.0; 3];
         for i in 0..n {

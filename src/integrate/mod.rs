@@ -42,7 +42,25 @@ pub struct StepSystem<'a> {
     /// Whether the contacts' normals and lengths are up to date for `x`. When false (the
     /// simulation skipped the geometry stage because nothing but this integrator needs
     /// it, see [`Integrator::needs_geometry`]) the integrator computes the normals itself.
+    /// Always true when `spins` is `Some`.
     pub geometry_fresh: bool,
+    /// Particle spins, present when the scene declares tangential dashpots
+    /// ([`crate::contact::ContactLaw::tangential_ratio`]).
+    pub spins: Option<SpinSystem<'a>>,
+}
+
+/// The rotational part of a [`StepSystem`]: one spin unknown per particle, driven by the
+/// torques of objective tangential dashpots (`crate::damping` module docs).
+#[derive(Debug)]
+pub struct SpinSystem<'a> {
+    /// Angular velocities (rad/s, counter-clockwise), advanced in place.
+    pub omega: &'a mut [f64],
+    /// Orientation angles (rad), advanced in place (`+= dt omega`).
+    pub angle: &'a mut [f64],
+    /// Moments of inertia (kg m^2 per unit thickness; `m a^2 / 2` for a disk).
+    pub inertia: &'a [f64],
+    /// Tangential ratio `beta`: `eta_t = beta eta_hat` on every contact.
+    pub beta: f64,
 }
 
 /// What a step did.
@@ -162,6 +180,9 @@ pub struct Explicit {
     adj_start: Vec<u32>,
     adj: Vec<u32>,
     adj_key: Option<(u64, usize, usize)>,
+    /// Torques and rotational stability sums (scenes with spins).
+    torque: Vec<f64>,
+    load_rot: Vec<f64>,
 }
 
 /// Contacts or particles per parallel task: fixed, so that the work split never depends
@@ -189,6 +210,8 @@ impl Explicit {
             adj_start: vec![],
             adj: vec![],
             adj_key: None,
+            torque: vec![],
+            load_rot: vec![],
         }
     }
 
@@ -233,6 +256,50 @@ pub(crate) fn contact_forces(
     let nn = contacts.normals();
     let ok: Result<()> = scatter_forces(contacts, v, f, load, |c| Ok(nn[c]));
     debug_assert!(ok.is_ok());
+}
+
+/// Contact forces `f`, torques `torque` and the per-particle stability sums with
+/// objective tangential dashpots `eta_t = beta eta_hat` (`crate::damping` module docs):
+/// `load[i] = sum_c max(eta_hat, 2 eta_t)` and `load_rot[i] = sum_c 2 eta_t l_i^2`, so that
+/// `dt <= min_i min(m_i / load_i, I_i / load_rot_i)` bounds the explicit step
+/// (docs/theory.md). Uses the stored normals and lengths.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn contact_forces_spin(
+    contacts: &ContactList,
+    radii: &[f64],
+    v: &[DVec2],
+    omega: &[f64],
+    beta: f64,
+    f: &mut [DVec2],
+    torque: &mut [f64],
+    load: &mut [f64],
+    load_rot: &mut [f64],
+) {
+    f.fill(DVec2::ZERO);
+    torque.fill(0.0);
+    load.fill(0.0);
+    load_rot.fill(0.0);
+    let (ci, cj, eh) = (contacts.first(), contacts.second(), contacts.eta_hat());
+    let (nn, len) = (contacts.normals(), contacts.lengths());
+    for c in 0..ci.len() {
+        let (i, j) = (ci[c] as usize, cj[c] as usize);
+        let (n, en) = (nn[c], eh[c]);
+        let et = beta * en;
+        let l = crate::damping::lever_arms(len[c], radii[i], radii[j]);
+        let t = n.perp();
+        let dv = v[j] - v[i];
+        let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
+        let fc = n * (en * dv.dot(n)) + t * (et * s);
+        f[i] += fc;
+        f[j] -= fc;
+        torque[i] += et * s * l[0];
+        torque[j] += et * s * l[1];
+        let lt = en.max(2.0 * et);
+        load[i] += lt;
+        load[j] += lt;
+        load_rot[i] += 2.0 * et * l[0] * l[0];
+        load_rot[j] += 2.0 * et * l[1] * l[1];
+    }
 }
 
 /// The unit normal of contact `k` from the positions, exactly as
@@ -399,6 +466,114 @@ impl Explicit {
     }
 }
 
+impl Explicit {
+    /// The step of a scene with spins (tangential dashpots): forces and torques from the
+    /// stored geometry, serial (the same bits for any thread count), then symplectic Euler
+    /// on velocities and spins.
+    fn step_with_spins(&mut self, mut sys: StepSystem<'_>) -> Result<StepInfo> {
+        let n = sys.x.len();
+        let Some(sp) = sys.spins.take() else {
+            return Err(Error::NotFactorised {
+                what: "spin step without spins",
+            });
+        };
+        self.f.resize(n, DVec2::ZERO);
+        self.load.resize(n, 0.0);
+        self.torque.resize(n, 0.0);
+        self.load_rot.resize(n, 0.0);
+        contact_forces_spin(
+            sys.contacts,
+            sys.radii,
+            sys.v,
+            sp.omega,
+            sp.beta,
+            &mut self.f,
+            &mut self.torque,
+            &mut self.load,
+            &mut self.load_rot,
+        );
+        let mut bound = f64::INFINITY;
+        for i in 0..n {
+            if self.load[i] > 0.0 {
+                bound = bound.min(sys.masses[i] / self.load[i]);
+            }
+            if self.load_rot[i] > 0.0 {
+                bound = bound.min(sp.inertia[i] / self.load_rot[i]);
+            }
+        }
+        if !sys.f_ext.is_empty() {
+            for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
+                *f += *fe;
+            }
+        }
+        let dt = match self.step {
+            StepSize::Fixed(dt) => {
+                if dt > bound {
+                    return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
+                }
+                dt
+            }
+            StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
+        };
+        let (new_vy, reaction) = group_motion(&sys, &self.f, dt);
+        for i in 0..n {
+            let mut vi = sys.v[i] + self.f[i] * (dt / sys.masses[i]);
+            let g = sys.groups[i].index();
+            if sys.motions[g] != GroupMotion::Free {
+                vi.y = new_vy[g];
+            }
+            sys.v[i] = vi;
+            sys.x[i] += vi * dt;
+            sp.omega[i] += self.torque[i] * (dt / sp.inertia[i]);
+            sp.angle[i] += sp.omega[i] * dt;
+        }
+        Ok(StepInfo {
+            dt,
+            stable_dt: bound,
+            reaction,
+            regularisation_power: 0.0,
+        })
+    }
+}
+
+/// New vertical velocities of the constrained groups and the reactions of the prescribed
+/// ones, for symplectic Euler with forces `f` (contact plus external).
+#[allow(clippy::needless_range_loop)]
+fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> ([f64; 3], [f64; 3]) {
+    let mut fy = [0.0; 3];
+    let mut my = [0.0; 3];
+    let mut vy = [0.0; 3];
+    let constrained = sys.motions.iter().any(|m| *m != GroupMotion::Free);
+    if constrained {
+        for i in 0..sys.x.len() {
+            let g = sys.groups[i].index();
+            fy[g] += f[i].y;
+            my[g] += sys.masses[i];
+            vy[g] += sys.masses[i] * sys.v[i].y;
+        }
+    }
+    let mut new_vy = [0.0; 3];
+    let mut reaction = [0.0; 3];
+    for g in 0..3 {
+        match sys.motions[g] {
+            GroupMotion::Free => {}
+            GroupMotion::RigidY => {
+                if my[g] > 0.0 {
+                    new_vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
+                }
+            }
+            GroupMotion::PrescribedY(v) => {
+                new_vy[g] = v;
+                // M dV/dt = F + R  =>  R = M (V_new - V_old)/dt - F.
+                if my[g] > 0.0 {
+                    reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
+                }
+            }
+        }
+    }
+    (new_vy, reaction)
+}
+
 impl Integrator for Explicit {
     fn name(&self) -> &'static str {
         "explicit"
@@ -420,6 +595,9 @@ impl Integrator for Explicit {
     }
 
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        if sys.spins.is_some() {
+            return self.step_with_spins(sys);
+        }
         let n = sys.x.len();
         self.f.resize(n, DVec2::ZERO);
         self.load.resize(n, 0.0);
@@ -469,37 +647,7 @@ impl Integrator for Explicit {
             StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
         };
         // Group sums for rigid and prescribed vertical motion.
-        let mut fy = [0.0; 3];
-        let mut my = [0.0; 3];
-        let mut vy = [0.0; 3];
-        let constrained = sys.motions.iter().any(|m| *m != GroupMotion::Free);
-        if constrained {
-            for i in 0..n {
-                let g = sys.groups[i].index();
-                fy[g] += self.f[i].y;
-                my[g] += sys.masses[i];
-                vy[g] += sys.masses[i] * sys.v[i].y;
-            }
-        }
-        let mut new_vy = [0.0; 3];
-        let mut reaction = [0.0; 3];
-        for g in 0..3 {
-            match sys.motions[g] {
-                GroupMotion::Free => {}
-                GroupMotion::RigidY => {
-                    if my[g] > 0.0 {
-                        new_vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
-                    }
-                }
-                GroupMotion::PrescribedY(v) => {
-                    new_vy[g] = v;
-                    // M dV/dt = F + R  =>  R = M (V_new - V_old)/dt - F.
-                    if my[g] > 0.0 {
-                        reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
-                    }
-                }
-            }
-        }
+        let (new_vy, reaction) = group_motion(&sys, &self.f, dt);
         let update = |x: &mut DVec2, v: &mut DVec2, f: DVec2, m: f64, g: Group| {
             let mut vi = *v + f * (dt / m);
             if sys.motions[g.index()] != GroupMotion::Free {

@@ -1,0 +1,167 @@
+//! Tangential dashpots in bounded specimens: objective (particle spins), in all three
+//! integrators, and the affine response of docs/theory.md on a lattice.
+
+use glam::DVec2;
+use viscodem::contact::{ContactLaw, Raw, Tangential};
+use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+use viscodem::loading::{Transmission, UniaxialStress};
+use viscodem::scene::{disordered_packing, hex_lattice, PackingParams};
+use viscodem::{Error, ParticleStorage, Simulation};
+
+fn tangential(beta: f64) -> Tangential<Raw> {
+    Tangential::new(Raw::constant(1.0).unwrap(), beta).unwrap()
+}
+
+fn packing() -> viscodem::scene::Specimen {
+    disordered_packing(&PackingParams {
+        n: 200,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+    .unwrap()
+}
+
+/// A rigid rotation of the whole assembly, `v = Omega perp(x - c)` with every spin at
+/// `Omega`, produces no contact force: the observed dissipation and stress are zero to
+/// round-off, and explicit and backward Euler steps keep the rotation (no force changes
+/// any velocity or spin). With the spins left at zero the same translational field
+/// dissipates: the test would catch a non-objective dashpot.
+#[test]
+fn rigid_rotation_produces_no_force() {
+    let spec = packing();
+    let omega = 0.7;
+    let centre = DVec2::new(3.0, -1.0);
+    let integrators: Vec<(&str, Box<dyn Integrator>)> = vec![
+        ("explicit", Box::new(Explicit::fixed(1e-4).unwrap())),
+        (
+            "backward Euler",
+            Box::new(BackwardEuler::new(1e-2).unwrap()),
+        ),
+    ];
+    for (name, integ) in integrators {
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .law(tangential(0.5))
+            .integrator_boxed(integ)
+            .build()
+            .unwrap();
+        assert!(sim.spins().is_some());
+        sim.modify_particles(|p| {
+            let k = p.split_mut();
+            for (v, x) in k.v.iter_mut().zip(k.x.iter()) {
+                *v = (*x - centre).perp() * omega;
+            }
+        })
+        .unwrap();
+        // Spins at zero: the translational field alone shears every contact.
+        let o = sim.observe().unwrap();
+        let speed2 = o.kinetic_energy;
+        assert!(o.dissipation > 1e-3 * speed2, "{name}: {}", o.dissipation);
+        sim.modify_spins(|w| w.fill(omega)).unwrap();
+        let o = sim.observe().unwrap();
+        let scale: f64 = sim.contacts().eta_hat().iter().sum::<f64>() * omega * omega * 100.0;
+        assert!(
+            o.dissipation.abs() < 1e-13 * scale,
+            "{name}: {}",
+            o.dissipation
+        );
+        for s in o.stress.iter().flatten() {
+            assert!(s.abs() < 1e-13 * omega * 10.0, "{name}: stress {s}");
+        }
+        // One step: both schemes evaluate the dashpots at the start configuration, where
+        // the field is rigid, so no velocity or spin changes. (Later steps see the
+        // positions advanced along straight lines, which stretches the assembly by
+        // `O(Omega dt)^2`: that is the scheme, not the dashpots.)
+        let v0 = sim.particles().velocities().to_vec();
+        sim.step().unwrap();
+        let mut worst: f64 = 0.0;
+        for (v, v0) in sim.particles().velocities().iter().zip(&v0) {
+            worst = worst.max((*v - *v0).length());
+        }
+        assert!(worst < 1e-12, "{name}: velocities changed by {worst}");
+        for w in sim.spins().unwrap() {
+            assert!((w - omega).abs() < 1e-12, "{name}: spin {w}");
+        }
+    }
+    // A scene without tangential dashpots has no spins.
+    let mut plain = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .law(Raw::constant(1.0).unwrap())
+        .build()
+        .unwrap();
+    assert!(plain.spins().is_none());
+    assert!(matches!(
+        plain.modify_spins(|w| w.fill(1.0)),
+        Err(Error::UnsupportedEffect { .. })
+    ));
+}
+
+fn lattice_run(beta: Option<f64>, integ: Box<dyn Integrator>, steps: usize) -> (f64, f64) {
+    let spec = hex_lattice(20, 24, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+    let law: Box<dyn ContactLaw> = match beta {
+        None => Box::new(Raw::constant(1.0).unwrap()),
+        Some(b) => Box::new(tangential(b)),
+    };
+    let mut sim = Simulation::builder(spec.particles.clone())
+        .law_boxed(law)
+        .integrator_boxed(integ)
+        .loading(UniaxialStress::new(1e-6, Transmission::Platens).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..steps {
+        sim.step().unwrap();
+    }
+    let o = sim.observe().unwrap();
+    assert!(o.strain.abs() < 1e-3, "{}", o.strain);
+    (o.eta_meas, o.lateral_ratio)
+}
+
+/// A bounded hexagonal lattice (20 x 24 disks, bonds to touching neighbours) with
+/// tangential dashpots `beta = 0.4` under uniaxial stress between platens, with each
+/// integrator. A lattice relaxes affinely and its 4th-order fabric is isotropic, so by
+/// docs/theory.md the response relative to normal dashpots alone is
+/// `3 (1 + beta) / (3 + beta)` in viscosity and `3 (1 - beta) / (3 + beta)` in lateral
+/// ratio. The free surfaces lower both responses alike (measured: -5.4 % against the
+/// interior value `8 lambda0 / 3` at this size, -1.4 % at 80 x 96 disks, for either
+/// `beta`), so the ratios hold to 0.5 % (measured: 0.37 % and 0.24 %). Explicit and
+/// backward Euler, run into the creeping regime (10,000 steps; 5 steps of 100 s), agree with
+/// the inertia-free step to 0.5 % (measured: 0.04 % and 0.1 %; the residue is the strain
+/// they accumulate on the way, 3e-4).
+#[test]
+fn lattice_with_tangential_dashpots_relaxes_affinely() {
+    let beta = 0.4;
+    let if_step = || Box::new(InertiaFree::new(StepControl::Strain(1e-5)).unwrap());
+    let (eta0, lat0) = lattice_run(None, if_step(), 1);
+    let (eta, lat) = lattice_run(Some(beta), if_step(), 1);
+    let want_eta = 3.0 * (1.0 + beta) / (3.0 + beta);
+    let want_lat = 3.0 * (1.0 - beta) / (3.0 + beta);
+    assert!(
+        ((eta / eta0) / want_eta - 1.0).abs() < 5e-3,
+        "{}",
+        eta / eta0
+    );
+    assert!(
+        ((lat / lat0) / want_lat - 1.0).abs() < 5e-3,
+        "{}",
+        lat / lat0
+    );
+    // Against the interior value: the surface effect of normal dashpots alone.
+    let interior = 8.0 / 3.0 * 3f64.sqrt() / 4.0;
+    assert!((eta0 / interior - 1.0).abs() < 0.06, "{eta0}");
+    for (name, integ, steps) in [
+        (
+            "explicit",
+            Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()) as Box<dyn Integrator>,
+            10_000,
+        ),
+        (
+            "backward Euler",
+            Box::new(BackwardEuler::new(100.0).unwrap()),
+            5,
+        ),
+    ] {
+        let (e, l) = lattice_run(Some(beta), integ, steps);
+        assert!((e / eta - 1.0).abs() < 5e-3, "{name}: {e} vs {eta}");
+        assert!((l / lat - 1.0).abs() < 5e-3, "{name}: {l} vs {lat}");
+    }
+}
