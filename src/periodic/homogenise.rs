@@ -17,8 +17,7 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
-use crate::contact::ContactList;
-use crate::damping::{block, Dof, DofMap, OrderingPolicy, SparseSystem};
+use crate::damping::{block, lever_arms, Dof, DofMap, OrderingPolicy, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::space::D2;
 use crate::tensor::Tensor4;
@@ -141,7 +140,7 @@ pub const REGULARISATION: f64 = 1e-9;
 /// topology is unchanged.
 #[derive(Default)]
 pub struct DampingSystem {
-    key: Option<(u64, usize, usize)>,
+    key: Option<(u64, usize, usize, bool)>,
     dofs: DofMap,
     sys: SparseSystem,
     /// Coupling `B`, column-major `ndof x 3`.
@@ -165,15 +164,27 @@ impl std::fmt::Debug for DampingSystem {
 }
 
 impl DampingSystem {
-    /// Unknowns `2p, 2p + 1` per particle, the pattern of every particle's own block and
-    /// of each contact pair, ordered by AMD (on a periodic cell the geometric dissection
-    /// of the wrapped positions cuts across the images).
-    fn build_pattern(&mut self, c: &ContactList, n: usize, masses: &[f64]) -> Result<()> {
+    /// Unknowns `2p, 2p + 1` per particle (and its spin `2N + p` with tangential
+    /// dashpots), the pattern of every particle's own block and of each contact pair,
+    /// ordered by AMD (on a periodic cell the geometric dissection of the wrapped
+    /// positions cuts across the images).
+    fn build_pattern(&mut self, asm: &PeriodicAssembly, spins: bool) -> Result<()> {
+        let (c, n) = (&asm.contacts, asm.len());
         let d = &mut self.dofs;
-        d.comps = 2;
-        d.dof = (0..2 * n as u32).map(Dof::Free).collect();
-        d.ndof = 2 * n;
-        d.finish(masses, None);
+        if spins {
+            d.comps = 3;
+            d.dof = (0..n as u32)
+                .flat_map(|p| [2 * p, 2 * p + 1, 2 * n as u32 + p].map(Dof::Free))
+                .collect();
+            d.ndof = 3 * n;
+            let inertia = inertias(asm);
+            d.finish(&asm.masses, Some(&inertia));
+        } else {
+            d.comps = 2;
+            d.dof = (0..2 * n as u32).map(Dof::Free).collect();
+            d.ndof = 2 * n;
+            d.finish(&asm.masses, None);
+        }
         let mut pairs: Vec<(u32, u32)> = (0..n as u32).map(|p| (p, p)).collect();
         for k in 0..c.len() {
             let (i, j) = (c.i[k], c.j[k]);
@@ -229,9 +240,10 @@ impl DampingSystem {
             }
         }
         let n = asm.len();
-        let key = (c.topology_version(), c.len(), n);
+        let spins = beta > 0.0;
+        let key = (c.topology_version(), c.len(), n, spins);
         if self.key != Some(key) {
-            self.build_pattern(c, n, &asm.masses)?;
+            self.build_pattern(asm, spins)?;
             self.key = Some(key);
         }
         let nd = self.dofs.ndof;
@@ -256,9 +268,22 @@ impl DampingSystem {
             if i == j {
                 continue;
             }
-            block(2, nrm, en, et, [0.0; 2], true, &mut blk);
-            self.sys
-                .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
+            if spins {
+                let l = lever_arms(c.length[k], asm.radii[i], asm.radii[j]);
+                block(3, nrm, en, et, l, false, &mut blk);
+                self.sys.add_block(&self.dofs, k, (i, j), &blk, &mut no_rhs);
+                // dW/d omega = -l eta_t s, s = t . (E r) for the affine modes.
+                let t = nrm.perp();
+                for (m, gm) in g.iter().enumerate() {
+                    let ts = et * t.dot(*gm);
+                    self.b[m * nd + 2 * n + i] -= l[0] * ts;
+                    self.b[m * nd + 2 * n + j] -= l[1] * ts;
+                }
+            } else {
+                block(2, nrm, en, et, [0.0; 2], true, &mut blk);
+                self.sys
+                    .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
+            }
             // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
             for (m, v) in kg.iter().enumerate() {
                 self.b[m * nd + 2 * j] += v.x;
@@ -320,10 +345,24 @@ impl DampingSystem {
         Ok(s)
     }
 
-    /// Unknowns (`2 N`).
+    /// Unknowns (`2 N`, or `3 N` with the spins of tangential dashpots).
     pub fn unknowns(&self) -> usize {
         self.dofs.ndof
     }
+
+    /// Whether the system carries spins (it was last assembled with `beta > 0`).
+    pub fn has_spins(&self) -> bool {
+        self.dofs.comps == 3
+    }
+}
+
+/// Moments of inertia of the disks, `m a^2 / 2` (kg m^2 per unit thickness).
+pub(crate) fn inertias(asm: &PeriodicAssembly) -> Vec<f64> {
+    asm.masses
+        .iter()
+        .zip(&asm.radii)
+        .map(|(m, a)| <D2 as crate::space::Space>::INERTIA_FACTOR * m * a * a)
+        .collect()
 }
 
 /// The relaxed and affine tensors of `asm` with coefficients `eta_n` (N s/m per unit

@@ -7,6 +7,7 @@ use super::calibrate::{CalibrationReport, Calibrator};
 use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
+use crate::damping::lever_arms;
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use glam::{DMat2, DVec2};
@@ -124,6 +125,9 @@ pub struct PeriodicSimulation {
     pos_buf: Vec<DVec2>,
     y_buf: Vec<f64>,
     u_buf: Vec<DVec2>,
+    /// Spins (rad/s) and moments of inertia, with tangential dashpots.
+    omega: Vec<f64>,
+    inertia: Vec<f64>,
 }
 
 impl std::fmt::Debug for PeriodicSimulation {
@@ -185,7 +189,13 @@ impl PeriodicSimulation {
             pos_buf: vec![],
             y_buf: vec![],
             u_buf: vec![],
+            omega: vec![],
+            inertia: vec![],
         };
+        if beta > 0.0 {
+            sim.omega = vec![0.0; sim.asm.len()];
+            sim.inertia = super::homogenise::inertias(&sim.asm);
+        }
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
         let positions = sim.asm.positions();
@@ -230,6 +240,11 @@ impl PeriodicSimulation {
     /// Tangential ratio in force (law's or calibrated).
     pub fn beta(&self) -> f64 {
         self.beta
+    }
+    /// Particle spins (rad/s), present with tangential dashpots (objective: they act on
+    /// the contact point's relative velocity, `crate::damping` module docs).
+    pub fn spins(&self) -> Option<&[f64]> {
+        (!self.omega.is_empty()).then_some(self.omega.as_slice())
     }
     /// The calibrator, if any.
     pub fn calibrator(&self) -> Option<&Calibrator> {
@@ -355,10 +370,22 @@ impl PeriodicSimulation {
         y.clear();
         y.resize(nd, 0.0);
         let mut bty = [0.0; 3];
+        let n = self.asm.len();
+        let spins = sys.has_spins();
+        if spins && self.omega.len() != n {
+            // Spins appear with a calibrated tangential ratio.
+            self.omega = vec![0.0; n];
+            self.inertia = super::homogenise::inertias(&self.asm);
+        }
         if mass_over_dt > 0.0 {
             for (p, (u, m)) in self.asm.u.iter().zip(&self.asm.masses).enumerate() {
                 y[2 * p] = mass_over_dt * m * u.x;
                 y[2 * p + 1] = mass_over_dt * m * u.y;
+            }
+            if spins {
+                for p in 0..n {
+                    y[2 * n + p] = mass_over_dt * self.inertia[p] * self.omega[p];
+                }
             }
             sys.solve_in_place(&mut y, 1)?;
             for (a, v) in bty.iter_mut().enumerate() {
@@ -416,6 +443,15 @@ impl PeriodicSimulation {
             }
             *up = v;
         }
+        if spins {
+            for p in 0..n {
+                let mut w = y[2 * n + p];
+                for (k, ek) in e.iter().enumerate() {
+                    w -= sys.x[k * nd + 2 * n + p] * ek;
+                }
+                self.omega[p] = w;
+            }
+        }
         // Stress from the contact forces (Love-Weber), independent of the Schur algebra.
         let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
         let mut sig = [0.0; 3];
@@ -426,12 +462,20 @@ impl PeriodicSimulation {
             );
             let r = self.asm.branch(c);
             let dv = u[j] - u[i] + lmat * r;
-            let f = apply_k(
-                self.asm.contacts.normal[c],
-                self.eta[c],
-                self.beta * self.eta[c],
-                dv,
-            );
+            let nrm = self.asm.contacts.normal[c];
+            let f = if spins {
+                let (en, et) = (self.eta[c], self.beta * self.eta[c]);
+                let l = lever_arms(
+                    self.asm.contacts.length[c],
+                    self.asm.radii[i],
+                    self.asm.radii[j],
+                );
+                let t = nrm.perp();
+                let s = t.dot(dv) - (l[0] * self.omega[i] + l[1] * self.omega[j]);
+                nrm * (en * dv.dot(nrm)) + t * (et * s)
+            } else {
+                apply_k(nrm, self.eta[c], self.beta * self.eta[c], dv)
+            };
             // Symmetric part of f r^T, Voigt.
             sig[0] += f.x * r.x;
             sig[1] += f.y * r.y;
