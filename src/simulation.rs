@@ -541,6 +541,7 @@ impl<T: ParticleStorage> Simulation<T> {
             motions: &self.motions,
             geometry_fresh,
             spins: self.rot.as_mut().map(Rotation::system),
+            cell: None,
         })?;
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());

@@ -372,6 +372,8 @@ impl DampingSolver {
 pub struct BackwardEuler {
     dt: f64,
     solver: DampingSolver,
+    /// The damping system of a periodic cell (used there only).
+    cell: crate::periodic::DampingSystem,
 }
 
 impl DampingSolver {
@@ -418,6 +420,7 @@ impl BackwardEuler {
         Ok(Self {
             dt,
             solver: DampingSolver::default(),
+            cell: Default::default(),
         })
     }
     /// The linear-algebra counters.
@@ -446,6 +449,14 @@ impl Integrator for BackwardEuler {
         }
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        if sys.cell.is_some() {
+            return crate::periodic::implicit_cell_step(
+                &mut self.cell,
+                sys,
+                1.0 / self.dt,
+                crate::periodic::CellDt::Fixed(self.dt),
+            );
+        }
         self.solver.prepare(&sys)?;
         let s = 1.0 / self.dt;
         self.solver.assemble(&sys, s);
@@ -501,6 +512,8 @@ pub struct InertiaFree {
     parent: Vec<usize>,
     /// Largest share of the power the drag may take ([`FLOPPY_FRACTION`]).
     floppy: f64,
+    /// The damping system of a periodic cell (used there only).
+    cell: crate::periodic::DampingSystem,
 }
 
 /// Default largest share of the external power the inertia-free regularisation drag may
@@ -544,6 +557,7 @@ impl InertiaFree {
             solver: DampingSolver::default(),
             parent: vec![],
             floppy: FLOPPY_FRACTION,
+            cell: Default::default(),
         })
     }
 
@@ -675,6 +689,20 @@ impl Integrator for InertiaFree {
         }
     }
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        if sys.cell.is_some() {
+            let step = match self.control {
+                StepControl::Time(dt) => crate::periodic::CellDt::Fixed(dt),
+                StepControl::Strain(de) => crate::periodic::CellDt::Strain(de),
+                StepControl::Adaptive { .. } => {
+                    return Err(Error::UnsupportedEffect {
+                        effect: "adaptive step control",
+                        engine: "a periodic cell",
+                        hint: "use StepControl::Time or StepControl::Strain (largest Voigt rate)",
+                    })
+                }
+            };
+            return crate::periodic::implicit_cell_step(&mut self.cell, sys, 0.0, step);
+        }
         self.check_connected(&sys)?;
         self.solver.prepare(&sys)?;
         self.solver.assemble(&sys, 0.0);

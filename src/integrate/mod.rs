@@ -47,6 +47,38 @@ pub struct StepSystem<'a> {
     /// Particle spins, present when the scene declares tangential dashpots
     /// ([`crate::contact::ContactLaw::tangential_ratio`]).
     pub spins: Option<SpinSystem<'a>>,
+    /// The macroscopic part of a periodic cell, present in a periodic domain. There `v`
+    /// holds the fluctuation velocities `u` (the velocity is `L x + u`), a contact's
+    /// relative velocity is `u_j - u_i + L r` with `r` its branch vector through the
+    /// images, and the integrator does not move `x`: the cell's owner advances the cell
+    /// and the fractional positions from the step's `u`, `L` and `dt`.
+    pub cell: Option<CellSystem<'a>>,
+}
+
+/// The macroscopic part of a periodic cell's step (docs/theory.md, the periodic cell):
+/// what the integrator closes the macroscopic equations with, and where it reports them.
+#[derive(Debug)]
+pub struct CellSystem<'a> {
+    /// Branch vectors of the contacts through their images, `h (s_j + k - s_i)` (m).
+    pub branches: &'a [DVec2],
+    /// Cell area (m^2).
+    pub area: f64,
+    /// Per Voigt component an imposed rate or an imposed stress.
+    pub control: &'a crate::periodic::MacroControl,
+    /// What the step found.
+    pub result: &'a mut CellResult,
+}
+
+/// What an integrator found for a periodic cell's step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CellResult {
+    /// Voigt rates `(L_xx, L_yy, 2 L_xy)` (1/s).
+    pub rate: [f64; 3],
+    /// Voigt stress `(sigma_xx, sigma_yy, sigma_xy)` (Pa m) from the contact forces.
+    pub stress: [f64; 3],
+    /// Affine and relaxed tensors of the configuration, where the step's factorisation
+    /// gives them (inertia-free steps).
+    pub tensors: Option<crate::periodic::Homogenised>,
 }
 
 /// The rotational part of a [`StepSystem`]: one spin unknown per particle, driven by the
@@ -595,6 +627,9 @@ impl Integrator for Explicit {
     }
 
     fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
+        if sys.cell.is_some() {
+            return crate::periodic::explicit_cell_step(sys, self.step);
+        }
         if sys.spins.is_some() {
             return self.step_with_spins(sys);
         }

@@ -17,6 +17,7 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
+use crate::contact::ContactList;
 use crate::damping::{block, lever_arms, Dof, DofMap, OrderingPolicy, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::space::D2;
@@ -168,8 +169,8 @@ impl DampingSystem {
     /// dashpots), the pattern of every particle's own block and of each contact pair,
     /// ordered by AMD (on a periodic cell the geometric dissection of the wrapped
     /// positions cuts across the images).
-    fn build_pattern(&mut self, asm: &PeriodicAssembly, spins: bool) -> Result<()> {
-        let (c, n) = (&asm.contacts, asm.len());
+    fn build_pattern(&mut self, p: &Parts<'_>, spins: bool) -> Result<()> {
+        let (c, n) = (p.contacts, p.masses.len());
         let d = &mut self.dofs;
         if spins {
             d.comps = 3;
@@ -177,13 +178,13 @@ impl DampingSystem {
                 .flat_map(|p| [2 * p, 2 * p + 1, 2 * n as u32 + p].map(Dof::Free))
                 .collect();
             d.ndof = 3 * n;
-            let inertia = inertias(asm);
-            d.finish(&asm.masses, Some(&inertia));
+            let inertia = inertias_of(p.masses, p.radii);
+            d.finish(p.masses, Some(&inertia));
         } else {
             d.comps = 2;
             d.dof = (0..2 * n as u32).map(Dof::Free).collect();
             d.ndof = 2 * n;
-            d.finish(&asm.masses, None);
+            d.finish(p.masses, None);
         }
         let mut pairs: Vec<(u32, u32)> = (0..n as u32).map(|p| (p, p)).collect();
         for k in 0..c.len() {
@@ -216,8 +217,26 @@ impl DampingSystem {
         beta: f64,
         mass_over_dt: f64,
     ) -> Result<()> {
-        let c = &asm.contacts;
-        if eta_n.len() != c.len() {
+        let branches: Vec<DVec2> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
+        let parts = Parts {
+            contacts: &asm.contacts,
+            branches: &branches,
+            radii: &asm.radii,
+            masses: &asm.masses,
+        };
+        self.assemble_factor_parts(&parts, eta_n, beta, mass_over_dt)
+    }
+
+    /// [`Self::assemble_factor`] from the assembly's parts (what an integrator sees).
+    pub(crate) fn assemble_factor_parts(
+        &mut self,
+        p: &Parts<'_>,
+        eta_n: &[f64],
+        beta: f64,
+        mass_over_dt: f64,
+    ) -> Result<()> {
+        let c = p.contacts;
+        if eta_n.len() != c.len() || p.branches.len() != c.len() {
             return Err(Error::LengthMismatch {
                 what: "dashpot coefficients",
                 got: eta_n.len(),
@@ -239,11 +258,11 @@ impl DampingSystem {
                 });
             }
         }
-        let n = asm.len();
+        let n = p.masses.len();
         let spins = beta > 0.0;
         let key = (c.topology_version(), c.len(), n, spins);
         if self.key != Some(key) {
-            self.build_pattern(asm, spins)?;
+            self.build_pattern(p, spins)?;
             self.key = Some(key);
         }
         let nd = self.dofs.ndof;
@@ -257,7 +276,7 @@ impl DampingSystem {
             let (i, j) = (c.i[k] as usize, c.j[k] as usize);
             let nrm = c.normal[k];
             let (en, et) = (eta_n[k], beta * eta_n[k]);
-            let r = asm.branch(k);
+            let r = p.branches[k];
             let g = modes(r);
             let kg = g.map(|gi| apply_k(nrm, en, et, gi));
             for a in 0..3 {
@@ -265,11 +284,13 @@ impl DampingSystem {
                     self.d[a][b] += g[a].dot(kg[b]);
                 }
             }
-            if i == j {
+            if i == j && !spins {
                 continue;
             }
             if spins {
-                let l = lever_arms(c.length[k], asm.radii[i], asm.radii[j]);
+                // A contact with the particle's own image still turns its spin: its
+                // translational entries cancel, the spin ones add up to eta_t |r|^2.
+                let l = lever_arms(c.length[k], p.radii[i], p.radii[j]);
                 block(3, nrm, en, et, l, false, &mut blk);
                 self.sys.add_block(&self.dofs, k, (i, j), &blk, &mut no_rhs);
                 // dW/d omega = -l eta_t s, s = t . (E r) for the affine modes.
@@ -283,6 +304,9 @@ impl DampingSystem {
                 block(2, nrm, en, et, [0.0; 2], true, &mut blk);
                 self.sys
                     .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
+            }
+            if i == j {
+                continue;
             }
             // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
             for (m, v) in kg.iter().enumerate() {
@@ -358,11 +382,23 @@ impl DampingSystem {
 
 /// Moments of inertia of the disks, `m a^2 / 2` (kg m^2 per unit thickness).
 pub(crate) fn inertias(asm: &PeriodicAssembly) -> Vec<f64> {
-    asm.masses
+    inertias_of(&asm.masses, &asm.radii)
+}
+
+fn inertias_of(masses: &[f64], radii: &[f64]) -> Vec<f64> {
+    masses
         .iter()
-        .zip(&asm.radii)
+        .zip(radii)
         .map(|(m, a)| <D2 as crate::space::Space>::INERTIA_FACTOR * m * a * a)
         .collect()
+}
+
+/// What the damping system of a cell is assembled from.
+pub(crate) struct Parts<'a> {
+    pub contacts: &'a ContactList,
+    pub branches: &'a [DVec2],
+    pub radii: &'a [f64],
+    pub masses: &'a [f64],
 }
 
 /// The relaxed and affine tensors of `asm` with coefficients `eta_n` (N s/m per unit

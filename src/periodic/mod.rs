@@ -18,4 +18,5 @@ pub use homogenise::{
     homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,
     REGULARISATION,
 };
+pub(crate) use simulation::{explicit_cell_step, implicit_cell_step, CellDt};
 pub use simulation::{Macro, MacroControl, PeriodicIntegrator, PeriodicSimulation, PeriodicStep};

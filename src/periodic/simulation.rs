@@ -5,11 +5,18 @@
 
 use super::calibrate::{CalibrationReport, Calibrator};
 use super::cell::PeriodicAssembly;
-use super::homogenise::{apply_k, DampingSystem, Homogenised};
+use super::homogenise::{apply_k, modes, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
+use crate::counters::Counters;
 use crate::damping::lever_arms;
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
+use crate::integrate::{
+    BackwardEuler, CellResult, CellSystem, InertiaFree, Integrator, SpinSystem, StepControl,
+    StepInfo, StepSystem,
+};
+use crate::loading::GroupMotion;
+use crate::particles::Group;
 use glam::{DMat2, DVec2};
 
 /// One component of the macroscopic control.
@@ -105,28 +112,35 @@ impl PeriodicStep {
     }
 }
 
-/// A periodic-cell simulation (2D).
+/// A periodic-cell simulation (2D): the cell's data (fractional positions, image shifts,
+/// the cell matrix) and contact topology, stepped by any [`Integrator`] (explicit,
+/// backward Euler, inertia-free), which closes the macroscopic equations of the
+/// [`MacroControl`] as part of its solve ([`crate::integrate::CellSystem`]).
 pub struct PeriodicSimulation {
     asm: PeriodicAssembly,
     law: Box<dyn ContactLaw>,
     beta: f64,
     control: MacroControl,
-    integrator: PeriodicIntegrator,
+    integrator: Box<dyn Integrator>,
     rule: ContactRule,
     calibrator: Option<Calibrator>,
     state: AssemblyState,
+    /// The calibrator's damping system (the integrator keeps its own).
     system: DampingSystem,
     eta: Vec<f64>,
     h0: DMat2,
     time: f64,
-    steps: u64,
-    /// Buffers reused from step to step: Cartesian positions, the inertial response `y`,
-    /// the new fluctuation velocities.
+    counters: Counters,
+    /// Buffers reused from step to step: Cartesian positions, branch vectors, the new
+    /// fluctuation velocities.
     pos_buf: Vec<DVec2>,
-    y_buf: Vec<f64>,
+    branch_buf: Vec<DVec2>,
     u_buf: Vec<DVec2>,
-    /// Spins (rad/s) and moments of inertia, with tangential dashpots.
+    groups: Vec<Group>,
+    result: CellResult,
+    /// Spins (rad/s), angles (rad) and moments of inertia, with tangential dashpots.
     omega: Vec<f64>,
+    angle: Vec<f64>,
     inertia: Vec<f64>,
 }
 
@@ -136,9 +150,29 @@ impl std::fmt::Debug for PeriodicSimulation {
             .field("particles", &self.asm.len())
             .field("contacts", &self.asm.contacts.len())
             .field("law", &self.law.name())
-            .field("integrator", &self.integrator)
+            .field("integrator", &self.integrator.name())
+            .field("control", &self.control)
             .field("time", &self.time)
-            .finish()
+            .field("steps", &self.counters.steps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PeriodicIntegrator {
+    /// The [`Integrator`] this stands for: [`InertiaFree`] with a fixed step or a strain
+    /// increment (the largest Voigt rate), or [`BackwardEuler`].
+    ///
+    /// Errors: a step or increment that is not finite and positive.
+    pub fn into_integrator(self) -> Result<Box<dyn Integrator>> {
+        Ok(match self {
+            PeriodicIntegrator::InertiaFree { dt } => {
+                Box::new(InertiaFree::new(StepControl::Time(dt))?)
+            }
+            PeriodicIntegrator::InertiaFreeStrain { increment } => {
+                Box::new(InertiaFree::new(StepControl::Strain(increment))?)
+            }
+            PeriodicIntegrator::BackwardEuler { dt } => Box::new(BackwardEuler::new(dt)?),
+        })
     }
 }
 
@@ -156,14 +190,23 @@ impl PeriodicSimulation {
         integrator: PeriodicIntegrator,
     ) -> Result<Self> {
         control.validate()?;
-        match integrator {
-            PeriodicIntegrator::InertiaFree { dt } | PeriodicIntegrator::BackwardEuler { dt } => {
-                positive("time step dt", dt)?;
-            }
-            PeriodicIntegrator::InertiaFreeStrain { increment } => {
-                positive("strain increment", increment)?;
-            }
-        }
+        let integrator = integrator.into_integrator()?;
+        Self::with_integrator(asm, law, control, integrator)
+    }
+
+    /// [`Self::new`] with any [`Integrator`]: [`crate::integrate::Explicit`],
+    /// [`BackwardEuler`] or [`InertiaFree`] (its step control: `Time(dt)`, or
+    /// `Strain(increment)` of the largest Voigt rate; adaptive control is for bounded
+    /// specimens).
+    ///
+    /// Errors: as [`Self::new`].
+    pub fn with_integrator(
+        asm: PeriodicAssembly,
+        law: Box<dyn ContactLaw>,
+        control: MacroControl,
+        integrator: Box<dyn Integrator>,
+    ) -> Result<Self> {
+        control.validate()?;
         if asm.contacts.is_empty() {
             return Err(Error::Empty {
                 what: "contacts of the periodic assembly",
@@ -185,17 +228,18 @@ impl PeriodicSimulation {
             system: DampingSystem::default(),
             eta: vec![],
             time: 0.0,
-            steps: 0,
+            counters: Counters::default(),
             pos_buf: vec![],
-            y_buf: vec![],
+            branch_buf: vec![],
             u_buf: vec![],
+            groups: vec![],
+            result: CellResult::default(),
             omega: vec![],
+            angle: vec![],
             inertia: vec![],
         };
-        if beta > 0.0 {
-            sim.omega = vec![0.0; sim.asm.len()];
-            sim.inertia = super::homogenise::inertias(&sim.asm);
-        }
+        sim.groups = vec![Group::Free; sim.asm.len()];
+        sim.ensure_spins();
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
         let positions = sim.asm.positions();
@@ -227,7 +271,54 @@ impl PeriodicSimulation {
     }
     /// Steps taken.
     pub fn steps(&self) -> u64 {
-        self.steps
+        self.counters.steps
+    }
+    /// Work counters (steps, law evaluations, psi estimates, contacts formed and broken).
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+    /// The integrator's name.
+    pub fn integrator_name(&self) -> &'static str {
+        self.integrator.name()
+    }
+    /// Lends the integrator a pool of `threads` worker threads (1: none); results are
+    /// bitwise the same for any count.
+    ///
+    /// Errors: [`Error::InvalidCount`] for 0, [`Error::ThreadPool`] when the pool cannot
+    /// start.
+    pub fn with_threads(mut self, threads: usize) -> Result<Self> {
+        if threads == 0 {
+            return Err(Error::InvalidCount {
+                what: "worker threads",
+                value: 0,
+                requirement: ">= 1",
+            });
+        }
+        let pool = if threads > 1 {
+            Some(std::sync::Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| Error::ThreadPool {
+                        reason: e.to_string(),
+                    })?,
+            ))
+        } else {
+            None
+        };
+        self.integrator.set_thread_pool(pool);
+        Ok(self)
+    }
+
+    /// Spins exist while the tangential ratio is positive (declared by the law or
+    /// calibrated).
+    fn ensure_spins(&mut self) {
+        if self.beta > 0.0 && self.omega.len() != self.asm.len() {
+            let n = self.asm.len();
+            self.omega = vec![0.0; n];
+            self.angle = vec![0.0; n];
+            self.inertia = super::homogenise::inertias(&self.asm);
+        }
     }
     /// Deformation gradient of the cell since the start, `F = h h0^-1`.
     pub fn deformation(&self) -> DMat2 {
@@ -266,9 +357,11 @@ impl PeriodicSimulation {
                 order,
                 z,
             )?);
+            self.counters.psi_estimates += 1;
         }
         if needs.gamma {
             self.state.gamma = Some(self.asm.gamma());
+            self.counters.gamma_estimates += 1;
         }
         Ok(())
     }
@@ -280,6 +373,7 @@ impl PeriodicSimulation {
                 .filter(|&c| self.asm.contacts.length[c] <= self.asm.contacts.touch[c] * (1.0 + b))
                 .collect();
             if keep.len() < self.asm.contacts.len() {
+                self.counters.contacts_broken += (self.asm.contacts.len() - keep.len()) as u64;
                 let old = std::mem::take(&mut self.asm.contacts);
                 let old_shift = std::mem::take(&mut self.asm.shift);
                 self.asm.contacts = ContactList {
@@ -296,8 +390,12 @@ impl PeriodicSimulation {
                 self.asm.update_geometry()?;
             }
         }
+        if self.rule.break_ratio.is_some() {
+            self.counters.break_checks += 1;
+        }
         if self.rule.form_on_touch {
-            self.asm.form_touching()?;
+            self.counters.contact_formation_checks += 1;
+            self.counters.contacts_formed += self.asm.form_touching()? as u64;
         }
         if self.asm.contacts.is_empty() {
             return Err(Error::Empty {
@@ -344,7 +442,9 @@ impl PeriodicSimulation {
         super::homogenise::homogenise_with(&mut self.system, &self.asm, &self.eta, self.beta)
     }
 
-    /// Advances one step.
+    /// Advances one step: geometry through the images, contact topology, the law (and the
+    /// calibration), then the integrator's step with the cell's macroscopic closure, then
+    /// the cell `h <- (I + dt L) h` and the fractional positions `s <- s + dt h^-1 u`.
     ///
     /// Errors: the law's errors, a singular macroscopic system (e.g. stress control on a
     /// cell that cannot resist it), non-finite results.
@@ -354,157 +454,57 @@ impl PeriodicSimulation {
         let calibrate = self
             .calibrator
             .as_ref()
-            .is_some_and(|c| self.steps.is_multiple_of(c.every() as u64));
+            .is_some_and(|c| self.counters.steps.is_multiple_of(c.every() as u64));
         let report = self.coefficients_now(calibrate)?;
-        let (mass_over_dt, dt_fixed) = match self.integrator {
-            PeriodicIntegrator::InertiaFree { dt } => (0.0, Some(dt)),
-            PeriodicIntegrator::InertiaFreeStrain { .. } => (0.0, None),
-            PeriodicIntegrator::BackwardEuler { dt } => (1.0 / dt, Some(dt)),
-        };
-        let sys = &mut self.system;
-        sys.assemble_factor(&self.asm, &self.eta, self.beta, mass_over_dt)?;
-        let s_bare = sys.relax()?;
-        let nd = sys.unknowns();
-        // Backward Euler: the inertial right-hand side and its response y = C'^-1 g.
-        let mut y = std::mem::take(&mut self.y_buf);
-        y.clear();
-        y.resize(nd, 0.0);
-        let mut bty = [0.0; 3];
-        let n = self.asm.len();
-        let spins = sys.has_spins();
-        if spins && self.omega.len() != n {
-            // Spins appear with a calibrated tangential ratio.
-            self.omega = vec![0.0; n];
-            self.inertia = super::homogenise::inertias(&self.asm);
-        }
-        if mass_over_dt > 0.0 {
-            for (p, (u, m)) in self.asm.u.iter().zip(&self.asm.masses).enumerate() {
-                y[2 * p] = mass_over_dt * m * u.x;
-                y[2 * p + 1] = mass_over_dt * m * u.y;
-            }
-            if spins {
-                for p in 0..n {
-                    y[2 * n + p] = mass_over_dt * self.inertia[p] * self.omega[p];
-                }
-            }
-            sys.solve_in_place(&mut y, 1)?;
-            for (a, v) in bty.iter_mut().enumerate() {
-                *v = sys.b[a * nd..(a + 1) * nd]
-                    .iter()
-                    .zip(&y)
-                    .map(|(p, q)| p * q)
-                    .sum();
-            }
-        }
-        // A sigma = S e + B^T y, with the controlled components closing the system.
-        let area = self.asm.cell.area();
-        let mut e = [0.0; 3];
-        let mut unknown = vec![];
-        for (k, c) in self.control.components.iter().enumerate() {
-            match *c {
-                Macro::Rate(v) => e[k] = v,
-                Macro::Stress(_) => unknown.push(k),
-            }
-        }
-        if !unknown.is_empty() {
-            let m = unknown.len();
-            let mut a = [[0.0; 3]; 3];
-            let mut rhs = [0.0; 3];
-            for (r, &k) in unknown.iter().enumerate() {
-                let Macro::Stress(sig) = self.control.components[k] else {
-                    unreachable!()
-                };
-                rhs[r] = area * sig - bty[k];
-                for (q, ek) in e.iter().enumerate() {
-                    if !unknown.contains(&q) {
-                        rhs[r] -= s_bare[k][q] * ek;
-                    }
-                }
-                for (cidx, &q) in unknown.iter().enumerate() {
-                    a[r][cidx] = s_bare[k][q];
-                }
-            }
-            let sol = solve3(a, rhs, m).ok_or(Error::Singular {
-                system: "relaxed cell under the imposed stress",
-            })?;
-            for (r, &k) in unknown.iter().enumerate() {
-                e[k] = sol[r];
-            }
-        }
-        // u = y - X e.
+        self.counters.law_evaluations += 1;
+        // The integrator reads the coefficients in use (calibrated) from the contacts.
+        self.asm.contacts.eta_hat.copy_from_slice(&self.eta);
+        self.ensure_spins();
+        let mut branches = std::mem::take(&mut self.branch_buf);
+        branches.clear();
+        branches.extend((0..self.asm.contacts.len()).map(|k| self.asm.branch(k)));
         let mut u = std::mem::take(&mut self.u_buf);
         u.clear();
-        u.resize(self.asm.len(), DVec2::ZERO);
-        for (p, up) in u.iter_mut().enumerate() {
-            let mut v = DVec2::new(y[2 * p], y[2 * p + 1]);
-            for (k, ek) in e.iter().enumerate() {
-                v.x -= sys.x[k * nd + 2 * p] * ek;
-                v.y -= sys.x[k * nd + 2 * p + 1] * ek;
+        u.extend_from_slice(&self.asm.u);
+        let mut x = std::mem::take(&mut self.pos_buf);
+        let area = self.asm.cell.area();
+        let spins = (self.beta > 0.0).then(|| SpinSystem {
+            omega: &mut self.omega,
+            angle: &mut self.angle,
+            inertia: &self.inertia,
+            beta: self.beta,
+        });
+        let info = self.integrator.step(StepSystem {
+            x: &mut x,
+            v: &mut u,
+            masses: &self.asm.masses,
+            radii: &self.asm.radii,
+            groups: &self.groups,
+            contacts: &self.asm.contacts,
+            f_ext: &[],
+            motions: &[GroupMotion::Free; 3],
+            geometry_fresh: true,
+            spins,
+            cell: Some(CellSystem {
+                branches: &branches,
+                area,
+                control: &self.control,
+                result: &mut self.result,
+            }),
+        });
+        self.pos_buf = x;
+        self.branch_buf = branches;
+        let info = match info {
+            Ok(info) => info,
+            Err(e) => {
+                self.u_buf = u;
+                return Err(e);
             }
-            *up = v;
-        }
-        if spins {
-            for p in 0..n {
-                let mut w = y[2 * n + p];
-                for (k, ek) in e.iter().enumerate() {
-                    w -= sys.x[k * nd + 2 * n + p] * ek;
-                }
-                self.omega[p] = w;
-            }
-        }
-        // Stress from the contact forces (Love-Weber), independent of the Schur algebra.
-        let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
-        let mut sig = [0.0; 3];
-        for c in 0..self.asm.contacts.len() {
-            let (i, j) = (
-                self.asm.contacts.i[c] as usize,
-                self.asm.contacts.j[c] as usize,
-            );
-            let r = self.asm.branch(c);
-            let dv = u[j] - u[i] + lmat * r;
-            let nrm = self.asm.contacts.normal[c];
-            let f = if spins {
-                let (en, et) = (self.eta[c], self.beta * self.eta[c]);
-                let l = lever_arms(
-                    self.asm.contacts.length[c],
-                    self.asm.radii[i],
-                    self.asm.radii[j],
-                );
-                let t = nrm.perp();
-                let s = t.dot(dv) - (l[0] * self.omega[i] + l[1] * self.omega[j]);
-                nrm * (en * dv.dot(nrm)) + t * (et * s)
-            } else {
-                apply_k(nrm, self.eta[c], self.beta * self.eta[c], dv)
-            };
-            // Symmetric part of f r^T, Voigt.
-            sig[0] += f.x * r.x;
-            sig[1] += f.y * r.y;
-            sig[2] += 0.5 * (f.x * r.y + f.y * r.x);
-        }
-        let sig = sig.map(|v| v / area);
-        let tensors = (mass_over_dt == 0.0).then(|| Homogenised::from_voigt(sys.d, s_bare, area));
-        let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
-        let dt = match (dt_fixed, self.integrator) {
-            (Some(dt), _) => dt,
-            (None, PeriodicIntegrator::InertiaFreeStrain { increment }) => {
-                if !(emax > 0.0 && emax.is_finite()) {
-                    return Err(Error::NonPositive {
-                        what: "macroscopic rate (strain-controlled step)",
-                        value: emax,
-                    });
-                }
-                increment / emax
-            }
-            _ => unreachable!(),
         };
-        if !(e.iter().all(|v| v.is_finite()) && u.iter().all(|v| v.is_finite())) {
-            return Err(Error::NonFiniteState {
-                what: "velocity",
-                index: 0,
-                step: self.steps,
-            });
-        }
+        let e = self.result.rate;
+        let dt = info.dt;
         // Advance: h <- (I + dt L) h, s <- s + dt h^-1 u.
+        let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
         let h_new = (DMat2::IDENTITY + lmat * dt) * self.asm.cell.h;
         positive("cell area after the step", h_new.determinant())?;
         let inv = h_new.inverse();
@@ -514,15 +514,14 @@ impl PeriodicSimulation {
         }
         std::mem::swap(&mut self.asm.u, &mut u);
         self.u_buf = u;
-        self.y_buf = y;
         self.asm.wrap();
         self.time += dt;
-        self.steps += 1;
+        self.counters.steps += 1;
         Ok(PeriodicStep {
             dt,
             rate: e,
-            stress: sig,
-            tensors,
+            stress: self.result.stress,
+            tensors: self.result.tensors.take(),
             calibration: report,
         })
     }
@@ -546,4 +545,336 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3], m: usize) -> Option<[f64; 3]> {
         b6[r] = b[r];
     }
     crate::tensor::solve_small(a6, b6, m).map(|x| [x[0], x[1], x[2]])
+}
+
+/// How an integrator chooses a periodic cell's step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum CellDt {
+    /// A fixed step (s).
+    Fixed(f64),
+    /// The largest Voigt rate (`|L_xx|`, `|L_yy|`, `|L_xy|`) moves by this per step.
+    Strain(f64),
+}
+
+impl CellDt {
+    fn dt(self, e: &[f64; 3]) -> Result<f64> {
+        match self {
+            CellDt::Fixed(dt) => Ok(dt),
+            CellDt::Strain(increment) => {
+                let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
+                if !(emax > 0.0 && emax.is_finite()) {
+                    return Err(Error::NonPositive {
+                        what: "macroscopic rate (strain-controlled step)",
+                        value: emax,
+                    });
+                }
+                Ok(increment / emax)
+            }
+        }
+    }
+}
+
+/// The implicit step of a periodic cell (inertia-free for `mass_over_dt == 0`, backward
+/// Euler otherwise): assemble and factorise `C` (+ `M / dt`), `B`, `D` on the one damping
+/// layer, solve the three affine modes (`X = C^-1 B`, the Schur complement `S = D - B^T X`)
+/// and the inertial response `y`, close the macroscopic equations `A sigma = S e + B^T y`
+/// for the stress-controlled components, then `u = y - X e` (and the spins with it).
+/// Writes `u` into `sys.v`, the spins into `sys.spins`, the rates, stress and (inertia
+/// free) tensors into the cell result; `x` is not moved.
+pub(crate) fn implicit_cell_step(
+    system: &mut DampingSystem,
+    mut sys: StepSystem<'_>,
+    mass_over_dt: f64,
+    step: CellDt,
+) -> Result<StepInfo> {
+    let Some(cell) = sys.cell.take() else {
+        return Err(Error::NotFactorised {
+            what: "cell step without a cell",
+        });
+    };
+    let n = sys.v.len();
+    let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
+    let parts = super::homogenise::Parts {
+        contacts: sys.contacts,
+        branches: cell.branches,
+        radii: sys.radii,
+        masses: sys.masses,
+    };
+    let eta = sys.contacts.eta_hat();
+    system.assemble_factor_parts(&parts, eta, beta, mass_over_dt)?;
+    let s_bare = system.relax()?;
+    let nd = system.unknowns();
+    let spins = system.has_spins();
+    // Backward Euler: the inertial right-hand side and its response y = C'^-1 g.
+    let mut y = vec![0.0; nd];
+    let mut bty = [0.0; 3];
+    if mass_over_dt > 0.0 {
+        for (p, (u, m)) in sys.v.iter().zip(sys.masses).enumerate() {
+            y[2 * p] = mass_over_dt * m * u.x;
+            y[2 * p + 1] = mass_over_dt * m * u.y;
+        }
+        if let (true, Some(sp)) = (spins, sys.spins.as_ref()) {
+            for p in 0..n {
+                y[2 * n + p] = mass_over_dt * sp.inertia[p] * sp.omega[p];
+            }
+        }
+        system.solve_in_place(&mut y, 1)?;
+        for (a, v) in bty.iter_mut().enumerate() {
+            *v = system.b[a * nd..(a + 1) * nd]
+                .iter()
+                .zip(&y)
+                .map(|(p, q)| p * q)
+                .sum();
+        }
+    }
+    // A sigma = S e + B^T y, with the controlled components closing the system.
+    let area = cell.area;
+    let e = close_macro(cell.control, area, &s_bare, &bty)?;
+    // u = y - X e.
+    let mut u = vec![DVec2::ZERO; n];
+    for (p, up) in u.iter_mut().enumerate() {
+        let mut v = DVec2::new(y[2 * p], y[2 * p + 1]);
+        for (k, ek) in e.iter().enumerate() {
+            v.x -= system.x[k * nd + 2 * p] * ek;
+            v.y -= system.x[k * nd + 2 * p + 1] * ek;
+        }
+        *up = v;
+    }
+    let mut omega = vec![];
+    if spins {
+        omega = (0..n)
+            .map(|p| {
+                let mut w = y[2 * n + p];
+                for (k, ek) in e.iter().enumerate() {
+                    w -= system.x[k * nd + 2 * n + p] * ek;
+                }
+                w
+            })
+            .collect();
+    }
+    let sig = cell_stress(&sys, cell.branches, &u, &omega, beta, &e, area);
+    let tensors = (mass_over_dt == 0.0).then(|| Homogenised::from_voigt(system.d, s_bare, area));
+    let dt = step.dt(&e)?;
+    if !(e.iter().all(|v| v.is_finite())
+        && u.iter().all(|v| v.is_finite())
+        && omega.iter().all(|w| w.is_finite()))
+    {
+        return Err(Error::NonFiniteState {
+            what: "velocity",
+            index: 0,
+            step: 0,
+        });
+    }
+    sys.v.copy_from_slice(&u);
+    if let Some(sp) = sys.spins.as_mut() {
+        if spins {
+            sp.omega.copy_from_slice(&omega);
+        }
+        for (a, w) in sp.angle.iter_mut().zip(sp.omega.iter()) {
+            *a += w * dt;
+        }
+    }
+    cell.result.rate = e;
+    cell.result.stress = sig;
+    cell.result.tensors = tensors;
+    Ok(StepInfo {
+        dt,
+        stable_dt: f64::INFINITY,
+        reaction: [0.0; 3],
+        regularisation_power: 0.0,
+    })
+}
+
+/// The macroscopic rates `e` that close `A sigma = S e + b` for the stress-controlled
+/// components of `control` (the others imposed).
+fn close_macro(
+    control: &MacroControl,
+    area: f64,
+    s_bare: &[[f64; 3]; 3],
+    b: &[f64; 3],
+) -> Result<[f64; 3]> {
+    let mut e = [0.0; 3];
+    let mut unknown = vec![];
+    for (k, c) in control.components.iter().enumerate() {
+        match *c {
+            Macro::Rate(v) => e[k] = v,
+            Macro::Stress(_) => unknown.push(k),
+        }
+    }
+    if !unknown.is_empty() {
+        let m = unknown.len();
+        let mut a = [[0.0; 3]; 3];
+        let mut rhs = [0.0; 3];
+        for (r, &k) in unknown.iter().enumerate() {
+            let Macro::Stress(sig) = control.components[k] else {
+                unreachable!()
+            };
+            rhs[r] = area * sig - b[k];
+            for (q, ek) in e.iter().enumerate() {
+                if !unknown.contains(&q) {
+                    rhs[r] -= s_bare[k][q] * ek;
+                }
+            }
+            for (cidx, &q) in unknown.iter().enumerate() {
+                a[r][cidx] = s_bare[k][q];
+            }
+        }
+        let sol = solve3(a, rhs, m).ok_or(Error::Singular {
+            system: "relaxed cell under the imposed stress",
+        })?;
+        for (r, &k) in unknown.iter().enumerate() {
+            e[k] = sol[r];
+        }
+    }
+    Ok(e)
+}
+
+/// Voigt stress from the contact forces (Love-Weber) with fluctuation velocities `u`,
+/// spins `omega` (empty without), rates `e`.
+fn cell_stress(
+    sys: &StepSystem<'_>,
+    branches: &[DVec2],
+    u: &[DVec2],
+    omega: &[f64],
+    beta: f64,
+    e: &[f64; 3],
+    area: f64,
+) -> [f64; 3] {
+    let c = sys.contacts;
+    let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
+    let mut sig = [0.0; 3];
+    for k in 0..c.len() {
+        let (i, j) = (c.i[k] as usize, c.j[k] as usize);
+        let r = branches[k];
+        let dv = u[j] - u[i] + lmat * r;
+        let nrm = c.normal[k];
+        let en = c.eta_hat()[k];
+        let f = if omega.is_empty() {
+            apply_k(nrm, en, beta * en, dv)
+        } else {
+            let et = beta * en;
+            let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
+            let t = nrm.perp();
+            let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
+            nrm * (en * dv.dot(nrm)) + t * (et * s)
+        };
+        // Symmetric part of f r^T, Voigt.
+        sig[0] += f.x * r.x;
+        sig[1] += f.y * r.y;
+        sig[2] += 0.5 * (f.x * r.y + f.y * r.x);
+    }
+    sig.map(|v| v / area)
+}
+
+/// Symplectic Euler in a periodic cell: the stress-controlled rates close the macroscopic
+/// equations on the instantaneous stress, `A sigma = A sigma(u, omega; e = 0) + D e`
+/// (`D` the affine Voigt matrix times the area), then the dashpot forces and torques at
+/// `u_j - u_i + L r` advance the fluctuation velocities and spins; `x` is not moved. The
+/// step is `step` of the explicit stability bound (docs/theory.md), as in bounded
+/// specimens.
+pub(crate) fn explicit_cell_step(
+    mut sys: StepSystem<'_>,
+    step: crate::integrate::StepSize,
+) -> Result<StepInfo> {
+    let Some(cell) = sys.cell.take() else {
+        return Err(Error::NotFactorised {
+            what: "cell step without a cell",
+        });
+    };
+    let n = sys.v.len();
+    let c = sys.contacts;
+    let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
+    let omega: Vec<f64> = sys.spins.as_ref().map_or(vec![], |s| s.omega.to_vec());
+    let area = cell.area;
+    // D and the stress at e = 0.
+    let mut d = [[0.0; 3]; 3];
+    for k in 0..c.len() {
+        let nrm = c.normal[k];
+        let en = c.eta_hat()[k];
+        let g = modes(cell.branches[k]);
+        let kg = g.map(|gi| apply_k(nrm, en, beta * en, gi));
+        for a in 0..3 {
+            for b in 0..3 {
+                d[a][b] += g[a].dot(kg[b]);
+            }
+        }
+    }
+    let s0 = cell_stress(&sys, cell.branches, sys.v, &omega, beta, &[0.0; 3], area);
+    let e = close_macro(cell.control, area, &d, &s0.map(|v| v * area))?;
+    let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
+    let mut f = vec![DVec2::ZERO; n];
+    let mut torque = vec![0.0; n];
+    let mut load = vec![0.0; n];
+    let mut load_rot = vec![0.0; n];
+    for k in 0..c.len() {
+        let (i, j) = (c.i[k] as usize, c.j[k] as usize);
+        let nrm = c.normal[k];
+        let en = c.eta_hat()[k];
+        let et = beta * en;
+        let dv = sys.v[j] - sys.v[i] + lmat * cell.branches[k];
+        let fc = if omega.is_empty() {
+            apply_k(nrm, en, et, dv)
+        } else {
+            let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
+            let t = nrm.perp();
+            let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
+            torque[i] += et * s * l[0];
+            torque[j] += et * s * l[1];
+            load_rot[i] += 2.0 * et * l[0] * l[0];
+            load_rot[j] += 2.0 * et * l[1] * l[1];
+            nrm * (en * dv.dot(nrm)) + t * (et * s)
+        };
+        if i != j {
+            f[i] += fc;
+            f[j] -= fc;
+        }
+        let lt = en.max(2.0 * et);
+        load[i] += lt;
+        load[j] += lt;
+    }
+    let mut bound = f64::INFINITY;
+    let inertia = sys.spins.as_ref().map(|s| s.inertia);
+    for i in 0..n {
+        if load[i] > 0.0 {
+            bound = bound.min(sys.masses[i] / load[i]);
+        }
+        if let (true, Some(inr)) = (load_rot[i] > 0.0, inertia) {
+            bound = bound.min(inr[i] / load_rot[i]);
+        }
+    }
+    let dt = match step {
+        crate::integrate::StepSize::Fixed(dt) => {
+            if dt > bound {
+                return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
+            }
+            dt
+        }
+        crate::integrate::StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
+    };
+    let sig = cell_stress(&sys, cell.branches, sys.v, &omega, beta, &e, area);
+    for i in 0..n {
+        sys.v[i] += f[i] * (dt / sys.masses[i]);
+    }
+    if let Some(sp) = sys.spins.as_mut() {
+        for i in 0..n {
+            sp.omega[i] += torque[i] * (dt / sp.inertia[i]);
+            sp.angle[i] += sp.omega[i] * dt;
+        }
+    }
+    if !(e.iter().all(|v| v.is_finite()) && sys.v.iter().all(|v| v.is_finite())) {
+        return Err(Error::NonFiniteState {
+            what: "velocity",
+            index: 0,
+            step: 0,
+        });
+    }
+    cell.result.rate = e;
+    cell.result.stress = sig;
+    cell.result.tensors = None;
+    Ok(StepInfo {
+        dt,
+        stable_dt: bound,
+        reaction: [0.0; 3],
+        regularisation_power: 0.0,
+    })
 }

@@ -1,0 +1,165 @@
+//! Every integrator in every domain: the periodic cell steps through the same
+//! `Integrator` trait as bounded specimens (explicit, backward Euler, inertia-free), with
+//! its macroscopic closure inside the integrator's solve.
+
+use viscodem::contact::{ContactLaw, Exact, Raw, Tangential};
+use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+use viscodem::periodic::{periodic_packing, MacroControl, PeriodicAssembly, PeriodicSimulation};
+use viscodem::scene::PackingParams;
+use viscodem::Error;
+
+fn cell() -> PeriodicAssembly {
+    periodic_packing(&PackingParams {
+        n: 150,
+        phi: 0.9,
+        seed: 4,
+        sweeps: 150,
+        stages: 20,
+        ..PackingParams::default()
+    })
+    .unwrap()
+}
+
+/// Uniaxial stress (Pa m), small enough that the runs stay within 3e-5 strain of the start
+/// configuration whose relaxed tensor they are compared with.
+const SIGMA: f64 = -1e-8;
+
+fn run(
+    law: Box<dyn ContactLaw>,
+    integ: Box<dyn Integrator>,
+    steps: usize,
+    threads: usize,
+) -> (PeriodicSimulation, viscodem::periodic::PeriodicStep) {
+    let mut s = PeriodicSimulation::with_integrator(
+        cell(),
+        law,
+        MacroControl::uniaxial_stress(SIGMA),
+        integ,
+    )
+    .unwrap()
+    .with_threads(threads)
+    .unwrap();
+    let mut last = None;
+    for _ in 0..steps {
+        last = Some(s.step().unwrap());
+    }
+    (s, last.unwrap())
+}
+
+/// Under uniaxial stress the inertia-free step follows the relaxed tensor; explicit and
+/// backward Euler steps, run into the creeping regime, reach the same rates: the explicit
+/// one within 0.5 % after 30,000 steps at half its stability bound, backward Euler with
+/// 10 s steps (about 100 inertial times `m / sum eta_hat`) after 20 steps (measured:
+/// 0.007 % and 0.003 % in `L_yy`; with tangential dashpots and spins 0.0005 % and
+/// 0.0001 %). Counters count the work; 1 and 2 threads give the same bits.
+#[test]
+fn every_integrator_steps_a_periodic_cell() {
+    for beta in [None, Some(0.3)] {
+        let law = || -> Box<dyn ContactLaw> {
+            match beta {
+                None => Box::new(Exact::new(1.0).unwrap()),
+                Some(b) => Box::new(Tangential::new(Exact::new(1.0).unwrap(), b).unwrap()),
+            }
+        };
+        let (s_if, st_if) = run(
+            law(),
+            Box::new(InertiaFree::new(StepControl::Time(1.0)).unwrap()),
+            1,
+            1,
+        );
+        assert_eq!(s_if.integrator_name(), "inertia-free");
+        assert!(st_if.tensors.is_some());
+        assert_eq!(s_if.spins().is_some(), beta.is_some());
+        let target = st_if.rate;
+        let (s_ex, st_ex) = run(
+            law(),
+            Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+            30_000,
+            1,
+        );
+        let (s_be, st_be) = run(law(), Box::new(BackwardEuler::new(10.0).unwrap()), 20, 1);
+        for (name, st, s) in [
+            ("explicit", &st_ex, &s_ex),
+            ("backward Euler", &st_be, &s_be),
+        ] {
+            println!(
+                "beta {beta:?} {name}: e_yy {:.6e} vs {:.6e}, lateral {:.5} vs {:.5}, strain {:.2e}",
+                st.rate[1],
+                target[1],
+                st.lateral_ratio(),
+                st_if.lateral_ratio(),
+                s.strain_yy()
+            );
+            assert!((st.rate[1] / target[1] - 1.0).abs() < 5e-3, "{name}");
+            assert!(
+                (st.lateral_ratio() - st_if.lateral_ratio()).abs() < 5e-3,
+                "{name}"
+            );
+            // The stress follows the control.
+            assert!(
+                (st.stress[1] / SIGMA - 1.0).abs() < 1e-9,
+                "{name}: {}",
+                st.stress[1]
+            );
+            assert!(st.stress[0].abs() < 1e-9 * SIGMA.abs(), "{name}");
+        }
+        assert_eq!(s_ex.counters().steps, 30_000);
+        assert_eq!(s_ex.counters().law_evaluations, 30_000);
+        assert_eq!(s_ex.counters().psi_estimates, 0);
+        // Two threads: the same bits.
+        let (s2, st2) = run(
+            law(),
+            Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+            200,
+            2,
+        );
+        let (s1, st1) = run(
+            law(),
+            Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+            200,
+            1,
+        );
+        assert_eq!(st1, st2);
+        assert_eq!(s1.assembly().fractional(), s2.assembly().fractional());
+    }
+}
+
+/// What the periodic cell refuses: adaptive step control (it adapts to the platen strain of
+/// bounded specimens), a fixed explicit step above the stability bound, zero threads.
+#[test]
+fn periodic_cell_refusals() {
+    let adaptive = InertiaFree::new(StepControl::Adaptive {
+        tol: 1e-3,
+        initial: 1e-3,
+        min: 1e-5,
+        max: 1e-2,
+    })
+    .unwrap();
+    let mut s = PeriodicSimulation::with_integrator(
+        cell(),
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::uniaxial_stress(1e-6),
+        Box::new(adaptive),
+    )
+    .unwrap();
+    assert!(matches!(s.step(), Err(Error::UnsupportedEffect { .. })));
+    let mut s = PeriodicSimulation::with_integrator(
+        cell(),
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::uniaxial_stress(1e-6),
+        Box::new(Explicit::fixed(1e3).unwrap()),
+    )
+    .unwrap();
+    assert!(matches!(
+        s.step(),
+        Err(Error::StepAboveStabilityLimit { .. })
+    ));
+    let s = PeriodicSimulation::with_integrator(
+        cell(),
+        Box::new(Raw::constant(1.0).unwrap()),
+        MacroControl::uniaxial_stress(1e-6),
+        Box::new(Explicit::fixed(1e-3).unwrap()),
+    )
+    .unwrap();
+    assert!(matches!(s.with_threads(0), Err(Error::InvalidCount { .. })));
+}
