@@ -196,7 +196,8 @@ impl UniaxialRun {
 /// Runs one uniaxial test on a copy of `specimen` with the case's integrator and sintered
 /// bonds plus new contacts on touch
 /// ([`ContactRule::default`]). `on_record` is called with the simulation and the new
-/// record at each record (progress lines, snapshots).
+/// record at each record (progress lines, snapshots); the record's whole
+/// [`crate::measure::Observation`] is `Simulation::last_observation`.
 pub fn run_uniaxial(
     specimen: &Specimen,
     case: &UniaxialCase,

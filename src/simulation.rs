@@ -183,6 +183,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             rule: self.rule,
             search,
             rot,
+            last_observation: None,
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
@@ -229,6 +230,8 @@ pub struct Simulation<T: ParticleStorage> {
     step_power: Option<(f64, f64, f64)>,
     /// Particle spins, when the law declares tangential dashpots.
     rot: Option<Rotation>,
+    /// The last observation, for observer callbacks that hold the simulation shared.
+    last_observation: Option<Observation>,
 }
 
 /// The rotational state of a scene with tangential dashpots.
@@ -893,7 +896,7 @@ impl<T: ParticleStorage> Simulation<T> {
             .unwrap_or(stress[1][1]);
         let l = affine_fit(x, v);
         let zc = c.coordination(x.len());
-        Ok(Observation {
+        let obs = Observation {
             time: self.time,
             step: self.counters.steps,
             height: h,
@@ -915,7 +918,16 @@ impl<T: ParticleStorage> Simulation<T> {
             regularisation_dissipation,
             external_power,
             kinetic_energy: self.kinetic(),
-        })
+        };
+        self.last_observation = Some(obs.clone());
+        Ok(obs)
+    }
+
+    /// The observation [`Self::observe`] last returned (`None` before the first): what a
+    /// callback that holds the simulation shared, such as the `on_record` of
+    /// [`crate::experiment::run_uniaxial`], reads of the record it is called for.
+    pub fn last_observation(&self) -> Option<&Observation> {
+        self.last_observation.as_ref()
     }
 }
 

@@ -163,3 +163,48 @@ fn periodic_cell_refusals() {
     .unwrap();
     assert!(matches!(s.with_threads(0), Err(Error::InvalidCount { .. })));
 }
+
+/// One builder idiom for both domains: the periodic builder takes the same calls as the
+/// bounded one and gives the same simulation as the constructor.
+#[test]
+fn periodic_builder_matches_the_constructor() {
+    let law = || Box::new(Exact::new(1.0).unwrap()) as Box<dyn ContactLaw>;
+    let ctl = MacroControl::uniaxial_stress(SIGMA);
+    let mut a = PeriodicSimulation::builder(cell())
+        .law_boxed(law())
+        .control(ctl)
+        .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+        .threads(2)
+        .build()
+        .unwrap();
+    let mut b = PeriodicSimulation::with_integrator(
+        cell(),
+        law(),
+        ctl,
+        Box::new(InertiaFree::new(StepControl::Time(1.0)).unwrap()),
+    )
+    .unwrap();
+    for _ in 0..3 {
+        assert_eq!(a.step().unwrap(), b.step().unwrap());
+    }
+    assert!(format!("{a:?}").contains("inertia-free"));
+    assert!(matches!(
+        PeriodicSimulation::builder(cell()).build(),
+        Err(Error::MissingLaw)
+    ));
+    assert!(matches!(
+        PeriodicSimulation::builder(cell())
+            .law_boxed(law())
+            .threads(0)
+            .build(),
+        Err(Error::InvalidCount { .. })
+    ));
+    // Default control: stress-free, so nothing moves.
+    let mut c = PeriodicSimulation::builder(cell())
+        .law_boxed(law())
+        .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+        .build()
+        .unwrap();
+    let st = c.step().unwrap();
+    assert!(st.rate.iter().all(|r| r.abs() < 1e-12), "{:?}", st.rate);
+}

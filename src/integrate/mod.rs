@@ -501,7 +501,9 @@ impl Explicit {
 impl Explicit {
     /// The step of a scene with spins (tangential dashpots): forces and torques from the
     /// stored geometry, serial (the same bits for any thread count), then symplectic Euler
-    /// on velocities and spins.
+    /// on velocities and spins. Kept out of line: the scenes without spins run the
+    /// normal-only step, whose code layout this must not change.
+    #[inline(never)]
     fn step_with_spins(&mut self, mut sys: StepSystem<'_>) -> Result<StepInfo> {
         let n = sys.x.len();
         let Some(sp) = sys.spins.take() else {
@@ -571,6 +573,7 @@ impl Explicit {
 /// New vertical velocities of the constrained groups and the reactions of the prescribed
 /// ones, for symplectic Euler with forces `f` (contact plus external).
 #[allow(clippy::needless_range_loop)]
+#[inline]
 fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> ([f64; 3], [f64; 3]) {
     let mut fy = [0.0; 3];
     let mut my = [0.0; 3];

@@ -19,4 +19,6 @@ pub use homogenise::{
     REGULARISATION,
 };
 pub(crate) use simulation::{explicit_cell_step, implicit_cell_step, CellDt};
-pub use simulation::{Macro, MacroControl, PeriodicIntegrator, PeriodicSimulation, PeriodicStep};
+pub use simulation::{
+    Macro, MacroControl, PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep,
+};

@@ -158,6 +158,95 @@ impl std::fmt::Debug for PeriodicSimulation {
     }
 }
 
+/// Builds a [`PeriodicSimulation`], in the idiom of [`crate::SimulationBuilder`]: the
+/// assembly, then the law (required), the macroscopic control (default: every component
+/// stress-free), the integrator (default: explicit, adaptive at half the stability
+/// bound), the contact rule (default: bonded), the calibration and the worker threads.
+pub struct PeriodicBuilder {
+    asm: PeriodicAssembly,
+    law: Option<Box<dyn ContactLaw>>,
+    control: MacroControl,
+    integrator: Option<Box<dyn Integrator>>,
+    rule: ContactRule,
+    calibrator: Option<Calibrator>,
+    threads: usize,
+}
+
+impl std::fmt::Debug for PeriodicBuilder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PeriodicBuilder")
+            .field("particles", &self.asm.len())
+            .field("law", &self.law.as_ref().map(|l| l.name()))
+            .field("control", &self.control)
+            .field("integrator", &self.integrator.as_ref().map(|i| i.name()))
+            .field("rule", &self.rule)
+            .field("calibrated", &self.calibrator.is_some())
+            .field("threads", &self.threads)
+            .finish()
+    }
+}
+
+impl PeriodicBuilder {
+    /// The contact law (required).
+    pub fn law(mut self, law: impl ContactLaw + 'static) -> Self {
+        self.law = Some(Box::new(law));
+        self
+    }
+    /// The contact law, already boxed.
+    pub fn law_boxed(mut self, law: Box<dyn ContactLaw>) -> Self {
+        self.law = Some(law);
+        self
+    }
+    /// The macroscopic control.
+    pub fn control(mut self, control: MacroControl) -> Self {
+        self.control = control;
+        self
+    }
+    /// The integrator.
+    pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
+        self.integrator = Some(Box::new(integrator));
+        self
+    }
+    /// The integrator, already boxed.
+    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator>) -> Self {
+        self.integrator = Some(integrator);
+        self
+    }
+    /// The contact rule.
+    pub fn rule(mut self, rule: ContactRule) -> Self {
+        self.rule = rule;
+        self
+    }
+    /// Relaxed calibration ([`Calibrator`]).
+    pub fn calibration(mut self, calibrator: Calibrator) -> Self {
+        self.calibrator = Some(calibrator);
+        self
+    }
+    /// Worker threads (default 1; results are bitwise the same for any count).
+    pub fn threads(mut self, threads: usize) -> Self {
+        self.threads = threads;
+        self
+    }
+    /// Validates everything and builds the simulation.
+    ///
+    /// Errors: [`Error::MissingLaw`], and those of [`PeriodicSimulation::with_integrator`],
+    /// [`PeriodicSimulation::with_rule`] and [`PeriodicSimulation::with_threads`].
+    pub fn build(self) -> Result<PeriodicSimulation> {
+        let law = self.law.ok_or(Error::MissingLaw)?;
+        let integrator = match self.integrator {
+            Some(i) => i,
+            None => Box::new(crate::integrate::Explicit::adaptive(0.5, f64::INFINITY)?),
+        };
+        let mut sim = PeriodicSimulation::with_integrator(self.asm, law, self.control, integrator)?
+            .with_rule(self.rule)?
+            .with_threads(self.threads)?;
+        if let Some(c) = self.calibrator {
+            sim = sim.with_calibration(c);
+        }
+        Ok(sim)
+    }
+}
+
 impl PeriodicIntegrator {
     /// The [`Integrator`] this stands for: [`InertiaFree`] with a fixed step or a strain
     /// increment (the largest Voigt rate), or [`BackwardEuler`].
@@ -177,6 +266,21 @@ impl PeriodicIntegrator {
 }
 
 impl PeriodicSimulation {
+    /// Starts a builder over `asm` ([`PeriodicBuilder`]).
+    pub fn builder(asm: PeriodicAssembly) -> PeriodicBuilder {
+        PeriodicBuilder {
+            asm,
+            law: None,
+            control: MacroControl {
+                components: [Macro::Stress(0.0); 3],
+            },
+            integrator: None,
+            rule: ContactRule::bonded(),
+            calibrator: None,
+            threads: 1,
+        }
+    }
+
     /// A simulation of `asm` under `law` and `control`. Tangential dashpots
     /// (`eta_t = beta eta_hat`) come from the law's
     /// [`ContactLaw::tangential_ratio`] and are off unless the law declares them.
@@ -772,6 +876,7 @@ fn cell_stress(
 /// `u_j - u_i + L r` advance the fluctuation velocities and spins; `x` is not moved. The
 /// step is `step` of the explicit stability bound (docs/theory.md), as in bounded
 /// specimens.
+#[inline(never)]
 pub(crate) fn explicit_cell_step(
     mut sys: StepSystem<'_>,
     step: crate::integrate::StepSize,
