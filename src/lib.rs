@@ -72,6 +72,7 @@
 pub mod contact;
 pub mod counters;
 pub mod damping;
+pub mod domain;
 pub mod error;
 pub mod experiment;
 pub mod fabric;
@@ -87,6 +88,7 @@ pub mod snow;
 pub mod space;
 pub mod tensor;
 
+pub use domain::Domain;
 pub use error::{Error, Result};
 pub use particles::{Group, ParticleStorage, Particles};
 pub use simulation::{Simulation, SimulationBuilder};

@@ -41,12 +41,18 @@ pub struct LoadContext<'a> {
     pub groups: &'a [Group],
     /// Time (s).
     pub time: f64,
+    /// The period along x (m) of a domain periodic along x, `None` when bounded.
+    pub period_x: Option<f64>,
 }
 
 impl LoadContext<'_> {
-    /// Width of the specimen's envelope, `max(x + a) - min(x - a)` (m).
+    /// Width of the specimen (m): its envelope's `max(x + a) - min(x - a)`, or the period of
+    /// a domain periodic along x.
     pub fn width(&self) -> f64 {
-        crate::measure::Extent::of(self.positions, self.radii).width()
+        match self.period_x {
+            Some(w) => w,
+            None => crate::measure::Extent::of(self.positions, self.radii).width(),
+        }
     }
 }
 

@@ -15,9 +15,11 @@
 //! Observers ([`Simulation::observe`]) run only when called.
 
 use crate::contact::{
-    break_contacts, AssemblyState, ContactLaw, ContactList, ContactRule, Needs, NeighbourSearch,
+    break_contacts_images, AssemblyState, ContactLaw, ContactList, ContactRule, Needs,
+    NeighbourSearch,
 };
 use crate::counters::Counters;
+use crate::domain::Domain;
 use crate::error::{Error, Result};
 use crate::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample, FourierPsi};
 use crate::integrate::{Explicit, Integrator, SpinSystem, StepInfo, StepSystem};
@@ -37,9 +39,19 @@ pub struct SimulationBuilder<T: ParticleStorage> {
     loadings: Vec<Box<dyn Loading>>,
     contacts: Option<ContactList>,
     threads: usize,
+    domain: Domain,
 }
 
 impl<T: ParticleStorage> SimulationBuilder<T> {
+    /// The domain (default [`Domain::Bounded`]). In [`Domain::PeriodicX`] the builder
+    /// wraps the positions into `[0, W)`, gives given contacts the image of their nearest
+    /// pair (minimum image) and detects the default contacts through the images; the
+    /// period must exceed twice the search distance `2 (2 a_max + skin)`
+    /// ([`Error::CellTooNarrow`]).
+    pub fn domain(mut self, domain: Domain) -> Self {
+        self.domain = domain;
+        self
+    }
     /// Worker threads (default 1). Results are bitwise identical for any count; 0 is
     /// refused by [`Self::build`] ([`Error::InvalidCount`]).
     pub fn threads(mut self, threads: usize) -> Self {
@@ -90,7 +102,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
 
     /// Validates everything and builds the simulation.
     pub fn build(self) -> Result<Simulation<T>> {
-        let particles = self.particles;
+        let mut particles = self.particles;
         if self.threads == 0 {
             return Err(Error::InvalidCount {
                 what: "worker threads",
@@ -105,19 +117,42 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         if n == 0 {
             return Err(Error::Empty { what: "particles" });
         }
+        let mean_radius = particles.radii().iter().sum::<f64>() / n as f64;
+        let period = self.domain.period_x();
+        if let Some(w) = period {
+            let rmax = particles.radii().iter().cloned().fold(0.0, f64::max);
+            let cut = 2.0 * rmax + self.rule.skin * mean_radius;
+            if w <= 2.0 * cut {
+                return Err(Error::CellTooNarrow { width: w, cut });
+            }
+            for x in particles.split_mut().x.iter_mut() {
+                x.x -= (x.x / w).floor() * w;
+                if x.x >= w {
+                    x.x -= w;
+                }
+            }
+        }
         let mut contacts = match self.contacts {
-            Some(c) => {
+            Some(mut c) => {
                 c.check_indices(n)?;
+                if let Some(w) = period {
+                    c.set_period_x(particles.positions(), w);
+                }
                 c
             }
-            None => ContactList::detect(particles.positions(), particles.radii())?,
+            None => match period {
+                None => ContactList::detect(particles.positions(), particles.radii())?,
+                Some(w) => detect_periodic_x(particles.positions(), particles.radii(), w),
+            },
         };
         contacts.update_geometry(particles.positions())?;
-        let mean_radius = particles.radii().iter().sum::<f64>() / n as f64;
-        let search = self
-            .rule
-            .form_on_touch
-            .then(|| NeighbourSearch::new(self.rule.skin * mean_radius));
+        let search = self.rule.form_on_touch.then(|| {
+            let s = NeighbourSearch::new(self.rule.skin * mean_radius);
+            match period {
+                Some(w) => s.with_period_x(w),
+                None => s,
+            }
+        });
         let law = self.law.ok_or(Error::MissingLaw)?;
         // Tangential dashpots are an effect the law declares: the scene gets particle
         // spins (one rotational unknown per particle) and pays nothing for them otherwise.
@@ -184,6 +219,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             search,
             rot,
             last_observation: None,
+            domain: self.domain,
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
@@ -232,6 +268,7 @@ pub struct Simulation<T: ParticleStorage> {
     rot: Option<Rotation>,
     /// The last observation, for observer callbacks that hold the simulation shared.
     last_observation: Option<Observation>,
+    domain: Domain,
 }
 
 /// The rotational state of a scene with tangential dashpots.
@@ -309,7 +346,48 @@ impl<T: ParticleStorage> Simulation<T> {
             loadings: vec![],
             contacts: None,
             threads: 1,
+            domain: Domain::Bounded,
         }
+    }
+
+    /// The domain.
+    pub fn domain(&self) -> Domain {
+        self.domain
+    }
+
+    /// Area of the assembly (m^2 per unit thickness): the envelope's, or in a domain
+    /// periodic along x the period times the envelope's height.
+    fn area(&self) -> f64 {
+        let ext = Extent::of(self.particles.positions(), self.particles.radii());
+        match self.domain.period_x() {
+            Some(w) => w * ext.height(),
+            None => ext.area(),
+        }
+    }
+
+    /// Wraps the positions back into `[0, W)` (periodic domains), keeping every branch.
+    fn wrap(&mut self) {
+        let Some(w) = self.domain.period_x() else {
+            return;
+        };
+        let x = self.particles.split_mut().x;
+        if x.iter().all(|p| (0.0..w).contains(&p.x)) {
+            return;
+        }
+        let wrapped: Vec<i32> = x
+            .iter_mut()
+            .map(|p| {
+                let k = (p.x / w).floor();
+                p.x -= k * w;
+                if p.x >= w {
+                    p.x -= w;
+                    k as i32 + 1
+                } else {
+                    k as i32
+                }
+            })
+            .collect();
+        self.contacts.rewrap(&wrapped);
     }
 
     /// The particles.
@@ -429,7 +507,7 @@ impl<T: ParticleStorage> Simulation<T> {
             self.counters.psi_estimates += 1;
         }
         if needs.gamma {
-            let area = Extent::of(self.particles.positions(), self.particles.radii()).area();
+            let area = self.area();
             self.state.gamma = Some(self.total_mass / area);
             self.counters.gamma_estimates += 1;
         }
@@ -440,6 +518,7 @@ impl<T: ParticleStorage> Simulation<T> {
     /// integrator computes it itself.
     fn geometry_skippable(&self) -> bool {
         self.rot.is_none()
+            && self.domain == Domain::Bounded
             && !self.integrator.needs_geometry()
             && self.law.is_constant()
             && self.needs == Needs::NONE
@@ -459,9 +538,9 @@ impl<T: ParticleStorage> Simulation<T> {
             if let Some(b) = self.rule.break_ratio {
                 self.counters.break_checks += 1;
                 let search = &mut self.search;
-                let broken = break_contacts(&mut self.contacts, b, |i, j| {
+                let broken = break_contacts_images(&mut self.contacts, b, |i, j, k| {
                     if let Some(s) = search.as_mut() {
-                        s.readmit(i, j);
+                        s.readmit_image(i, j, k);
                     }
                 })?;
                 self.counters.contacts_broken += broken as u64;
@@ -517,6 +596,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 masses: p.masses(),
                 groups: p.groups(),
                 time: self.time,
+                period_x: self.domain.period_x(),
             };
             for l in self.loadings.iter_mut() {
                 l.apply(&ctx, &mut self.f_ext, &mut self.motions)?;
@@ -585,6 +665,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 step: self.counters.steps,
             });
         }
+        self.wrap();
         self.time += info.dt;
         self.last = info;
         #[cfg(debug_assertions)]
@@ -700,8 +781,10 @@ impl<T: ParticleStorage> Simulation<T> {
                 (p1 - p0).length() <= 1e-10 * kappa * s0.max(s1) + 1e-300,
                 "invariant: linear momentum {p0} -> {p1} with no load"
             );
+            // Periodic images carry angular momentum across the seam: bounded only.
             debug_assert!(
-                (l1 - l0).abs() <= 1e-10 * kappa * sl0.max(sl1) + 1e-300,
+                self.domain != Domain::Bounded
+                    || (l1 - l0).abs() <= 1e-10 * kappa * sl0.max(sl1) + 1e-300,
                 "invariant: angular momentum {l0} -> {l1} with no load"
             );
         }
@@ -850,7 +933,8 @@ impl<T: ParticleStorage> Simulation<T> {
         let p = &self.particles;
         let (x, v, r) = (p.positions(), p.velocities(), p.radii());
         let ext = Extent::of(x, r);
-        let area = ext.area();
+        let area = self.area();
+        let width = self.domain.period_x().unwrap_or(ext.width());
         let (h, hdot) = self.height();
         let strain_rate = hdot / h;
         let c = &self.contacts;
@@ -869,7 +953,7 @@ impl<T: ParticleStorage> Simulation<T> {
                     n * (e * vn) + n.perp() * (r.beta * e * s)
                 }
             };
-            let rv = n * c.lengths()[k];
+            let rv = n * c.lengths()[k]; // the branch, through its image
             stress[0][0] += f.x * rv.x;
             stress[0][1] += f.x * rv.y;
             stress[1][0] += f.y * rv.x;
@@ -900,13 +984,17 @@ impl<T: ParticleStorage> Simulation<T> {
             time: self.time,
             step: self.counters.steps,
             height: h,
-            width: ext.width(),
+            width,
             area,
             strain: h / self.h0 - 1.0,
             strain_rate,
             axial_stress,
             eta_meas: axial_stress / strain_rate,
-            lateral_ratio: -l[0][0] / strain_rate,
+            // A domain periodic along x keeps its width: no lateral strain.
+            lateral_ratio: match self.domain {
+                Domain::Bounded => -l[0][0] / strain_rate,
+                Domain::PeriodicX { .. } => 0.0,
+            },
             coordination: 2.0 * c.len() as f64 / x.len() as f64,
             rattlers: zc.iter().filter(|&&z| z < 3).count(),
             gamma: self.total_mass / area,
@@ -963,4 +1051,26 @@ struct DebugBefore {
     start_power: Option<(f64, f64)>,
     free: bool,
     momentum: (DVec2, f64, f64, f64),
+}
+
+/// Every pair touching through its nearest image in a domain periodic along x.
+fn detect_periodic_x(x: &[DVec2], radii: &[f64], w: f64) -> ContactList {
+    let rmax = radii.iter().cloned().fold(0.0, f64::max);
+    let mut pairs = vec![];
+    crate::contact::periodic_x_pairs(x, w, 2.0 * rmax, |i, j, k, d2| {
+        let t = radii[i as usize] + radii[j as usize];
+        if d2 <= t * t {
+            pairs.push((i, j, k));
+        }
+    });
+    pairs.sort_unstable();
+    let mut list = ContactList {
+        period_x: Some(w),
+        ..ContactList::default()
+    };
+    for (i, j, k) in pairs {
+        let (i, j) = (i as usize, j as usize);
+        list.push_image_unchecked(i, j, radii[i] + radii[j], k);
+    }
+    list
 }

@@ -676,6 +676,39 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "periodic-x domain with period NaN",
+        Error::NonFinite { .. },
+        viscodem::Domain::periodic_x(f64::NAN)
+    );
+    case!(
+        c,
+        f,
+        "periodic-x domain narrower than twice the search distance",
+        Error::CellTooNarrow { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .domain(viscodem::Domain::periodic_x(2.0).unwrap())
+                .law(Raw::constant(1.0).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "periodic-x domain whose period folds particles onto each other",
+        Error::CoincidentCentres { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .domain(viscodem::Domain::periodic_x(2.5).unwrap())
+                .law(Raw::constant(1.0).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
         "spins of a scene without tangential dashpots",
         Error::UnsupportedEffect { .. },
         {

@@ -208,3 +208,146 @@ fn periodic_builder_matches_the_constructor() {
     let st = c.step().unwrap();
     assert!(st.rate.iter().all(|r| r.abs() < 1e-12), "{:?}", st.rate);
 }
+
+mod periodic_x {
+    use viscodem::contact::{ContactLaw, ContactRule, Raw, Tangential};
+    use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+    use viscodem::loading::{Transmission, UniaxialStress};
+    use viscodem::scene::{disordered_packing, hex_lattice, PackingParams};
+    use viscodem::{Domain, Error, ParticleStorage, Simulation};
+
+    /// A laterally confined column: a hexagonal lattice, periodic along x (the period is
+    /// the lattice's), between rigid platens under uniaxial stress. No free surface and no
+    /// lateral strain: every bond layer carries the affine force, so the measured response
+    /// is the constrained (oedometric) viscosity `lambda + 2 mu` of the lattice exactly,
+    /// `3 lambda0 = 3 sqrt(3)/4 eta` with normal dashpots and `(3 + beta) lambda0` with
+    /// tangential ones (docs/theory.md), with every integrator: inertia-free to 1e-7 (one
+    /// step of 1e-9 strain: the observer reads the step's velocities at the moved
+    /// geometry), explicit and backward Euler run into the creeping regime to 1e-3 (their
+    /// strain, 1e-5, is the residue).
+    #[test]
+    fn confined_lattice_column_is_oedometric() {
+        let (nx, d) = (16, 0.98);
+        let spec = hex_lattice(nx, 20, 0.5, d, 1.0, 0.0, 1).unwrap();
+        let l0 = 3f64.sqrt() / 4.0;
+        for beta in [None, Some(0.4)] {
+            let want = match beta {
+                None => 3.0 * l0,
+                Some(b) => (3.0 + b) * l0,
+            };
+            let cases: Vec<(&str, Box<dyn Integrator>, usize, f64)> = vec![
+                (
+                    "inertia-free",
+                    Box::new(InertiaFree::new(StepControl::Strain(1e-9)).unwrap()),
+                    1,
+                    1e-7,
+                ),
+                (
+                    "backward Euler",
+                    Box::new(BackwardEuler::new(100.0).unwrap()),
+                    10,
+                    1e-3,
+                ),
+                (
+                    "explicit",
+                    Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+                    20_000,
+                    1e-3,
+                ),
+            ];
+            for (name, integ, steps, tol) in cases {
+                let law: Box<dyn ContactLaw> = match beta {
+                    None => Box::new(Raw::constant(1.0).unwrap()),
+                    Some(b) => Box::new(Tangential::new(Raw::constant(1.0).unwrap(), b).unwrap()),
+                };
+                let mut sim = Simulation::builder(spec.particles.clone())
+                    .domain(Domain::periodic_x(nx as f64 * d).unwrap())
+                    .rule(ContactRule::bonded())
+                    .law_boxed(law)
+                    .integrator_boxed(integ)
+                    .loading(UniaxialStress::new(-1e-8, Transmission::Platens).unwrap())
+                    .build()
+                    .unwrap();
+                // Six neighbours each (through the seam too), less the platen rows' outer
+                // ones: 3 N - 2 nx bonds.
+                assert_eq!(sim.contacts().len(), 3 * spec.particles.len() - 2 * nx);
+                for _ in 0..steps {
+                    sim.step().unwrap();
+                }
+                let o = sim.observe().unwrap();
+                println!("beta {beta:?} {name}: {:.9} vs {want:.9}", o.eta_meas);
+                assert!(
+                    (o.eta_meas / want - 1.0).abs() < tol,
+                    "{name}: {}",
+                    o.eta_meas
+                );
+                assert_eq!(o.lateral_ratio, 0.0);
+                assert_eq!(o.width, nx as f64 * d);
+            }
+        }
+    }
+
+    /// Particles cross the seam and come back in at the other side with their contacts:
+    /// a column translating rigidly along x feels no force, keeps every contact, and its
+    /// positions stay in `[0, W)`.
+    #[test]
+    fn rigid_translation_through_the_seam() {
+        let spec = disordered_packing(&PackingParams {
+            n: 200,
+            sweeps: 100,
+            ..PackingParams::default()
+        })
+        .unwrap();
+        let w = spec.width + 0.3;
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .domain(Domain::periodic_x(w).unwrap())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(Explicit::fixed(0.01).unwrap())
+            .build()
+            .unwrap();
+        let n0 = sim.contacts().len();
+        let l0 = sim.contacts().lengths().to_vec();
+        sim.modify_particles(|p| {
+            for v in p.split_mut().v.iter_mut() {
+                v.x = 3.0;
+                v.y = 0.0;
+            }
+        })
+        .unwrap();
+        // 3 m/s for 1.5 periods.
+        let steps = (1.5 * w / 3.0 / 0.01) as usize;
+        for _ in 0..steps {
+            sim.step().unwrap();
+        }
+        assert_eq!(sim.contacts().len(), n0);
+        // Every branch kept its length through the wraps (the images follow).
+        sim.observe().unwrap();
+        for (a, b) in sim.contacts().lengths().iter().zip(&l0) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        assert!(sim.contacts().images().unwrap().iter().any(|k| *k != 0));
+        for v in sim.particles().velocities() {
+            assert!((v.x - 3.0).abs() < 1e-12 && v.y.abs() < 1e-12);
+        }
+        for x in sim.particles().positions() {
+            assert!((0.0..w).contains(&x.x));
+        }
+        let o = sim.observe().unwrap();
+        assert!(o.dissipation.abs() < 1e-20, "{}", o.dissipation);
+    }
+
+    #[test]
+    fn periodic_x_refusals() {
+        assert!(matches!(
+            Domain::periodic_x(0.0),
+            Err(Error::NonPositive { .. })
+        ));
+        let spec = hex_lattice(4, 4, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let r = Simulation::builder(spec.particles.clone())
+            .domain(Domain::periodic_x(2.0).unwrap())
+            .law(Raw::constant(1.0).unwrap())
+            .build();
+        assert!(matches!(r, Err(Error::CellTooNarrow { .. })));
+        assert!(spec.particles.len() == 16);
+    }
+}

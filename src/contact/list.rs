@@ -78,6 +78,11 @@ pub struct ContactList {
     pub(crate) eta_hat: Vec<f64>,
     /// Incremented whenever a contact is added or removed.
     pub(crate) version: u64,
+    /// In a domain periodic along x with period `W` (m): each contact's image count `k`,
+    /// its branch `x_j + (k W, 0) - x_i`. Empty (and `None`) in a bounded domain, which
+    /// pays nothing for it.
+    pub(crate) image: Vec<i32>,
+    pub(crate) period_x: Option<f64>,
 }
 
 impl ContactList {
@@ -110,6 +115,51 @@ impl ContactList {
     /// Lengths `|x_j - x_i|` (m).
     pub fn lengths(&self) -> &[f64] {
         &self.length
+    }
+    /// Image counts `k` along x of a domain periodic along x (branch
+    /// `x_j + (k W, 0) - x_i`); `None` in a bounded domain.
+    pub fn images(&self) -> Option<&[i32]> {
+        self.period_x.map(|_| self.image.as_slice())
+    }
+    /// The period along x (m) of a domain periodic along x; `None` when bounded.
+    pub fn period_x(&self) -> Option<f64> {
+        self.period_x
+    }
+    /// Branch vector of contact `c` from the positions `x` (through its image in a
+    /// periodic domain).
+    #[inline]
+    pub fn branch(&self, x: &[DVec2], c: usize) -> DVec2 {
+        let r = x[self.j[c] as usize] - x[self.i[c] as usize];
+        match self.period_x {
+            Some(w) => DVec2::new(r.x + self.image[c] as f64 * w, r.y),
+            None => r,
+        }
+    }
+    /// Makes this the contact list of a domain periodic along x with period `w` (m),
+    /// giving each contact the image count of the nearest image of its pair (minimum
+    /// image). Crate use: the simulation's domain sets it.
+    pub(crate) fn set_period_x(&mut self, x: &[DVec2], w: f64) {
+        self.period_x = Some(w);
+        self.image = (0..self.len())
+            .map(|c| {
+                let dx = x[self.j[c] as usize].x - x[self.i[c] as usize].x;
+                (-dx / w).round() as i32
+            })
+            .collect();
+    }
+    /// Adds contact `(i, j)` through image `k` (periodic domains).
+    pub(crate) fn push_image_unchecked(&mut self, i: usize, j: usize, touch: f64, k: i32) {
+        self.push_unchecked(i, j, touch);
+        if let Some(last) = self.image.last_mut() {
+            *last = k;
+        }
+    }
+    /// After particles moved by whole periods, `wrapped[p]` of them (`x_p -= wrapped[p] W`),
+    /// keeps every branch vector: `k += wrapped[j] - wrapped[i]`.
+    pub(crate) fn rewrap(&mut self, wrapped: &[i32]) {
+        for c in 0..self.image.len() {
+            self.image[c] += wrapped[self.j[c] as usize] - wrapped[self.i[c] as usize];
+        }
     }
     /// Touching distances `a_i + a_j` (m).
     pub fn touching(&self) -> &[f64] {
@@ -192,6 +242,9 @@ impl ContactList {
         self.normal.push(DVec2::X);
         self.length.push(touch);
         self.eta_hat.push(0.0);
+        if self.period_x.is_some() {
+            self.image.push(0);
+        }
         self.version += 1;
     }
 
@@ -202,6 +255,9 @@ impl ContactList {
         self.normal.swap_remove(c);
         self.length.swap_remove(c);
         self.eta_hat.swap_remove(c);
+        if !self.image.is_empty() {
+            self.image.swap_remove(c);
+        }
         self.version += 1;
     }
 
@@ -288,6 +344,9 @@ impl ContactList {
         let Some(pool) = pool.filter(|_| self.i.len() >= 4 * CHUNK) else {
             return self.update_geometry(x);
         };
+        if self.period_x.is_some() {
+            return self.update_geometry(x);
+        }
         let (ii, jj, touch) = (&self.i, &self.j, &self.touch);
         let bad = pool.install(|| {
             self.length
@@ -331,7 +390,10 @@ impl ContactList {
                     particles: x.len(),
                 });
             };
-            let r = *xb - *xa;
+            let mut r = *xb - *xa;
+            if let Some(w) = self.period_x {
+                r.x += self.image[c] as f64 * w;
+            }
             let len = r.length();
             let tol = 1e-9 * self.touch[c];
             if !(len.is_finite() && len > tol) {
@@ -365,9 +427,11 @@ impl ContactList {
 pub struct NeighbourSearch {
     skin: f64,
     x_ref: Vec<DVec2>,
-    candidates: Vec<(u32, u32)>,
+    /// Candidate pairs and their image count along x (0 in a bounded domain).
+    candidates: Vec<(u32, u32, i32)>,
     grid: CellGrid,
     rebuilds: u64,
+    period_x: Option<f64>,
 }
 
 impl NeighbourSearch {
@@ -384,25 +448,48 @@ impl NeighbourSearch {
         self.rebuilds
     }
 
+    /// The same search in a domain periodic along x with period `w` (m).
+    pub(crate) fn with_period_x(mut self, w: f64) -> Self {
+        self.period_x = Some(w);
+        self
+    }
+
     fn rebuild(&mut self, x: &[DVec2], radii: &[f64], contacts: &ContactList) {
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
-        self.grid.rebuild(x, 2.0 * rmax + self.skin);
-        let existing: HashSet<(u32, u32)> = contacts
-            .i
-            .iter()
-            .zip(contacts.j.iter())
-            .map(|(&a, &b)| (a.min(b), a.max(b)))
-            .collect();
+        let cut = 2.0 * rmax + self.skin;
         self.candidates.clear();
         let skin = self.skin;
-        let cand = &mut self.candidates;
-        self.grid.for_each_pair(x, |i, j, d2| {
-            let reach = radii[i] + radii[j] + skin;
-            let key = (i.min(j) as u32, i.max(j) as u32);
-            if d2 <= reach * reach && !existing.contains(&key) {
-                cand.push(key);
+        match self.period_x {
+            None => {
+                self.grid.rebuild(x, cut);
+                let existing: HashSet<(u32, u32)> = contacts
+                    .i
+                    .iter()
+                    .zip(contacts.j.iter())
+                    .map(|(&a, &b)| (a.min(b), a.max(b)))
+                    .collect();
+                let cand = &mut self.candidates;
+                self.grid.for_each_pair(x, |i, j, d2| {
+                    let reach = radii[i] + radii[j] + skin;
+                    let key = (i.min(j) as u32, i.max(j) as u32);
+                    if d2 <= reach * reach && !existing.contains(&key) {
+                        cand.push((key.0, key.1, 0));
+                    }
+                });
             }
-        });
+            Some(w) => {
+                let existing: HashSet<(u32, u32, i32)> = (0..contacts.len())
+                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c]))
+                    .collect();
+                let cand = &mut self.candidates;
+                periodic_x_pairs(x, w, cut, |i, j, k, d2| {
+                    let reach = radii[i as usize] + radii[j as usize] + skin;
+                    if d2 <= reach * reach && !existing.contains(&(i, j, k)) {
+                        cand.push((i, j, k));
+                    }
+                });
+            }
+        }
         self.x_ref.clear();
         self.x_ref.extend_from_slice(x);
         self.rebuilds += 1;
@@ -420,12 +507,22 @@ impl NeighbourSearch {
         }
         let mut formed = 0;
         let mut k = 0;
+        let w = self.period_x.unwrap_or(0.0);
         while k < self.candidates.len() {
-            let (i, j) = self.candidates[k];
+            let (i, j, img) = self.candidates[k];
             let (iu, ju) = (i as usize, j as usize);
             let t = radii[iu] + radii[ju];
-            if x[iu].distance_squared(x[ju]) <= t * t {
-                contacts.push_unchecked(iu, ju, t);
+            let r = if img == 0 {
+                x[ju] - x[iu]
+            } else {
+                x[ju] + DVec2::new(img as f64 * w, 0.0) - x[iu]
+            };
+            if r.length_squared() <= t * t {
+                if self.period_x.is_some() {
+                    contacts.push_image_unchecked(iu, ju, t, img);
+                } else {
+                    contacts.push_unchecked(iu, ju, t);
+                }
                 self.candidates.swap_remove(k);
                 formed += 1;
             } else {
@@ -437,8 +534,67 @@ impl NeighbourSearch {
 
     /// Makes a broken pair a candidate again.
     pub fn readmit(&mut self, i: u32, j: u32) {
-        self.candidates.push((i.min(j), i.max(j)));
+        self.candidates.push((i.min(j), i.max(j), 0));
     }
+
+    /// Makes a broken pair through image `k` a candidate again (periodic domains).
+    pub(crate) fn readmit_image(&mut self, i: u32, j: u32, k: i32) {
+        self.candidates.push(canonical(i, j, k));
+    }
+}
+
+/// `(i, j, k)` with `i <= j` for the same pair and image (`(j, i, -k)` is the same contact).
+#[inline]
+fn canonical(i: u32, j: u32, k: i32) -> (u32, u32, i32) {
+    if i <= j {
+        (i, j, k)
+    } else {
+        (j, i, -k)
+    }
+}
+
+/// Every pair `(i, j, k)`, `i < j` or `i == j` with `k != 0`, whose image distance
+/// `|x_j + (k w, 0) - x_i|` is at most `cut`, with its squared distance: a cell list over
+/// the particles and their ghosts one period to each side (the period must exceed
+/// `2 cut`).
+pub(crate) fn periodic_x_pairs(
+    x: &[DVec2],
+    w: f64,
+    cut: f64,
+    mut f: impl FnMut(u32, u32, i32, f64),
+) {
+    let n = x.len();
+    let mut pts: Vec<DVec2> = x.to_vec();
+    let mut owner: Vec<(u32, i32)> = (0..n as u32).map(|i| (i, 0)).collect();
+    for (i, p) in x.iter().enumerate() {
+        if p.x < cut {
+            pts.push(DVec2::new(p.x + w, p.y));
+            owner.push((i as u32, 1));
+        }
+        if p.x > w - cut {
+            pts.push(DVec2::new(p.x - w, p.y));
+            owner.push((i as u32, -1));
+        }
+    }
+    let grid = CellGrid::build(&pts, cut);
+    let mut seen: HashSet<(u32, u32, i32)> = HashSet::new();
+    grid.for_each_pair(&pts, |p, q, d2| {
+        if d2 > cut * cut {
+            return;
+        }
+        let ((i, ki), (j, kj)) = (owner[p], owner[q]);
+        // At least one original: a ghost-ghost pair repeats one of those.
+        if ki != 0 && kj != 0 {
+            return;
+        }
+        let key = canonical(i, j, kj - ki);
+        if key.0 == key.1 && key.2 == 0 {
+            return;
+        }
+        if seen.insert(key) {
+            f(key.0, key.1, key.2, d2);
+        }
+    });
 }
 
 /// Removes contacts longer than `(a_i + a_j)(1 + b)`; calls `on_break(i, j)` for each.
@@ -447,6 +603,16 @@ pub fn break_contacts(
     contacts: &mut ContactList,
     b: f64,
     mut on_break: impl FnMut(u32, u32),
+) -> Result<usize> {
+    break_contacts_images(contacts, b, |i, j, _| on_break(i, j))
+}
+
+/// [`break_contacts`] telling `on_break` each broken contact's image count too (0 in a
+/// bounded domain).
+pub(crate) fn break_contacts_images(
+    contacts: &mut ContactList,
+    b: f64,
+    mut on_break: impl FnMut(u32, u32, i32),
 ) -> Result<usize> {
     if !(b.is_finite() && b >= 0.0) {
         return Err(Error::OutOfRange {
@@ -459,7 +625,8 @@ pub fn break_contacts(
     let mut c = 0;
     while c < contacts.len() {
         if contacts.length[c] > contacts.touch[c] * (1.0 + b) {
-            on_break(contacts.i[c], contacts.j[c]);
+            let k = contacts.image.get(c).copied().unwrap_or(0);
+            on_break(contacts.i[c], contacts.j[c], k);
             contacts.swap_remove(c);
             broken += 1;
         } else {

@@ -12,4 +12,5 @@ pub use law::{
     Tangential,
 };
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};
+pub(crate) use list::{break_contacts_images, periodic_x_pairs};
 pub use local::{lucy, lucy_inside, Local, LocalVariant};
