@@ -21,6 +21,27 @@ pub enum GroupMotion {
     RigidY,
     /// All members move vertically with this velocity (m/s); free horizontally.
     PrescribedY(f64),
+    /// All members move with this velocity (m/s) in both directions: a rigid wall (a
+    /// shear cell's, [`GroupVelocity`]).
+    Prescribed(DVec2),
+}
+
+impl GroupMotion {
+    /// The prescribed vertical velocity, if any.
+    pub fn prescribed_y(&self) -> Option<f64> {
+        match *self {
+            GroupMotion::PrescribedY(v) => Some(v),
+            GroupMotion::Prescribed(v) => Some(v.y),
+            _ => None,
+        }
+    }
+    /// The prescribed horizontal velocity, if any.
+    pub fn prescribed_x(&self) -> Option<f64> {
+        match *self {
+            GroupMotion::Prescribed(v) => Some(v.x),
+            _ => None,
+        }
+    }
 }
 
 /// Motion of each group, indexed by [`Group::index`].
@@ -207,6 +228,51 @@ impl Loading for UniaxialStress {
                 }
             }
         }
+        Ok(())
+    }
+}
+
+/// A group moved rigidly with a constant velocity (m/s): the walls of a shear cell (the
+/// top wall at `(V, 0)`, the bottom one at rest, in a domain periodic along x). Kinematic:
+/// it adds no force; the walls' reactions are `StepInfo::reaction` (y) and
+/// `StepInfo::reaction_x` (x).
+#[derive(Debug, Clone)]
+pub struct GroupVelocity {
+    group: Group,
+    velocity: DVec2,
+}
+
+impl GroupVelocity {
+    /// `group` moves with `velocity` (m/s).
+    ///
+    /// Errors: a non-finite velocity.
+    pub fn new(group: Group, velocity: DVec2) -> Result<Self> {
+        Ok(Self {
+            group,
+            velocity: finite_vec("group velocity (m/s)", velocity)?,
+        })
+    }
+}
+
+impl Loading for GroupVelocity {
+    fn name(&self) -> &'static str {
+        "group velocity"
+    }
+    fn adds_forces(&self) -> bool {
+        false
+    }
+    fn apply(
+        &mut self,
+        ctx: &LoadContext<'_>,
+        _forces: &mut [DVec2],
+        motions: &mut GroupMotions,
+    ) -> Result<()> {
+        if !ctx.groups.contains(&self.group) {
+            return Err(Error::Empty {
+                what: "group of a prescribed velocity",
+            });
+        }
+        motions[self.group.index()] = GroupMotion::Prescribed(self.velocity);
         Ok(())
     }
 }

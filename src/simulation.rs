@@ -685,7 +685,7 @@ impl<T: ParticleStorage> Simulation<T> {
         let prescribed = self
             .motions
             .iter()
-            .any(|m| matches!(m, GroupMotion::PrescribedY(_)));
+            .any(|m| matches!(m, GroupMotion::PrescribedY(_) | GroupMotion::Prescribed(_)));
         // The explicit identity needs the start state's power, whose reactions are
         // those of this step: checked when no group motion is prescribed.
         let start_power = (identity == crate::integrate::EnergyIdentity::Explicit
@@ -896,8 +896,11 @@ impl<T: ParticleStorage> Simulation<T> {
         }
         let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
         for g in Group::ALL {
-            if let GroupMotion::PrescribedY(vy) = self.motions[g.index()] {
+            if let Some(vy) = self.motions[g.index()].prescribed_y() {
                 external_power += self.last.reaction[g.index()] * vy;
+            }
+            if let Some(vx) = self.motions[g.index()].prescribed_x() {
+                external_power += self.last.reaction_x[g.index()] * vx;
             }
         }
         (external_power, dissipation)

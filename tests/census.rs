@@ -1011,6 +1011,30 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "wall velocity NaN",
+        Error::NonFinite { .. },
+        viscodem::loading::GroupVelocity::new(Group::Top, DVec2::new(f64::NAN, 0.0))
+    );
+    case!(
+        c,
+        f,
+        "wall velocity on an empty group",
+        Error::Empty { .. },
+        {
+            let mut sim = Simulation::builder(ok_particles(2))
+                .law(Raw::constant(1.0).unwrap())
+                .loading(
+                    viscodem::loading::GroupVelocity::new(Group::Top, DVec2::new(1.0, 0.0))
+                        .unwrap(),
+                )
+                .build()
+                .unwrap();
+            sim.step()
+        }
+    );
+    case!(
+        c,
+        f,
         "group force on an empty group (no force at all before)",
         Error::Empty { .. },
         {

@@ -210,10 +210,13 @@ fn periodic_builder_matches_the_constructor() {
 }
 
 mod periodic_x {
+    use glam::DVec2;
     use viscodem::contact::{ContactLaw, ContactRule, Raw, Tangential};
     use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+    use viscodem::loading::GroupVelocity;
     use viscodem::loading::{Transmission, UniaxialStress};
     use viscodem::scene::{disordered_packing, hex_lattice, PackingParams};
+    use viscodem::Group;
     use viscodem::{Domain, Error, ParticleStorage, Simulation};
 
     /// A laterally confined column: a hexagonal lattice, periodic along x (the period is
@@ -334,6 +337,85 @@ mod periodic_x {
         }
         let o = sim.observe().unwrap();
         assert!(o.dissipation.abs() < 1e-20, "{}", o.dissipation);
+    }
+
+    fn shear_cell(ny: usize, beta: Option<f64>, integ: Box<dyn Integrator>, steps: usize) -> f64 {
+        let (nx, d) = (16, 0.98);
+        let spec = hex_lattice(nx, ny, 0.5, d, 1.0, 0.0, 1).unwrap();
+        let h = (ny - 1) as f64 * d * 3f64.sqrt() / 2.0;
+        let vel = 1e-6;
+        let law: Box<dyn ContactLaw> = match beta {
+            None => Box::new(Raw::constant(1.0).unwrap()),
+            Some(b) => Box::new(Tangential::new(Raw::constant(1.0).unwrap(), b).unwrap()),
+        };
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .domain(Domain::periodic_x(nx as f64 * d).unwrap())
+            .rule(ContactRule::bonded())
+            .law_boxed(law)
+            .integrator_boxed(integ)
+            .loading(GroupVelocity::new(Group::Top, DVec2::new(vel, 0.0)).unwrap())
+            .loading(GroupVelocity::new(Group::Bottom, DVec2::ZERO).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..steps {
+            sim.step().unwrap();
+        }
+        let r = sim.last_step();
+        let w = nx as f64 * d;
+        // The walls hold the layer in balance: equal and opposite shear forces.
+        let (top, bottom) = (
+            r.reaction_x[Group::Top.index()],
+            r.reaction_x[Group::Bottom.index()],
+        );
+        assert!((top + bottom).abs() < 1e-3 * top.abs(), "{top} {bottom}");
+        top / w / (vel / h)
+    }
+
+    /// A shear cell: a hexagonal lattice layer periodic along x between two walls, the top
+    /// one moving at `V` along x (`GroupVelocity`), the bottom one at rest. A Bravais
+    /// lattice shears affinely, so with normal dashpots the wall's shear stress over `V / h`
+    /// is the lattice's shear viscosity `mu = lambda0 = sqrt(3)/4 eta` with every integrator
+    /// (asserted 2e-4; measured: inertia-free 1e-6, explicit 1e-7, backward Euler 8e-5 after
+    /// ten 100 s steps). With tangential dashpots `mu = (1 + beta) lambda0` in the bulk; the
+    /// wall rows, bonded on one side only, spin off the continuum spin and stiffen the
+    /// layer by a boundary term that halves when the layer doubles (measured +0.585 % at 20
+    /// rows, +0.284 % at 40).
+    #[test]
+    fn shear_cell_reads_the_shear_viscosity() {
+        let l0 = 3f64.sqrt() / 4.0;
+        let if_step =
+            || Box::new(InertiaFree::new(StepControl::Time(1e-3)).unwrap()) as Box<dyn Integrator>;
+        for beta in [None, Some(0.4)] {
+            let mu_if = shear_cell(20, beta, if_step(), 1);
+            let mu_ex = shear_cell(
+                20,
+                beta,
+                Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+                20_000,
+            );
+            let mu_be = shear_cell(20, beta, Box::new(BackwardEuler::new(100.0).unwrap()), 10);
+            match beta {
+                None => {
+                    for (name, mu) in [
+                        ("inertia-free", mu_if),
+                        ("explicit", mu_ex),
+                        ("backward Euler", mu_be),
+                    ] {
+                        assert!((mu / l0 - 1.0).abs() < 2e-4, "{name}: {mu} vs {l0}");
+                    }
+                }
+                Some(b) => {
+                    let bulk = (1.0 + b) * l0;
+                    let e20 = mu_if / bulk - 1.0;
+                    let e40 = shear_cell(40, beta, if_step(), 1) / bulk - 1.0;
+                    assert!(e20 > 0.0 && e20 < 0.01, "{e20}");
+                    assert!((e40 / e20 - 0.5).abs() < 0.05, "{e40} vs {e20}");
+                    for (name, mu) in [("explicit", mu_ex), ("backward Euler", mu_be)] {
+                        assert!((mu / mu_if - 1.0).abs() < 2e-4, "{name}: {mu} vs {mu_if}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

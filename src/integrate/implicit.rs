@@ -52,6 +52,7 @@ fn kind(m: GroupMotion) -> u8 {
         GroupMotion::Free => 0,
         GroupMotion::RigidY => 1,
         GroupMotion::PrescribedY(_) => 2,
+        GroupMotion::Prescribed(_) => 3,
     }
 }
 
@@ -85,10 +86,13 @@ impl DampingSolver {
             self.contact_key = Some(ckey);
         }
         for i in 0..n {
-            if let (Dof::Fixed(_), GroupMotion::PrescribedY(v)) =
-                (self.dofs.get(i, 1), sys.motions[sys.groups[i].index()])
-            {
-                self.dofs.dof[self.dofs.comps * i + 1] = Dof::Fixed(v);
+            let m = sys.motions[sys.groups[i].index()];
+            let c = self.dofs.comps;
+            if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, 1), m.prescribed_y()) {
+                self.dofs.dof[c * i + 1] = Dof::Fixed(v);
+            }
+            if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, 0), m.prescribed_x()) {
+                self.dofs.dof[c * i] = Dof::Fixed(v);
             }
         }
         Ok(())
@@ -103,10 +107,21 @@ impl DampingSolver {
         let spins = sys.spins.is_some();
         d.comps = if spins { 3 } else { 2 };
         d.dof.clear();
-        let mut next = n as u32;
-        let mut group_dof = [None::<u32>; 3];
+        // x unknowns first (0..N when no wall prescribes them), in particle order.
+        let mut next = 0u32;
+        let mut xdof = Vec::with_capacity(n);
         for i in 0..n {
-            d.dof.push(Dof::Free(i as u32));
+            xdof.push(match sys.motions[sys.groups[i].index()].prescribed_x() {
+                Some(v) => Dof::Fixed(v),
+                None => {
+                    next += 1;
+                    Dof::Free(next - 1)
+                }
+            });
+        }
+        let mut group_dof = [None::<u32>; 3];
+        for (i, &xd) in xdof.iter().enumerate() {
+            d.dof.push(xd);
             if spins {
                 // Placeholder, numbered below.
                 d.dof.push(Dof::Fixed(0.0));
@@ -125,6 +140,7 @@ impl DampingSolver {
                     next - 1
                 })),
                 GroupMotion::PrescribedY(v) => Dof::Fixed(v),
+                GroupMotion::Prescribed(v) => Dof::Fixed(v.y),
             };
         }
         if spins {
@@ -269,10 +285,12 @@ impl DampingSolver {
     fn finish(&mut self, mut sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
         let n = sys.x.len();
         let mut vy_old = [0.0; 3];
+        let mut vx_old = [0.0; 3];
         let mut my = [0.0; 3];
         for i in 0..n {
             let g = sys.groups[i].index();
             vy_old[g] += sys.masses[i] * sys.v[i].y;
+            vx_old[g] += sys.masses[i] * sys.v[i].x;
             my[g] += sys.masses[i];
         }
         for i in 0..n {
@@ -339,18 +357,24 @@ impl DampingSolver {
             .map(|(f, v)| f.dot(*v))
             .sum::<f64>();
         let mut reaction = [0.0; 3];
+        let mut reaction_x = [0.0; 3];
         let mut fy = [0.0; 3];
+        let mut fx = [0.0; 3];
         for i in 0..n {
             if self.load[i] > 0.0 {
                 bound = bound.min(sys.masses[i] / self.load[i]);
             }
             let g = sys.groups[i].index();
             fy[g] += self.f[i].y + sys.f_ext.get(i).map_or(0.0, |f| f.y);
+            fx[g] += self.f[i].x + sys.f_ext.get(i).map_or(0.0, |f| f.x);
         }
         for g in 0..3 {
-            if let GroupMotion::PrescribedY(v) = sys.motions[g] {
+            if let Some(v) = sys.motions[g].prescribed_y() {
                 // M dV/dt = F + R for the group (M/dt -> 0 in the inertia-free limit).
                 reaction[g] = mass_scale * (my[g] * v - vy_old[g]) - fy[g];
+            }
+            if let Some(v) = sys.motions[g].prescribed_x() {
+                reaction_x[g] = mass_scale * (my[g] * v - vx_old[g]) - fx[g];
             }
         }
         for (x, v) in sys.x.iter_mut().zip(sys.v.iter()) {
@@ -360,6 +384,7 @@ impl DampingSolver {
             dt,
             stable_dt: bound,
             reaction,
+            reaction_x,
             regularisation_power: 0.0,
         })
     }
@@ -652,7 +677,7 @@ impl InertiaFree {
             scale += sys.f_ext[i].length();
             if matches!(
                 sys.motions[sys.groups[i].index()],
-                GroupMotion::PrescribedY(_)
+                GroupMotion::PrescribedY(_) | GroupMotion::Prescribed(_)
             ) {
                 anchored[r] = true;
             }

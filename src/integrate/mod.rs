@@ -106,6 +106,10 @@ pub struct StepInfo {
     /// Vertical force (N per unit thickness) the constraint exerts on each group with
     /// prescribed motion (zero for the others), from the force balance of the step.
     pub reaction: [f64; 3],
+    /// Horizontal force (N per unit thickness) the constraint exerts on each group whose
+    /// horizontal velocity is prescribed ([`GroupMotion::Prescribed`]; zero for the
+    /// others).
+    pub reaction_x: [f64; 3],
     /// Power dissipated by the inertia-free regularisation drag `eps diag(C)`,
     /// `V^T eps diag(C) V` (W per unit thickness); zero for the other integrators. A
     /// sizeable fraction of the external power here means a loaded part of the network is
@@ -549,12 +553,15 @@ impl Explicit {
             }
             StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
         };
-        let (new_vy, reaction) = group_motion(&sys, &self.f, dt);
+        let gs = group_motion(&sys, &self.f, dt);
         for i in 0..n {
             let mut vi = sys.v[i] + self.f[i] * (dt / sys.masses[i]);
             let g = sys.groups[i].index();
             if sys.motions[g] != GroupMotion::Free {
-                vi.y = new_vy[g];
+                vi.y = gs.vy[g];
+            }
+            if let Some(vx) = gs.vx[g] {
+                vi.x = vx;
             }
             sys.v[i] = vi;
             sys.x[i] += vi * dt;
@@ -564,7 +571,8 @@ impl Explicit {
         Ok(StepInfo {
             dt,
             stable_dt: bound,
-            reaction,
+            reaction: gs.reaction,
+            reaction_x: gs.reaction_x,
             regularisation_power: 0.0,
         })
     }
@@ -574,39 +582,64 @@ impl Explicit {
 /// ones, for symplectic Euler with forces `f` (contact plus external).
 #[allow(clippy::needless_range_loop)]
 #[inline]
-fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> ([f64; 3], [f64; 3]) {
+fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> GroupStep {
     let mut fy = [0.0; 3];
     let mut my = [0.0; 3];
     let mut vy = [0.0; 3];
+    let (mut fx, mut vx) = ([0.0; 3], [0.0; 3]);
     let constrained = sys.motions.iter().any(|m| *m != GroupMotion::Free);
+    let walls = sys
+        .motions
+        .iter()
+        .any(|m| matches!(m, GroupMotion::Prescribed(_)));
     if constrained {
         for i in 0..sys.x.len() {
             let g = sys.groups[i].index();
             fy[g] += f[i].y;
             my[g] += sys.masses[i];
             vy[g] += sys.masses[i] * sys.v[i].y;
+            if walls {
+                fx[g] += f[i].x;
+                vx[g] += sys.masses[i] * sys.v[i].x;
+            }
         }
     }
-    let mut new_vy = [0.0; 3];
-    let mut reaction = [0.0; 3];
+    let mut out = GroupStep::default();
     for g in 0..3 {
         match sys.motions[g] {
             GroupMotion::Free => {}
             GroupMotion::RigidY => {
                 if my[g] > 0.0 {
-                    new_vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
+                    out.vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
                 }
             }
             GroupMotion::PrescribedY(v) => {
-                new_vy[g] = v;
+                out.vy[g] = v;
                 // M dV/dt = F + R  =>  R = M (V_new - V_old)/dt - F.
                 if my[g] > 0.0 {
-                    reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
+                    out.reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
+                }
+            }
+            GroupMotion::Prescribed(v) => {
+                out.vy[g] = v.y;
+                out.vx[g] = Some(v.x);
+                if my[g] > 0.0 {
+                    out.reaction[g] = my[g] * (v.y - vy[g] / my[g]) / dt - fy[g];
+                    out.reaction_x[g] = my[g] * (v.x - vx[g] / my[g]) / dt - fx[g];
                 }
             }
         }
     }
-    (new_vy, reaction)
+    out
+}
+
+/// New group velocities and reactions of an explicit step ([`group_motion`]).
+#[derive(Debug, Default)]
+struct GroupStep {
+    vy: [f64; 3],
+    vx: [Option<f64>; 3],
+    reaction: [f64; 3],
+    reaction_x: [f64; 3],
 }
 
 impl Integrator for Explicit {
@@ -685,11 +718,15 @@ impl Integrator for Explicit {
             StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
         };
         // Group sums for rigid and prescribed vertical motion.
-        let (new_vy, reaction) = group_motion(&sys, &self.f, dt);
+        let gs = group_motion(&sys, &self.f, dt);
+        let (new_vy, new_vx) = (gs.vy, gs.vx);
         let update = |x: &mut DVec2, v: &mut DVec2, f: DVec2, m: f64, g: Group| {
             let mut vi = *v + f * (dt / m);
             if sys.motions[g.index()] != GroupMotion::Free {
                 vi.y = new_vy[g.index()];
+                if let Some(vx) = new_vx[g.index()] {
+                    vi.x = vx;
+                }
             }
             *v = vi;
             *x += vi * dt;
@@ -722,7 +759,8 @@ impl Integrator for Explicit {
         Ok(StepInfo {
             dt,
             stable_dt: bound,
-            reaction,
+            reaction: gs.reaction,
+            reaction_x: gs.reaction_x,
             regularisation_power: 0.0,
         })
     }

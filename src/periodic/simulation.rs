@@ -785,6 +785,7 @@ pub(crate) fn implicit_cell_step(
         dt,
         stable_dt: f64::INFINITY,
         reaction: [0.0; 3],
+        reaction_x: [0.0; 3],
         regularisation_power: 0.0,
     })
 }
@@ -980,6 +981,7 @@ pub(crate) fn explicit_cell_step(
         dt,
         stable_dt: bound,
         reaction: [0.0; 3],
+        reaction_x: [0.0; 3],
         regularisation_power: 0.0,
     })
 }
