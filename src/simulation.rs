@@ -805,18 +805,20 @@ impl<T: ParticleStorage> Simulation<T> {
         e
     }
 
-    /// Normal and tangential relative velocity of contact `k` (stored geometry), the
-    /// tangential one of the contact point with the spins (`crate::damping` docs).
-    fn relative_velocity(&self, r: &Rotation, k: usize) -> (f64, f64) {
+    /// The dashpot of contact `k` (stored geometry) with the spins (`crate::damping`).
+    fn dashpot(&self, r: &Rotation, k: usize) -> crate::damping::Dashpot {
         let (v, a) = (self.particles.velocities(), self.particles.radii());
         let c = &self.contacts;
         let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
-        let n = c.normals()[k];
+        let e = c.eta_hat()[k];
         let l = crate::damping::lever_arms(c.lengths()[k], a[i], a[j]);
-        let dv = v[j] - v[i];
-        (
-            dv.dot(n),
-            n.perp().dot(dv) - (l[0] * r.omega[i] + l[1] * r.omega[j]),
+        crate::damping::dashpot(
+            c.normals()[k],
+            e,
+            r.beta * e,
+            l,
+            v[j] - v[i],
+            [r.omega[i], r.omega[j]],
         )
     }
 
@@ -888,9 +890,9 @@ impl<T: ParticleStorage> Simulation<T> {
             }
             Some(r) => {
                 for k in 0..c.len() {
-                    let (vn, s) = self.relative_velocity(r, k);
                     let e = c.eta_hat()[k];
-                    dissipation += e * vn * vn + r.beta * e * s * s;
+                    let d = self.dashpot(r, k);
+                    dissipation += e * d.vn * d.vn + r.beta * e * d.s * d.s;
                 }
             }
         }
@@ -950,11 +952,7 @@ impl<T: ParticleStorage> Simulation<T> {
                     let rel = (v[j] - v[i]).dot(n);
                     n * (c.eta_hat()[k] * rel) // force on i
                 }
-                Some(r) => {
-                    let (vn, s) = self.relative_velocity(r, k);
-                    let e = c.eta_hat()[k];
-                    n * (e * vn) + n.perp() * (r.beta * e * s)
-                }
+                Some(r) => self.dashpot(r, k).force,
             };
             let rv = n * c.lengths()[k]; // the branch, through its image
             stress[0][0] += f.x * rv.x;

@@ -65,6 +65,20 @@ impl ContactRule {
     }
 }
 
+/// A contact whose branch is shorter than this fraction of its touching distance has no
+/// direction ([`Error::CoincidentCentres`]): the one tolerance of every contact geometry
+/// (bounded, periodic along x, periodic cell, and the explicit step's own normals).
+pub const COINCIDENT_BRANCH: f64 = 1e-9;
+
+/// The unit normal and length of branch `r` of a contact with touching distance `touch`,
+/// or `None` when it has no direction (shorter than [`COINCIDENT_BRANCH`]` touch`, or not
+/// finite).
+#[inline]
+pub(crate) fn normal_and_length(r: DVec2, touch: f64) -> Option<(DVec2, f64)> {
+    let len = r.length();
+    (len.is_finite() && len > COINCIDENT_BRANCH * touch).then(|| (r / len, len))
+}
+
 /// The contacts of an assembly, structure of arrays: the pair, its touching distance
 /// `a_i + a_j`, its current geometry (unit normal from `i` to `j`, length) and its
 /// dashpot coefficient `eta_hat` (set by the contact law every step).
@@ -364,7 +378,8 @@ impl ContactList {
                         };
                         let r = *xj - *xi;
                         let len = r.length();
-                        if !(len.is_finite() && len > 1e-9 * touch[c]) && bad.is_none() {
+                        if !(len.is_finite() && len > COINCIDENT_BRANCH * touch[c]) && bad.is_none()
+                        {
                             bad = Some(c);
                         }
                         *l = len;
@@ -395,7 +410,7 @@ impl ContactList {
                 r.x += self.image[c] as f64 * w;
             }
             let len = r.length();
-            let tol = 1e-9 * self.touch[c];
+            let tol = COINCIDENT_BRANCH * self.touch[c];
             if !(len.is_finite() && len > tol) {
                 return Err(Error::CoincidentCentres {
                     i: a,

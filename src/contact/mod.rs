@@ -11,6 +11,6 @@ pub use law::{
     check_r_floor, AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw,
     Tangential,
 };
-pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch};
-pub(crate) use list::{break_contacts_images, periodic_x_pairs};
+pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch, COINCIDENT_BRANCH};
+pub(crate) use list::{break_contacts_images, normal_and_length, periodic_x_pairs};
 pub use local::{lucy, lucy_inside, Local, LocalVariant};

@@ -166,6 +166,44 @@ pub(crate) fn block(
     }
 }
 
+/// One contact's dashpot in velocity form (module docs): what [`dashpot`] returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Dashpot {
+    /// Normal relative velocity `n . dv` (m/s).
+    pub vn: f64,
+    /// Tangential slip of the contact point `t . dv - (l_i w_i + l_j w_j)` (m/s).
+    pub s: f64,
+    /// Force on the first particle, `eta_n vn n + eta_t s t` (minus it on the second).
+    pub force: DVec2,
+    /// Torques on the two particles, `eta_t s l_i` and `eta_t s l_j`.
+    pub torque: [f64; 2],
+}
+
+/// The objective dashpot of a contact with normal `n`, coefficients `eta_n`, `eta_t`,
+/// lever arms `l`, relative velocity of the centres `dv` (`v_j - v_i`, plus `L r` in a
+/// periodic cell) and spins `w = [w_i, w_j]`: the one place where the tangential force
+/// and torques of docs/theory.md are written (the matrix form is [`block`]).
+#[inline]
+pub(crate) fn dashpot(
+    n: DVec2,
+    eta_n: f64,
+    eta_t: f64,
+    l: [f64; 2],
+    dv: DVec2,
+    w: [f64; 2],
+) -> Dashpot {
+    let t = n.perp();
+    let vn = dv.dot(n);
+    let s = t.dot(dv) - (l[0] * w[0] + l[1] * w[1]);
+    let ts = eta_t * s;
+    Dashpot {
+        vn,
+        s,
+        force: n * (eta_n * vn) + t * ts,
+        torque: [ts * l[0], ts * l[1]],
+    }
+}
+
 /// Lever arms `[l_i, l_j]` of a contact of branch length `length` between radii `a_i`,
 /// `a_j`: the contact point divides the branch in the ratio of the radii.
 #[inline]

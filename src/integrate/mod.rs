@@ -322,14 +322,11 @@ pub(crate) fn contact_forces_spin(
         let (n, en) = (nn[c], eh[c]);
         let et = beta * en;
         let l = crate::damping::lever_arms(len[c], radii[i], radii[j]);
-        let t = n.perp();
-        let dv = v[j] - v[i];
-        let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
-        let fc = n * (en * dv.dot(n)) + t * (et * s);
-        f[i] += fc;
-        f[j] -= fc;
-        torque[i] += et * s * l[0];
-        torque[j] += et * s * l[1];
+        let d = crate::damping::dashpot(n, en, et, l, v[j] - v[i], [omega[i], omega[j]]);
+        f[i] += d.force;
+        f[j] -= d.force;
+        torque[i] += d.torque[0];
+        torque[j] += d.torque[1];
         let lt = en.max(2.0 * et);
         load[i] += lt;
         load[j] += lt;
@@ -344,7 +341,7 @@ pub(crate) fn contact_forces_spin(
 fn normal_from(x: &[DVec2], c: &ContactList, k: usize) -> Option<DVec2> {
     let r = x[c.second()[k] as usize] - x[c.first()[k] as usize];
     let len = r.length();
-    (len.is_finite() && len > 1e-9 * c.touching()[k]).then(|| r / len)
+    (len.is_finite() && len > crate::contact::COINCIDENT_BRANCH * c.touching()[k]).then(|| r / len)
 }
 
 /// [`contact_forces`] with the normals computed from `x` in the same loop (no stored
@@ -392,7 +389,7 @@ fn coincident(c: &ContactList, x: &[DVec2], k: usize) -> Error {
         i,
         j,
         distance: (x[j] - x[i]).length(),
-        tolerance: 1e-9 * c.touching()[k],
+        tolerance: crate::contact::COINCIDENT_BRANCH * c.touching()[k],
     }
 }
 

@@ -261,16 +261,16 @@ impl PeriodicAssembly {
     pub fn update_geometry(&mut self) -> Result<()> {
         for c in 0..self.contacts.len() {
             let r = self.branch(c);
-            let l = r.length();
-            if !(l > 0.0 && l.is_finite()) {
+            let touch = self.contacts.touch[c];
+            let Some((n, l)) = crate::contact::normal_and_length(r, touch) else {
                 return Err(Error::CoincidentCentres {
                     i: self.contacts.i[c] as usize,
                     j: self.contacts.j[c] as usize,
-                    distance: l,
-                    tolerance: 0.0,
+                    distance: r.length(),
+                    tolerance: crate::contact::COINCIDENT_BRANCH * touch,
                 });
-            }
-            self.contacts.normal[c] = r / l;
+            };
+            self.contacts.normal[c] = n;
             self.contacts.length[c] = l;
         }
         Ok(())

@@ -8,7 +8,7 @@ use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, modes, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
 use crate::counters::Counters;
-use crate::damping::lever_arms;
+use crate::damping::{dashpot, lever_arms};
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use crate::integrate::{
@@ -857,11 +857,8 @@ fn cell_stress(
         let f = if omega.is_empty() {
             apply_k(nrm, en, beta * en, dv)
         } else {
-            let et = beta * en;
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            let t = nrm.perp();
-            let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
-            nrm * (en * dv.dot(nrm)) + t * (et * s)
+            dashpot(nrm, en, beta * en, l, dv, [omega[i], omega[j]]).force
         };
         // Symmetric part of f r^T, Voigt.
         sig[0] += f.x * r.x;
@@ -922,13 +919,12 @@ pub(crate) fn explicit_cell_step(
             apply_k(nrm, en, et, dv)
         } else {
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            let t = nrm.perp();
-            let s = t.dot(dv) - (l[0] * omega[i] + l[1] * omega[j]);
-            torque[i] += et * s * l[0];
-            torque[j] += et * s * l[1];
+            let d = dashpot(nrm, en, et, l, dv, [omega[i], omega[j]]);
+            torque[i] += d.torque[0];
+            torque[j] += d.torque[1];
             load_rot[i] += 2.0 * et * l[0] * l[0];
             load_rot[j] += 2.0 * et * l[1] * l[1];
-            nrm * (en * dv.dot(nrm)) + t * (et * s)
+            d.force
         };
         if i != j {
             f[i] += fc;
