@@ -374,16 +374,16 @@ impl<T: ParticleStorage> Simulation<T> {
         if x.iter().all(|p| (0.0..w).contains(&p.x)) {
             return;
         }
-        let wrapped: Vec<i32> = x
+        let wrapped: Vec<[i32; 2]> = x
             .iter_mut()
             .map(|p| {
                 let k = (p.x / w).floor();
                 p.x -= k * w;
                 if p.x >= w {
                     p.x -= w;
-                    k as i32 + 1
+                    [k as i32 + 1, 0]
                 } else {
-                    k as i32
+                    [k as i32, 0]
                 }
             })
             .collect();
@@ -540,7 +540,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 let search = &mut self.search;
                 let broken = break_contacts_images(&mut self.contacts, b, |i, j, k| {
                     if let Some(s) = search.as_mut() {
-                        s.readmit_image(i, j, k);
+                        s.readmit_image(i, j, k[0]);
                     }
                 })?;
                 self.counters.contacts_broken += broken as u64;
@@ -1066,12 +1066,12 @@ fn detect_periodic_x(x: &[DVec2], radii: &[f64], w: f64) -> ContactList {
     });
     pairs.sort_unstable();
     let mut list = ContactList {
-        period_x: Some(w),
+        periodic: crate::contact::Periodicity::X(w),
         ..ContactList::default()
     };
     for (i, j, k) in pairs {
         let (i, j) = (i as usize, j as usize);
-        list.push_image_unchecked(i, j, radii[i] + radii[j], k);
+        list.push_image_unchecked(i, j, radii[i] + radii[j], [k, 0]);
     }
     list
 }

@@ -328,7 +328,7 @@ mod periodic_x {
         for (a, b) in sim.contacts().lengths().iter().zip(&l0) {
             assert!((a - b).abs() < 1e-9, "{a} vs {b}");
         }
-        assert!(sim.contacts().images().unwrap().iter().any(|k| *k != 0));
+        assert!(sim.contacts().images().unwrap().iter().any(|k| k[0] != 0));
         for v in sim.particles().velocities() {
             assert!((v.x - 3.0).abs() < 1e-12 && v.y.abs() < 1e-12);
         }
@@ -431,5 +431,39 @@ mod periodic_x {
             .build();
         assert!(matches!(r, Err(Error::CellTooNarrow { .. })));
         assert!(spec.particles.len() == 16);
+    }
+}
+
+/// The periodic cell breaks contacts with the shared rule (`break_contacts`): a cell
+/// pulled apart loses its stretched contacts, counts them, and every remaining contact
+/// keeps its image shift (its stored length is its branch through the images).
+#[test]
+fn periodic_cell_breaks_contacts_with_the_shared_rule() {
+    use viscodem::contact::ContactRule;
+    let rule = ContactRule {
+        break_ratio: Some(0.002),
+        form_on_touch: false,
+        ..ContactRule::default()
+    };
+    let mut s = PeriodicSimulation::builder(cell())
+        .law(Exact::new(1.0).unwrap())
+        .control(MacroControl::strain_rate([0.0, 1.0, 0.0]))
+        .integrator(InertiaFree::new(StepControl::Time(1e-3)).unwrap())
+        .rule(rule)
+        .build()
+        .unwrap();
+    let n0 = s.assembly().contacts().len();
+    for _ in 0..10 {
+        s.step().unwrap();
+    }
+    let broken = s.counters().contacts_broken;
+    assert!(broken > 0, "nothing broke");
+    assert_eq!(s.assembly().contacts().len() as u64, n0 as u64 - broken);
+    assert_eq!(s.counters().break_checks, 10);
+    s.homogenise().unwrap(); // refreshes the geometry at the current configuration
+    let a = s.assembly();
+    assert_eq!(a.shifts().len(), a.contacts().len());
+    for c in 0..a.contacts().len() {
+        assert!((a.branch(c).length() - a.contacts().lengths()[c]).abs() < 1e-9);
     }
 }

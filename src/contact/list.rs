@@ -92,11 +92,23 @@ pub struct ContactList {
     pub(crate) eta_hat: Vec<f64>,
     /// Incremented whenever a contact is added or removed.
     pub(crate) version: u64,
-    /// In a domain periodic along x with period `W` (m): each contact's image count `k`,
-    /// its branch `x_j + (k W, 0) - x_i`. Empty (and `None`) in a bounded domain, which
-    /// pays nothing for it.
-    pub(crate) image: Vec<i32>,
-    pub(crate) period_x: Option<f64>,
+    /// In a periodic domain each contact's image shift `k` (whole periods along each
+    /// axis; its branch is `x_j + (k_x W, 0) - x_i` periodic along x, `h (s_j + k - s_i)` in
+    /// a periodic cell). Empty in a bounded domain, which pays nothing for it.
+    pub(crate) image: Vec<[i32; 2]>,
+    pub(crate) periodic: Periodicity,
+}
+
+/// Which images a contact list's branches go through.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) enum Periodicity {
+    /// Bounded: no images.
+    #[default]
+    None,
+    /// Periodic along x with this period (m).
+    X(f64),
+    /// A periodic cell: the geometry comes from the cell (`periodic::PeriodicAssembly`).
+    Cell,
 }
 
 impl ContactList {
@@ -132,47 +144,58 @@ impl ContactList {
     }
     /// Image counts `k` along x of a domain periodic along x (branch
     /// `x_j + (k W, 0) - x_i`); `None` in a bounded domain.
-    pub fn images(&self) -> Option<&[i32]> {
-        self.period_x.map(|_| self.image.as_slice())
+    pub fn images(&self) -> Option<&[[i32; 2]]> {
+        (self.periodic != Periodicity::None).then_some(self.image.as_slice())
     }
-    /// The period along x (m) of a domain periodic along x; `None` when bounded.
+    /// The period along x (m) of a domain periodic along x; `None` otherwise.
     pub fn period_x(&self) -> Option<f64> {
-        self.period_x
+        match self.periodic {
+            Periodicity::X(w) => Some(w),
+            _ => None,
+        }
     }
-    /// Branch vector of contact `c` from the positions `x` (through its image in a
-    /// periodic domain).
+    /// Branch vector of contact `c` from the positions `x` in a bounded domain or one
+    /// periodic along x (through its image there). A periodic cell's branches go through
+    /// its cell matrix: `periodic::PeriodicAssembly::branch`.
     #[inline]
     pub fn branch(&self, x: &[DVec2], c: usize) -> DVec2 {
         let r = x[self.j[c] as usize] - x[self.i[c] as usize];
-        match self.period_x {
-            Some(w) => DVec2::new(r.x + self.image[c] as f64 * w, r.y),
-            None => r,
+        match self.periodic {
+            Periodicity::X(w) => DVec2::new(r.x + self.image[c][0] as f64 * w, r.y),
+            _ => r,
         }
+    }
+    /// Makes this the (empty) contact list of a periodic cell.
+    pub(crate) fn set_cell_periodic(&mut self) {
+        self.periodic = Periodicity::Cell;
+        self.image = vec![[0, 0]; self.len()];
     }
     /// Makes this the contact list of a domain periodic along x with period `w` (m),
     /// giving each contact the image count of the nearest image of its pair (minimum
     /// image). Crate use: the simulation's domain sets it.
     pub(crate) fn set_period_x(&mut self, x: &[DVec2], w: f64) {
-        self.period_x = Some(w);
+        self.periodic = Periodicity::X(w);
         self.image = (0..self.len())
             .map(|c| {
                 let dx = x[self.j[c] as usize].x - x[self.i[c] as usize].x;
-                (-dx / w).round() as i32
+                [(-dx / w).round() as i32, 0]
             })
             .collect();
     }
     /// Adds contact `(i, j)` through image `k` (periodic domains).
-    pub(crate) fn push_image_unchecked(&mut self, i: usize, j: usize, touch: f64, k: i32) {
+    pub(crate) fn push_image_unchecked(&mut self, i: usize, j: usize, touch: f64, k: [i32; 2]) {
         self.push_unchecked(i, j, touch);
         if let Some(last) = self.image.last_mut() {
             *last = k;
         }
     }
-    /// After particles moved by whole periods, `wrapped[p]` of them (`x_p -= wrapped[p] W`),
+    /// After particles moved by whole periods, `wrapped[p]` of them along each axis,
     /// keeps every branch vector: `k += wrapped[j] - wrapped[i]`.
-    pub(crate) fn rewrap(&mut self, wrapped: &[i32]) {
+    pub(crate) fn rewrap(&mut self, wrapped: &[[i32; 2]]) {
         for c in 0..self.image.len() {
-            self.image[c] += wrapped[self.j[c] as usize] - wrapped[self.i[c] as usize];
+            let (wi, wj) = (wrapped[self.i[c] as usize], wrapped[self.j[c] as usize]);
+            self.image[c][0] += wj[0] - wi[0];
+            self.image[c][1] += wj[1] - wi[1];
         }
     }
     /// Touching distances `a_i + a_j` (m).
@@ -256,8 +279,8 @@ impl ContactList {
         self.normal.push(DVec2::X);
         self.length.push(touch);
         self.eta_hat.push(0.0);
-        if self.period_x.is_some() {
-            self.image.push(0);
+        if self.periodic != Periodicity::None {
+            self.image.push([0, 0]);
         }
         self.version += 1;
     }
@@ -358,7 +381,7 @@ impl ContactList {
         let Some(pool) = pool.filter(|_| self.i.len() >= 4 * CHUNK) else {
             return self.update_geometry(x);
         };
-        if self.period_x.is_some() {
+        if self.periodic != Periodicity::None {
             return self.update_geometry(x);
         }
         let (ii, jj, touch) = (&self.i, &self.j, &self.touch);
@@ -396,6 +419,10 @@ impl ContactList {
     }
 
     fn update_geometry_range(&mut self, x: &[DVec2], from: usize, to: usize) -> Result<()> {
+        debug_assert!(
+            self.periodic != Periodicity::Cell,
+            "a periodic cell's geometry comes from its cell"
+        );
         for c in from..to {
             let (a, b) = (self.i[c] as usize, self.j[c] as usize);
             let (Some(xa), Some(xb)) = (x.get(a), x.get(b)) else {
@@ -406,8 +433,8 @@ impl ContactList {
                 });
             };
             let mut r = *xb - *xa;
-            if let Some(w) = self.period_x {
-                r.x += self.image[c] as f64 * w;
+            if let Periodicity::X(w) = self.periodic {
+                r.x += self.image[c][0] as f64 * w;
             }
             let len = r.length();
             let tol = COINCIDENT_BRANCH * self.touch[c];
@@ -494,7 +521,7 @@ impl NeighbourSearch {
             }
             Some(w) => {
                 let existing: HashSet<(u32, u32, i32)> = (0..contacts.len())
-                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c]))
+                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c][0]))
                     .collect();
                 let cand = &mut self.candidates;
                 periodic_x_pairs(x, w, cut, |i, j, k, d2| {
@@ -534,7 +561,7 @@ impl NeighbourSearch {
             };
             if r.length_squared() <= t * t {
                 if self.period_x.is_some() {
-                    contacts.push_image_unchecked(iu, ju, t, img);
+                    contacts.push_image_unchecked(iu, ju, t, [img, 0]);
                 } else {
                     contacts.push_unchecked(iu, ju, t);
                 }
@@ -627,7 +654,7 @@ pub fn break_contacts(
 pub(crate) fn break_contacts_images(
     contacts: &mut ContactList,
     b: f64,
-    mut on_break: impl FnMut(u32, u32, i32),
+    mut on_break: impl FnMut(u32, u32, [i32; 2]),
 ) -> Result<usize> {
     if !(b.is_finite() && b >= 0.0) {
         return Err(Error::OutOfRange {
@@ -640,7 +667,7 @@ pub(crate) fn break_contacts_images(
     let mut c = 0;
     while c < contacts.len() {
         if contacts.length[c] > contacts.touch[c] * (1.0 + b) {
-            let k = contacts.image.get(c).copied().unwrap_or(0);
+            let k = contacts.image.get(c).copied().unwrap_or([0, 0]);
             on_break(contacts.i[c], contacts.j[c], k);
             contacts.swap_remove(c);
             broken += 1;

@@ -79,8 +79,8 @@ pub struct PeriodicAssembly {
     pub(crate) u: Vec<DVec2>,
     pub(crate) radii: Vec<f64>,
     pub(crate) masses: Vec<f64>,
+    /// Contacts with their image shifts (`ContactList::images`).
     pub(crate) contacts: ContactList,
-    pub(crate) shift: Vec<[i32; 2]>,
 }
 
 impl PeriodicAssembly {
@@ -110,7 +110,7 @@ impl PeriodicAssembly {
     }
     /// Image shift of each contact's second particle.
     pub fn shifts(&self) -> &[[i32; 2]] {
-        &self.shift
+        &self.contacts.image
     }
     /// Translates every particle by `d` (m) and wraps them back into the cell (contacts
     /// follow with their image shifts).
@@ -128,8 +128,7 @@ impl PeriodicAssembly {
 
     /// Removes every contact (and its image shift).
     pub fn clear_contacts(&mut self) {
-        self.contacts = ContactList::default();
-        self.shift.clear();
+        self.contacts = cell_contacts();
     }
 
     /// An assembly from Cartesian positions inside or outside the cell (they are wrapped)
@@ -187,8 +186,7 @@ impl PeriodicAssembly {
             u: vec![DVec2::ZERO; n],
             radii,
             masses,
-            contacts: ContactList::default(),
-            shift: vec![],
+            contacts: cell_contacts(),
         })
     }
 
@@ -219,7 +217,7 @@ impl PeriodicAssembly {
     #[inline]
     pub fn branch(&self, c: usize) -> DVec2 {
         let (i, j) = (self.contacts.i[c] as usize, self.contacts.j[c] as usize);
-        let k = self.shift[c];
+        let k = self.contacts.image[c];
         self.cell.h * (self.s[j] + DVec2::new(k[0] as f64, k[1] as f64) - self.s[i])
     }
 
@@ -251,8 +249,7 @@ impl PeriodicAssembly {
 
     pub(crate) fn push_contact_unchecked(&mut self, i: usize, j: usize, shift: [i32; 2]) {
         let t = self.radii[i] + self.radii[j];
-        self.contacts.push_unchecked(i, j, t);
-        self.shift.push(shift);
+        self.contacts.push_image_unchecked(i, j, t, shift);
     }
 
     /// Recomputes every contact's normal and length from the positions.
@@ -369,8 +366,7 @@ impl PeriodicAssembly {
                 found.push((i, j, k));
             }
         })?;
-        self.contacts = ContactList::default();
-        self.shift.clear();
+        self.contacts = cell_contacts();
         for (i, j, k) in found {
             self.push_contact_unchecked(i, j, k);
         }
@@ -383,7 +379,11 @@ impl PeriodicAssembly {
         let rmax = self.radii.iter().cloned().fold(0.0, f64::max);
         let existing: HashSet<(u32, u32, [i32; 2])> = (0..self.contacts.len())
             .map(|c| {
-                let (i, j, k) = (self.contacts.i[c], self.contacts.j[c], self.shift[c]);
+                let (i, j, k) = (
+                    self.contacts.i[c],
+                    self.contacts.j[c],
+                    self.contacts.image[c],
+                );
                 if i < j {
                     (i, j, k)
                 } else {
@@ -427,16 +427,16 @@ impl PeriodicAssembly {
             }
         }
         if any {
-            for c in 0..self.contacts.len() {
-                let (mi, mj) = (
-                    moved[self.contacts.i[c] as usize],
-                    moved[self.contacts.j[c] as usize],
-                );
-                self.shift[c][0] += mj[0] - mi[0];
-                self.shift[c][1] += mj[1] - mi[1];
-            }
+            self.contacts.rewrap(&moved);
         }
     }
+}
+
+/// An empty contact list of a periodic cell (it stores image shifts).
+fn cell_contacts() -> ContactList {
+    let mut c = ContactList::default();
+    c.set_cell_periodic();
+    c
 }
 
 /// A hexagonal lattice of equal disks in a periodic cell of `nx x ny` lattice sites

@@ -6,7 +6,7 @@
 use super::calibrate::{CalibrationReport, Calibrator};
 use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, modes, DampingSystem, Homogenised};
-use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, ContactRule};
+use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactRule};
 use crate::counters::Counters;
 use crate::damping::{dashpot, lever_arms};
 use crate::error::{positive, Error, Result};
@@ -473,29 +473,10 @@ impl PeriodicSimulation {
     /// Contacts: break and form by the rule.
     fn topology(&mut self) -> Result<()> {
         if let Some(b) = self.rule.break_ratio {
-            let keep: Vec<usize> = (0..self.asm.contacts.len())
-                .filter(|&c| self.asm.contacts.length[c] <= self.asm.contacts.touch[c] * (1.0 + b))
-                .collect();
-            if keep.len() < self.asm.contacts.len() {
-                self.counters.contacts_broken += (self.asm.contacts.len() - keep.len()) as u64;
-                let old = std::mem::take(&mut self.asm.contacts);
-                let old_shift = std::mem::take(&mut self.asm.shift);
-                self.asm.contacts = ContactList {
-                    version: old.version + 1,
-                    ..Default::default()
-                };
-                for c in keep {
-                    self.asm.push_contact_unchecked(
-                        old.i[c] as usize,
-                        old.j[c] as usize,
-                        old_shift[c],
-                    );
-                }
-                self.asm.update_geometry()?;
-            }
-        }
-        if self.rule.break_ratio.is_some() {
             self.counters.break_checks += 1;
+            let broken =
+                crate::contact::break_contacts_images(&mut self.asm.contacts, b, |_, _, _| {})?;
+            self.counters.contacts_broken += broken as u64;
         }
         if self.rule.form_on_touch {
             self.counters.contact_formation_checks += 1;
