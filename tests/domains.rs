@@ -418,6 +418,86 @@ mod periodic_x {
         }
     }
 
+    /// Contacts form through the seam while particles wrap: a compressed column that also
+    /// drifts along x by two periods forms the same contacts as the one that does not
+    /// (Galilean invariance of the dashpots; the search finds the nearest image whatever
+    /// wrapped since its candidate list was built), and 1 and 2 threads give the same bits.
+    #[test]
+    fn contacts_form_through_the_seam_while_particles_wrap() {
+        use viscodem::loading::StrainRate;
+        let spec = disordered_packing(&PackingParams {
+            n: 300,
+            sweeps: 100,
+            ..PackingParams::default()
+        })
+        .unwrap();
+        let w = spec.width;
+        let run = |drift: f64, threads: usize| {
+            let mut sim = Simulation::builder(spec.particles.clone())
+                .domain(Domain::periodic_x(w).unwrap())
+                .contacts(spec.bonds.clone())
+                .rule(ContactRule::default())
+                .law(Raw::constant(1.0).unwrap())
+                .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+                .loading(StrainRate::new(-2e-3).unwrap())
+                .threads(threads)
+                .build()
+                .unwrap();
+            sim.modify_particles(|p| {
+                for v in p.split_mut().v.iter_mut() {
+                    v.x += drift;
+                }
+            })
+            .unwrap();
+            for _ in 0..3000 {
+                sim.step().unwrap();
+            }
+            (
+                sim.counters().contacts_formed,
+                sim.contacts().len(),
+                sim.particles().positions().to_vec(),
+                sim.time(),
+            )
+        };
+        let (f0, n0, _, t) = run(0.0, 1);
+        let drift = 2.0 * w / t;
+        let (f1, n1, _, _) = run(drift, 1);
+        assert!(f0 > 20, "too few contacts formed to test: {f0}");
+        assert_eq!((f0, n0), (f1, n1));
+        let (_, _, x1, _) = run(drift, 1);
+        let (_, _, x2, _) = run(drift, 2);
+        assert_eq!(x1, x2);
+    }
+
+    /// Large enough for the threaded paths (explicit forces from 16,384 particles, the
+    /// geometry from 32,768 contacts): a 21,000-disk lattice column periodic along x gives
+    /// the same bits with 1 and 2 threads.
+    #[test]
+    fn threads_give_the_same_bits_through_the_seam() {
+        let (nx, d) = (150, 0.98);
+        let spec = hex_lattice(nx, 140, 0.5, d, 1.0, 0.002, 7).unwrap();
+        let run = |threads: usize| {
+            let mut sim = Simulation::builder(spec.particles.clone())
+                .domain(Domain::periodic_x(nx as f64 * d).unwrap())
+                .rule(ContactRule::bonded())
+                .law(Raw::constant(1.0).unwrap())
+                .integrator(Explicit::fixed(0.01).unwrap())
+                .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+                .threads(threads)
+                .build()
+                .unwrap();
+            assert!(sim.contacts().len() > 4 * 8192);
+            for _ in 0..5 {
+                sim.step().unwrap();
+            }
+            (
+                sim.particles().positions().to_vec(),
+                sim.particles().velocities().to_vec(),
+            )
+        };
+        assert_eq!(run(1), run(2));
+    }
+
     #[test]
     fn periodic_x_refusals() {
         assert!(matches!(

@@ -381,10 +381,11 @@ impl ContactList {
         let Some(pool) = pool.filter(|_| self.i.len() >= 4 * CHUNK) else {
             return self.update_geometry(x);
         };
-        if self.periodic != Periodicity::None {
+        if self.periodic == Periodicity::Cell {
             return self.update_geometry(x);
         }
-        let (ii, jj, touch) = (&self.i, &self.j, &self.touch);
+        let period = self.period_x();
+        let (ii, jj, touch, image) = (&self.i, &self.j, &self.touch, &self.image);
         let bad = pool.install(|| {
             self.length
                 .par_chunks_mut(CHUNK)
@@ -399,7 +400,10 @@ impl ContactList {
                             bad = bad.or(Some(c));
                             continue;
                         };
-                        let r = *xj - *xi;
+                        let mut r = *xj - *xi;
+                        if let Some(w) = period {
+                            r.x += image[c][0] as f64 * w;
+                        }
                         let len = r.length();
                         if !(len.is_finite() && len > COINCIDENT_BRANCH * touch[c]) && bad.is_none()
                         {
@@ -540,10 +544,20 @@ impl NeighbourSearch {
     /// Forms the contacts of pairs that now touch (rebuilding the candidates first if a
     /// particle moved more than half the skin). Returns the number formed.
     pub fn form(&mut self, x: &[DVec2], radii: &[f64], contacts: &mut ContactList) -> usize {
+        let half = 0.25 * self.skin * self.skin;
         let moved = self.x_ref.len() != x.len()
-            || x.iter()
-                .zip(self.x_ref.iter())
-                .any(|(a, b)| a.distance_squared(*b) > 0.25 * self.skin * self.skin);
+            || match self.period_x {
+                None => x
+                    .iter()
+                    .zip(self.x_ref.iter())
+                    .any(|(a, b)| a.distance_squared(*b) > half),
+                // Through the seam: the nearest image of the displacement (a wrap is no move).
+                Some(w) => x.iter().zip(self.x_ref.iter()).any(|(a, b)| {
+                    let mut d = *a - *b;
+                    d.x -= (d.x / w).round() * w;
+                    d.length_squared() > half
+                }),
+            };
         if moved {
             self.rebuild(x, radii, contacts);
         }
@@ -551,14 +565,17 @@ impl NeighbourSearch {
         let mut k = 0;
         let w = self.period_x.unwrap_or(0.0);
         while k < self.candidates.len() {
-            let (i, j, img) = self.candidates[k];
+            let (i, j, _) = self.candidates[k];
             let (iu, ju) = (i as usize, j as usize);
             let t = radii[iu] + radii[ju];
-            let r = if img == 0 {
-                x[ju] - x[iu]
-            } else {
-                x[ju] + DVec2::new(img as f64 * w, 0.0) - x[iu]
-            };
+            let mut r = x[ju] - x[iu];
+            // Through the seam, the nearest image (unique within the search distance, as
+            // the period exceeds twice it): particles may have wrapped since the rebuild.
+            let mut img = 0;
+            if self.period_x.is_some() {
+                img = -(r.x / w).round() as i32;
+                r.x += img as f64 * w;
+            }
             if r.length_squared() <= t * t {
                 if self.period_x.is_some() {
                     contacts.push_image_unchecked(iu, ju, t, [img, 0]);
