@@ -717,11 +717,14 @@ impl Integrator for Explicit {
         // Group sums for rigid and prescribed vertical motion.
         let gs = group_motion(&sys, &self.f, dt);
         let (new_vy, new_vx) = (gs.vy, gs.vx);
+        // Which groups' vertical velocity the step sets, decided once (not per particle).
+        let set_y = sys.motions.map(|m| m != GroupMotion::Free);
         let update = |x: &mut DVec2, v: &mut DVec2, f: DVec2, m: f64, g: Group| {
             let mut vi = *v + f * (dt / m);
-            if sys.motions[g.index()] != GroupMotion::Free {
-                vi.y = new_vy[g.index()];
-                if let Some(vx) = new_vx[g.index()] {
+            let g = g.index();
+            if set_y[g] {
+                vi.y = new_vy[g];
+                if let Some(vx) = new_vx[g] {
                     vi.x = vx;
                 }
             }
