@@ -1011,6 +1011,13 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "explicit step at fraction 0 of the stability bound",
+        Error::OutOfRange { .. },
+        Explicit::adaptive(0.0, f64::INFINITY)
+    );
+    case!(
+        c,
+        f,
         "wall velocity NaN",
         Error::NonFinite { .. },
         viscodem::loading::GroupVelocity::new(Group::Top, DVec2::new(f64::NAN, 0.0))

@@ -498,6 +498,54 @@ mod periodic_x {
         assert_eq!(run(1), run(2));
     }
 
+    /// Walls that move vertically (`GroupVelocity` with a y component) load the confined
+    /// column like platens: their vertical reaction over the width and the strain rate is
+    /// the constrained viscosity `3 lambda0`, with every integrator; no horizontal reaction.
+    #[test]
+    fn walls_moving_apart_read_the_constrained_viscosity() {
+        let (nx, ny, d) = (16, 20, 0.98);
+        let spec = hex_lattice(nx, ny, 0.5, d, 1.0, 0.0, 1).unwrap();
+        let h = (ny - 1) as f64 * d * 3f64.sqrt() / 2.0;
+        let w = nx as f64 * d;
+        let u = 1e-8;
+        let cases: Vec<(Box<dyn Integrator>, usize, f64)> = vec![
+            (
+                Box::new(InertiaFree::new(StepControl::Time(1e-3)).unwrap()),
+                1,
+                1e-6,
+            ),
+            (Box::new(BackwardEuler::new(100.0).unwrap()), 10, 1e-3),
+            (
+                Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+                20_000,
+                1e-3,
+            ),
+        ];
+        for (integ, steps, tol) in cases {
+            let name = integ.name();
+            let mut sim = Simulation::builder(spec.particles.clone())
+                .domain(Domain::periodic_x(w).unwrap())
+                .rule(ContactRule::bonded())
+                .law(Raw::constant(1.0).unwrap())
+                .integrator_boxed(integ)
+                .loading(GroupVelocity::new(Group::Top, DVec2::new(0.0, u)).unwrap())
+                .loading(GroupVelocity::new(Group::Bottom, DVec2::new(0.0, -u)).unwrap())
+                .build()
+                .unwrap();
+            for _ in 0..steps {
+                sim.step().unwrap();
+            }
+            let r = sim.last_step();
+            let m = r.reaction[Group::Top.index()] / w / (2.0 * u / h);
+            let want = 3.0 * 3f64.sqrt() / 4.0;
+            assert!((m / want - 1.0).abs() < tol, "{name}: {m} vs {want}");
+            assert!(
+                r.reaction_x[Group::Top.index()].abs()
+                    < 1e-6 * r.reaction[Group::Top.index()].abs()
+            );
+        }
+    }
+
     #[test]
     fn periodic_x_refusals() {
         assert!(matches!(

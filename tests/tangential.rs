@@ -1,6 +1,8 @@
 //! Tangential dashpots in bounded specimens: objective (particle spins), in all three
 //! integrators, and the affine response of docs/theory.md on a lattice.
 
+#[allow(unused_imports)]
+use approx;
 use glam::DVec2;
 use viscodem::contact::{ContactLaw, Raw, Tangential};
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
@@ -163,5 +165,81 @@ fn lattice_with_tangential_dashpots_relaxes_affinely() {
         let (e, l) = lattice_run(Some(beta), integ, steps);
         assert!((e / eta - 1.0).abs() < 5e-3, "{name}: {e} vs {eta}");
         assert!((l / lat - 1.0).abs() < 5e-3, "{name}: {l} vs {lat}");
+    }
+}
+
+/// The explicit spin update in closed form: two touching disks at rest, the first spinning
+/// at `w`. The contact point slips at `s = -l_0 w`, so after one step of `dt` the spins are
+/// `w - dt eta_t l_0^2 w / I_0` and `-dt eta_t l_0 l_1 w / I_1`, and the first disk is pushed
+/// along the tangent `t` by `eta_t s dt / m`.
+#[test]
+fn explicit_spin_update_in_closed_form() {
+    use viscodem::{Group, Particles};
+    let (a0, a1) = (0.5, 0.3);
+    let x = vec![DVec2::new(0.0, 0.0), DVec2::new(a0 + a1, 0.0)];
+    let p = Particles::new(
+        x,
+        vec![DVec2::ZERO; 2],
+        vec![a0, a1],
+        vec![2.0, 1.5],
+        vec![Group::Free; 2],
+    )
+    .unwrap();
+    let (eta, beta, dt, w) = (0.7, 0.4, 1e-3, 2.0);
+    let mut sim = Simulation::builder(p)
+        .law(Tangential::new(Raw::constant(eta).unwrap(), beta).unwrap())
+        .integrator(Explicit::fixed(dt).unwrap())
+        .build()
+        .unwrap();
+    sim.modify_spins(|s| s[0] = w).unwrap();
+    sim.step().unwrap();
+    let et = beta * eta;
+    let (l0, l1) = (a0, a1); // touching: the lever arms are the radii
+    let (i0, i1) = (0.5 * 2.0 * a0 * a0, 0.5 * 1.5 * a1 * a1);
+    let s = -l0 * w;
+    let spins = sim.spins().unwrap();
+    approx::assert_relative_eq!(spins[0], w + dt * et * s * l0 / i0, max_relative = 1e-14);
+    approx::assert_relative_eq!(spins[1], dt * et * s * l1 / i1, max_relative = 1e-14);
+    // t = n perp = (0, 1): the force on the first disk is eta_t s t.
+    let v = sim.particles().velocities();
+    approx::assert_relative_eq!(v[0].y, dt * et * s / 2.0, max_relative = 1e-14);
+    approx::assert_relative_eq!(v[1].y, -dt * et * s / 1.5, max_relative = 1e-14);
+    assert_eq!(v[0].x, 0.0);
+    // Orientation angles follow the spins.
+    approx::assert_relative_eq!(
+        sim.angles().unwrap()[0],
+        spins[0] * dt,
+        max_relative = 1e-14
+    );
+}
+
+/// Two bonded disks driven onto each other until their centres meet: the explicit step,
+/// computing the normals itself (constant law, no break rule), refuses with the pair and
+/// their distance.
+#[test]
+fn coincident_centres_during_a_run_are_reported() {
+    use viscodem::{Group, Particles};
+    let x = vec![DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0)];
+    let v = vec![DVec2::new(0.25, 0.0), DVec2::new(-0.25, 0.0)];
+    let p = Particles::new(x, v, vec![0.5, 0.5], vec![1.0, 1.0], vec![Group::Free; 2]).unwrap();
+    let mut sim = Simulation::builder(p)
+        .rule(viscodem::contact::ContactRule::bonded())
+        .law(Raw::constant(1e-30).unwrap())
+        .integrator(Explicit::fixed(1.0).unwrap())
+        .build()
+        .unwrap();
+    let mut err = None;
+    for _ in 0..4 {
+        if let Err(e) = sim.step() {
+            err = Some(e);
+            break;
+        }
+    }
+    match err {
+        Some(Error::CoincidentCentres { i, j, distance, .. }) => {
+            assert_eq!((i, j), (0, 1));
+            assert!(distance < 1e-9, "{distance}");
+        }
+        other => panic!("{other:?}"),
     }
 }

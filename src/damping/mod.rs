@@ -97,9 +97,10 @@ impl DofMap {
 /// The generalised damping block of one contact, row-major over `(a, p), (b, q)` (`a, b`:
 /// the contact's first and second particle, `p, q < comps`), with normal `n` (unit, from
 /// the first particle to the second), normal coefficient `eta_n`, tangential coefficient
-/// `eta_t` and lever arms `l = [l_i, l_j]` (module docs). With `comps == 2` and `eta_t = 0`
-/// the entries are `+-eta_n n_p n_q`, computed in that order (with `mirror`, the `(y, x)`
-/// entries repeat the `(x, y)` ones: `eta_n n_x n_y`).
+/// `eta_t` and lever arms `l = [l_i, l_j]` (module docs). Without spins (`comps == 2`)
+/// `eta_t` must be 0 and the entries are `+-eta_n n_p n_q`, computed in that order (with
+/// `mirror`, the `(y, x)` entries repeat the `(x, y)` ones: `eta_n n_x n_y`); tangential
+/// dashpots come with spins (`comps == 3`), the only objective form.
 #[inline]
 pub(crate) fn block(
     comps: usize,
@@ -112,7 +113,8 @@ pub(crate) fn block(
 ) {
     let w = 2 * comps;
     let nv = [n.x, n.y];
-    if eta_t == 0.0 && comps == 2 {
+    if comps == 2 {
+        debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
         for a in 0..2 {
             for p in 0..2 {
                 for b in 0..2 {
@@ -126,25 +128,7 @@ pub(crate) fn block(
         }
         return;
     }
-    if comps == 2 {
-        // No spins: `K = eta_t I + (eta_n - eta_t) n n^T` on the translational relative
-        // velocity (not objective; kept for comparison with the objective form).
-        let d = eta_n - eta_t;
-        let k = [
-            [eta_t + d * n.x * n.x, d * n.x * n.y],
-            [d * n.x * n.y, eta_t + d * n.y * n.y],
-        ];
-        for a in 0..2 {
-            for p in 0..2 {
-                for b in 0..2 {
-                    for q in 0..2 {
-                        out[(a * 2 + p) * w + b * 2 + q] = if a == b { k[p][q] } else { -k[p][q] };
-                    }
-                }
-            }
-        }
-        return;
-    }
+    debug_assert!(comps == 3, "tangential dashpots need spins (3 components)");
     // g_n and g_t over the 2 comps entries.
     let t = [-n.y, n.x];
     let mut gn = [0.0; 6];
