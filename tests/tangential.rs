@@ -1,8 +1,6 @@
 //! Tangential dashpots in bounded specimens: objective (particle spins), in all three
 //! integrators, and the affine response of docs/theory.md on a lattice.
 
-#[allow(unused_imports)]
-use approx;
 use glam::DVec2;
 use viscodem::contact::{ContactLaw, Raw, Tangential};
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
