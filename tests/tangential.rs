@@ -241,3 +241,32 @@ fn coincident_centres_during_a_run_are_reported() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The explicit bound with spins, `min_i min(m_i / sum_c max(eta_hat, 2 eta_t),
+/// I_i / sum_c 2 eta_t l_i^2)`, on two touching equal disks (`a = 0.5`, `m = 1`,
+/// `I = 1/8`, `eta_hat = 1`): with `beta = 10` the rotational term binds
+/// (`I / (2 beta l^2) = 0.025` against `m / (2 beta) = 0.05`), with `beta = 0.1` the
+/// translational one (`m / eta_hat = 1`).
+#[test]
+fn explicit_bound_with_spins() {
+    use viscodem::{Group, Particles};
+    for (beta, want) in [(10.0, 0.025), (0.1, 1.0)] {
+        let x = vec![DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0)];
+        let p = Particles::new(
+            x,
+            vec![DVec2::ZERO; 2],
+            vec![0.5, 0.5],
+            vec![1.0, 1.0],
+            vec![Group::Free; 2],
+        )
+        .unwrap();
+        let mut sim = Simulation::builder(p)
+            .law(Tangential::new(Raw::constant(1.0).unwrap(), beta).unwrap())
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        let info = sim.step().unwrap();
+        approx::assert_relative_eq!(info.stable_dt, want, max_relative = 1e-14);
+        approx::assert_relative_eq!(info.dt, 0.5 * want, max_relative = 1e-14);
+    }
+}
