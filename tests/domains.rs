@@ -546,6 +546,37 @@ mod periodic_x {
         }
     }
 
+    /// Given contacts that cross the seam get the image of their nearest pair: a lattice's
+    /// own periodic contacts, handed to a new simulation, come back with the same images
+    /// and lengths.
+    #[test]
+    fn given_contacts_take_the_nearest_image() {
+        let (nx, d) = (16, 0.98);
+        let spec = hex_lattice(nx, 10, 0.5, d, 1.0, 0.0, 1).unwrap();
+        let build = |contacts: Option<viscodem::contact::ContactList>| {
+            let mut b = Simulation::builder(spec.particles.clone())
+                .domain(Domain::periodic_x(nx as f64 * d).unwrap())
+                .rule(ContactRule::bonded())
+                .law(Raw::constant(1.0).unwrap());
+            if let Some(c) = contacts {
+                b = b.contacts(c);
+            }
+            b.build().unwrap()
+        };
+        let a = build(None);
+        let crossing = a
+            .contacts()
+            .images()
+            .unwrap()
+            .iter()
+            .filter(|k| k[0] != 0)
+            .count();
+        assert!(crossing >= 10, "{crossing}");
+        let b = build(Some(a.contacts().clone()));
+        assert_eq!(b.contacts().images(), a.contacts().images());
+        assert_eq!(b.contacts().lengths(), a.contacts().lengths());
+    }
+
     #[test]
     fn periodic_x_refusals() {
         assert!(matches!(

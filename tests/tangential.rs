@@ -270,3 +270,48 @@ fn explicit_bound_with_spins() {
         approx::assert_relative_eq!(info.dt, 0.5 * want, max_relative = 1e-14);
     }
 }
+
+/// The affine tensor with tangential dashpots (`love_weber_tangential_iter`) on an isotropic
+/// fabric (eight equally spaced directions, unit coefficients and lengths) is Lame
+/// `((1 - beta) lambda0, (1 + beta) lambda0)` (docs/theory.md), `beta = 0` gives the plain
+/// Love-Weber tensor, and the distance between clearly different tensors is not small.
+#[test]
+fn affine_tensor_with_tangential_dashpots() {
+    use viscodem::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample};
+    use viscodem::{Tensor4, D2};
+    let samples = || {
+        (0..8).map(|k| {
+            let t = k as f64 * std::f64::consts::PI / 4.0;
+            ContactSample::<D2> {
+                normal: DVec2::new(t.cos(), t.sin()),
+                length: 1.0,
+                eta_hat: 1.0,
+            }
+        })
+    };
+    // sum over the 8 directions of n^4 = 8 (1/8)(dd + dd + dd): lambda0 = 1 per unit area.
+    let l0 = 1.0;
+    for beta in [0.0, 0.3, 1.5] {
+        let t = love_weber_tangential_iter(samples(), beta, 1.0).unwrap();
+        let want = Tensor4::<D2>::lame((1.0 - beta) * l0, (1.0 + beta) * l0);
+        assert!(t.relative_difference(&want) < 1e-14, "beta {beta}");
+    }
+    let plain = love_weber_iter(samples(), 1.0).unwrap();
+    assert_eq!(
+        love_weber_tangential_iter(samples(), 0.0, 1.0).unwrap(),
+        plain
+    );
+    let other = Tensor4::<D2>::lame(2.0, 0.5);
+    // Lame(1, 1) against Lame(2, 1/2): largest entry difference 1 (xxyy), largest entry 3.
+    approx::assert_relative_eq!(
+        plain.relative_difference(&other),
+        1.0 / 3.0,
+        max_relative = 1e-14
+    );
+    assert_eq!(plain.relative_difference(&plain), 0.0);
+    assert!(love_weber_tangential_iter(samples(), -0.1, 1.0).is_err());
+    // A tensor with an infinite entry has no uniaxial response.
+    assert!(Tensor4::<D2>::from_fn(|_, _, _, _| f64::INFINITY)
+        .uniaxial(1)
+        .is_err());
+}
