@@ -4,7 +4,7 @@
 //! |---|---|
 //! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_hex_lattice`] |
 //! | relaxed tensor (homogenisation: one factorisation, three solves) | [`homogenise`], [`Homogenised`], [`Moduli`] |
-//! | imposed rate or stress, inertia-free or backward Euler | [`PeriodicSimulation`], [`MacroControl`], [`PeriodicIntegrator`] |
+//! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`], [`PeriodicBuilder`], [`MacroControl`], [`PeriodicIntegrator`] |
 //! | relaxed calibration | [`Calibrator`] |
 
 mod calibrate;

@@ -58,7 +58,8 @@ impl MacroControl {
     }
 }
 
-/// Integrator of the periodic cell.
+/// The integrators of the periodic cell by name (each stands for an [`Integrator`], see
+/// [`PeriodicIntegrator::into_integrator`]; [`PeriodicSimulation::with_integrator`] takes any).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PeriodicIntegrator {
     /// Creeping flow: `C u = -B e` with the control closing the three macroscopic
