@@ -196,6 +196,16 @@ pub fn love_weber_iter<S: Space>(
     contacts: impl IntoIterator<Item = ContactSample<S>>,
     area: f64,
 ) -> Result<Tensor4<S>> {
+    love_weber_sum(contacts, area, |t, n, w| t.add_n4(n, w))
+}
+
+/// The validated Love-Weber sum: `add(t, n, eta_hat r^2)` for every contact (unit `n`),
+/// then `t / area`.
+fn love_weber_sum<S: Space>(
+    contacts: impl IntoIterator<Item = ContactSample<S>>,
+    area: f64,
+    mut add: impl FnMut(&mut Tensor4<S>, S::Vector, f64),
+) -> Result<Tensor4<S>> {
     positive("assembly area", area)?;
     let mut t = Tensor4::zero();
     for (i, c) in contacts.into_iter().enumerate() {
@@ -205,7 +215,11 @@ pub fn love_weber_iter<S: Space>(
         }
         positive("contact length r", c.length)?;
         positive("dashpot coefficient eta_hat", c.eta_hat)?;
-        t.add_n4(c.normal * (1.0 / len), c.eta_hat * c.length * c.length);
+        add(
+            &mut t,
+            c.normal * (1.0 / len),
+            c.eta_hat * c.length * c.length,
+        );
     }
     Ok(t.scaled(1.0 / area))
 }
@@ -231,19 +245,8 @@ pub fn love_weber_tangential_iter<S: Space>(
     if beta == 0.0 {
         return love_weber_iter(contacts, area);
     }
-    positive("assembly area", area)?;
-    let mut t = Tensor4::zero();
-    for (i, c) in contacts.into_iter().enumerate() {
-        let len = S::length(c.normal);
-        if !(len.is_finite() && len > 0.0) {
-            return Err(Error::DegenerateDirection { index: i });
-        }
-        positive("contact length r", c.length)?;
-        positive("dashpot coefficient eta_hat", c.eta_hat)?;
-        let n = c.normal * (1.0 / len);
-        let w = c.eta_hat * c.length * c.length;
+    love_weber_sum(contacts, area, |t, n, w| {
         t.add_n4(n, (1.0 - beta) * w);
         t.add_tangential(n, beta * w);
-    }
-    Ok(t.scaled(1.0 / area))
+    })
 }
