@@ -626,3 +626,50 @@ fn periodic_cell_breaks_contacts_with_the_shared_rule() {
         assert!((a.branch(c).length() - a.contacts().lengths()[c]).abs() < 1e-9);
     }
 }
+
+/// Small facts the mutation sample found unasserted: step counts, emptiness and the
+/// packing fraction of a periodic packing (exactly its target), the isotropic summary of
+/// a Lame tensor, and the rotational bound of the first particle of a contact.
+#[test]
+fn small_facts_of_cells_and_bounds() {
+    use glam::DVec2;
+    use viscodem::periodic::Moduli;
+    use viscodem::{Group, Particles, Simulation, Tensor4, D2};
+    let c = cell();
+    assert!(!c.is_empty());
+    approx::assert_relative_eq!(c.packing_fraction(), 0.9, max_relative = 1e-12);
+    let mut s = PeriodicSimulation::builder(c)
+        .law(Exact::new(1.0).unwrap())
+        .control(MacroControl::uniaxial_stress(SIGMA))
+        .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..3 {
+        s.step().unwrap();
+    }
+    assert_eq!(s.steps(), 3);
+    // Lame(0.3, 0.7): bulk lambda + mu = 1, shear 0.7, uniaxial 4 mu (lambda + mu) /
+    // (lambda + 2 mu) = 2.8 / 1.7, lateral ratio lambda / (lambda + 2 mu) = 0.3 / 1.7.
+    let m = Moduli::of(&Tensor4::<D2>::lame(0.3, 0.7)).unwrap();
+    approx::assert_relative_eq!(m.bulk, 1.0, max_relative = 1e-14);
+    approx::assert_relative_eq!(m.shear, 0.7, max_relative = 1e-14);
+    approx::assert_relative_eq!(m.uniaxial, 2.8 / 1.7, max_relative = 1e-14);
+    approx::assert_relative_eq!(m.lateral_ratio, 0.3 / 1.7, max_relative = 1e-14);
+    // Two touching disks of radius 0.5, masses 0.5 and 2: the rotational bound of each is
+    // m / (4 eta_t) (I = m a^2 / 2 over 2 eta_t a^2), the first binds: 0.5 / 40.
+    let p = Particles::new(
+        vec![DVec2::ZERO, DVec2::new(1.0, 0.0)],
+        vec![DVec2::ZERO; 2],
+        vec![0.5, 0.5],
+        vec![0.5, 2.0],
+        vec![Group::Free; 2],
+    )
+    .unwrap();
+    let mut sim = Simulation::builder(p)
+        .law(viscodem::contact::Tangential::new(Raw::constant(1.0).unwrap(), 10.0).unwrap())
+        .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+        .build()
+        .unwrap();
+    let info = sim.step().unwrap();
+    approx::assert_relative_eq!(info.stable_dt, 0.5 / 40.0, max_relative = 1e-14);
+}
