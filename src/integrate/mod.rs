@@ -197,6 +197,23 @@ pub enum StepSize {
     },
 }
 
+impl StepSize {
+    /// The step for the stability bound `bound` (s): the fixed step, refused above the
+    /// bound ([`Error::StepAboveStabilityLimit`]), or the fraction of the bound, capped.
+    #[inline]
+    pub(crate) fn dt(self, bound: f64) -> Result<f64> {
+        match self {
+            StepSize::Fixed(dt) => {
+                if dt > bound {
+                    return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
+                }
+                Ok(dt)
+            }
+            StepSize::Adaptive { fraction, max } => Ok((fraction * bound).min(max)),
+        }
+    }
+}
+
 /// Symplectic (semi-implicit) Euler: `V += dt M^-1 (F_contact(V) + F_ext)`, then
 /// `x += dt V`.
 ///
@@ -541,15 +558,7 @@ impl Explicit {
                 *f += *fe;
             }
         }
-        let dt = match self.step {
-            StepSize::Fixed(dt) => {
-                if dt > bound {
-                    return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
-                }
-                dt
-            }
-            StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
-        };
+        let dt = self.step.dt(bound)?;
         let gs = group_motion(&sys, &self.f, dt);
         for i in 0..n {
             let mut vi = sys.v[i] + self.f[i] * (dt / sys.masses[i]);
@@ -705,15 +714,7 @@ impl Integrator for Explicit {
                 bound
             }
         };
-        let dt = match self.step {
-            StepSize::Fixed(dt) => {
-                if dt > bound {
-                    return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
-                }
-                dt
-            }
-            StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
-        };
+        let dt = self.step.dt(bound)?;
         // Group sums for rigid and prescribed vertical motion.
         let gs = group_motion(&sys, &self.f, dt);
         let (new_vy, new_vx) = (gs.vy, gs.vx);

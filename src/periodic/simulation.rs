@@ -926,15 +926,7 @@ pub(crate) fn explicit_cell_step(
             bound = bound.min(inr[i] / load_rot[i]);
         }
     }
-    let dt = match step {
-        crate::integrate::StepSize::Fixed(dt) => {
-            if dt > bound {
-                return Err(Error::StepAboveStabilityLimit { dt, limit: bound });
-            }
-            dt
-        }
-        crate::integrate::StepSize::Adaptive { fraction, max } => (fraction * bound).min(max),
-    };
+    let dt = step.dt(bound)?;
     let sig = cell_stress(&sys, cell.branches, sys.v, &omega, beta, &e, area);
     for i in 0..n {
         sys.v[i] += f[i] * (dt / sys.masses[i]);
