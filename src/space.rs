@@ -1,15 +1,200 @@
 //! The dimension layer: everything that differs between 2D disks and 3D spheres.
 //!
-//! Physics code is written once against [`Space`]; [`D2`] (disks, [`DVec2`]) is what the
-//! paper treats. A `D3` on `DVec3` is added by implementing this trait: the constants
-//! below are all the dimension-dependent numbers the model uses (model.md sections 1-6).
+//! The engine (storage, contacts, neighbour search, laws, loadings, integrators,
+//! domains, observers) is written once against [`Space`] and its [`Vector`]; [`D2`]
+//! (disks, [`DVec2`]) is what the paper treats and what every engine type defaults to, so
+//! `Simulation<Particles>` means `Simulation<Particles<D2>, D2>`. [`D3`] (spheres,
+//! [`DVec3`]) carries the 3D constants of model.md section 6, the vector and spin types,
+//! the objective dashpot kernels and an isotropic contact density; its fitted densities and
+//! exact weights are the spheres issue's.
+//!
+//! What a dimension supplies:
+//!
+//! | item | `D2` | `D3` |
+//! |---|---|---|
+//! | [`Space::Vector`] | `DVec2` | `DVec3` |
+//! | [`Space::Spin`] (angular velocity) | `f64` (counter-clockwise) | `DVec3` |
+//! | [`Space::Image`] (image shift) | `[i32; 2]` | `[i32; 3]` |
+//! | [`Space::AXIS`] (loading axis) | 1 (`y`) | 2 (`z`) |
+//! | [`Space::VOIGT`] | 3 | 6 |
+//! | [`Space::Density`] | [`FourierPsi`](crate::fabric::FourierPsi) | [`IsotropicSphere`](crate::fabric::IsotropicSphere) |
+//! | [`Space::dashpot`], [`Space::block`] | one tangent `t = perp(n)` | the tangent plane |
 
+use crate::error::Result;
 use glam::{DVec2, DVec3};
 use std::fmt::Debug;
-use std::ops::{Add, AddAssign, Mul, Neg, Sub, SubAssign};
+use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
-/// A spatial dimension: its vector type and the constants of the model that depend on it.
-pub trait Space: Copy + Clone + Debug + Default + Send + Sync + 'static {
+/// A vector of `DIM` f64 components: what the engine asks of positions, velocities,
+/// forces and spins. Implemented for [`DVec2`], [`DVec3`] and `f64` (a 2D spin). The
+/// implementations forward to glam's own operations, so generic code computes the same
+/// bits as code written on the concrete type.
+pub trait Vector:
+    Copy
+    + Debug
+    + Default
+    + PartialEq
+    + Send
+    + Sync
+    + 'static
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + SubAssign
+    + MulAssign<f64>
+{
+    /// Number of components.
+    const DIM: usize;
+    /// The zero vector.
+    const ZERO: Self;
+    /// Dot product.
+    fn dot(self, other: Self) -> f64;
+    /// Euclidean length.
+    fn length(self) -> f64;
+    /// Squared length.
+    fn length_squared(self) -> f64;
+    /// Whether every component is finite.
+    fn is_finite(self) -> bool;
+    /// Component `i < DIM`.
+    fn get(self, i: usize) -> f64;
+    /// Sets component `i < DIM`.
+    fn set(&mut self, i: usize, value: f64);
+    /// Every component `value`.
+    fn splat(value: f64) -> Self;
+    /// Component-wise minimum.
+    fn min(self, other: Self) -> Self;
+    /// Component-wise maximum.
+    fn max(self, other: Self) -> Self;
+    /// The vector with components `f(0), ..., f(DIM - 1)`.
+    fn from_fn(mut f: impl FnMut(usize) -> f64) -> Self {
+        let mut v = Self::ZERO;
+        for i in 0..Self::DIM {
+            v.set(i, f(i));
+        }
+        v
+    }
+    /// Unit vector along axis `i`.
+    fn axis(i: usize) -> Self {
+        Self::from_fn(|k| if k == i { 1.0 } else { 0.0 })
+    }
+    /// The first non-finite component (for error messages), or the first one.
+    fn first_bad(self) -> f64 {
+        (0..Self::DIM)
+            .map(|i| self.get(i))
+            .find(|c| !c.is_finite())
+            .unwrap_or_else(|| self.get(0))
+    }
+}
+
+macro_rules! glam_vector {
+    ($t:ty, $d:expr) => {
+        impl Vector for $t {
+            const DIM: usize = $d;
+            const ZERO: Self = <$t>::ZERO;
+            #[inline]
+            fn dot(self, other: Self) -> f64 {
+                <$t>::dot(self, other)
+            }
+            #[inline]
+            fn length(self) -> f64 {
+                <$t>::length(self)
+            }
+            #[inline]
+            fn length_squared(self) -> f64 {
+                <$t>::length_squared(self)
+            }
+            #[inline]
+            fn is_finite(self) -> bool {
+                <$t>::is_finite(self)
+            }
+            #[inline]
+            fn get(self, i: usize) -> f64 {
+                self[i]
+            }
+            #[inline]
+            fn set(&mut self, i: usize, value: f64) {
+                self[i] = value;
+            }
+            #[inline]
+            fn splat(value: f64) -> Self {
+                <$t>::splat(value)
+            }
+            #[inline]
+            fn min(self, other: Self) -> Self {
+                <$t>::min(self, other)
+            }
+            #[inline]
+            fn max(self, other: Self) -> Self {
+                <$t>::max(self, other)
+            }
+        }
+    };
+}
+glam_vector!(DVec2, 2);
+glam_vector!(DVec3, 3);
+
+impl Vector for f64 {
+    const DIM: usize = 1;
+    const ZERO: Self = 0.0;
+    #[inline]
+    fn dot(self, other: Self) -> f64 {
+        self * other
+    }
+    #[inline]
+    fn length(self) -> f64 {
+        self.abs()
+    }
+    #[inline]
+    fn length_squared(self) -> f64 {
+        self * self
+    }
+    #[inline]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+    #[inline]
+    fn get(self, _i: usize) -> f64 {
+        self
+    }
+    #[inline]
+    fn set(&mut self, _i: usize, value: f64) {
+        *self = value;
+    }
+    #[inline]
+    fn splat(value: f64) -> Self {
+        value
+    }
+    #[inline]
+    fn min(self, other: Self) -> Self {
+        f64::min(self, other)
+    }
+    #[inline]
+    fn max(self, other: Self) -> Self {
+        f64::max(self, other)
+    }
+}
+
+/// One contact's dashpot in velocity form, as [`Space::dashpot`] returns it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dashpot<S: Space> {
+    /// Normal relative velocity `n . dv` (m/s).
+    pub vn: f64,
+    /// Tangential slip of the contact point (m/s): signed along `t = perp(n)` in 2D, the
+    /// slip vector's length in 3D; its dissipation is `eta_t slip^2`.
+    pub slip: f64,
+    /// Force on the first particle, `eta_n vn n + eta_t s` with `s` the slip (minus it
+    /// on the second particle).
+    pub force: S::Vector,
+    /// Torques on the two particles (N m per unit thickness in 2D).
+    pub torque: [S::Spin; 2],
+}
+
+/// A spatial dimension: its vector types and the constants and kernels of the model that
+/// depend on it.
+pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'static {
     /// Number of spatial dimensions (2 or 3).
     const DIM: usize;
     /// Total solid angle of the unit sphere: `2 pi` (circle, rad) or `4 pi` (sr).
@@ -26,37 +211,127 @@ pub trait Space: Copy + Clone + Debug + Default + Send + Sync + 'static {
     /// disk, `2/5` for a sphere (the spin's inertia where tangential dashpots are
     /// declared).
     const INERTIA_FACTOR: f64;
+    /// The loading axis: the direction platens move along and uniaxial tests load
+    /// (`y` = 1 in 2D, `z` = 2 in 3D). The other axes are lateral.
+    const AXIS: usize;
+    /// Number of independent components of a symmetric tensor (Voigt size): 3 or 6.
+    const VOIGT: usize;
 
-    /// The vector type (f64 components).
-    type Vector: Copy
+    /// Positions, velocities and forces.
+    type Vector: Vector;
+    /// Angular velocities, orientations (accumulated `dt omega`) and torques: a scalar
+    /// about the normal of the plane in 2D, a vector in 3D.
+    type Spin: Vector;
+    /// A contact's image shift in a periodic domain: whole periods along each axis.
+    type Image: Copy
         + Debug
         + Default
         + PartialEq
         + Send
         + Sync
-        + Add<Output = Self::Vector>
-        + Sub<Output = Self::Vector>
-        + Mul<f64, Output = Self::Vector>
-        + Neg<Output = Self::Vector>
-        + AddAssign
-        + SubAssign;
+        + 'static
+        + AsRef<[i32]>
+        + AsMut<[i32]>;
+    /// The contact density the corrected law estimates every step (eq. 9's `psi`).
+    type Density: crate::fabric::DensityEstimate<Self>;
 
     /// Measure of one particle of radius `a`: area `pi a^2` (2D) or volume
     /// `4/3 pi a^3` (3D); the particle mass is this times the material density.
     fn particle_measure(a: f64) -> f64;
 
     /// Component `i` (`0 <= i < DIM`) of a vector.
-    fn component(v: Self::Vector, i: usize) -> f64;
+    fn component(v: Self::Vector, i: usize) -> f64 {
+        v.get(i)
+    }
 
     /// Builds a vector from its first `DIM` components.
-    fn from_components(c: &[f64]) -> Self::Vector;
+    fn from_components(c: &[f64]) -> Self::Vector {
+        Self::Vector::from_fn(|i| c[i])
+    }
 
     /// Dot product.
-    fn dot(a: Self::Vector, b: Self::Vector) -> f64;
+    fn dot(a: Self::Vector, b: Self::Vector) -> f64 {
+        a.dot(b)
+    }
 
     /// Euclidean length.
     fn length(v: Self::Vector) -> f64 {
         Self::dot(v, v).sqrt()
+    }
+
+    /// The cross-section a load along [`Space::AXIS`] acts on, from the specimen's
+    /// extents: the width (m) in 2D, the product of the two lateral extents (m^2) in 3D.
+    fn cross_section(extent: Self::Vector) -> f64 {
+        (0..Self::DIM)
+            .filter(|&k| k != Self::AXIS)
+            .map(|k| extent.get(k))
+            .fold(None, |p: Option<f64>, e| Some(p.map_or(e, |p| p * e)))
+            .unwrap_or(1.0)
+    }
+
+    /// Angular momentum per unit mass of a point at `x` moving at `v`: `x x v`.
+    fn moment(x: Self::Vector, v: Self::Vector) -> Self::Spin;
+
+    /// The objective dashpot of a contact (module `crate::damping`, docs/theory.md) with
+    /// unit normal `n` (first particle to second), coefficients `eta_n`, `eta_t`, lever
+    /// arms `l = [l_i, l_j]`, relative velocity of the centres `dv` (`v_j - v_i`, plus
+    /// `L r` in a periodic cell) and spins `w = [w_i, w_j]`. The contact point's relative
+    /// velocity is `dv - (l_i w_i + l_j w_j) x n`; the slip is its tangential part `s`;
+    /// the force on the first particle is `eta_n (dv . n) n + eta_t s`, the torques
+    /// `l_i n x eta_t s` and `l_j n x eta_t s`. The one place this formula is written per
+    /// dimension.
+    fn dashpot(
+        n: Self::Vector,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        dv: Self::Vector,
+        w: [Self::Spin; 2],
+    ) -> Dashpot<Self>;
+
+    /// The generalised damping block of one contact (the matrix form of
+    /// [`Space::dashpot`]), row-major over `(a, p), (b, q)` (`a, b`: the contact's first
+    /// and second particle, `p, q < comps`), into `out[..(2 comps)^2]`. `comps` is `DIM`
+    /// (velocities only; `eta_t` must then be 0: tangential dashpots come with spins, the
+    /// only objective form) or `DIM + Spin::DIM`. Without spins the entries are
+    /// `+-eta_n n_p n_q`, computed in that order (with `mirror`, the entries below the
+    /// diagonal of each 2x2 sub-block repeat those above it).
+    #[allow(clippy::too_many_arguments)]
+    fn block(
+        comps: usize,
+        n: Self::Vector,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        mirror: bool,
+        out: &mut [f64],
+    );
+
+    /// Per-contact weights `w_c` that make `sum_c w_c n n n n` isotropic with mean `mean`
+    /// (the exact law's weight system), written into `w`.
+    fn isotropic_weights_into(
+        normals: &[Self::Vector],
+        mean: f64,
+        policy: crate::fabric::WeightPolicy,
+        w: &mut [f64],
+    ) -> Result<crate::fabric::WeightReport>;
+}
+
+/// The normal part of a damping block: `+-eta_n n_p n_q` over the two particles.
+#[inline]
+fn normal_block<V: Vector>(n: V, eta_n: f64, mirror: bool, out: &mut [f64]) {
+    let d = V::DIM;
+    let w = 2 * d;
+    for a in 0..2 {
+        for p in 0..d {
+            for b in 0..2 {
+                for q in 0..d {
+                    let s = if a == b { 1.0 } else { -1.0 };
+                    let (u, v) = if mirror { (p.min(q), p.max(q)) } else { (p, q) };
+                    out[(a * d + p) * w + b * d + q] = s * (eta_n * n.get(u) * n.get(v));
+                }
+            }
+        }
     }
 }
 
@@ -70,7 +345,12 @@ impl Space for D2 {
     const MOMENT4: f64 = std::f64::consts::FRAC_PI_4;
     const C_PER_ETA: f64 = 8.0 / (5.0 * std::f64::consts::PI);
     const INERTIA_FACTOR: f64 = 0.5;
+    const AXIS: usize = 1;
+    const VOIGT: usize = 3;
     type Vector = DVec2;
+    type Spin = f64;
+    type Image = [i32; 2];
+    type Density = crate::fabric::FourierPsi;
 
     fn particle_measure(a: f64) -> f64 {
         std::f64::consts::PI * a * a
@@ -84,12 +364,119 @@ impl Space for D2 {
     fn dot(a: DVec2, b: DVec2) -> f64 {
         a.dot(b)
     }
+    fn cross_section(extent: DVec2) -> f64 {
+        extent.x
+    }
+    #[inline]
+    fn moment(x: DVec2, v: DVec2) -> f64 {
+        x.perp_dot(v)
+    }
+    #[inline]
+    fn dashpot(
+        n: DVec2,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        dv: DVec2,
+        w: [f64; 2],
+    ) -> Dashpot<D2> {
+        let t = n.perp();
+        let vn = dv.dot(n);
+        let s = t.dot(dv) - (l[0] * w[0] + l[1] * w[1]);
+        let ts = eta_t * s;
+        Dashpot {
+            vn,
+            slip: s,
+            force: n * (eta_n * vn) + t * ts,
+            torque: [ts * l[0], ts * l[1]],
+        }
+    }
+    #[inline]
+    fn block(
+        comps: usize,
+        n: DVec2,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        mirror: bool,
+        out: &mut [f64],
+    ) {
+        if comps == 2 {
+            debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
+            normal_block(n, eta_n, mirror, out);
+            return;
+        }
+        debug_assert!(comps == 3, "tangential dashpots need spins (3 components)");
+        let w = 2 * comps;
+        let nv = [n.x, n.y];
+        // g_n and g_t over the 2 comps entries.
+        let t = [-n.y, n.x];
+        let mut gn = [0.0; 6];
+        let mut gt = [0.0; 6];
+        for p in 0..2 {
+            gn[p] = -nv[p];
+            gn[comps + p] = nv[p];
+            gt[p] = -t[p];
+            gt[comps + p] = t[p];
+        }
+        gt[2] = -l[0];
+        gt[5] = -l[1];
+        for r in 0..w {
+            for c in 0..w {
+                out[r * w + c] = eta_n * gn[r] * gn[c] + eta_t * gt[r] * gt[c];
+            }
+        }
+    }
+    fn isotropic_weights_into(
+        normals: &[DVec2],
+        mean: f64,
+        policy: crate::fabric::WeightPolicy,
+        w: &mut [f64],
+    ) -> Result<crate::fabric::WeightReport> {
+        crate::fabric::solve_isotropic_weights_into(normals, None, mean, None, policy, w)
+    }
 }
 
-/// Three dimensions: spheres (model.md section 6). The constants are in place so that
-/// the tensor layer works in 3D; a 3D contact density and engine are future work.
+/// Three dimensions: spheres (model.md section 6). The constants, vector and spin types
+/// and the objective dashpot kernels are in place; the fitted contact density (spherical
+/// harmonics) and the exact weight system are the spheres issue's: until then
+/// [`Space::Density`] fits order 0 only and the weights are refused with a typed error.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct D3;
+
+/// `[n]_x w = n x w` and the tangential rows `G` of a 3D contact: the slip is
+/// `s = P (v_j - v_i) + l_i n x w_i + l_j n x w_j`, `P = I - n n`.
+fn sphere_slip_rows(n: DVec3, l: [f64; 2], comps: usize) -> [[f64; 12]; 3] {
+    let mut g = [[0.0; 12]; 3];
+    let nv = [n.x, n.y, n.z];
+    for k in 0..3 {
+        for p in 0..3 {
+            let pk = if k == p { 1.0 } else { 0.0 } - nv[k] * nv[p];
+            g[k][p] = -pk;
+            g[k][comps + p] = pk;
+        }
+        if comps == 6 {
+            // (n x w)_k = eps_kpq n_p w_q: the coefficient of w_q.
+            for q in 0..3 {
+                let mut c = 0.0;
+                for p in 0..3 {
+                    c += levi_civita(k, p, q) * nv[p];
+                }
+                g[k][3 + q] = l[0] * c;
+                g[k][comps + 3 + q] = l[1] * c;
+            }
+        }
+    }
+    g
+}
+
+fn levi_civita(i: usize, j: usize, k: usize) -> f64 {
+    match (i, j, k) {
+        (0, 1, 2) | (1, 2, 0) | (2, 0, 1) => 1.0,
+        (0, 2, 1) | (2, 1, 0) | (1, 0, 2) => -1.0,
+        _ => 0.0,
+    }
+}
 
 impl Space for D3 {
     const DIM: usize = 3;
@@ -97,7 +484,12 @@ impl Space for D3 {
     const MOMENT4: f64 = 4.0 * std::f64::consts::PI / 15.0;
     const C_PER_ETA: f64 = 3.0 / (2.0 * std::f64::consts::PI);
     const INERTIA_FACTOR: f64 = 0.4;
+    const AXIS: usize = 2;
+    const VOIGT: usize = 6;
     type Vector = DVec3;
+    type Spin = DVec3;
+    type Image = [i32; 3];
+    type Density = crate::fabric::IsotropicSphere;
 
     fn particle_measure(a: f64) -> f64 {
         4.0 / 3.0 * std::f64::consts::PI * a * a * a
@@ -110,6 +502,71 @@ impl Space for D3 {
     }
     fn dot(a: DVec3, b: DVec3) -> f64 {
         a.dot(b)
+    }
+    fn moment(x: DVec3, v: DVec3) -> DVec3 {
+        x.cross(v)
+    }
+    #[inline]
+    fn dashpot(
+        n: DVec3,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        dv: DVec3,
+        w: [DVec3; 2],
+    ) -> Dashpot<D3> {
+        let vn = dv.dot(n);
+        let wc = w[0] * l[0] + w[1] * l[1];
+        let s = dv - n * vn - wc.cross(n);
+        let fs = s * eta_t;
+        let nf = n.cross(fs);
+        Dashpot {
+            vn,
+            slip: s.length(),
+            force: n * (eta_n * vn) + fs,
+            torque: [nf * l[0], nf * l[1]],
+        }
+    }
+    fn block(
+        comps: usize,
+        n: DVec3,
+        eta_n: f64,
+        eta_t: f64,
+        l: [f64; 2],
+        mirror: bool,
+        out: &mut [f64],
+    ) {
+        if comps == 3 {
+            debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
+            normal_block(n, eta_n, mirror, out);
+            return;
+        }
+        debug_assert!(comps == 6, "tangential dashpots need spins (6 components)");
+        let w = 2 * comps;
+        let mut gn = [0.0; 12];
+        for p in 0..3 {
+            gn[p] = -n[p];
+            gn[comps + p] = n[p];
+        }
+        let g = sphere_slip_rows(n, l, comps);
+        for r in 0..w {
+            for c in 0..w {
+                let t: f64 = (0..3).map(|k| g[k][r] * g[k][c]).sum();
+                out[r * w + c] = eta_n * gn[r] * gn[c] + eta_t * t;
+            }
+        }
+    }
+    fn isotropic_weights_into(
+        _normals: &[DVec3],
+        _mean: f64,
+        _policy: crate::fabric::WeightPolicy,
+        _w: &mut [f64],
+    ) -> Result<crate::fabric::WeightReport> {
+        Err(crate::Error::UnsupportedEffect {
+            effect: "exact isotropic weights (the exact law)",
+            engine: "3D (D3)",
+            hint: "the 3D weight system comes with the spheres issue; use the corrected or raw law",
+        })
     }
 }
 
@@ -151,5 +608,121 @@ mod tests {
             16.0 / 5.0 * a * a,
             max_relative = 1e-15
         );
+    }
+
+    /// A block applied to the generalised velocities gives the dashpot's forces and
+    /// torques (minus them: `C V` is the drag), and a rigid rotation gives none, in 3D.
+    #[test]
+    fn sphere_block_matches_dashpot_and_is_objective() {
+        let (xi, xj) = (DVec3::new(0.3, -0.2, 0.1), DVec3::new(1.1, 0.5, -0.4));
+        let (ai, aj) = (0.45, 0.7);
+        let r = xj - xi;
+        let n = r / r.length();
+        let s = r.length() / (ai + aj);
+        let l = [ai * s, aj * s];
+        let mut b = [0.0; 144];
+        D3::block(6, n, 2.0, 0.7, l, false, &mut b);
+        let (vi, vj) = (DVec3::new(0.2, -0.1, 0.4), DVec3::new(-0.3, 0.6, 0.05));
+        let (wi, wj) = (DVec3::new(0.1, 0.7, -0.2), DVec3::new(-0.5, 0.2, 0.3));
+        let v = [
+            vi.x, vi.y, vi.z, wi.x, wi.y, wi.z, vj.x, vj.y, vj.z, wj.x, wj.y, wj.z,
+        ];
+        let cv: Vec<f64> = (0..12)
+            .map(|r| (0..12).map(|c| b[r * 12 + c] * v[c]).sum())
+            .collect();
+        let d = D3::dashpot(n, 2.0, 0.7, l, vj - vi, [wi, wj]);
+        let want = [
+            -d.force.x,
+            -d.force.y,
+            -d.force.z,
+            -d.torque[0].x,
+            -d.torque[0].y,
+            -d.torque[0].z,
+            d.force.x,
+            d.force.y,
+            d.force.z,
+            -d.torque[1].x,
+            -d.torque[1].y,
+            -d.torque[1].z,
+        ];
+        for k in 0..12 {
+            assert!(
+                (cv[k] - want[k]).abs() < 1e-14,
+                "{k}: {} vs {}",
+                cv[k],
+                want[k]
+            );
+        }
+        // V^T C V is the dissipation eta_n vn^2 + eta_t slip^2.
+        let p: f64 = (0..12).map(|k| v[k] * cv[k]).sum();
+        let diss = 2.0 * d.vn * d.vn + 0.7 * d.slip * d.slip;
+        assert!((p - diss).abs() < 1e-14 * diss.max(1.0));
+        // Rigid rotation and translation: no force.
+        let om = DVec3::new(0.3, -1.1, 0.6);
+        let (ui, uj) = (om.cross(xi) + DVec3::X, om.cross(xj) + DVec3::X);
+        let d = D3::dashpot(n, 2.0, 0.7, l, uj - ui, [om, om]);
+        assert!(d.force.length() < 1e-15 && d.torque[0].length() < 1e-15);
+        let v = [
+            ui.x, ui.y, ui.z, om.x, om.y, om.z, uj.x, uj.y, uj.z, om.x, om.y, om.z,
+        ];
+        for row in 0..12 {
+            let f: f64 = (0..12).map(|c| b[row * 12 + c] * v[c]).sum();
+            assert!(f.abs() < 1e-14, "row {row}: {f}");
+        }
+    }
+
+    /// The 2D kernels: block times velocities is minus the dashpot; the dashpot is
+    /// objective; the 3D kernel restricted to the plane agrees with the 2D one.
+    #[test]
+    fn disk_kernels_agree_with_the_sphere_ones_in_the_plane() {
+        let n2 = DVec2::new(0.6, 0.8);
+        let l = [0.4, 0.55];
+        let (dv, w) = (DVec2::new(0.3, -0.7), [0.2, -0.9]);
+        let d2 = D2::dashpot(n2, 1.5, 0.3, l, dv, w);
+        let d3 = D3::dashpot(
+            n2.extend(0.0),
+            1.5,
+            0.3,
+            l,
+            dv.extend(0.0),
+            [DVec3::Z * w[0], DVec3::Z * w[1]],
+        );
+        assert!((d2.force.extend(0.0) - d3.force).length() < 1e-15);
+        assert!((d2.torque[0] - d3.torque[0].z).abs() < 1e-15);
+        assert!((d2.torque[1] - d3.torque[1].z).abs() < 1e-15);
+        assert!((d2.slip.abs() - d3.slip).abs() < 1e-15);
+        let mut b = [0.0; 36];
+        D2::block(3, n2, 1.5, 0.3, l, false, &mut b);
+        let v = [0.0, 0.0, w[0], dv.x, dv.y, w[1]];
+        let cv: Vec<f64> = (0..6)
+            .map(|r| (0..6).map(|c| b[r * 6 + c] * v[c]).sum())
+            .collect();
+        let want = [
+            -d2.force.x,
+            -d2.force.y,
+            -d2.torque[0],
+            d2.force.x,
+            d2.force.y,
+            -d2.torque[1],
+        ];
+        for k in 0..6 {
+            assert!((cv[k] - want[k]).abs() < 1e-15);
+        }
+    }
+
+    /// The generic vector operations forward to glam's (same bits), and the helpers.
+    #[test]
+    fn vector_operations() {
+        let a = DVec2::new(0.1, 0.7);
+        let b = DVec2::new(-0.3, 0.25);
+        assert_eq!(Vector::dot(a, b), a.dot(b));
+        assert_eq!(Vector::length(a), a.length());
+        assert_eq!(<DVec3 as Vector>::axis(2), DVec3::Z);
+        assert_eq!(<f64 as Vector>::from_fn(|_| 3.0), 3.0);
+        assert_eq!(Vector::first_bad(DVec2::new(1.0, f64::NAN)).is_nan(), true);
+        assert_eq!(D2::cross_section(DVec2::new(2.0, 5.0)), 2.0);
+        assert_eq!(D3::cross_section(DVec3::new(2.0, 3.0, 5.0)), 6.0);
+        assert_eq!(D2::moment(DVec2::X, DVec2::Y), 1.0);
+        assert_eq!(D3::moment(DVec3::X, DVec3::Y), DVec3::Z);
     }
 }

@@ -17,7 +17,7 @@ pub use exact::{
     harmonics, solve_isotropic_weights, solve_isotropic_weights_into, HarmonicWeights,
     WeightPolicy, WeightReport, MAX_ACTIVE_SET,
 };
-pub use psi::{ContactDensity, FourierPsi, PsiPolicy};
+pub use psi::{ContactDensity, DensityEstimate, FourierPsi, IsotropicSphere, PsiPolicy};
 pub use viscosity::{
     dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, love_weber_iter,
     love_weber_tangential_iter, ContactSample, DashpotRule, PackingState,

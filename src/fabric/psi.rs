@@ -442,10 +442,164 @@ impl ContactDensity<D2> for FourierPsi {
     }
 }
 
+/// A contact density the engine estimates from a packing's contact normals every step
+/// (the `psi` of eq. 9 in [`crate::contact::Corrected`]): one per [`Space`]
+/// ([`Space::Density`]).
+pub trait DensityEstimate<S: Space>:
+    ContactDensity<S> + Clone + std::fmt::Debug + PartialEq + Send + Sync + 'static
+{
+    /// Unweighted fit of order `order` from unit normals, with coordination `z`.
+    fn fit_unit_normals(normals: &[S::Vector], order: usize, z: f64) -> Result<Self>;
+    /// The same fit into `self`, reusing its storage.
+    fn refit_unit_normals(&mut self, normals: &[S::Vector], order: usize, z: f64) -> Result<()>;
+    /// The estimate at a contact's unit normal, as the law evaluates it (the cheapest
+    /// exact form; default [`ContactDensity::density`]).
+    fn estimate(&self, n: S::Vector) -> f64 {
+        self.density(n)
+    }
+    /// [`DensityEstimate::estimate`] after `policy`; the error names the direction.
+    fn estimate_checked(&self, n: S::Vector, policy: PsiPolicy) -> Result<f64> {
+        self.density_checked(n, policy)
+    }
+}
+
+impl DensityEstimate<D2> for FourierPsi {
+    fn fit_unit_normals(normals: &[DVec2], order: usize, z: f64) -> Result<Self> {
+        FourierPsi::fit_unit_normals(normals, order, z)
+    }
+    fn refit_unit_normals(&mut self, normals: &[DVec2], order: usize, z: f64) -> Result<()> {
+        FourierPsi::refit_unit_normals(self, normals, order, z)
+    }
+    #[inline]
+    fn estimate(&self, n: DVec2) -> f64 {
+        self.value_at(n)
+    }
+    fn estimate_checked(&self, n: DVec2, policy: PsiPolicy) -> Result<f64> {
+        self.value_checked_at(n, policy)
+    }
+}
+
+/// The isotropic contact density of spheres, `psi = Z / (4 pi)` (contacts per
+/// steradian), with the 14-point Lebedev rule (exact for polynomials of degree 5 on the
+/// sphere, so for every integrand of eq. 4) as its quadrature. The order-0 estimate of
+/// a 3D packing; fits of higher order (spherical harmonics) come with the spheres issue
+/// and are refused here with a typed error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IsotropicSphere {
+    z: f64,
+}
+
+impl IsotropicSphere {
+    /// The isotropic density of coordination `z` (finite, positive).
+    pub fn new(z: f64) -> Result<Self> {
+        Ok(Self {
+            z: positive("coordination number Z", z)?,
+        })
+    }
+}
+
+impl ContactDensity<crate::space::D3> for IsotropicSphere {
+    fn coordination(&self) -> f64 {
+        self.z
+    }
+    fn density(&self, _n: glam::DVec3) -> f64 {
+        self.z / (4.0 * PI)
+    }
+    fn quadrature(&self) -> Vec<(glam::DVec3, f64)> {
+        use glam::DVec3;
+        let mut q = Vec::with_capacity(14);
+        for k in 0..3 {
+            for s in [1.0, -1.0] {
+                q.push((DVec3::AXES[k] * s, 4.0 * PI / 15.0));
+            }
+        }
+        let c = 1.0 / 3f64.sqrt();
+        for sx in [1.0, -1.0] {
+            for sy in [1.0, -1.0] {
+                for sz in [1.0, -1.0] {
+                    q.push((DVec3::new(sx * c, sy * c, sz * c), 4.0 * PI * 3.0 / 40.0));
+                }
+            }
+        }
+        q
+    }
+    fn minimum_density(&self) -> Option<(glam::DVec3, f64)> {
+        Some((glam::DVec3::X, self.z / (4.0 * PI)))
+    }
+}
+
+impl DensityEstimate<crate::space::D3> for IsotropicSphere {
+    fn fit_unit_normals(normals: &[glam::DVec3], order: usize, z: f64) -> Result<Self> {
+        if normals.is_empty() {
+            return Err(Error::Empty {
+                what: "contact directions",
+            });
+        }
+        if order != 0 {
+            return Err(Error::UnsupportedEffect {
+                effect: "a 3D contact density of order above 0",
+                engine: "3D (D3)",
+                hint: "spherical-harmonic fits come with the spheres issue; use order 0",
+            });
+        }
+        Self::new(z)
+    }
+    fn refit_unit_normals(&mut self, normals: &[glam::DVec3], order: usize, z: f64) -> Result<()> {
+        *self = Self::fit_unit_normals(normals, order, z)?;
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    /// The sphere rule integrates the fourth moments of the unit sphere exactly:
+    /// `int n_x^4 = 3 M`, `int n_x^2 n_y^2 = M`, `M = 4 pi / 15`, and eq. 4 of an
+    /// isotropic 3D packing with eq. 9's constant is eq. 7 (`nu = 1/4`).
+    #[test]
+    fn sphere_rule_and_isotropic_density() {
+        use crate::space::D3;
+        let p = IsotropicSphere::new(6.0).unwrap();
+        let q = ContactDensity::<D3>::quadrature(&p);
+        let w: f64 = q.iter().map(|(_, w)| w).sum();
+        assert_relative_eq!(w, 4.0 * PI, max_relative = 1e-15);
+        let xxxx: f64 = q.iter().map(|(n, w)| w * n.x.powi(4)).sum();
+        let xxyy: f64 = q.iter().map(|(n, w)| w * n.x * n.x * n.y * n.y).sum();
+        assert_relative_eq!(xxxx, 3.0 * D3::MOMENT4, max_relative = 1e-14);
+        assert_relative_eq!(xxyy, D3::MOMENT4, max_relative = 1e-14);
+        let z: f64 = q.iter().map(|(n, w)| w * p.density(*n)).sum();
+        assert_relative_eq!(z, 6.0, max_relative = 1e-14);
+        assert!(matches!(
+            IsotropicSphere::fit_unit_normals(&[glam::DVec3::X], 2, 6.0),
+            Err(Error::UnsupportedEffect { .. })
+        ));
+        assert!(matches!(
+            IsotropicSphere::fit_unit_normals(&[], 0, 6.0),
+            Err(Error::Empty { .. })
+        ));
+        assert!(IsotropicSphere::new(-1.0).is_err());
+        let state = crate::fabric::PackingState {
+            gamma: 0.6,
+            a: 0.5,
+            rho: 1.0,
+            r: 1.0,
+        };
+        let t = crate::fabric::eq4_analytic::<D3, _>(
+            &p,
+            PsiPolicy::Error,
+            &state,
+            crate::fabric::DashpotRule::Eq9 { eta: 2.0 },
+        )
+        .unwrap();
+        let eq8 = crate::Tensor4::<D3>::eq8(2.0, 0.25).unwrap();
+        assert!(
+            t.relative_difference(&eq8) < 1e-13,
+            "{}",
+            t.relative_difference(&eq8)
+        );
+    }
 
     #[test]
     fn integrates_to_z() {
