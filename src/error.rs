@@ -293,9 +293,10 @@ pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
     }
 }
 
-/// Checks that both components of `v` are finite.
-pub(crate) fn finite_vec(what: &'static str, v: glam::DVec2) -> Result<glam::DVec2> {
-    finite(what, v.x)?;
-    finite(what, v.y)?;
+/// Checks that every component of `v` is finite.
+pub(crate) fn finite_vec<V: crate::space::Vector>(what: &'static str, v: V) -> Result<V> {
+    for i in 0..V::DIM {
+        finite(what, v.get(i))?;
+    }
     Ok(v)
 }

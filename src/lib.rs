@@ -92,7 +92,7 @@ pub use domain::Domain;
 pub use error::{Error, Result};
 pub use particles::{Group, ParticleStorage, Particles};
 pub use simulation::{Simulation, SimulationBuilder};
-pub use space::{Space, D2, D3};
+pub use space::{Matrix, Point, Space, Vector, D2, D3};
 pub use tensor::{Tensor4, UniaxialResponse};
 
 /// The README's code example, compiled and run as a doctest.

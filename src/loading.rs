@@ -1,59 +1,58 @@
 //! Loadings: external forces and platen motions a scene declares.
 //!
-//! A [`Loading`] adds forces to the particles and may constrain a group's vertical motion
-//! ([`GroupMotion`]). Implemented: [`UniaxialStress`] (constant stress through rigid
+//! A [`Loading`] adds forces to the particles and may constrain a group's motion along
+//! the loading axis ([`Space::AXIS`]: y in 2D, z in 3D) or in full ([`GroupMotion`]).
+//! Every loading is written once for every [`Space`]. Implemented: [`UniaxialStress`] (constant stress through rigid
 //! platens or as row forces), [`StrainRate`] (constant true strain rate of the platens)
 //! and [`Gravity`].
 
 use crate::error::{finite, finite_vec, Error, Result};
 use crate::particles::Group;
-use glam::DVec2;
+use crate::space::{Point, Space, Vector, D2};
 
-/// How the particles of a group move vertically.
+/// How the particles of a group move ("axial": along [`Space::AXIS`]; "lateral": the
+/// other axes).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum GroupMotion {
+pub enum GroupMotion<S: Space = D2> {
     /// Each particle on its own.
     #[default]
     Free,
-    /// All members share one vertical velocity (a rigid frictionless platen); each member
-    /// stays free horizontally. The group moves under the sum of the vertical forces on
-    /// its members.
-    RigidY,
-    /// All members move vertically with this velocity (m/s); free horizontally.
-    PrescribedY(f64),
-    /// All members move with this velocity (m/s) in both directions: a rigid wall (a
-    /// shear cell's, [`GroupVelocity`]).
-    Prescribed(DVec2),
+    /// All members share one axial velocity (a rigid frictionless platen); each member
+    /// stays free laterally. The group moves under the sum of the axial forces on its
+    /// members.
+    RigidAxial,
+    /// All members move axially with this velocity (m/s); free laterally.
+    PrescribedAxial(f64),
+    /// All members move with this velocity (m/s) along every axis: a rigid wall (a shear
+    /// cell's, [`GroupVelocity`]).
+    Prescribed(S::Vector),
 }
 
-impl GroupMotion {
-    /// The prescribed vertical velocity, if any.
-    pub fn prescribed_y(&self) -> Option<f64> {
-        match *self {
-            GroupMotion::PrescribedY(v) => Some(v),
-            GroupMotion::Prescribed(v) => Some(v.y),
-            _ => None,
-        }
+impl<S: Space> GroupMotion<S> {
+    /// The prescribed axial velocity, if any.
+    pub fn prescribed_axial(&self) -> Option<f64> {
+        self.prescribed_component(S::AXIS)
     }
-    /// The prescribed horizontal velocity, if any.
-    pub fn prescribed_x(&self) -> Option<f64> {
+    /// The prescribed velocity component along axis `k` (m/s), if any.
+    pub fn prescribed_component(&self, k: usize) -> Option<f64> {
         match *self {
-            GroupMotion::Prescribed(v) => Some(v.x),
+            GroupMotion::PrescribedAxial(v) if k == S::AXIS => Some(v),
+            GroupMotion::Prescribed(v) => Some(v.get(k)),
             _ => None,
         }
     }
 }
 
 /// Motion of each group, indexed by [`Group::index`].
-pub type GroupMotions = [GroupMotion; 3];
+pub type GroupMotions<S = D2> = [GroupMotion<S>; 3];
 
 /// What a loading sees of the assembly.
 #[derive(Debug, Clone, Copy)]
-pub struct LoadContext<'a> {
+pub struct LoadContext<'a, S: Space = D2> {
     /// Positions (m).
-    pub positions: &'a [DVec2],
+    pub positions: &'a [S::Vector],
     /// Velocities (m/s).
-    pub velocities: &'a [DVec2],
+    pub velocities: &'a [S::Vector],
     /// Radii (m).
     pub radii: &'a [f64],
     /// Masses (kg per unit thickness).
@@ -66,36 +65,46 @@ pub struct LoadContext<'a> {
     pub period_x: Option<f64>,
 }
 
-impl LoadContext<'_> {
+impl<S: Space> LoadContext<'_, S> {
     /// Width of the specimen (m): its envelope's `max(x + a) - min(x - a)`, or the period of
     /// a domain periodic along x.
     pub fn width(&self) -> f64 {
         match self.period_x {
             Some(w) => w,
-            None => crate::measure::Extent::of(self.positions, self.radii).width(),
+            None => crate::measure::Extent::<S>::of(self.positions, self.radii).width(),
         }
+    }
+    /// The cross-section an axial load acts on ([`Space::cross_section`] of the envelope,
+    /// the period along x replacing its x extent in a domain periodic along x): the width
+    /// (m) in 2D, an area (m^2) in 3D.
+    pub fn cross_section(&self) -> f64 {
+        let mut e = crate::measure::Extent::<S>::of(self.positions, self.radii).size();
+        if let Some(w) = self.period_x {
+            e.set(0, w);
+        }
+        S::cross_section(e)
     }
 }
 
-/// An external loading.
-pub trait Loading: Send {
+/// An external loading, in a [`Space`] (disks by default).
+pub trait Loading<S: Space = D2>: Send {
     /// Short name.
     fn name(&self) -> &'static str;
     /// Adds this loading's forces (N per unit thickness) to `forces` and sets the group
     /// motions it imposes.
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        forces: &mut [DVec2],
-        motions: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        forces: &mut [S::Vector],
+        motions: &mut GroupMotions<S>,
     ) -> Result<()>;
     /// Whether [`Loading::apply`] adds forces (false for purely kinematic loadings, so
     /// the simulation can skip the force buffer).
     fn adds_forces(&self) -> bool {
         true
     }
-    /// The axial stress `sigma_yy` it applies (Pa·m in 2D per unit thickness: force per
-    /// length; positive in tension), if it prescribes one.
+    /// The axial stress (`sigma_yy` in 2D: Pa m per unit thickness, force per length;
+    /// `sigma_zz` in 3D: Pa; positive in tension), if it prescribes one.
     fn axial_stress(&self) -> Option<f64> {
         None
     }
@@ -115,8 +124,9 @@ pub enum Transmission {
 }
 
 /// Constant uniaxial stress `s` (positive: tension) on the top and bottom groups:
-/// a total force `s * width` up on the top group and down on the bottom one, the width
-/// being the current envelope width (true stress).
+/// a total force `s * width` (`s * area` in 3D) up on the top group and down on the
+/// bottom one, the width being the current envelope width (true stress). Row forces
+/// balance the torque in 2D; in 3D they are refused (use platens).
 #[derive(Debug, Clone)]
 pub struct UniaxialStress {
     stress: f64,
@@ -160,11 +170,17 @@ pub(crate) fn members(groups: &[Group], g: Group) -> Vec<usize> {
         .collect()
 }
 
-fn mean_x(x: &[DVec2], idx: &[usize]) -> f64 {
-    idx.iter().map(|&i| x[i].x).sum::<f64>() / idx.len() as f64
+fn mean_x<V: Vector>(x: &[V], idx: &[usize]) -> f64 {
+    idx.iter().map(|&i| x[i].get(0)).sum::<f64>() / idx.len() as f64
 }
 
-impl Loading for UniaxialStress {
+/// Adds `f` to component `k` of `v`.
+#[inline]
+fn add_component<V: Vector>(v: &mut V, k: usize, f: f64) {
+    v.set(k, v.get(k) + f);
+}
+
+impl<S: Space> Loading<S> for UniaxialStress {
     fn name(&self) -> &'static str {
         "uniaxial stress"
     }
@@ -173,23 +189,31 @@ impl Loading for UniaxialStress {
     }
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        forces: &mut [DVec2],
-        motions: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        forces: &mut [S::Vector],
+        motions: &mut GroupMotions<S>,
     ) -> Result<()> {
         self.rows(ctx.groups)?;
-        let total = self.stress * ctx.width();
+        let total = self.stress * ctx.cross_section();
         let x = ctx.positions;
+        let ax = S::AXIS;
         match self.transmission {
             Transmission::Platens => {
-                motions[Group::Top.index()] = GroupMotion::RigidY;
-                motions[Group::Bottom.index()] = GroupMotion::RigidY;
+                motions[Group::Top.index()] = GroupMotion::RigidAxial;
+                motions[Group::Bottom.index()] = GroupMotion::RigidAxial;
                 for (rows, sign) in [(&self.top, 1.0), (&self.bottom, -1.0)] {
                     let f = sign * total / rows.len() as f64;
                     for &i in rows.iter() {
-                        forces[i].y += f;
+                        add_component(&mut forces[i], ax, f);
                     }
                 }
+            }
+            Transmission::RowForces if S::DIM != 2 => {
+                return Err(Error::UnsupportedEffect {
+                    effect: "row forces (torque balanced along one lateral axis)",
+                    engine: "a 3D uniaxial stress",
+                    hint: "use Transmission::Platens",
+                });
             }
             Transmission::RowForces => {
                 let xc = 0.5 * (mean_x(x, &self.top) + mean_x(x, &self.bottom));
@@ -197,10 +221,14 @@ impl Loading for UniaxialStress {
                 for (rows, sign) in [(&self.top, 1.0), (&self.bottom, -1.0)] {
                     let n = rows.len() as f64;
                     let xm = mean_x(x, rows);
-                    let var = rows.iter().map(|&i| (x[i].x - xm).powi(2)).sum::<f64>() / n;
+                    let var = rows
+                        .iter()
+                        .map(|&i| (x[i].get(0) - xm).powi(2))
+                        .sum::<f64>()
+                        / n;
                     let beta = if var > 0.0 { (xc - xm) / var } else { 0.0 };
                     for &i in rows.iter() {
-                        let w = 1.0 + beta * (x[i].x - xm);
+                        let w = 1.0 + beta * (x[i].get(0) - xm);
                         if w <= 0.0 {
                             return Err(Error::UnbalancedLoad {
                                 what: "torque (row too narrow to balance)",
@@ -208,9 +236,9 @@ impl Loading for UniaxialStress {
                             });
                         }
                         let f = sign * total / n * w;
-                        forces[i].y += f;
+                        add_component(&mut forces[i], ax, f);
                         net += f;
-                        torque += f * x[i].x;
+                        torque += f * x[i].get(0);
                     }
                 }
                 let tol = 1e-9 * total.abs() * (1.0 + xc.abs());
@@ -234,19 +262,22 @@ impl Loading for UniaxialStress {
 
 /// A group moved rigidly with a constant velocity (m/s): the walls of a shear cell (the
 /// top wall at `(V, 0)`, the bottom one at rest, in a domain periodic along x). Kinematic:
-/// it adds no force; the walls' reactions are `StepInfo::reaction` (y) and
+/// it adds no force; the walls' reactions are `StepInfo::reaction` (axial) and
 /// `StepInfo::reaction_x` (x).
 #[derive(Debug, Clone)]
-pub struct GroupVelocity {
+pub struct GroupVelocity<S: Space = D2> {
     group: Group,
-    velocity: DVec2,
+    velocity: S::Vector,
 }
 
-impl GroupVelocity {
+impl<S: Space> GroupVelocity<S> {
     /// `group` moves with `velocity` (m/s).
     ///
     /// Errors: a non-finite velocity.
-    pub fn new(group: Group, velocity: DVec2) -> Result<Self> {
+    pub fn new<V: Point<Space = S>>(group: Group, velocity: V) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         Ok(Self {
             group,
             velocity: finite_vec("group velocity (m/s)", velocity)?,
@@ -254,7 +285,7 @@ impl GroupVelocity {
     }
 }
 
-impl Loading for GroupVelocity {
+impl<S: Space> Loading<S> for GroupVelocity<S> {
     fn name(&self) -> &'static str {
         "group velocity"
     }
@@ -263,9 +294,9 @@ impl Loading for GroupVelocity {
     }
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        _forces: &mut [DVec2],
-        motions: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        _forces: &mut [S::Vector],
+        motions: &mut GroupMotions<S>,
     ) -> Result<()> {
         if !ctx.groups.contains(&self.group) {
             return Err(Error::Empty {
@@ -294,7 +325,7 @@ impl StrainRate {
     }
 }
 
-impl Loading for StrainRate {
+impl<S: Space> Loading<S> for StrainRate {
     fn name(&self) -> &'static str {
         "strain rate"
     }
@@ -303,45 +334,52 @@ impl Loading for StrainRate {
     }
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        _forces: &mut [DVec2],
-        motions: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        _forces: &mut [S::Vector],
+        motions: &mut GroupMotions<S>,
     ) -> Result<()> {
-        let (h, _) =
-            crate::measure::platen_height(ctx.positions, ctx.velocities, ctx.masses, ctx.groups)
-                .ok_or(Error::MissingPlatenGroups {
-                    needed_by: "strain-rate loading",
-                })?;
-        motions[Group::Top.index()] = GroupMotion::PrescribedY(0.5 * self.rate * h);
-        motions[Group::Bottom.index()] = GroupMotion::PrescribedY(-0.5 * self.rate * h);
+        let (h, _) = crate::measure::platen_height::<S>(
+            ctx.positions,
+            ctx.velocities,
+            ctx.masses,
+            ctx.groups,
+        )
+        .ok_or(Error::MissingPlatenGroups {
+            needed_by: "strain-rate loading",
+        })?;
+        motions[Group::Top.index()] = GroupMotion::PrescribedAxial(0.5 * self.rate * h);
+        motions[Group::Bottom.index()] = GroupMotion::PrescribedAxial(-0.5 * self.rate * h);
         Ok(())
     }
 }
 
 /// Uniform gravity `g` (m/s^2): force `m g` on every particle.
 #[derive(Debug, Clone, Copy)]
-pub struct Gravity {
-    g: DVec2,
+pub struct Gravity<S: Space = D2> {
+    g: S::Vector,
 }
 
-impl Gravity {
+impl<S: Space> Gravity<S> {
     /// Gravity with acceleration `g` (m/s^2).
-    pub fn new(g: DVec2) -> Result<Self> {
+    pub fn new<V: Point<Space = S>>(g: V) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         Ok(Self {
             g: finite_vec("gravity (m/s^2)", g)?,
         })
     }
 }
 
-impl Loading for Gravity {
+impl<S: Space> Loading<S> for Gravity<S> {
     fn name(&self) -> &'static str {
         "gravity"
     }
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        forces: &mut [DVec2],
-        _m: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        forces: &mut [S::Vector],
+        _m: &mut GroupMotions<S>,
     ) -> Result<()> {
         for (f, &m) in forces.iter_mut().zip(ctx.masses) {
             *f += self.g * m;
@@ -354,15 +392,18 @@ impl Loading for Gravity {
 /// peer benchmark's `5e-7` up on the top row and down on the bottom row. It does not
 /// balance torque by itself: rows with different mean `x` get a couple.
 #[derive(Debug, Clone)]
-pub struct GroupForce {
+pub struct GroupForce<S: Space = D2> {
     group: Group,
-    force: DVec2,
+    force: S::Vector,
     members: Option<Vec<usize>>,
 }
 
-impl GroupForce {
+impl<S: Space> GroupForce<S> {
     /// Force `force` on each particle of `group`.
-    pub fn new(group: Group, force: DVec2) -> Result<Self> {
+    pub fn new<V: Point<Space = S>>(group: Group, force: V) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         Ok(Self {
             group,
             force: finite_vec("group force", force)?,
@@ -371,15 +412,15 @@ impl GroupForce {
     }
 }
 
-impl Loading for GroupForce {
+impl<S: Space> Loading<S> for GroupForce<S> {
     fn name(&self) -> &'static str {
         "group force"
     }
     fn apply(
         &mut self,
-        ctx: &LoadContext<'_>,
-        forces: &mut [DVec2],
-        _m: &mut GroupMotions,
+        ctx: &LoadContext<'_, S>,
+        forces: &mut [S::Vector],
+        _m: &mut GroupMotions<S>,
     ) -> Result<()> {
         let members = self
             .members

@@ -2,47 +2,57 @@
 //! the power balance. Computed by [`Simulation::observe`](crate::Simulation::observe),
 //! only when the caller asks (an observer that is due), never inside a step.
 
-use crate::space::D2;
+use crate::space::{Matrix, Point, Space, Vector, D2};
 use crate::tensor::Tensor4;
+#[cfg(test)]
 use glam::DVec2;
 
-/// Axis-aligned envelope of the disks: `min(x - a)`, `max(x + a)` per axis (m).
+/// Axis-aligned envelope of the particles: `min(x - a)`, `max(x + a)` per axis (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Extent {
+pub struct Extent<S: Space = D2> {
     /// Lower corner (m).
-    pub lo: DVec2,
+    pub lo: S::Vector,
     /// Upper corner (m).
-    pub hi: DVec2,
+    pub hi: S::Vector,
 }
 
-impl Extent {
-    /// The envelope of disks at `x` with radii `r`.
-    pub fn of(x: &[DVec2], r: &[f64]) -> Self {
-        let mut lo = DVec2::splat(f64::INFINITY);
-        let mut hi = DVec2::splat(f64::NEG_INFINITY);
+impl<S: Space> Extent<S> {
+    /// The envelope of particles at `x` with radii `r`.
+    pub fn of<V: Point<Space = S>>(x: &[V], r: &[f64]) -> Self
+    where
+        S: Space<Vector = V>,
+    {
+        let mut lo = V::splat(f64::INFINITY);
+        let mut hi = V::splat(f64::NEG_INFINITY);
         for (p, &a) in x.iter().zip(r) {
-            lo = lo.min(*p - DVec2::splat(a));
-            hi = hi.max(*p + DVec2::splat(a));
+            lo = lo.min(*p - V::splat(a));
+            hi = hi.max(*p + V::splat(a));
         }
         Self { lo, hi }
     }
-    /// Width (m).
+    /// The extent along each axis, `hi - lo` (m).
+    pub fn size(&self) -> S::Vector {
+        self.hi - self.lo
+    }
+    /// Width (m): the extent along x.
     pub fn width(&self) -> f64 {
-        self.hi.x - self.lo.x
+        self.hi.get(0) - self.lo.get(0)
     }
-    /// Height (m).
+    /// Height (m): the extent along the loading axis ([`Space::AXIS`]).
     pub fn height(&self) -> f64 {
-        self.hi.y - self.lo.y
+        self.hi.get(S::AXIS) - self.lo.get(S::AXIS)
     }
-    /// Area `width * height` (m^2): the specimen area used for `gamma`.
+    /// Area (m^2; volume in 3D, m^3): the product of the extents, the specimen measure
+    /// used for `gamma`.
     pub fn area(&self) -> f64 {
-        self.width() * self.height()
+        let e = self.size();
+        (1..S::DIM).fold(e.get(0), |p, k| p * e.get(k))
     }
 }
 
 /// Everything an observer reports about the assembly at one instant.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Observation {
+pub struct Observation<S: Space = D2> {
     /// Time (s).
     pub time: f64,
     /// Steps taken.
@@ -52,31 +62,31 @@ pub struct Observation {
     pub height: f64,
     /// Envelope width (m).
     pub width: f64,
-    /// Envelope area (m^2).
+    /// Envelope area (m^2; volume in 3D).
     pub area: f64,
     /// Engineering strain `h / h0 - 1` (positive in tension).
     pub strain: f64,
     /// True strain rate `hdot / h` (1/s).
     pub strain_rate: f64,
-    /// Axial stress `sigma_yy` (force per length; positive in tension): the loading's
-    /// prescribed stress if it has one, else the Love-Weber value.
+    /// Axial stress (`sigma_yy` in 2D, force per length; `sigma_zz` in 3D; positive in
+    /// tension): the loading's prescribed stress if it has one, else the Love-Weber value.
     pub axial_stress: f64,
     /// `eta_meas = sigma / (hdot / h)` (paper eq. 10), Pa s.
     pub eta_meas: f64,
-    /// Lateral ratio `-L_xx / (hdot / h)`, `L_xx` from a least-squares affine fit of the
-    /// particle velocities.
+    /// Lateral ratio `-L_xx / (hdot / h)` (3D: the mean of the two lateral `L_kk`), `L`
+    /// from a least-squares affine fit of the particle velocities.
     pub lateral_ratio: f64,
     /// Mean coordination `Z = 2 N_c / N`.
     pub coordination: f64,
     /// Particles with fewer than 3 contacts (rattlers in 2D).
     pub rattlers: usize,
-    /// Macroscopic density `gamma` = mass / envelope area (kg/m^2).
+    /// Macroscopic density `gamma` = mass / envelope area (kg/m^2; kg/m^3 in 3D).
     pub gamma: f64,
-    /// Love-Weber stress `sigma_ij = (1/A) sum_c f_i r_j` (force per length).
-    pub stress: [[f64; 2]; 2],
+    /// Love-Weber stress `sigma_ij = (1/A) sum_c f_i r_j` (force per length in 2D).
+    pub stress: S::Matrix,
     /// Discrete `eta_ijkl` of the current contacts (Love-Weber, eq. 4).
-    pub eta_tensor: Tensor4<D2>,
-    /// Uniaxial (y) response of `eta_tensor`: the affine `eta` (Pa s). NaN, by design,
+    pub eta_tensor: Tensor4<S>,
+    /// Uniaxial response of `eta_tensor` along the loading axis: the affine `eta` (Pa s). NaN, by design,
     /// when the contacts define no uniaxial response (a singular tensor, e.g. no contact
     /// left): the one observer value that is undefined rather than an error, so that an
     /// observer loop over a specimen that tears keeps running.
@@ -102,17 +112,17 @@ pub struct Observation {
 /// Specimen height between the platens and its rate: the mass-weighted mean height of
 /// the [`Group::Top`](crate::Group::Top) particles minus that of the
 /// [`Group::Bottom`](crate::Group::Bottom) ones, `(h, hdot)`; `None` without both groups.
-pub fn platen_height(
-    x: &[DVec2],
-    v: &[DVec2],
+pub fn platen_height<S: Space>(
+    x: &[S::Vector],
+    v: &[S::Vector],
     m: &[f64],
     g: &[crate::Group],
 ) -> Option<(f64, f64)> {
     let mut s = [(0.0, 0.0, 0.0); 3];
     for i in 0..x.len() {
         let e = &mut s[g[i].index()];
-        e.0 += m[i] * x[i].y;
-        e.1 += m[i] * v[i].y;
+        e.0 += m[i] * x[i].get(S::AXIS);
+        e.1 += m[i] * v[i].get(S::AXIS);
         e.2 += m[i];
     }
     let (t, b) = (
@@ -122,32 +132,34 @@ pub fn platen_height(
     (t.2 > 0.0 && b.2 > 0.0).then(|| (t.0 / t.2 - b.0 / b.2, t.1 / t.2 - b.1 / b.2))
 }
 
-/// Least-squares velocity gradient `L` with `v ~ L x + c`.
-pub fn affine_fit(x: &[DVec2], v: &[DVec2]) -> [[f64; 2]; 2] {
+/// Least-squares velocity gradient `L` with `v ~ L x + c` (zero when the positions do
+/// not span the space).
+pub fn affine_fit<V: Point>(x: &[V], v: &[V]) -> <V::Space as Space>::Matrix {
+    let d = V::DIM;
     let n = x.len().max(1) as f64;
-    let xm = x.iter().copied().sum::<DVec2>() / n;
-    let vm = v.iter().copied().sum::<DVec2>() / n;
-    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    let mut b = [[0.0; 2]; 2];
+    let sum = |s: &[V]| s.iter().fold(V::ZERO, |a, b| a + *b);
+    let xm = sum(x) / n;
+    let vm = sum(v) / n;
+    let mut sxx = <V::Space as Space>::Matrix::default();
+    let mut b = <V::Space as Space>::Matrix::default();
     for (p, u) in x.iter().zip(v) {
         let (dx, du) = (*p - xm, *u - vm);
-        sxx += dx.x * dx.x;
-        sxy += dx.x * dx.y;
-        syy += dx.y * dx.y;
-        b[0][0] += du.x * dx.x;
-        b[0][1] += du.x * dx.y;
-        b[1][0] += du.y * dx.x;
-        b[1][1] += du.y * dx.y;
+        for i in 0..d {
+            for j in 0..d {
+                *sxx.at(i, j) += dx.get(i) * dx.get(j);
+                *b.at(i, j) += du.get(i) * dx.get(j);
+            }
+        }
     }
-    let det = sxx * syy - sxy * sxy;
-    if det.abs() <= f64::MIN_POSITIVE {
-        return [[0.0; 2]; 2];
-    }
-    let inv = [[syy / det, -sxy / det], [-sxy / det, sxx / det]];
-    let mut l = [[0.0; 2]; 2];
-    for i in 0..2 {
-        for j in 0..2 {
-            l[i][j] = b[i][0] * inv[0][j] + b[i][1] * inv[1][j];
+    let mut l = <V::Space as Space>::Matrix::default();
+    let Some(inv) = sxx.inverse() else {
+        return l;
+    };
+    for i in 0..d {
+        for j in 0..d {
+            *l.at(i, j) = (1..d).fold(b.get(i, 0) * inv.get(0, j), |acc, k| {
+                acc + b.get(i, k) * inv.get(k, j)
+            });
         }
     }
     l
@@ -192,12 +204,12 @@ mod tests {
         let v = [DVec2::ZERO, DVec2::new(0.0, 1.0), DVec2::new(0.0, 3.0)];
         let m = [1.0, 1.0, 3.0];
         let free = [Group::Free; 3];
-        assert_eq!(platen_height(&x, &v, &m, &free), None);
+        assert_eq!(platen_height::<D2>(&x, &v, &m, &free), None);
         let top_only = [Group::Free, Group::Top, Group::Top];
-        assert_eq!(platen_height(&x, &v, &m, &top_only), None);
+        assert_eq!(platen_height::<D2>(&x, &v, &m, &top_only), None);
         let g = [Group::Bottom, Group::Top, Group::Top];
         // Top: (4 + 3 * 6) / 4 = 5.5, rate (1 + 9) / 4 = 2.5.
-        assert_eq!(platen_height(&x, &v, &m, &g), Some((5.5, 2.5)));
+        assert_eq!(platen_height::<D2>(&x, &v, &m, &g), Some((5.5, 2.5)));
         let e = Extent::of(&x, &[0.5, 0.5, 1.0]);
         assert_eq!((e.width(), e.height(), e.area()), (2.5, 7.5, 18.75));
     }

@@ -4,7 +4,7 @@
 //! [`Particles`] is the structure-of-arrays implementation.
 
 use crate::error::{Error, Result};
-use glam::DVec2;
+use crate::space::{Point, Space, Vector, D2};
 
 /// What a particle belongs to, for loadings that act on groups (platens).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -32,12 +32,13 @@ impl Group {
     }
 }
 
-/// Storage of a 2D particle assembly: positions (m), velocities (m/s), radii (m), masses
-/// (kg per unit thickness) and group tags, one entry per particle.
+/// Storage of a particle assembly in a [`Space`] (disks by default): positions (m),
+/// velocities (m/s), radii (m), masses (kg per unit thickness in 2D, kg in 3D) and group
+/// tags, one entry per particle.
 ///
 /// Implementors keep the five slices the same length. Radii, masses and groups are fixed
 /// for the life of a simulation; positions and velocities change every step.
-pub trait ParticleStorage {
+pub trait ParticleStorage<S: Space = D2> {
     /// Number of particles.
     fn len(&self) -> usize;
     /// True when there are no particles.
@@ -45,9 +46,9 @@ pub trait ParticleStorage {
         self.len() == 0
     }
     /// Centres (m).
-    fn positions(&self) -> &[DVec2];
+    fn positions(&self) -> &[S::Vector];
     /// Velocities (m/s).
-    fn velocities(&self) -> &[DVec2];
+    fn velocities(&self) -> &[S::Vector];
     /// Radii `a` (m).
     fn radii(&self) -> &[f64];
     /// Masses `m` (kg per unit thickness).
@@ -55,16 +56,16 @@ pub trait ParticleStorage {
     /// Group tags.
     fn groups(&self) -> &[Group];
     /// Positions and velocities mutably, with the fixed properties alongside.
-    fn split_mut(&mut self) -> ParticlesMut<'_>;
+    fn split_mut(&mut self) -> ParticlesMut<'_, S>;
 }
 
 /// Mutable kinematics and shared fixed properties of a storage, borrowed at once.
 #[derive(Debug)]
-pub struct ParticlesMut<'a> {
+pub struct ParticlesMut<'a, S: Space = D2> {
     /// Positions (m).
-    pub x: &'a mut [DVec2],
+    pub x: &'a mut [S::Vector],
     /// Velocities (m/s).
-    pub v: &'a mut [DVec2],
+    pub v: &'a mut [S::Vector],
     /// Radii (m).
     pub radii: &'a [f64],
     /// Masses (kg per unit thickness).
@@ -75,29 +76,37 @@ pub struct ParticlesMut<'a> {
 
 /// Structure-of-arrays particle storage.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Particles {
-    x: Vec<DVec2>,
-    v: Vec<DVec2>,
+pub struct Particles<S: Space = D2> {
+    x: Vec<S::Vector>,
+    v: Vec<S::Vector>,
     radius: Vec<f64>,
     mass: Vec<f64>,
     group: Vec<Group>,
 }
 
-impl Particles {
-    /// Default tolerance for coincident centres, as a fraction of the smaller radius of a
-    /// pair: closer than `1e-6 a` two centres have no usable direction.
-    pub const COINCIDENT_FRACTION: f64 = 1e-6;
+/// Default tolerance for coincident centres, as a fraction of the smaller radius of a
+/// pair: closer than `1e-6 a` two centres have no usable direction.
+pub const COINCIDENT_FRACTION: f64 = 1e-6;
 
+impl Particles {
+    /// [`COINCIDENT_FRACTION`] (kept on the disk storage for existing callers).
+    pub const COINCIDENT_FRACTION: f64 = COINCIDENT_FRACTION;
+}
+
+impl<S: Space> Particles<S> {
     /// Builds and validates the storage: equal lengths, finite positions and velocities,
     /// finite positive radii and masses, no two centres closer than
-    /// [`Self::COINCIDENT_FRACTION`] times the smaller radius.
-    pub fn new(
-        positions: Vec<DVec2>,
-        velocities: Vec<DVec2>,
+    /// [`COINCIDENT_FRACTION`] times the smaller radius.
+    pub fn new<V: Point<Space = S>>(
+        positions: Vec<V>,
+        velocities: Vec<V>,
         radii: Vec<f64>,
         masses: Vec<f64>,
         groups: Vec<Group>,
-    ) -> Result<Self> {
+    ) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         let n = positions.len();
         for (what, len) in [
             ("velocities", velocities.len()),
@@ -121,21 +130,24 @@ impl Particles {
             group: groups,
         };
         p.validate()?;
-        p.check_separation(Self::COINCIDENT_FRACTION)?;
+        p.check_separation(COINCIDENT_FRACTION)?;
         Ok(p)
     }
 
-    /// Monodisperse disks of radius `a` and density `rho` (mass `pi a^2 rho`) at rest.
-    pub fn uniform(positions: Vec<DVec2>, a: f64, rho: f64, groups: Vec<Group>) -> Result<Self> {
+    /// Monodisperse particles of radius `a` and density `rho` at rest (mass
+    /// [`Space::particle_measure`]` rho`: `pi a^2 rho` for disks).
+    pub fn uniform<V: Point<Space = S>>(
+        positions: Vec<V>,
+        a: f64,
+        rho: f64,
+        groups: Vec<Group>,
+    ) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         let n = positions.len();
-        let m = std::f64::consts::PI * a * a * rho;
-        Self::new(
-            positions,
-            vec![DVec2::ZERO; n],
-            vec![a; n],
-            vec![m; n],
-            groups,
-        )
+        let m = S::particle_measure(a) * rho;
+        Self::new(positions, vec![V::ZERO; n], vec![a; n], vec![m; n], groups)
     }
 
     /// Checks finiteness and positivity of every entry.
@@ -168,7 +180,7 @@ impl Particles {
 }
 
 /// Validation shared by every storage: finite kinematics, finite positive radii and masses.
-pub fn validate_storage<T: ParticleStorage + ?Sized>(p: &T) -> Result<()> {
+pub fn validate_storage<S: Space, T: ParticleStorage<S> + ?Sized>(p: &T) -> Result<()> {
     let bad = |index, what, value, positive| Error::InvalidParticle {
         index,
         what,
@@ -177,22 +189,12 @@ pub fn validate_storage<T: ParticleStorage + ?Sized>(p: &T) -> Result<()> {
     };
     for (i, x) in p.positions().iter().enumerate() {
         if !x.is_finite() {
-            return Err(bad(
-                i,
-                "position",
-                if x.x.is_finite() { x.y } else { x.x },
-                "",
-            ));
+            return Err(bad(i, "position", x.first_bad(), ""));
         }
     }
     for (i, v) in p.velocities().iter().enumerate() {
         if !v.is_finite() {
-            return Err(bad(
-                i,
-                "velocity",
-                if v.x.is_finite() { v.y } else { v.x },
-                "",
-            ));
+            return Err(bad(i, "velocity", v.first_bad(), ""));
         }
     }
     for (i, &r) in p.radii().iter().enumerate() {
@@ -209,7 +211,10 @@ pub fn validate_storage<T: ParticleStorage + ?Sized>(p: &T) -> Result<()> {
 }
 
 /// See [`Particles::check_separation`]; works on any storage.
-pub fn check_separation<T: ParticleStorage + ?Sized>(p: &T, fraction: f64) -> Result<()> {
+pub fn check_separation<S: Space, T: ParticleStorage<S> + ?Sized>(
+    p: &T,
+    fraction: f64,
+) -> Result<()> {
     if !(0.0..1.0).contains(&fraction) {
         return Err(Error::OutOfRange {
             what: "coincidence tolerance (fraction of the smaller radius)",
@@ -222,7 +227,7 @@ pub fn check_separation<T: ParticleStorage + ?Sized>(p: &T, fraction: f64) -> Re
     if p.len() < 2 || tol_max <= 0.0 {
         return Ok(());
     }
-    let grid = crate::contact::CellGrid::build(p.positions(), tol_max.max(1e-300) * 4.0);
+    let grid = crate::contact::CellGrid::<S>::build(p.positions(), tol_max.max(1e-300) * 4.0);
     let mut found = None;
     grid.for_each_pair(p.positions(), |i, j, d2| {
         if found.is_some() {
@@ -244,14 +249,14 @@ pub fn check_separation<T: ParticleStorage + ?Sized>(p: &T, fraction: f64) -> Re
     }
 }
 
-impl ParticleStorage for Particles {
+impl<S: Space> ParticleStorage<S> for Particles<S> {
     fn len(&self) -> usize {
         self.x.len()
     }
-    fn positions(&self) -> &[DVec2] {
+    fn positions(&self) -> &[S::Vector] {
         &self.x
     }
-    fn velocities(&self) -> &[DVec2] {
+    fn velocities(&self) -> &[S::Vector] {
         &self.v
     }
     fn radii(&self) -> &[f64] {
@@ -263,7 +268,7 @@ impl ParticleStorage for Particles {
     fn groups(&self) -> &[Group] {
         &self.group
     }
-    fn split_mut(&mut self) -> ParticlesMut<'_> {
+    fn split_mut(&mut self) -> ParticlesMut<'_, S> {
         ParticlesMut {
             x: &mut self.x,
             v: &mut self.v,

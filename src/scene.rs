@@ -297,7 +297,7 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
             )
         })
         .collect();
-    let mut grid = CellGrid::default();
+    let mut grid = CellGrid::<crate::D2>::build(&[], 1.0);
     let mut disp = vec![DVec2::ZERO; p.n];
     let mut vel = vec![DVec2::ZERO; p.n];
     let rmax = radii.iter().cloned().fold(0.0, f64::max);

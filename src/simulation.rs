@@ -21,28 +21,27 @@ use crate::contact::{
 use crate::counters::Counters;
 use crate::domain::Domain;
 use crate::error::{Error, Result};
-use crate::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample, FourierPsi};
+use crate::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample, DensityEstimate};
 use crate::integrate::{Explicit, Integrator, SpinSystem, StepInfo, StepSystem};
 use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
 use crate::measure::{affine_fit, platen_height, Extent, Observation};
-use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
-use crate::space::D2;
-use glam::DVec2;
+use crate::particles::{check_separation, validate_storage, Group, ParticleStorage};
+use crate::space::{Matrix, Space, Vector, D2};
 use std::sync::Arc;
 
 /// Builds a [`Simulation`]: particles, contact rule, law, integrator, loadings.
-pub struct SimulationBuilder<T: ParticleStorage> {
+pub struct SimulationBuilder<T: ParticleStorage<S>, S: Space = D2> {
     particles: T,
     rule: ContactRule,
-    law: Option<Box<dyn ContactLaw>>,
-    integrator: Option<Box<dyn Integrator>>,
-    loadings: Vec<Box<dyn Loading>>,
-    contacts: Option<ContactList>,
+    law: Option<Box<dyn ContactLaw<S>>>,
+    integrator: Option<Box<dyn Integrator<S>>>,
+    loadings: Vec<Box<dyn Loading<S>>>,
+    contacts: Option<ContactList<S>>,
     threads: usize,
     domain: Domain,
 }
 
-impl<T: ParticleStorage> SimulationBuilder<T> {
+impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
     /// The domain (default [`Domain::Bounded`]). In [`Domain::PeriodicX`] the builder
     /// wraps the positions into `[0, W)`, gives given contacts the image of their nearest
     /// pair (minimum image) and detects the default contacts through the images; the
@@ -65,43 +64,43 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         self
     }
     /// The contact law (required).
-    pub fn law(mut self, law: impl ContactLaw + 'static) -> Self {
+    pub fn law(mut self, law: impl ContactLaw<S> + 'static) -> Self {
         self.law = Some(Box::new(law));
         self
     }
     /// The contact law, already boxed (to choose a law at run time).
-    pub fn law_boxed(mut self, law: Box<dyn ContactLaw>) -> Self {
+    pub fn law_boxed(mut self, law: Box<dyn ContactLaw<S>>) -> Self {
         self.law = Some(law);
         self
     }
     /// The integrator (default: explicit, adaptive at half the stability bound).
-    pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
+    pub fn integrator(mut self, integrator: impl Integrator<S> + 'static) -> Self {
         self.integrator = Some(Box::new(integrator));
         self
     }
     /// The integrator, already boxed.
-    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator>) -> Self {
+    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator<S>>) -> Self {
         self.integrator = Some(integrator);
         self
     }
     /// Adds a loading.
-    pub fn loading(mut self, loading: impl Loading + 'static) -> Self {
+    pub fn loading(mut self, loading: impl Loading<S> + 'static) -> Self {
         self.loadings.push(Box::new(loading));
         self
     }
     /// Adds a loading, already boxed (to choose loadings at run time).
-    pub fn loading_boxed(mut self, loading: Box<dyn Loading>) -> Self {
+    pub fn loading_boxed(mut self, loading: Box<dyn Loading<S>>) -> Self {
         self.loadings.push(loading);
         self
     }
     /// Initial contacts (default: every touching pair, `|r| <= a_i + a_j`).
-    pub fn contacts(mut self, contacts: ContactList) -> Self {
+    pub fn contacts(mut self, contacts: ContactList<S>) -> Self {
         self.contacts = Some(contacts);
         self
     }
 
     /// Validates everything and builds the simulation.
-    pub fn build(self) -> Result<Simulation<T>> {
+    pub fn build(self) -> Result<Simulation<T, S>> {
         let mut particles = self.particles;
         if self.threads == 0 {
             return Err(Error::InvalidCount {
@@ -111,7 +110,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             });
         }
         validate_storage(&particles)?;
-        check_separation(&particles, Particles::COINCIDENT_FRACTION)?;
+        check_separation(&particles, crate::particles::COINCIDENT_FRACTION)?;
         self.rule.validate()?;
         let n = particles.len();
         if n == 0 {
@@ -126,10 +125,12 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
                 return Err(Error::CellTooNarrow { width: w, cut });
             }
             for x in particles.split_mut().x.iter_mut() {
-                x.x -= (x.x / w).floor() * w;
-                if x.x >= w {
-                    x.x -= w;
+                let mut x0 = x.get(0);
+                x0 -= (x0 / w).floor() * w;
+                if x0 >= w {
+                    x0 -= w;
                 }
+                x.set(0, x0);
             }
         }
         let mut contacts = match self.contacts {
@@ -141,8 +142,8 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
                 c
             }
             None => match period {
-                None => ContactList::detect(particles.positions(), particles.radii())?,
-                Some(w) => detect_periodic_x(particles.positions(), particles.radii(), w),
+                None => ContactList::<S>::detect(particles.positions(), particles.radii())?,
+                Some(w) => detect_periodic_x::<S>(particles.positions(), particles.radii(), w),
             },
         };
         contacts.update_geometry(particles.positions())?;
@@ -157,13 +158,13 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
         // Tangential dashpots are an effect the law declares: the scene gets particle
         // spins (one rotational unknown per particle) and pays nothing for them otherwise.
         let rot = law.tangential_ratio().map(|beta| Rotation {
-            omega: vec![0.0; n],
-            angle: vec![0.0; n],
+            omega: vec![S::Spin::ZERO; n],
+            angle: vec![S::Spin::ZERO; n],
             inertia: particles
                 .masses()
                 .iter()
                 .zip(particles.radii())
-                .map(|(m, a)| <D2 as crate::space::Space>::INERTIA_FACTOR * m * a * a)
+                .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
                 .collect(),
             beta,
         });
@@ -192,7 +193,7 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
             integrator,
             forces_needed,
             f_ext: if forces_needed {
-                vec![DVec2::ZERO; n]
+                vec![S::Vector::ZERO; n]
             } else {
                 vec![]
             },
@@ -234,20 +235,22 @@ impl<T: ParticleStorage> SimulationBuilder<T> {
     }
 }
 
-/// A DEM simulation of a viscous particle assembly over the particle storage `T`.
-pub struct Simulation<T: ParticleStorage> {
+/// A DEM simulation of a viscous particle assembly over the particle storage `T`, in the
+/// [`Space`] `S` (disks by default: `Simulation<Particles>` is
+/// `Simulation<Particles<D2>, D2>`).
+pub struct Simulation<T: ParticleStorage<S>, S: Space = D2> {
     particles: T,
-    contacts: ContactList,
+    contacts: ContactList<S>,
     rule: ContactRule,
-    search: Option<NeighbourSearch>,
-    law: Box<dyn ContactLaw>,
+    search: Option<NeighbourSearch<S>>,
+    law: Box<dyn ContactLaw<S>>,
     needs: Needs,
-    integrator: Box<dyn Integrator>,
-    loadings: Vec<Box<dyn Loading>>,
+    integrator: Box<dyn Integrator<S>>,
+    loadings: Vec<Box<dyn Loading<S>>>,
     forces_needed: bool,
-    f_ext: Vec<DVec2>,
-    motions: GroupMotions,
-    state: AssemblyState,
+    f_ext: Vec<S::Vector>,
+    motions: GroupMotions<S>,
+    state: AssemblyState<S>,
     total_mass: f64,
     h0: f64,
     time: f64,
@@ -265,27 +268,35 @@ pub struct Simulation<T: ParticleStorage> {
     /// an observer computed it.
     step_power: Option<(f64, f64, f64)>,
     /// Particle spins, when the law declares tangential dashpots.
-    rot: Option<Rotation>,
+    rot: Option<Rotation<S>>,
     /// The last observation, for observer callbacks that hold the simulation shared.
-    last_observation: Option<Observation>,
+    last_observation: Option<Observation<S>>,
     domain: Domain,
 }
 
 /// The rotational state of a scene with tangential dashpots.
 #[derive(Debug, Clone)]
-struct Rotation {
+struct Rotation<S: Space> {
     /// Angular velocities (rad/s).
-    omega: Vec<f64>,
-    /// Orientation angles (rad).
-    angle: Vec<f64>,
+    omega: Vec<S::Spin>,
+    /// Orientations (rad; accumulated `dt omega`).
+    angle: Vec<S::Spin>,
     /// Moments of inertia (kg m^2 per unit thickness).
     inertia: Vec<f64>,
     /// Tangential ratio `eta_t / eta_hat`.
     beta: f64,
 }
 
-impl Rotation {
-    fn system(&mut self) -> SpinSystem<'_> {
+/// `I |w|^2 / 2` of one spin, summed over its components in order.
+#[inline]
+fn spin_energy<W: Vector>(inertia: f64, w: W) -> f64 {
+    (1..W::DIM).fold(0.5 * inertia * w.get(0) * w.get(0), |e, q| {
+        e + 0.5 * inertia * w.get(q) * w.get(q)
+    })
+}
+
+impl<S: Space> Rotation<S> {
+    fn system(&mut self) -> SpinSystem<'_, S> {
         SpinSystem {
             omega: &mut self.omega,
             angle: &mut self.angle,
@@ -295,7 +306,7 @@ impl Rotation {
     }
 }
 
-impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
+impl<S: Space, T: ParticleStorage<S>> std::fmt::Debug for Simulation<T, S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Simulation")
             .field("particles", &self.particles.len())
@@ -318,7 +329,7 @@ impl<T: ParticleStorage> std::fmt::Debug for Simulation<T> {
     }
 }
 
-impl<T: ParticleStorage> std::fmt::Debug for SimulationBuilder<T> {
+impl<S: Space, T: ParticleStorage<S>> std::fmt::Debug for SimulationBuilder<T, S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SimulationBuilder")
             .field("particles", &self.particles.len())
@@ -335,9 +346,9 @@ impl<T: ParticleStorage> std::fmt::Debug for SimulationBuilder<T> {
     }
 }
 
-impl<T: ParticleStorage> Simulation<T> {
+impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     /// Starts a builder over `particles`.
-    pub fn builder(particles: T) -> SimulationBuilder<T> {
+    pub fn builder(particles: T) -> SimulationBuilder<T, S> {
         SimulationBuilder {
             particles,
             rule: ContactRule::default(),
@@ -355,12 +366,15 @@ impl<T: ParticleStorage> Simulation<T> {
         self.domain
     }
 
-    /// Area of the assembly (m^2 per unit thickness): the envelope's, or in a domain
-    /// periodic along x the period times the envelope's height.
+    /// Area of the assembly (m^2 per unit thickness; volume in 3D): the envelope's, or in
+    /// a domain periodic along x the same with the period for the x extent.
     fn area(&self) -> f64 {
-        let ext = Extent::of(self.particles.positions(), self.particles.radii());
+        let ext = Extent::<S>::of(self.particles.positions(), self.particles.radii());
         match self.domain.period_x() {
-            Some(w) => w * ext.height(),
+            Some(w) => {
+                let e = ext.size();
+                (1..S::DIM).fold(w, |a, k| a * e.get(k))
+            }
             None => ext.area(),
         }
     }
@@ -371,20 +385,23 @@ impl<T: ParticleStorage> Simulation<T> {
             return;
         };
         let x = self.particles.split_mut().x;
-        if x.iter().all(|p| (0.0..w).contains(&p.x)) {
+        if x.iter().all(|p| (0.0..w).contains(&p.get(0))) {
             return;
         }
-        let wrapped: Vec<[i32; 2]> = x
+        let wrapped: Vec<S::Image> = x
             .iter_mut()
             .map(|p| {
-                let k = (p.x / w).floor();
-                p.x -= k * w;
-                if p.x >= w {
-                    p.x -= w;
-                    [k as i32 + 1, 0]
+                let mut p0 = p.get(0);
+                let k = (p0 / w).floor();
+                p0 -= k * w;
+                let img = if p0 >= w {
+                    p0 -= w;
+                    crate::contact::image_x::<S>(k as i32 + 1)
                 } else {
-                    [k as i32, 0]
-                }
+                    crate::contact::image_x::<S>(k as i32)
+                };
+                p.set(0, p0);
+                img
             })
             .collect();
         self.contacts.rewrap(&wrapped);
@@ -432,10 +449,10 @@ impl<T: ParticleStorage> Simulation<T> {
             return Err(Error::FixedPropertyChanged { what: "group" });
         }
         validate_storage(p)?;
-        check_separation(p, Particles::COINCIDENT_FRACTION)
+        check_separation(p, crate::particles::COINCIDENT_FRACTION)
     }
     /// The contacts (geometry and coefficients as of the last step).
-    pub fn contacts(&self) -> &ContactList {
+    pub fn contacts(&self) -> &ContactList<S> {
         &self.contacts
     }
     /// Time (s).
@@ -463,7 +480,7 @@ impl<T: ParticleStorage> Simulation<T> {
         self.integrator.name()
     }
     /// The assembly state of the last law evaluation (only what the law asked for).
-    pub fn assembly_state(&self) -> &AssemblyState {
+    pub fn assembly_state(&self) -> &AssemblyState<S> {
         &self.state
     }
     /// Initial specimen height `h0` (m).
@@ -481,8 +498,8 @@ impl<T: ParticleStorage> Simulation<T> {
     /// envelope when there are no groups.
     fn height(&self) -> (f64, f64) {
         let p = &self.particles;
-        platen_height(p.positions(), p.velocities(), p.masses(), p.groups())
-            .unwrap_or_else(|| (Extent::of(p.positions(), p.radii()).height(), f64::NAN))
+        platen_height::<S>(p.positions(), p.velocities(), p.masses(), p.groups())
+            .unwrap_or_else(|| (Extent::<S>::of(p.positions(), p.radii()).height(), f64::NAN))
     }
 
     fn compute_state(&mut self, needs: Needs) -> Result<()> {
@@ -497,7 +514,7 @@ impl<T: ParticleStorage> Simulation<T> {
             match self.state.psi.as_mut() {
                 Some(psi) => psi.refit_unit_normals(self.contacts.normals(), order, z)?,
                 None => {
-                    self.state.psi = Some(FourierPsi::fit_unit_normals(
+                    self.state.psi = Some(S::Density::fit_unit_normals(
                         self.contacts.normals(),
                         order,
                         z,
@@ -540,7 +557,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 let search = &mut self.search;
                 let broken = break_contacts_images(&mut self.contacts, b, |i, j, k| {
                     if let Some(s) = search.as_mut() {
-                        s.readmit_image(i, j, k[0]);
+                        s.readmit_image(i, j, k.as_ref()[0]);
                     }
                 })?;
                 self.counters.contacts_broken += broken as u64;
@@ -586,7 +603,7 @@ impl<T: ParticleStorage> Simulation<T> {
         if !self.loadings.is_empty() {
             self.motions = [GroupMotion::Free; 3];
             if self.forces_needed {
-                self.f_ext.fill(DVec2::ZERO);
+                self.f_ext.fill(S::Vector::ZERO);
             }
             let p = &self.particles;
             let ctx = LoadContext {
@@ -628,7 +645,7 @@ impl<T: ParticleStorage> Simulation<T> {
         })?;
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());
-        let bad = |(i, (x, v)): (usize, (&DVec2, &DVec2))| {
+        let bad = |(i, (x, v)): (usize, (&S::Vector, &S::Vector))| {
             (!(x.is_finite() && v.is_finite())).then_some(i)
         };
         let first_bad = match self.pool.as_ref().filter(|_| xs.len() >= 16_384) {
@@ -678,14 +695,16 @@ impl<T: ParticleStorage> Simulation<T> {
 
     /// Debug builds: what the invariants after the step compare with.
     #[cfg(debug_assertions)]
-    fn debug_before_step(&self, geometry_fresh: bool) -> DebugBefore {
+    fn debug_before_step(&self, geometry_fresh: bool) -> DebugBefore<S> {
         let p = &self.particles;
         let v = p.velocities().to_vec();
         let identity = self.integrator.energy_identity();
-        let prescribed = self
-            .motions
-            .iter()
-            .any(|m| matches!(m, GroupMotion::PrescribedY(_) | GroupMotion::Prescribed(_)));
+        let prescribed = self.motions.iter().any(|m| {
+            matches!(
+                m,
+                GroupMotion::PrescribedAxial(_) | GroupMotion::Prescribed(_)
+            )
+        });
         // The explicit identity needs the start state's power, whose reactions are
         // those of this step: checked when no group motion is prescribed.
         let start_power = (identity == crate::integrate::EnergyIdentity::Explicit
@@ -711,7 +730,7 @@ impl<T: ParticleStorage> Simulation<T> {
     /// Debug builds: the invariants of model.md section 7 after every step. A failure is
     /// a defect of the crate, never of the input (inputs are refused with an error).
     #[cfg(debug_assertions)]
-    fn debug_after_step(&self, before: DebugBefore) {
+    fn debug_after_step(&self, before: DebugBefore<S>) {
         use crate::integrate::EnergyIdentity as E;
         let p = &self.particles;
         let (v, m) = (p.velocities(), p.masses());
@@ -729,7 +748,7 @@ impl<T: ParticleStorage> Simulation<T> {
                 .iter()
                 .zip(w0)
                 .zip(&r.inertia)
-                .map(|((a, b), i)| 0.5 * i * (a - b) * (a - b))
+                .map(|((a, b), i)| spin_energy(*i, *a - *b))
                 .sum::<f64>();
         }
         // Round-off of an implicit solve grows with the condition number of M/dt + C,
@@ -779,13 +798,13 @@ impl<T: ParticleStorage> Simulation<T> {
             let (p1, l1, s1, sl1) = self.momenta();
             debug_assert!(
                 (p1 - p0).length() <= 1e-10 * kappa * s0.max(s1) + 1e-300,
-                "invariant: linear momentum {p0} -> {p1} with no load"
+                "invariant: linear momentum {p0:?} -> {p1:?} with no load"
             );
             // Periodic images carry angular momentum across the seam: bounded only.
             debug_assert!(
                 self.domain != Domain::Bounded
-                    || (l1 - l0).abs() <= 1e-10 * kappa * sl0.max(sl1) + 1e-300,
-                "invariant: angular momentum {l0} -> {l1} with no load"
+                    || (l1 - l0).length() <= 1e-10 * kappa * sl0.max(sl1) + 1e-300,
+                "invariant: angular momentum {l0:?} -> {l1:?} with no load"
             );
         }
     }
@@ -799,20 +818,20 @@ impl<T: ParticleStorage> Simulation<T> {
                 .omega
                 .iter()
                 .zip(&r.inertia)
-                .map(|(w, i)| 0.5 * i * w * w)
+                .map(|(w, i)| spin_energy(*i, *w))
                 .sum::<f64>();
         }
         e
     }
 
     /// The dashpot of contact `k` (stored geometry) with the spins (`crate::damping`).
-    fn dashpot(&self, r: &Rotation, k: usize) -> crate::damping::Dashpot {
+    fn dashpot(&self, r: &Rotation<S>, k: usize) -> crate::space::Dashpot<S> {
         let (v, a) = (self.particles.velocities(), self.particles.radii());
         let c = &self.contacts;
         let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
         let e = c.eta_hat()[k];
         let l = crate::damping::lever_arms(c.lengths()[k], a[i], a[j]);
-        crate::damping::dashpot(
+        S::dashpot(
             c.normals()[k],
             e,
             r.beta * e,
@@ -825,33 +844,34 @@ impl<T: ParticleStorage> Simulation<T> {
     /// Linear momentum, angular momentum about the origin (orbital plus spin), and their
     /// scales.
     #[cfg(debug_assertions)]
-    fn momenta(&self) -> (DVec2, f64, f64, f64) {
+    fn momenta(&self) -> (S::Vector, S::Spin, f64, f64) {
         let p = &self.particles;
-        let (lin, mut ang, s, mut sl) = momenta(p.positions(), p.velocities(), p.masses());
+        let (lin, mut ang, s, mut sl) = momenta::<S>(p.positions(), p.velocities(), p.masses());
         if let Some(r) = self.rot.as_ref() {
             for (w, i) in r.omega.iter().zip(&r.inertia) {
-                ang += i * w;
-                sl += (i * w).abs();
+                ang += *w * *i;
+                sl += (*w * *i).length();
             }
         }
         (lin, ang, s, sl)
     }
 
-    /// Angular velocities (rad/s, counter-clockwise) of the particles, when the scene has
-    /// spins (its law declares tangential dashpots); `None` otherwise.
-    pub fn spins(&self) -> Option<&[f64]> {
+    /// Angular velocities (rad/s; counter-clockwise in 2D) of the particles, when the
+    /// scene has spins (its law declares tangential dashpots); `None` otherwise.
+    pub fn spins(&self) -> Option<&[S::Spin]> {
         self.rot.as_ref().map(|r| r.omega.as_slice())
     }
 
-    /// Orientation angles (rad) integrated from the spins, when the scene has spins.
-    pub fn angles(&self) -> Option<&[f64]> {
+    /// Orientations (rad) integrated from the spins (the angle in 2D; the accumulated
+    /// rotation vector `sum dt omega` in 3D), when the scene has spins.
+    pub fn angles(&self) -> Option<&[S::Spin]> {
         self.rot.as_ref().map(|r| r.angle.as_slice())
     }
 
     /// Modifies the angular velocities (rad/s). A change to a non-finite value is rolled
     /// back with [`Error::NonFinite`]; a scene without spins refuses with
     /// [`Error::UnsupportedEffect`].
-    pub fn modify_spins(&mut self, f: impl FnOnce(&mut [f64])) -> Result<()> {
+    pub fn modify_spins(&mut self, f: impl FnOnce(&mut [S::Spin])) -> Result<()> {
         let Some(r) = self.rot.as_mut() else {
             return Err(Error::UnsupportedEffect {
                 effect: "particle spins",
@@ -865,7 +885,7 @@ impl<T: ParticleStorage> Simulation<T> {
             r.omega = backup;
             return Err(Error::NonFinite {
                 what: "angular velocity",
-                value: w,
+                value: w.first_bad(),
             });
         }
         self.step_power = None;
@@ -892,17 +912,20 @@ impl<T: ParticleStorage> Simulation<T> {
                 for k in 0..c.len() {
                     let e = c.eta_hat()[k];
                     let d = self.dashpot(r, k);
-                    dissipation += e * d.vn * d.vn + r.beta * e * d.s * d.s;
+                    dissipation += e * d.vn * d.vn + r.beta * e * d.slip * d.slip;
                 }
             }
         }
         let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
         for g in Group::ALL {
-            if let Some(vy) = self.motions[g.index()].prescribed_y() {
-                external_power += self.last.reaction[g.index()] * vy;
+            let (gi, m) = (g.index(), self.motions[g.index()]);
+            if let Some(vy) = m.prescribed_axial() {
+                external_power += self.last.reaction[gi] * vy;
             }
-            if let Some(vx) = self.motions[g.index()].prescribed_x() {
-                external_power += self.last.reaction_x[g.index()] * vx;
+            for k in (0..S::DIM).filter(|&k| k != S::AXIS) {
+                if let Some(vk) = m.prescribed_component(k) {
+                    external_power += self.last.reaction_along::<S>(k, gi) * vk;
+                }
             }
         }
         (external_power, dissipation)
@@ -915,7 +938,7 @@ impl<T: ParticleStorage> Simulation<T> {
     /// geometry, coefficients and loads they were solved with (those of the last step), so
     /// that in the inertia-free limit it closes to the solver's regularisation (model.md
     /// section 7); every other field is of the current positions.
-    pub fn observe(&mut self) -> Result<Observation> {
+    pub fn observe(&mut self) -> Result<Observation<S>> {
         let step_power = match self.step_power {
             Some(pd) => Some(pd),
             None if self.power_of_last_step => {
@@ -937,13 +960,13 @@ impl<T: ParticleStorage> Simulation<T> {
         self.counters.stress_evaluations += 1;
         let p = &self.particles;
         let (x, v, r) = (p.positions(), p.velocities(), p.radii());
-        let ext = Extent::of(x, r);
+        let ext = Extent::<S>::of(x, r);
         let area = self.area();
         let width = self.domain.period_x().unwrap_or(ext.width());
         let (h, hdot) = self.height();
         let strain_rate = hdot / h;
         let c = &self.contacts;
-        let mut stress = [[0.0; 2]; 2];
+        let mut stress = S::Matrix::default();
         for k in 0..c.len() {
             let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
             let n = c.normals()[k];
@@ -955,13 +978,18 @@ impl<T: ParticleStorage> Simulation<T> {
                 Some(r) => self.dashpot(r, k).force,
             };
             let rv = n * c.lengths()[k]; // the branch, through its image
-            stress[0][0] += f.x * rv.x;
-            stress[0][1] += f.x * rv.y;
-            stress[1][0] += f.y * rv.x;
-            stress[1][1] += f.y * rv.y;
+            for a in 0..S::DIM {
+                for b in 0..S::DIM {
+                    *stress.at(a, b) += f.get(a) * rv.get(b);
+                }
+            }
         }
-        stress.iter_mut().flatten().for_each(|s| *s /= area);
-        let samples = (0..c.len()).map(|k| ContactSample::<D2> {
+        for a in 0..S::DIM {
+            for b in 0..S::DIM {
+                *stress.at(a, b) /= area;
+            }
+        }
+        let samples = (0..c.len()).map(|k| ContactSample::<S> {
             normal: c.normals()[k],
             length: c.lengths()[k],
             eta_hat: c.eta_hat()[k],
@@ -970,7 +998,7 @@ impl<T: ParticleStorage> Simulation<T> {
             None => love_weber_iter(samples, area)?,
             Some(r) => love_weber_tangential_iter(samples, r.beta, area)?,
         };
-        let (eta_affine, affine_lateral_ratio) = match eta_tensor.uniaxial(1) {
+        let (eta_affine, affine_lateral_ratio) = match eta_tensor.uniaxial(S::AXIS) {
             Ok(u) => (u.viscosity, u.lateral_ratio),
             Err(_) => (f64::NAN, f64::NAN),
         };
@@ -978,8 +1006,13 @@ impl<T: ParticleStorage> Simulation<T> {
             .loadings
             .iter()
             .find_map(|l| l.axial_stress())
-            .unwrap_or(stress[1][1]);
-        let l = affine_fit(x, v);
+            .unwrap_or(stress.get(S::AXIS, S::AXIS));
+        let l = affine_fit::<S::Vector>(x, v);
+        let lateral: Vec<usize> = (0..S::DIM).filter(|&k| k != S::AXIS).collect();
+        let l_lateral = lateral[1..]
+            .iter()
+            .fold(l.get(lateral[0], lateral[0]), |a, &k| a + l.get(k, k))
+            / lateral.len() as f64;
         let zc = c.coordination(x.len());
         let obs = Observation {
             time: self.time,
@@ -993,7 +1026,7 @@ impl<T: ParticleStorage> Simulation<T> {
             eta_meas: axial_stress / strain_rate,
             // A domain periodic along x keeps its width: no lateral strain.
             lateral_ratio: match self.domain {
-                Domain::Bounded => -l[0][0] / strain_rate,
+                Domain::Bounded => -l_lateral / strain_rate,
                 Domain::PeriodicX { .. } => 0.0,
             },
             coordination: 2.0 * c.len() as f64 / x.len() as f64,
@@ -1015,13 +1048,13 @@ impl<T: ParticleStorage> Simulation<T> {
     /// The observation [`Self::observe`] last returned (`None` before the first): what a
     /// callback that holds the simulation shared, such as the `on_record` of
     /// [`crate::experiment::run_uniaxial`], reads of the record it is called for.
-    pub fn last_observation(&self) -> Option<&Observation> {
+    pub fn last_observation(&self) -> Option<&Observation<S>> {
         self.last_observation.as_ref()
     }
 }
 
 /// Kinetic energy `sum m |v|^2 / 2`.
-fn kinetic_energy(m: &[f64], v: &[DVec2]) -> f64 {
+fn kinetic_energy<V: Vector>(m: &[f64], v: &[V]) -> f64 {
     m.iter()
         .zip(v)
         .map(|(mi, u)| 0.5 * mi * u.length_squared())
@@ -1031,12 +1064,17 @@ fn kinetic_energy(m: &[f64], v: &[DVec2]) -> f64 {
 /// Linear momentum, angular momentum about the origin, and their scales `sum m |v|`,
 /// `sum m |x| |v|`.
 #[cfg(debug_assertions)]
-fn momenta(x: &[DVec2], v: &[DVec2], m: &[f64]) -> (DVec2, f64, f64, f64) {
-    let mut p = DVec2::ZERO;
-    let (mut l, mut s, mut sl) = (0.0, 0.0, 0.0);
+fn momenta<S: Space>(
+    x: &[S::Vector],
+    v: &[S::Vector],
+    m: &[f64],
+) -> (S::Vector, S::Spin, f64, f64) {
+    let mut p = S::Vector::ZERO;
+    let mut l = S::Spin::ZERO;
+    let (mut s, mut sl) = (0.0, 0.0);
     for ((xi, vi), mi) in x.iter().zip(v).zip(m) {
         p += *vi * *mi;
-        l += mi * xi.perp_dot(*vi);
+        l += S::moment(*xi, *vi) * *mi;
         s += mi * vi.length();
         sl += mi * xi.length() * vi.length();
     }
@@ -1045,20 +1083,20 @@ fn momenta(x: &[DVec2], v: &[DVec2], m: &[f64]) -> (DVec2, f64, f64, f64) {
 
 /// Debug builds: the state before a step that the invariants after it compare with.
 #[cfg(debug_assertions)]
-struct DebugBefore {
-    v: Vec<DVec2>,
-    omega: Option<Vec<f64>>,
+struct DebugBefore<S: Space> {
+    v: Vec<S::Vector>,
+    omega: Option<Vec<S::Spin>>,
     kinetic: f64,
     start_power: Option<(f64, f64)>,
     free: bool,
-    momentum: (DVec2, f64, f64, f64),
+    momentum: (S::Vector, S::Spin, f64, f64),
 }
 
 /// Every pair touching through its nearest image in a domain periodic along x.
-fn detect_periodic_x(x: &[DVec2], radii: &[f64], w: f64) -> ContactList {
+fn detect_periodic_x<S: Space>(x: &[S::Vector], radii: &[f64], w: f64) -> ContactList<S> {
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
     let mut pairs = vec![];
-    crate::contact::periodic_x_pairs(x, w, 2.0 * rmax, |i, j, k, d2| {
+    crate::contact::periodic_x_pairs::<S>(x, w, 2.0 * rmax, |i, j, k, d2| {
         let t = radii[i as usize] + radii[j as usize];
         if d2 <= t * t {
             pairs.push((i, j, k));
@@ -1067,11 +1105,11 @@ fn detect_periodic_x(x: &[DVec2], radii: &[f64], w: f64) -> ContactList {
     pairs.sort_unstable();
     let mut list = ContactList {
         periodic: crate::contact::Periodicity::X(w),
-        ..ContactList::default()
+        ..ContactList::empty()
     };
     for (i, j, k) in pairs {
         let (i, j) = (i as usize, j as usize);
-        list.push_image_unchecked(i, j, radii[i] + radii[j], [k, 0]);
+        list.push_image_unchecked(i, j, radii[i] + radii[j], crate::contact::image_x::<S>(k));
     }
     list
 }

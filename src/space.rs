@@ -20,6 +20,9 @@
 //! | [`Space::Density`] | [`FourierPsi`](crate::fabric::FourierPsi) | [`IsotropicSphere`](crate::fabric::IsotropicSphere) |
 //! | [`Space::dashpot`], [`Space::block`] | one tangent `t = perp(n)` | the tangent plane |
 
+// Small fixed-size kernels read best with index loops.
+#![allow(clippy::needless_range_loop)]
+
 use crate::error::Result;
 use glam::{DVec2, DVec3};
 use std::fmt::Debug;
@@ -177,6 +180,90 @@ impl Vector for f64 {
     }
 }
 
+/// A small dense square matrix (`DIM x DIM`, row-major arrays): velocity gradients and
+/// stresses. Implemented for `[[f64; 2]; 2]` and `[[f64; 3]; 3]`.
+pub trait Matrix: Copy + Debug + Default + PartialEq + Send + Sync + 'static {
+    /// Rows (= columns).
+    const DIM: usize;
+    /// Entry `(i, j)`.
+    fn get(&self, i: usize, j: usize) -> f64;
+    /// Entry `(i, j)`, mutably.
+    fn at(&mut self, i: usize, j: usize) -> &mut f64;
+    /// The inverse, or `None` when the determinant is at most `f64::MIN_POSITIVE` in
+    /// magnitude (by the explicit cofactor formula).
+    fn inverse(&self) -> Option<Self>;
+}
+
+impl Matrix for [[f64; 2]; 2] {
+    const DIM: usize = 2;
+    #[inline]
+    fn get(&self, i: usize, j: usize) -> f64 {
+        self[i][j]
+    }
+    #[inline]
+    fn at(&mut self, i: usize, j: usize) -> &mut f64 {
+        &mut self[i][j]
+    }
+    fn inverse(&self) -> Option<Self> {
+        let m = self;
+        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+        if det.abs() <= f64::MIN_POSITIVE {
+            return None;
+        }
+        Some([
+            [m[1][1] / det, -m[0][1] / det],
+            [-m[1][0] / det, m[0][0] / det],
+        ])
+    }
+}
+
+impl Matrix for [[f64; 3]; 3] {
+    const DIM: usize = 3;
+    #[inline]
+    fn get(&self, i: usize, j: usize) -> f64 {
+        self[i][j]
+    }
+    #[inline]
+    fn at(&mut self, i: usize, j: usize) -> &mut f64 {
+        &mut self[i][j]
+    }
+    fn inverse(&self) -> Option<Self> {
+        let m = self;
+        let c = |i: usize, j: usize| {
+            let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
+            let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);
+            m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
+        };
+        let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+        if det.abs() <= f64::MIN_POSITIVE {
+            return None;
+        }
+        let mut inv = [[0.0; 3]; 3];
+        for i in 0..3 {
+            for j in 0..3 {
+                inv[i][j] = c(j, i) / det;
+            }
+        }
+        Some(inv)
+    }
+}
+
+/// A position vector: the vector type of exactly one [`Space`] (`DVec2` of [`D2`],
+/// `DVec3` of [`D3`]), so that a constructor handed positions knows its dimension
+/// (`Particles::new(vec![DVec2::ZERO], ..)` is a `Particles<D2>`).
+pub trait Point: Vector {
+    /// The space whose vectors these are.
+    type Space: Space<Vector = Self>;
+}
+
+impl Point for DVec2 {
+    type Space = D2;
+}
+
+impl Point for DVec3 {
+    type Space = D3;
+}
+
 /// One contact's dashpot in velocity form, as [`Space::dashpot`] returns it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Dashpot<S: Space> {
@@ -218,7 +305,7 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
     const VOIGT: usize;
 
     /// Positions, velocities and forces.
-    type Vector: Vector;
+    type Vector: Point<Space = Self>;
     /// Angular velocities, orientations (accumulated `dt omega`) and torques: a scalar
     /// about the normal of the plane in 2D, a vector in 3D.
     type Spin: Vector;
@@ -232,6 +319,8 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
         + 'static
         + AsRef<[i32]>
         + AsMut<[i32]>;
+    /// Velocity gradients and stresses (`DIM x DIM`).
+    type Matrix: Matrix;
     /// The contact density the corrected law estimates every step (eq. 9's `psi`).
     type Density: crate::fabric::DensityEstimate<Self>;
 
@@ -350,6 +439,7 @@ impl Space for D2 {
     type Vector = DVec2;
     type Spin = f64;
     type Image = [i32; 2];
+    type Matrix = [[f64; 2]; 2];
     type Density = crate::fabric::FourierPsi;
 
     fn particle_measure(a: f64) -> f64 {
@@ -489,6 +579,7 @@ impl Space for D3 {
     type Vector = DVec3;
     type Spin = DVec3;
     type Image = [i32; 3];
+    type Matrix = [[f64; 3]; 3];
     type Density = crate::fabric::IsotropicSphere;
 
     fn particle_measure(a: f64) -> f64 {
@@ -710,6 +801,25 @@ mod tests {
         }
     }
 
+    /// The 3x3 inverse by cofactors, and singular matrices refused.
+    #[test]
+    fn matrix_inverse() {
+        let m = [[2.0, 0.5, -0.3], [0.1, 1.5, 0.7], [-0.4, 0.2, 3.0]];
+        let inv = Matrix::inverse(&m).unwrap();
+        for i in 0..3 {
+            for j in 0..3 {
+                let p: f64 = (0..3).map(|k| m[i][k] * inv[k][j]).sum();
+                assert!((p - if i == j { 1.0 } else { 0.0 }).abs() < 1e-15);
+            }
+        }
+        assert!(Matrix::inverse(&[[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 0.0]]).is_none());
+        assert!(Matrix::inverse(&[[1.0, 2.0], [2.0, 4.0]]).is_none());
+        assert_eq!(
+            Matrix::inverse(&[[2.0, 0.0], [0.0, 4.0]]),
+            Some([[0.5, 0.0], [0.0, 0.25]])
+        );
+    }
+
     /// The generic vector operations forward to glam's (same bits), and the helpers.
     #[test]
     fn vector_operations() {
@@ -719,7 +829,7 @@ mod tests {
         assert_eq!(Vector::length(a), a.length());
         assert_eq!(<DVec3 as Vector>::axis(2), DVec3::Z);
         assert_eq!(<f64 as Vector>::from_fn(|_| 3.0), 3.0);
-        assert_eq!(Vector::first_bad(DVec2::new(1.0, f64::NAN)).is_nan(), true);
+        assert!(Vector::first_bad(DVec2::new(1.0, f64::NAN)).is_nan());
         assert_eq!(D2::cross_section(DVec2::new(2.0, 5.0)), 2.0);
         assert_eq!(D3::cross_section(DVec3::new(2.0, 3.0, 5.0)), 6.0);
         assert_eq!(D2::moment(DVec2::X, DVec2::Y), 1.0);

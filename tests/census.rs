@@ -431,7 +431,7 @@ fn census() -> Vec<Case> {
         f,
         "contact of a particle with itself",
         Error::SelfContact { .. },
-        ContactList::default().push(3, 3, 1.0)
+        ContactList::<D2>::default().push(3, 3, 1.0)
     );
     case!(
         c,
@@ -1689,28 +1689,24 @@ fn accessors_and_debug_report_what_was_set() {
         l.variant(),
         viscodem::contact::LocalVariant::Fourier { .. }
     ));
-    // The energy identities the integrators declare.
+    // The energy identities the integrators declare (an integrator steps any dimension:
+    // asked outside a simulation, it is asked as a 2D one).
     use viscodem::integrate::{EnergyIdentity, Integrator};
+    let id = |i: &dyn Integrator| i.energy_identity();
+    assert_eq!(id(&Explicit::fixed(0.1).unwrap()), EnergyIdentity::Explicit);
     assert_eq!(
-        Explicit::fixed(0.1).unwrap().energy_identity(),
-        EnergyIdentity::Explicit
-    );
-    assert_eq!(
-        BackwardEuler::new(1.0).unwrap().energy_identity(),
+        id(&BackwardEuler::new(1.0).unwrap()),
         EnergyIdentity::BackwardEuler { tol: 1e-9 }
     );
     assert_eq!(
-        BackwardEuler::new(1.0)
+        id(&BackwardEuler::new(1.0)
             .unwrap()
             .with_factor_reuse(1e-10)
-            .unwrap()
-            .energy_identity(),
+            .unwrap()),
         EnergyIdentity::BackwardEuler { tol: 1e3 * 1e-10 }
     );
     assert_eq!(
-        InertiaFree::new(StepControl::Time(1.0))
-            .unwrap()
-            .energy_identity(),
+        id(&InertiaFree::new(StepControl::Time(1.0)).unwrap()),
         EnergyIdentity::InertiaFree {
             tol: 10.0 * f64::EPSILON / 1e-9
         }
@@ -1720,28 +1716,28 @@ fn accessors_and_debug_report_what_was_set() {
     assert!(!EnergyIdentity::Explicit.pairs_step_geometry());
     assert!(!EnergyIdentity::Unknown.pairs_step_geometry());
     // Names, as counters, Debug output and CSV files show them.
+    // An effect works in any dimension: its name is asked of the 2D one here.
     use viscodem::loading::Loading;
+    let lname = |l: &dyn Loading| l.name();
     let names = [
-        UniaxialStress::new(1.0, Transmission::Platens)
-            .unwrap()
-            .name(),
-        StrainRate::new(1.0).unwrap().name(),
-        Gravity::new(DVec2::Y).unwrap().name(),
-        GroupForce::new(Group::Top, DVec2::Y).unwrap().name(),
+        lname(&UniaxialStress::new(1.0, Transmission::Platens).unwrap()),
+        lname(&StrainRate::new(1.0).unwrap()),
+        lname(&Gravity::new(DVec2::Y).unwrap()),
+        lname(&GroupForce::new(Group::Top, DVec2::Y).unwrap()),
     ];
     assert_eq!(
         names,
         ["uniaxial stress", "strain rate", "gravity", "group force"]
     );
+    use viscodem::contact::ContactLaw;
+    let cname = |l: &dyn ContactLaw| l.name();
     let laws = [
-        Raw::constant(1.0).unwrap().name(),
-        Corrected::new(1.0).unwrap().name(),
-        Exact::new(1.0).unwrap().name(),
-        Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
-            .unwrap()
-            .name(),
-        Local::fourier(1.0, 3.0).unwrap().name(),
-        Local::exact(1.0, 3.0, 0.1).unwrap().name(),
+        cname(&Raw::constant(1.0).unwrap()),
+        cname(&Corrected::new(1.0).unwrap()),
+        cname(&Exact::new(1.0).unwrap()),
+        cname(&Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap()),
+        cname(&Local::fourier(1.0, 3.0).unwrap()),
+        cname(&Local::exact(1.0, 3.0, 0.1).unwrap()),
     ];
     assert_eq!(
         laws,
@@ -1755,9 +1751,9 @@ fn accessors_and_debug_report_what_was_set() {
         ]
     );
     let integrators = [
-        Explicit::fixed(1.0).unwrap().name(),
-        BackwardEuler::new(1.0).unwrap().name(),
-        InertiaFree::new(StepControl::Time(1.0)).unwrap().name(),
+        Integrator::<D2>::name(&Explicit::fixed(1.0).unwrap()),
+        Integrator::<D2>::name(&BackwardEuler::new(1.0).unwrap()),
+        Integrator::<D2>::name(&InertiaFree::new(StepControl::Time(1.0)).unwrap()),
     ];
     assert_eq!(integrators, ["explicit", "backward Euler", "inertia-free"]);
     // Debug output.
@@ -1833,7 +1829,7 @@ fn cell_grid_pairs_equal_brute_force() {
         let x: Vec<DVec2> = (0..300)
             .map(|_| offset + DVec2::new(10.0 * rng.uniform(), 4.0 * rng.uniform()))
             .collect();
-        let grid = CellGrid::build(&x, h);
+        let grid = CellGrid::<D2>::build(&x, h);
         let mut found = vec![];
         grid.for_each_pair(&x, |i, j, d2| {
             if d2 <= h * h {
@@ -1858,21 +1854,17 @@ fn cell_grid_pairs_equal_brute_force() {
 /// whether the coefficients stay constant while the contacts do.
 #[test]
 fn laws_report_their_state() {
+    // A law works in any dimension: asked outside a simulation, it is asked as a 2D one.
     use viscodem::contact::ContactLaw;
+    let law = |l: &dyn ContactLaw| (l.is_constant(), l.tangential_ratio());
     assert_eq!(Raw::constant(2.5).unwrap().eta_hat(), 2.5);
-    assert!(Raw::constant(1.0).unwrap().is_constant());
-    assert!(!Corrected::new(1.0).unwrap().is_constant());
-    assert!(!Exact::new(1.0).unwrap().is_constant());
-    assert!(Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
-        .unwrap()
-        .is_constant());
-    assert!(!Tangential::new(Exact::new(1.0).unwrap(), 0.1)
-        .unwrap()
-        .is_constant());
+    assert!(law(&Raw::constant(1.0).unwrap()).0);
+    assert!(!law(&Corrected::new(1.0).unwrap()).0);
+    assert!(!law(&Exact::new(1.0).unwrap()).0);
+    assert!(law(&Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap()).0);
+    assert!(!law(&Tangential::new(Exact::new(1.0).unwrap(), 0.1).unwrap()).0);
     assert_eq!(
-        Tangential::new(Raw::constant(1.0).unwrap(), 0.1)
-            .unwrap()
-            .tangential_ratio(),
+        law(&Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap()).1,
         Some(0.1)
     );
     // The exact law's report of its last evaluation.

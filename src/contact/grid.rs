@@ -1,50 +1,68 @@
 //! A uniform cell grid for pair searches (`O(N)` per build).
 
+use crate::space::{Space, Vector, D2};
+#[cfg(test)]
 use glam::DVec2;
 
-/// Particles binned into square cells of side `h`; pairs closer than `h` lie in the same
-/// or adjacent cells.
+/// Particles binned into square (cubic) cells of side `h`; pairs closer than `h` lie in
+/// the same or adjacent cells. Written once for every [`Space`].
 #[derive(Debug, Clone, Default)]
-pub struct CellGrid {
+pub struct CellGrid<S: Space = D2> {
     h: f64,
-    origin: DVec2,
-    nx: usize,
-    ny: usize,
+    origin: S::Vector,
+    /// Cells along each axis (1 beyond `DIM`).
+    n: [usize; 3],
     start: Vec<u32>,
     sorted: Vec<u32>,
 }
 
-impl CellGrid {
+impl<S: Space> CellGrid<S> {
     /// Bins `x` into cells of side at least `h` (enlarged if the box would need more than
     /// `4 N + 16` cells, which bounds memory for sparse or spread-out scenes).
-    pub fn build(x: &[DVec2], h: f64) -> Self {
-        let mut g = CellGrid::default();
+    pub fn build(x: &[S::Vector], h: f64) -> Self {
+        let mut g = CellGrid {
+            h: 0.0,
+            origin: S::Vector::ZERO,
+            n: [1; 3],
+            start: vec![],
+            sorted: vec![],
+        };
         g.rebuild(x, h);
         g
     }
 
     /// Rebuilds in place, reusing the allocations.
-    pub fn rebuild(&mut self, x: &[DVec2], h: f64) {
-        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    pub fn rebuild(&mut self, x: &[S::Vector], h: f64) {
+        let (mut lo, mut hi) = (
+            S::Vector::splat(f64::INFINITY),
+            S::Vector::splat(f64::NEG_INFINITY),
+        );
         for p in x {
             lo = lo.min(*p);
             hi = hi.max(*p);
         }
         if x.is_empty() {
-            lo = DVec2::ZERO;
-            hi = DVec2::ZERO;
+            lo = S::Vector::ZERO;
+            hi = S::Vector::ZERO;
         }
         let ext = hi - lo;
         let mut h = h.max(1e-300);
         let cap = (4 * x.len() + 16) as f64;
-        while ((ext.x / h).floor() + 1.0) * ((ext.y / h).floor() + 1.0) > cap {
+        let cells = |h: f64| {
+            (1..S::DIM).fold((ext.get(0) / h).floor() + 1.0, |p, k| {
+                p * ((ext.get(k) / h).floor() + 1.0)
+            })
+        };
+        while cells(h) > cap {
             h *= 1.5;
         }
         self.h = h;
         self.origin = lo;
-        self.nx = (ext.x / h) as usize + 1;
-        self.ny = (ext.y / h) as usize + 1;
-        let nc = self.nx * self.ny;
+        self.n = [1; 3];
+        for k in 0..S::DIM {
+            self.n[k] = (ext.get(k) / h) as usize + 1;
+        }
+        let nc = self.n[0] * self.n[1] * self.n[2];
         self.start.clear();
         self.start.resize(nc + 1, 0);
         for p in x {
@@ -69,49 +87,79 @@ impl CellGrid {
         self.h
     }
 
-    fn cell_xy(&self, p: DVec2) -> (usize, usize) {
+    /// The cell coordinates of `p`, clamped to the grid.
+    #[allow(clippy::needless_range_loop)]
+    fn coords(&self, p: S::Vector) -> [usize; 3] {
         let q = (p - self.origin) / self.h;
-        (
-            (q.x.max(0.0) as usize).min(self.nx - 1),
-            (q.y.max(0.0) as usize).min(self.ny - 1),
-        )
+        let mut c = [0; 3];
+        for k in 0..S::DIM {
+            c[k] = (q.get(k).max(0.0) as usize).min(self.n[k] - 1);
+        }
+        c
     }
 
-    fn cell(&self, p: DVec2) -> usize {
-        let (cx, cy) = self.cell_xy(p);
-        cy * self.nx + cx
+    fn linear(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.n[1] + c[1]) * self.n[0] + c[0]
+    }
+
+    fn cell(&self, p: S::Vector) -> usize {
+        self.linear(self.coords(p))
+    }
+
+    /// The forward half of the neighbour stencil: every offset in `{-1, 0, 1}^DIM` whose
+    /// linear index (x fastest) is positive, in increasing order (2D: east, then the three
+    /// cells above).
+    fn stencil() -> Vec<[isize; 3]> {
+        let mut out = vec![];
+        let r = |k: usize| if k < S::DIM { -1..=1 } else { 0..=0 };
+        for dz in r(2) {
+            for dy in r(1) {
+                for dx in r(0) {
+                    if (dz * 3 + dy) * 3 + dx > 0 {
+                        out.push([dx, dy, dz]);
+                    }
+                }
+            }
+        }
+        out
     }
 
     /// Calls `f(i, j, |x_i - x_j|^2)` once for every unordered pair closer than the cell
     /// size (`i != j`, no order guaranteed).
-    pub fn for_each_pair(&self, x: &[DVec2], mut f: impl FnMut(usize, usize, f64)) {
+    pub fn for_each_pair(&self, x: &[S::Vector], mut f: impl FnMut(usize, usize, f64)) {
         let h2 = self.h * self.h;
-        for cy in 0..self.ny {
-            for cx in 0..self.nx {
-                let c = cy * self.nx + cx;
-                let cell = &self.sorted[self.start[c] as usize..self.start[c + 1] as usize];
-                // Half of the neighbour stencil: self, east, and the three cells above.
-                let stencil: [(isize, isize); 4] = [(1, 0), (-1, 1), (0, 1), (1, 1)];
-                for (a, &i) in cell.iter().enumerate() {
-                    for &j in &cell[a + 1..] {
-                        let d2 = x[i as usize].distance_squared(x[j as usize]);
-                        if d2 <= h2 {
-                            f(i as usize, j as usize, d2);
-                        }
-                    }
-                }
-                for (dx, dy) in stencil {
-                    let (ox, oy) = (cx as isize + dx, cy as isize + dy);
-                    if ox < 0 || oy < 0 || ox >= self.nx as isize || oy >= self.ny as isize {
-                        continue;
-                    }
-                    let o = oy as usize * self.nx + ox as usize;
-                    let other = &self.sorted[self.start[o] as usize..self.start[o + 1] as usize];
-                    for &i in cell {
-                        for &j in other {
-                            let d2 = x[i as usize].distance_squared(x[j as usize]);
+        let stencil = Self::stencil();
+        for cz in 0..self.n[2] {
+            for cy in 0..self.n[1] {
+                for cx in 0..self.n[0] {
+                    let c = self.linear([cx, cy, cz]);
+                    let cell = &self.sorted[self.start[c] as usize..self.start[c + 1] as usize];
+                    for (a, &i) in cell.iter().enumerate() {
+                        for &j in &cell[a + 1..] {
+                            let d2 = (x[i as usize] - x[j as usize]).length_squared();
                             if d2 <= h2 {
                                 f(i as usize, j as usize, d2);
+                            }
+                        }
+                    }
+                    'offsets: for d in &stencil {
+                        let mut o = [0usize; 3];
+                        for (k, (&ck, &dk)) in [cx, cy, cz].iter().zip(d).enumerate() {
+                            let ok = ck as isize + dk;
+                            if ok < 0 || ok >= self.n[k] as isize {
+                                continue 'offsets;
+                            }
+                            o[k] = ok as usize;
+                        }
+                        let o = self.linear(o);
+                        let other =
+                            &self.sorted[self.start[o] as usize..self.start[o + 1] as usize];
+                        for &i in cell {
+                            for &j in other {
+                                let d2 = (x[i as usize] - x[j as usize]).length_squared();
+                                if d2 <= h2 {
+                                    f(i as usize, j as usize, d2);
+                                }
                             }
                         }
                     }
@@ -147,7 +195,39 @@ mod tests {
             }
         }
         let mut got = vec![];
-        CellGrid::build(&x, h).for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
+        CellGrid::<D2>::build(&x, h).for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
+        got.sort();
+        assert_eq!(got, brute);
+    }
+
+    /// The same in 3D: the 13-cell half stencil finds every pair once.
+    #[test]
+    fn finds_the_same_pairs_as_brute_force_in_3d() {
+        use glam::DVec3;
+        let mut s = 987654u64;
+        let mut rnd = || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let x: Vec<DVec3> = (0..500)
+            .map(|_| DVec3::new(rnd() * 8.0, rnd() * 5.0, rnd() * 6.0))
+            .collect();
+        let h = 1.2;
+        let mut brute = vec![];
+        for i in 0..x.len() {
+            for j in i + 1..x.len() {
+                if x[i].distance_squared(x[j]) <= h * h {
+                    brute.push((i, j));
+                }
+            }
+        }
+        assert!(brute.len() > 100);
+        assert_eq!(CellGrid::<crate::D3>::stencil().len(), 13);
+        let mut got = vec![];
+        CellGrid::<crate::D3>::build(&x, h)
+            .for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
         got.sort();
         assert_eq!(got, brute);
     }

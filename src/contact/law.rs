@@ -5,9 +5,8 @@
 
 use super::list::ContactList;
 use crate::error::{positive, Result};
-use crate::fabric::{dashpot_eq9_mass, FourierPsi, PsiPolicy};
-use crate::space::D2;
-use glam::DVec2;
+use crate::fabric::{dashpot_eq9_mass, ContactDensity, DensityEstimate, FourierPsi, PsiPolicy};
+use crate::space::{Space, D2};
 
 /// What a law needs of the assembly each step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -27,11 +26,12 @@ impl Needs {
 }
 
 /// The assembly state a law may read. Fields a law did not ask for are `None`.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct AssemblyState {
-    /// Whole-assembly `psi` estimate (Fourier, `Z = 2 N_c / N`).
-    pub psi: Option<FourierPsi>,
-    /// Macroscopic density `gamma` (kg/m^2): total particle mass / specimen area.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssemblyState<S: Space = D2> {
+    /// Whole-assembly `psi` estimate ([`Space::Density`]: Fourier in 2D; `Z = 2 N_c / N`).
+    pub psi: Option<S::Density>,
+    /// Macroscopic density `gamma` (kg/m^2 in 2D, kg/m^3 in 3D): total particle mass /
+    /// specimen area (volume).
     pub gamma: Option<f64>,
     /// Mean particle mass `m` (kg per unit thickness); always set.
     pub mean_mass: f64,
@@ -39,11 +39,22 @@ pub struct AssemblyState {
     pub particles: usize,
 }
 
+impl<S: Space> Default for AssemblyState<S> {
+    fn default() -> Self {
+        Self {
+            psi: None,
+            gamma: None,
+            mean_mass: 0.0,
+            particles: 0,
+        }
+    }
+}
+
 /// Geometry of the contacts, as the law sees it.
 #[derive(Debug, Clone, Copy)]
-pub struct ContactGeometry<'a> {
+pub struct ContactGeometry<'a, S: Space = D2> {
     /// Unit normals.
-    pub normals: &'a [DVec2],
+    pub normals: &'a [S::Vector],
     /// Current lengths `r` (m).
     pub lengths: &'a [f64],
     /// Touching distances `a_i + a_j` (m).
@@ -53,22 +64,22 @@ pub struct ContactGeometry<'a> {
     /// Second particle of each contact.
     pub second: &'a [u32],
     /// Particle positions (m), for laws with local estimates.
-    pub positions: &'a [DVec2],
+    pub positions: &'a [S::Vector],
     /// Particle radii (m).
     pub radii: &'a [f64],
     /// Particle masses (kg per unit thickness).
     pub masses: &'a [f64],
 }
 
-impl ContactList {
+impl<S: Space> ContactList<S> {
     /// The geometry and the coefficients, split for a law's batch call, with the particle
     /// arrays the contacts index into.
     pub fn split_for_law<'a>(
         &'a mut self,
-        positions: &'a [DVec2],
+        positions: &'a [S::Vector],
         radii: &'a [f64],
         masses: &'a [f64],
-    ) -> (ContactGeometry<'a>, &'a mut [f64]) {
+    ) -> (ContactGeometry<'a, S>, &'a mut [f64]) {
         (
             ContactGeometry {
                 normals: &self.normal,
@@ -85,8 +96,10 @@ impl ContactList {
     }
 }
 
-/// A dashpot law: fills `eta_hat[c]` for every contact `c` in one call.
-pub trait ContactLaw: Send {
+/// A dashpot law: fills `eta_hat[c]` for every contact `c` in one call, in a [`Space`]
+/// (disks by default). The laws of this module work in every dimension; a law that
+/// only makes sense in one implements `ContactLaw<D2>` alone.
+pub trait ContactLaw<S: Space = D2>: Send {
     /// Short name for tables (`"raw"`, `"corrected"`).
     fn name(&self) -> &'static str;
     /// State needed on every step.
@@ -96,7 +109,7 @@ pub trait ContactLaw: Send {
         Needs::NONE
     }
     /// Called once with the initial contacts and the state of [`Self::initial_needs`].
-    fn init(&mut self, _geometry: ContactGeometry<'_>, _state: &AssemblyState) -> Result<()> {
+    fn init(&mut self, _geometry: ContactGeometry<'_, S>, _state: &AssemblyState<S>) -> Result<()> {
         Ok(())
     }
     /// True when the coefficients depend on neither the geometry nor the assembly state
@@ -107,16 +120,16 @@ pub trait ContactLaw: Send {
     }
     /// Tangential dashpots: `Some(beta)` when each contact also resists the tangential
     /// part of its relative velocity with `eta_t = beta eta_hat` (an effect the law
-    /// declares; default `None`, normal dashpots only). Engines that cannot apply it refuse
-    /// the law.
+    /// declares; default `None`, normal dashpots only): the scene then gets particle
+    /// spins.
     fn tangential_ratio(&self) -> Option<f64> {
         None
     }
     /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
     fn dashpots(
         &self,
-        geometry: ContactGeometry<'_>,
-        state: &AssemblyState,
+        geometry: ContactGeometry<'_, S>,
+        state: &AssemblyState<S>,
         eta_hat: &mut [f64],
     ) -> Result<()>;
 }
@@ -157,7 +170,7 @@ impl Raw {
     }
 }
 
-impl ContactLaw for Raw {
+impl<S: Space> ContactLaw<S> for Raw {
     fn name(&self) -> &'static str {
         "raw"
     }
@@ -173,7 +186,7 @@ impl ContactLaw for Raw {
             None => Needs::NONE,
         }
     }
-    fn init(&mut self, g: ContactGeometry<'_>, state: &AssemblyState) -> Result<()> {
+    fn init(&mut self, g: ContactGeometry<'_, S>, state: &AssemblyState<S>) -> Result<()> {
         if let Some(eta) = self.match_eta {
             if g.lengths.is_empty() {
                 return Err(crate::Error::Empty {
@@ -183,13 +196,8 @@ impl ContactLaw for Raw {
             let r0 = g.lengths.iter().sum::<f64>() / g.lengths.len() as f64;
             let z = 2.0 * g.lengths.len() as f64 / state.particles as f64;
             let gamma = state.gamma.unwrap_or(f64::NAN);
-            self.eta_hat = dashpot_eq9_mass::<D2>(
-                state.mean_mass,
-                eta,
-                r0,
-                z / (2.0 * std::f64::consts::PI),
-                gamma,
-            )?;
+            self.eta_hat =
+                dashpot_eq9_mass::<S>(state.mean_mass, eta, r0, z / S::TOTAL_SOLID_ANGLE, gamma)?;
         }
         Ok(())
     }
@@ -198,8 +206,8 @@ impl ContactLaw for Raw {
     }
     fn dashpots(
         &self,
-        _g: ContactGeometry<'_>,
-        _s: &AssemblyState,
+        _g: ContactGeometry<'_, S>,
+        _s: &AssemblyState<S>,
         eta_hat: &mut [f64],
     ) -> Result<()> {
         eta_hat.fill(self.eta_hat);
@@ -287,7 +295,7 @@ pub fn check_r_floor(f: f64) -> Result<f64> {
     Ok(f)
 }
 
-impl ContactLaw for Corrected {
+impl<S: Space> ContactLaw<S> for Corrected {
     fn name(&self) -> &'static str {
         "corrected"
     }
@@ -299,8 +307,8 @@ impl ContactLaw for Corrected {
     }
     fn dashpots(
         &self,
-        g: ContactGeometry<'_>,
-        state: &AssemblyState,
+        g: ContactGeometry<'_, S>,
+        state: &AssemblyState<S>,
         eta_hat: &mut [f64],
     ) -> Result<()> {
         let psi = state.psi.as_ref().ok_or(crate::Error::Empty {
@@ -308,10 +316,10 @@ impl ContactLaw for Corrected {
         })?;
         let gamma = state.gamma.unwrap_or(f64::NAN);
         // Everything but r and psi is common to all contacts: eq. 9 at r = 1, psi = 1.
-        let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
+        let k = dashpot_eq9_mass::<S>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
         // The policy, resolved once: a floor value, or none (error policy).
         let floor = match self.policy.validate()? {
-            PsiPolicy::Floor(f) => Some(f * psi.z() / (2.0 * std::f64::consts::PI)),
+            PsiPolicy::Floor(f) => Some(f * psi.coordination() / S::TOTAL_SOLID_ANGLE),
             PsiPolicy::Error => None,
         };
         let mut bad = None;
@@ -322,7 +330,7 @@ impl ContactLaw for Corrected {
             .zip(g.touching)
             .enumerate()
         {
-            let raw = psi.value_at(*n);
+            let raw = psi.estimate(*n);
             let p = match floor {
                 Some(f) => raw.max(f),
                 None => raw,
@@ -336,7 +344,7 @@ impl ContactLaw for Corrected {
         }
         match bad {
             // Re-evaluate through the policy for the error that names direction and value.
-            Some(c) => psi.value_checked_at(g.normals[c], self.policy).map(|_| ()),
+            Some(c) => psi.estimate_checked(g.normals[c], self.policy).map(|_| ()),
             None => Ok(()),
         }
     }
@@ -407,7 +415,7 @@ impl Exact {
     }
 }
 
-impl ContactLaw for Exact {
+impl<S: Space> ContactLaw<S> for Exact {
     fn name(&self) -> &'static str {
         "exact"
     }
@@ -419,25 +427,18 @@ impl ContactLaw for Exact {
     }
     fn dashpots(
         &self,
-        g: ContactGeometry<'_>,
-        state: &AssemblyState,
+        g: ContactGeometry<'_, S>,
+        state: &AssemblyState<S>,
         eta_hat: &mut [f64],
     ) -> Result<()> {
         if g.normals.is_empty() {
             return Ok(());
         }
         let gamma = state.gamma.unwrap_or(f64::NAN);
-        let k = dashpot_eq9_mass::<D2>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
+        let k = dashpot_eq9_mass::<S>(state.mean_mass, self.eta, 1.0, 1.0, gamma)?;
         let z = 2.0 * g.normals.len() as f64 / state.particles as f64;
-        let mean = 2.0 * std::f64::consts::PI / z;
-        let report = crate::fabric::solve_isotropic_weights_into(
-            g.normals,
-            None,
-            mean,
-            None,
-            self.policy,
-            eta_hat,
-        )?;
+        let mean = S::TOTAL_SOLID_ANGLE / z;
+        let report = S::isotropic_weights_into(g.normals, mean, self.policy, eta_hat)?;
         self.report.set(Some(report));
         for ((e, l), t) in eta_hat.iter_mut().zip(g.lengths).zip(g.touching) {
             let r = l.max(self.r_floor * t);
@@ -448,23 +449,23 @@ impl ContactLaw for Exact {
 }
 
 /// Tangential dashpots as a declared effect: wraps a law and adds, on every contact, a
-/// dashpot on the tangential part of the relative velocity with `eta_t = beta eta_hat`
-/// (particles do not rotate). The force on `i` is `eta_hat ((dv.n) n + beta (dv - (dv.n) n))`.
+/// dashpot on the tangential slip of the contact point with `eta_t = beta eta_hat`. A
+/// scene with such a law gets particle spins, so the dashpot is objective
+/// ([`Space::dashpot`]: the slip is `dv - (dv.n) n - (l_i w_i + l_j w_j) x n`).
 ///
 /// Central forces fix the Poisson-like ratio (the Cauchy relation, eq. 7); tangential
 /// ones make it a parameter: for an isotropic fabric the affine tensor becomes Lame
 /// `lambda = (1 - beta) lambda0`, `mu = (1 + beta) lambda0` with `lambda0 = pi C / 4`
 /// (docs/theory.md), the 2D lateral ratio `(1 - beta) / (3 + beta)`.
 ///
-/// Supported by the periodic cell ([`crate::periodic::PeriodicSimulation`]); the bounded
-/// [`Simulation`](crate::Simulation) refuses it at build time.
+/// Every domain and integrator applies it.
 #[derive(Debug, Clone)]
-pub struct Tangential<L: ContactLaw> {
+pub struct Tangential<L> {
     inner: L,
     beta: f64,
 }
 
-impl<L: ContactLaw> Tangential<L> {
+impl<L> Tangential<L> {
     /// `inner` plus tangential dashpots `beta x eta_hat` (`beta >= 0`).
     pub fn new(inner: L, beta: f64) -> Result<Self> {
         if !(beta.is_finite() && beta >= 0.0) {
@@ -482,7 +483,7 @@ impl<L: ContactLaw> Tangential<L> {
     }
 }
 
-impl<L: ContactLaw> ContactLaw for Tangential<L> {
+impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
     fn name(&self) -> &'static str {
         "tangential"
     }
@@ -492,7 +493,7 @@ impl<L: ContactLaw> ContactLaw for Tangential<L> {
     fn initial_needs(&self) -> Needs {
         self.inner.initial_needs()
     }
-    fn init(&mut self, g: ContactGeometry<'_>, state: &AssemblyState) -> Result<()> {
+    fn init(&mut self, g: ContactGeometry<'_, S>, state: &AssemblyState<S>) -> Result<()> {
         self.inner.init(g, state)
     }
     fn is_constant(&self) -> bool {
@@ -503,8 +504,8 @@ impl<L: ContactLaw> ContactLaw for Tangential<L> {
     }
     fn dashpots(
         &self,
-        g: ContactGeometry<'_>,
-        state: &AssemblyState,
+        g: ContactGeometry<'_, S>,
+        state: &AssemblyState<S>,
         eta_hat: &mut [f64],
     ) -> Result<()> {
         self.inner.dashpots(g, state, eta_hat)

@@ -3,7 +3,7 @@
 
 use super::grid::CellGrid;
 use crate::error::{Error, Result};
-use glam::DVec2;
+use crate::space::{Point, Space, Vector, D2};
 use std::collections::HashSet;
 
 /// When contacts form and break (model.md section 8).
@@ -74,7 +74,7 @@ pub const COINCIDENT_BRANCH: f64 = 1e-9;
 /// or `None` when it has no direction (shorter than [`COINCIDENT_BRANCH`]` touch`, or not
 /// finite).
 #[inline]
-pub(crate) fn normal_and_length(r: DVec2, touch: f64) -> Option<(DVec2, f64)> {
+pub(crate) fn normal_and_length<V: Vector>(r: V, touch: f64) -> Option<(V, f64)> {
     let len = r.length();
     (len.is_finite() && len > COINCIDENT_BRANCH * touch).then(|| (r / len, len))
 }
@@ -82,12 +82,12 @@ pub(crate) fn normal_and_length(r: DVec2, touch: f64) -> Option<(DVec2, f64)> {
 /// The contacts of an assembly, structure of arrays: the pair, its touching distance
 /// `a_i + a_j`, its current geometry (unit normal from `i` to `j`, length) and its
 /// dashpot coefficient `eta_hat` (set by the contact law every step).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ContactList {
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContactList<S: Space = D2> {
     pub(crate) i: Vec<u32>,
     pub(crate) j: Vec<u32>,
     pub(crate) touch: Vec<f64>,
-    pub(crate) normal: Vec<DVec2>,
+    pub(crate) normal: Vec<S::Vector>,
     pub(crate) length: Vec<f64>,
     pub(crate) eta_hat: Vec<f64>,
     /// Incremented whenever a contact is added or removed.
@@ -95,7 +95,7 @@ pub struct ContactList {
     /// In a periodic domain each contact's image shift `k` (whole periods along each
     /// axis; its branch is `x_j + (k_x W, 0) - x_i` periodic along x, `h (s_j + k - s_i)` in
     /// a periodic cell). Empty in a bounded domain, which pays nothing for it.
-    pub(crate) image: Vec<[i32; 2]>,
+    pub(crate) image: Vec<S::Image>,
     pub(crate) periodic: Periodicity,
 }
 
@@ -111,7 +111,31 @@ pub(crate) enum Periodicity {
     Cell,
 }
 
-impl ContactList {
+impl Default for ContactList {
+    /// An empty list of disk contacts ([`ContactList::empty`] in any dimension).
+    fn default() -> Self {
+        Self::empty()
+    }
+}
+
+impl<S: Space> ContactList<S> {
+    /// An empty contact list.
+    pub fn empty() -> Self {
+        Self {
+            i: vec![],
+            j: vec![],
+            touch: vec![],
+            normal: vec![],
+            length: vec![],
+            eta_hat: vec![],
+            version: 0,
+            image: vec![],
+            periodic: Periodicity::None,
+        }
+    }
+}
+
+impl<S: Space> ContactList<S> {
     /// Topology version: changes whenever a contact forms or breaks (so that a solver can
     /// keep its symbolic analysis while it does not).
     pub fn topology_version(&self) -> u64 {
@@ -135,7 +159,7 @@ impl ContactList {
         &self.j
     }
     /// Unit normals `n = (x_j - x_i)/|x_j - x_i|` (as of the last geometry update).
-    pub fn normals(&self) -> &[DVec2] {
+    pub fn normals(&self) -> &[S::Vector] {
         &self.normal
     }
     /// Lengths `|x_j - x_i|` (m).
@@ -144,7 +168,7 @@ impl ContactList {
     }
     /// Image counts `k` along x of a domain periodic along x (branch
     /// `x_j + (k W, 0) - x_i`); `None` in a bounded domain.
-    pub fn images(&self) -> Option<&[[i32; 2]]> {
+    pub fn images(&self) -> Option<&[S::Image]> {
         (self.periodic != Periodicity::None).then_some(self.image.as_slice())
     }
     /// The period along x (m) of a domain periodic along x; `None` otherwise.
@@ -158,32 +182,32 @@ impl ContactList {
     /// periodic along x (through its image there). A periodic cell's branches go through
     /// its cell matrix: `periodic::PeriodicAssembly::branch`.
     #[inline]
-    pub fn branch(&self, x: &[DVec2], c: usize) -> DVec2 {
-        let r = x[self.j[c] as usize] - x[self.i[c] as usize];
-        match self.periodic {
-            Periodicity::X(w) => DVec2::new(r.x + self.image[c][0] as f64 * w, r.y),
-            _ => r,
+    pub fn branch(&self, x: &[S::Vector], c: usize) -> S::Vector {
+        let mut r = x[self.j[c] as usize] - x[self.i[c] as usize];
+        if let Periodicity::X(w) = self.periodic {
+            r.set(0, r.get(0) + self.image[c].as_ref()[0] as f64 * w);
         }
+        r
     }
     /// Makes this the (empty) contact list of a periodic cell.
     pub(crate) fn set_cell_periodic(&mut self) {
         self.periodic = Periodicity::Cell;
-        self.image = vec![[0, 0]; self.len()];
+        self.image = vec![S::Image::default(); self.len()];
     }
     /// Makes this the contact list of a domain periodic along x with period `w` (m),
     /// giving each contact the image count of the nearest image of its pair (minimum
     /// image). Crate use: the simulation's domain sets it.
-    pub(crate) fn set_period_x(&mut self, x: &[DVec2], w: f64) {
+    pub(crate) fn set_period_x(&mut self, x: &[S::Vector], w: f64) {
         self.periodic = Periodicity::X(w);
         self.image = (0..self.len())
             .map(|c| {
-                let dx = x[self.j[c] as usize].x - x[self.i[c] as usize].x;
-                [(-dx / w).round() as i32, 0]
+                let dx = x[self.j[c] as usize].get(0) - x[self.i[c] as usize].get(0);
+                image_x::<S>((-dx / w).round() as i32)
             })
             .collect();
     }
     /// Adds contact `(i, j)` through image `k` (periodic domains).
-    pub(crate) fn push_image_unchecked(&mut self, i: usize, j: usize, touch: f64, k: [i32; 2]) {
+    pub(crate) fn push_image_unchecked(&mut self, i: usize, j: usize, touch: f64, k: S::Image) {
         self.push_unchecked(i, j, touch);
         if let Some(last) = self.image.last_mut() {
             *last = k;
@@ -191,11 +215,13 @@ impl ContactList {
     }
     /// After particles moved by whole periods, `wrapped[p]` of them along each axis,
     /// keeps every branch vector: `k += wrapped[j] - wrapped[i]`.
-    pub(crate) fn rewrap(&mut self, wrapped: &[[i32; 2]]) {
+    pub(crate) fn rewrap(&mut self, wrapped: &[S::Image]) {
         for c in 0..self.image.len() {
             let (wi, wj) = (wrapped[self.i[c] as usize], wrapped[self.j[c] as usize]);
-            self.image[c][0] += wj[0] - wi[0];
-            self.image[c][1] += wj[1] - wi[1];
+            let k = self.image[c].as_mut();
+            for ((k, wj), wi) in k.iter_mut().zip(wj.as_ref()).zip(wi.as_ref()) {
+                *k += wj - wi;
+            }
         }
     }
     /// Touching distances `a_i + a_j` (m).
@@ -276,11 +302,11 @@ impl ContactList {
         self.i.push(i as u32);
         self.j.push(j as u32);
         self.touch.push(touch);
-        self.normal.push(DVec2::X);
+        self.normal.push(S::Vector::axis(0));
         self.length.push(touch);
         self.eta_hat.push(0.0);
         if self.periodic != Periodicity::None {
-            self.image.push([0, 0]);
+            self.image.push(S::Image::default());
         }
         self.version += 1;
     }
@@ -301,7 +327,10 @@ impl ContactList {
     /// All pairs with `|r| <= a_i + a_j` (cell list).
     ///
     /// Errors: as [`Self::detect_within`].
-    pub fn detect(x: &[DVec2], radii: &[f64]) -> Result<Self> {
+    pub fn detect<V: Point<Space = S>>(x: &[V], radii: &[f64]) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         Self::detect_within(x, radii, 1.0)
     }
 
@@ -311,7 +340,10 @@ impl ContactList {
     /// Errors: [`Error::LengthMismatch`] for radii and positions of different lengths,
     /// [`Error::InvalidParticle`] for a non-finite position or radius or a radius that is
     /// not positive, [`Error::OutOfRange`] for `factor` outside `[1, 2]`.
-    pub fn detect_within(x: &[DVec2], radii: &[f64], factor: f64) -> Result<Self> {
+    pub fn detect_within<V: Point<Space = S>>(x: &[V], radii: &[f64], factor: f64) -> Result<Self>
+    where
+        S: Space<Vector = V>,
+    {
         if radii.len() != x.len() {
             return Err(Error::LengthMismatch {
                 what: "radii",
@@ -333,17 +365,17 @@ impl ContactList {
             positive,
         };
         if let Some(i) = x.iter().position(|p| !p.is_finite()) {
-            return Err(invalid(i, "position", x[i].x + x[i].y, ""));
+            return Err(invalid(i, "position", x[i].first_bad(), ""));
         }
         if let Some(i) = radii.iter().position(|r| !(r.is_finite() && *r > 0.0)) {
             return Err(invalid(i, "radius", radii[i], " and positive"));
         }
-        let mut list = Self::default();
+        let mut list = Self::empty();
         if x.is_empty() {
             return Ok(list);
         }
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
-        let grid = CellGrid::build(x, 2.0 * rmax * factor);
+        let grid = CellGrid::<S>::build(x, 2.0 * rmax * factor);
         let mut pairs: Vec<(u32, u32)> = vec![];
         grid.for_each_pair(x, |i, j, d2| {
             let t = (radii[i] + radii[j]) * factor;
@@ -364,7 +396,7 @@ impl ContactList {
     /// centres coincide (no direction) or are not finite
     /// ([`Error::CoincidentCentres`]), or that names a particle beyond `x`
     /// ([`Error::ContactIndexOutOfRange`]).
-    pub fn update_geometry(&mut self, x: &[DVec2]) -> Result<()> {
+    pub fn update_geometry(&mut self, x: &[S::Vector]) -> Result<()> {
         self.update_geometry_range(x, 0, self.i.len())
     }
 
@@ -372,7 +404,7 @@ impl ContactList {
     /// contact's geometry depends on nothing else: the result is that of one thread).
     pub fn update_geometry_in(
         &mut self,
-        x: &[DVec2],
+        x: &[S::Vector],
         pool: Option<&rayon::ThreadPool>,
     ) -> Result<()> {
         use rayon::prelude::*;
@@ -402,7 +434,7 @@ impl ContactList {
                         };
                         let mut r = *xj - *xi;
                         if let Some(w) = period {
-                            r.x += image[c][0] as f64 * w;
+                            r.set(0, r.get(0) + image[c].as_ref()[0] as f64 * w);
                         }
                         let len = r.length();
                         if !(len.is_finite() && len > COINCIDENT_BRANCH * touch[c]) && bad.is_none()
@@ -422,7 +454,7 @@ impl ContactList {
         }
     }
 
-    fn update_geometry_range(&mut self, x: &[DVec2], from: usize, to: usize) -> Result<()> {
+    fn update_geometry_range(&mut self, x: &[S::Vector], from: usize, to: usize) -> Result<()> {
         debug_assert!(
             self.periodic != Periodicity::Cell,
             "a periodic cell's geometry comes from its cell"
@@ -438,7 +470,7 @@ impl ContactList {
             };
             let mut r = *xb - *xa;
             if let Periodicity::X(w) = self.periodic {
-                r.x += self.image[c][0] as f64 * w;
+                r.set(0, r.get(0) + self.image[c].as_ref()[0] as f64 * w);
             }
             let len = r.length();
             let tol = COINCIDENT_BRANCH * self.touch[c];
@@ -469,23 +501,27 @@ impl ContactList {
 
 /// Verlet-skin neighbour search: candidate pairs within `a_i + a_j + skin` that are not
 /// yet in contact, rebuilt only when some particle has moved more than half the skin.
-#[derive(Debug, Clone, Default)]
-pub struct NeighbourSearch {
+#[derive(Debug, Clone)]
+pub struct NeighbourSearch<S: Space = D2> {
     skin: f64,
-    x_ref: Vec<DVec2>,
+    x_ref: Vec<S::Vector>,
     /// Candidate pairs and their image count along x (0 in a bounded domain).
     candidates: Vec<(u32, u32, i32)>,
-    grid: CellGrid,
+    grid: CellGrid<S>,
     rebuilds: u64,
     period_x: Option<f64>,
 }
 
-impl NeighbourSearch {
+impl<S: Space> NeighbourSearch<S> {
     /// A search with skin `skin` (m).
     pub fn new(skin: f64) -> Self {
         Self {
             skin,
-            ..Self::default()
+            x_ref: vec![],
+            candidates: vec![],
+            grid: CellGrid::build(&[], 1.0),
+            rebuilds: 0,
+            period_x: None,
         }
     }
 
@@ -500,7 +536,7 @@ impl NeighbourSearch {
         self
     }
 
-    fn rebuild(&mut self, x: &[DVec2], radii: &[f64], contacts: &ContactList) {
+    fn rebuild(&mut self, x: &[S::Vector], radii: &[f64], contacts: &ContactList<S>) {
         let rmax = radii.iter().cloned().fold(0.0, f64::max);
         let cut = 2.0 * rmax + self.skin;
         self.candidates.clear();
@@ -525,10 +561,10 @@ impl NeighbourSearch {
             }
             Some(w) => {
                 let existing: HashSet<(u32, u32, i32)> = (0..contacts.len())
-                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c][0]))
+                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c].as_ref()[0]))
                     .collect();
                 let cand = &mut self.candidates;
-                periodic_x_pairs(x, w, cut, |i, j, k, d2| {
+                periodic_x_pairs::<S>(x, w, cut, |i, j, k, d2| {
                     let reach = radii[i as usize] + radii[j as usize] + skin;
                     if d2 <= reach * reach && !existing.contains(&(i, j, k)) {
                         cand.push((i, j, k));
@@ -543,18 +579,18 @@ impl NeighbourSearch {
 
     /// Forms the contacts of pairs that now touch (rebuilding the candidates first if a
     /// particle moved more than half the skin). Returns the number formed.
-    pub fn form(&mut self, x: &[DVec2], radii: &[f64], contacts: &mut ContactList) -> usize {
+    pub fn form(&mut self, x: &[S::Vector], radii: &[f64], contacts: &mut ContactList<S>) -> usize {
         let half = 0.25 * self.skin * self.skin;
         let moved = self.x_ref.len() != x.len()
             || match self.period_x {
                 None => x
                     .iter()
                     .zip(self.x_ref.iter())
-                    .any(|(a, b)| a.distance_squared(*b) > half),
+                    .any(|(a, b)| (*a - *b).length_squared() > half),
                 // Through the seam: the nearest image of the displacement (a wrap is no move).
                 Some(w) => x.iter().zip(self.x_ref.iter()).any(|(a, b)| {
                     let mut d = *a - *b;
-                    d.x -= (d.x / w).round() * w;
+                    d.set(0, d.get(0) - (d.get(0) / w).round() * w);
                     d.length_squared() > half
                 }),
             };
@@ -573,12 +609,12 @@ impl NeighbourSearch {
             // the period exceeds twice it): particles may have wrapped since the rebuild.
             let mut img = 0;
             if self.period_x.is_some() {
-                img = -(r.x / w).round() as i32;
-                r.x += img as f64 * w;
+                img = -(r.get(0) / w).round() as i32;
+                r.set(0, r.get(0) + img as f64 * w);
             }
             if r.length_squared() <= t * t {
                 if self.period_x.is_some() {
-                    contacts.push_image_unchecked(iu, ju, t, [img, 0]);
+                    contacts.push_image_unchecked(iu, ju, t, image_x::<S>(img));
                 } else {
                     contacts.push_unchecked(iu, ju, t);
                 }
@@ -602,6 +638,14 @@ impl NeighbourSearch {
     }
 }
 
+/// The image shift of `k` whole periods along x.
+#[inline]
+pub(crate) fn image_x<S: Space>(k: i32) -> S::Image {
+    let mut img = S::Image::default();
+    img.as_mut()[0] = k;
+    img
+}
+
 /// `(i, j, k)` with `i <= j` for the same pair and image (`(j, i, -k)` is the same contact).
 #[inline]
 fn canonical(i: u32, j: u32, k: i32) -> (u32, u32, i32) {
@@ -616,26 +660,31 @@ fn canonical(i: u32, j: u32, k: i32) -> (u32, u32, i32) {
 /// `|x_j + (k w, 0) - x_i|` is at most `cut`, with its squared distance: a cell list over
 /// the particles and their ghosts one period to each side (the period must exceed
 /// `2 cut`).
-pub(crate) fn periodic_x_pairs(
-    x: &[DVec2],
+pub(crate) fn periodic_x_pairs<S: Space>(
+    x: &[S::Vector],
     w: f64,
     cut: f64,
     mut f: impl FnMut(u32, u32, i32, f64),
 ) {
     let n = x.len();
-    let mut pts: Vec<DVec2> = x.to_vec();
+    let mut pts: Vec<S::Vector> = x.to_vec();
     let mut owner: Vec<(u32, i32)> = (0..n as u32).map(|i| (i, 0)).collect();
+    let shifted = |p: &S::Vector, d: f64| {
+        let mut q = *p;
+        q.set(0, p.get(0) + d);
+        q
+    };
     for (i, p) in x.iter().enumerate() {
-        if p.x < cut {
-            pts.push(DVec2::new(p.x + w, p.y));
+        if p.get(0) < cut {
+            pts.push(shifted(p, w));
             owner.push((i as u32, 1));
         }
-        if p.x > w - cut {
-            pts.push(DVec2::new(p.x - w, p.y));
+        if p.get(0) > w - cut {
+            pts.push(shifted(p, -w));
             owner.push((i as u32, -1));
         }
     }
-    let grid = CellGrid::build(&pts, cut);
+    let grid = CellGrid::<S>::build(&pts, cut);
     let mut seen: HashSet<(u32, u32, i32)> = HashSet::new();
     grid.for_each_pair(&pts, |p, q, d2| {
         if d2 > cut * cut {
@@ -658,8 +707,8 @@ pub(crate) fn periodic_x_pairs(
 
 /// Removes contacts longer than `(a_i + a_j)(1 + b)`; calls `on_break(i, j)` for each.
 /// Uses the lengths of the last geometry update. Returns the number broken.
-pub fn break_contacts(
-    contacts: &mut ContactList,
+pub fn break_contacts<S: Space>(
+    contacts: &mut ContactList<S>,
     b: f64,
     mut on_break: impl FnMut(u32, u32),
 ) -> Result<usize> {
@@ -668,10 +717,10 @@ pub fn break_contacts(
 
 /// [`break_contacts`] telling `on_break` each broken contact's image count too (0 in a
 /// bounded domain).
-pub(crate) fn break_contacts_images(
-    contacts: &mut ContactList,
+pub(crate) fn break_contacts_images<S: Space>(
+    contacts: &mut ContactList<S>,
     b: f64,
-    mut on_break: impl FnMut(u32, u32, [i32; 2]),
+    mut on_break: impl FnMut(u32, u32, S::Image),
 ) -> Result<usize> {
     if !(b.is_finite() && b >= 0.0) {
         return Err(Error::OutOfRange {
@@ -684,7 +733,7 @@ pub(crate) fn break_contacts_images(
     let mut c = 0;
     while c < contacts.len() {
         if contacts.length[c] > contacts.touch[c] * (1.0 + b) {
-            let k = contacts.image.get(c).copied().unwrap_or([0, 0]);
+            let k = contacts.image.get(c).copied().unwrap_or_default();
             on_break(contacts.i[c], contacts.j[c], k);
             contacts.swap_remove(c);
             broken += 1;

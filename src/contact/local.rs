@@ -224,7 +224,7 @@ impl ContactLaw for Local {
                 }
             }
         };
-        let grid = CellGrid::build(&pts, h);
+        let grid = CellGrid::<crate::D2>::build(&pts, h);
         grid.for_each_pair(&pts, |a, b, d2| {
             let (p, q) = (a.min(b), a.max(b));
             if p >= n {

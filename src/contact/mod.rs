@@ -12,5 +12,7 @@ pub use law::{
     Tangential,
 };
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch, COINCIDENT_BRANCH};
-pub(crate) use list::{break_contacts_images, normal_and_length, periodic_x_pairs, Periodicity};
+pub(crate) use list::{
+    break_contacts_images, image_x, normal_and_length, periodic_x_pairs, Periodicity,
+};
 pub use local::{lucy, lucy_inside, Local, LocalVariant};

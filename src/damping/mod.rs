@@ -12,7 +12,8 @@
 //! and lever arms `l_i = |r| a_i / (a_i + a_j)`, `l_j = |r| a_j / (a_i + a_j)` that add up to
 //! the branch length, so that a rigid rotation (`v = Omega x perp`, `omega = Omega`) gives
 //! `g_t . V = 0`: the dashpot is objective. The damping matrix is
-//! `C = sum_c eta_n g_n g_n^T + eta_t g_t g_t^T` ([`block`]): with normal dashpots only it
+//! `C = sum_c eta_n g_n g_n^T + eta_t g_t g_t^T` ([`Space::block`](crate::Space::block),
+//! per dimension; in 3D the slip has two components): with normal dashpots only it
 //! is the weighted Laplacian `sum eta_hat n n^T` of model.md section 7.
 //!
 //! ## The layer
@@ -38,8 +39,6 @@ mod system;
 pub use system::SolverStats;
 pub(crate) use system::{OrderingPolicy, SparseSystem};
 
-use glam::DVec2;
-
 /// One component of one particle in the damping system.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Dof {
@@ -49,11 +48,14 @@ pub(crate) enum Dof {
     Fixed(f64),
 }
 
-/// Which unknown each particle component is: `comps` components per particle (2: the
-/// velocity; 3: velocity and spin), `dof[comps i + p]` for component `p` of particle `i`.
+/// Which unknown each particle component is: `comps` components per particle (`dim`:
+/// the velocity; `dim` + the spin's components: velocity and spin), `dof[comps i + p]` for
+/// component `p` of particle `i`.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct DofMap {
     pub comps: usize,
+    /// Translational components per particle (the dimension).
+    pub dim: usize,
     pub dof: Vec<Dof>,
     /// Unknowns.
     pub ndof: usize,
@@ -74,6 +76,10 @@ impl DofMap {
     /// Fills `mass` and `share` from the per-particle masses and (with spins) moments of
     /// inertia, in particle order.
     pub fn finish(&mut self, masses: &[f64], inertia: Option<&[f64]>) {
+        debug_assert!(
+            self.dim > 0 && self.dim <= self.comps,
+            "dof map without a dimension"
+        );
         self.mass.clear();
         self.mass.resize(self.ndof, 0.0);
         self.share.clear();
@@ -81,7 +87,7 @@ impl DofMap {
         for i in 0..masses.len() {
             for p in 0..self.comps {
                 if let Dof::Free(d) = self.get(i, p) {
-                    let m = if p < 2 {
+                    let m = if p < self.dim {
                         masses[i]
                     } else {
                         inertia.map_or(0.0, |s| s[i])
@@ -94,99 +100,8 @@ impl DofMap {
     }
 }
 
-/// The generalised damping block of one contact, row-major over `(a, p), (b, q)` (`a, b`:
-/// the contact's first and second particle, `p, q < comps`), with normal `n` (unit, from
-/// the first particle to the second), normal coefficient `eta_n`, tangential coefficient
-/// `eta_t` and lever arms `l = [l_i, l_j]` (module docs). Without spins (`comps == 2`)
-/// `eta_t` must be 0 and the entries are `+-eta_n n_p n_q`, computed in that order (with
-/// `mirror`, the `(y, x)` entries repeat the `(x, y)` ones: `eta_n n_x n_y`); tangential
-/// dashpots come with spins (`comps == 3`), the only objective form.
-#[inline]
-pub(crate) fn block(
-    comps: usize,
-    n: DVec2,
-    eta_n: f64,
-    eta_t: f64,
-    l: [f64; 2],
-    mirror: bool,
-    out: &mut [f64; 36],
-) {
-    let w = 2 * comps;
-    let nv = [n.x, n.y];
-    if comps == 2 {
-        debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
-        for a in 0..2 {
-            for p in 0..2 {
-                for b in 0..2 {
-                    for q in 0..2 {
-                        let s = if a == b { 1.0 } else { -1.0 };
-                        let (u, v) = if mirror { (p.min(q), p.max(q)) } else { (p, q) };
-                        out[(a * 2 + p) * w + b * 2 + q] = s * (eta_n * nv[u] * nv[v]);
-                    }
-                }
-            }
-        }
-        return;
-    }
-    debug_assert!(comps == 3, "tangential dashpots need spins (3 components)");
-    // g_n and g_t over the 2 comps entries.
-    let t = [-n.y, n.x];
-    let mut gn = [0.0; 6];
-    let mut gt = [0.0; 6];
-    for p in 0..2 {
-        gn[p] = -nv[p];
-        gn[comps + p] = nv[p];
-        gt[p] = -t[p];
-        gt[comps + p] = t[p];
-    }
-    if comps == 3 {
-        gt[2] = -l[0];
-        gt[5] = -l[1];
-    }
-    for r in 0..w {
-        for c in 0..w {
-            out[r * w + c] = eta_n * gn[r] * gn[c] + eta_t * gt[r] * gt[c];
-        }
-    }
-}
-
-/// One contact's dashpot in velocity form (module docs): what [`dashpot`] returns.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Dashpot {
-    /// Normal relative velocity `n . dv` (m/s).
-    pub vn: f64,
-    /// Tangential slip of the contact point `t . dv - (l_i w_i + l_j w_j)` (m/s).
-    pub s: f64,
-    /// Force on the first particle, `eta_n vn n + eta_t s t` (minus it on the second).
-    pub force: DVec2,
-    /// Torques on the two particles, `eta_t s l_i` and `eta_t s l_j`.
-    pub torque: [f64; 2],
-}
-
-/// The objective dashpot of a contact with normal `n`, coefficients `eta_n`, `eta_t`,
-/// lever arms `l`, relative velocity of the centres `dv` (`v_j - v_i`, plus `L r` in a
-/// periodic cell) and spins `w = [w_i, w_j]`: the one place where the tangential force
-/// and torques of docs/theory.md are written (the matrix form is [`block`]).
-#[inline]
-pub(crate) fn dashpot(
-    n: DVec2,
-    eta_n: f64,
-    eta_t: f64,
-    l: [f64; 2],
-    dv: DVec2,
-    w: [f64; 2],
-) -> Dashpot {
-    let t = n.perp();
-    let vn = dv.dot(n);
-    let s = t.dot(dv) - (l[0] * w[0] + l[1] * w[1]);
-    let ts = eta_t * s;
-    Dashpot {
-        vn,
-        s,
-        force: n * (eta_n * vn) + t * ts,
-        torque: [ts * l[0], ts * l[1]],
-    }
-}
+// The block and the velocity form of one contact's dashpot are per dimension:
+// `Space::block` and `Space::dashpot` (crate::space), the one place each is written.
 
 /// Lever arms `[l_i, l_j]` of a contact of branch length `length` between radii `a_i`,
 /// `a_j`: the contact point divides the branch in the ratio of the radii.
@@ -216,6 +131,8 @@ pub(crate) fn lower_csc(pairs: &mut Vec<(u32, u32)>, n: usize) -> (Vec<usize>, V
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::space::{Space, D2};
+    use glam::DVec2;
 
     /// A rigid rotation gives no force: `C V = 0` for `v_i = Omega perp(x_i)`,
     /// `omega_i = Omega`, whatever the radii and the gap.
@@ -227,7 +144,7 @@ mod tests {
         let n = r / r.length();
         let l = lever_arms(r.length(), ai, aj);
         let mut b = [0.0; 36];
-        block(3, n, 2.0, 0.7, l, false, &mut b);
+        D2::block(3, n, 2.0, 0.7, l, false, &mut b);
         let om = 1.3;
         let v = [-om * xi.y, om * xi.x, om, -om * xj.y, om * xj.x, om];
         for row in 0..6 {
@@ -242,10 +159,10 @@ mod tests {
         }
         // The normal part alone is the Laplacian block.
         let mut b2 = [0.0; 36];
-        block(2, n, 2.0, 0.0, l, false, &mut b2);
+        D2::block(2, n, 2.0, 0.0, l, false, &mut b2);
         assert_eq!(b2[0], 2.0 * n.x * n.x);
         assert_eq!(b2[2], -(2.0 * n.x * n.x));
-        block(3, n, 2.0, 0.0, l, false, &mut b);
+        D2::block(3, n, 2.0, 0.0, l, false, &mut b);
         for (a, p) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
             for (c, q) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
                 let x = b[(3 * a + p) * 6 + 3 * c + q];

@@ -8,13 +8,15 @@
 //! degree; on disordered packings with near-neighbour patterns AMD can do better, so the
 //! solver computes both and keeps the sparser (docs/performance.md).
 
+use crate::space::Vector;
+#[cfg(test)]
 use glam::DVec2;
 
 const LEAF: usize = 16;
 
 /// Particle elimination order (old indices, first eliminated first) for the graph with
 /// adjacency lists `adj` (CSR: `start`, `nbr`).
-pub(crate) fn nested_dissection(x: &[DVec2], start: &[usize], nbr: &[u32]) -> Vec<u32> {
+pub(crate) fn nested_dissection<V: Vector>(x: &[V], start: &[usize], nbr: &[u32]) -> Vec<u32> {
     let n = x.len();
     let mut order = Vec::with_capacity(n);
     // side[i]: the recursion id a particle currently belongs to (to test "in the other half").
@@ -31,13 +33,20 @@ pub(crate) fn nested_dissection(x: &[DVec2], start: &[usize], nbr: &[u32]) -> Ve
             order.extend_from_slice(&set);
             continue;
         }
-        let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+        let (mut lo, mut hi) = (V::splat(f64::INFINITY), V::splat(f64::NEG_INFINITY));
         for &i in &set {
             lo = lo.min(x[i as usize]);
             hi = hi.max(x[i as usize]);
         }
-        let axis = if hi.x - lo.x >= hi.y - lo.y { 0 } else { 1 };
-        let mut keyed: Vec<(f64, u32)> = set.iter().map(|&i| (x[i as usize][axis], i)).collect();
+        // The longest axis (the first of equal ones).
+        let mut axis = 0;
+        for k in 1..V::DIM {
+            if hi.get(k) - lo.get(k) > hi.get(axis) - lo.get(axis) {
+                axis = k;
+            }
+        }
+        let mut keyed: Vec<(f64, u32)> =
+            set.iter().map(|&i| (x[i as usize].get(axis), i)).collect();
         let mid = keyed.len() / 2;
         keyed.select_nth_unstable_by(mid, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let (id_a, id_b) = (next_id, next_id + 1);

@@ -3,6 +3,7 @@
 
 use super::{lower_csc, Dof, DofMap};
 use crate::error::{Error, Result};
+use crate::space::Vector;
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::perm::PermRef;
@@ -13,7 +14,6 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
-use glam::DVec2;
 
 /// How much linear-algebra work an implicit integrator has done.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -117,12 +117,12 @@ impl SparseSystem {
     /// every free-free entry of each pair's block; a pair `(i, i)` covers particle `i`'s
     /// own block) and its symbolic analysis with `ordering` (`positions` for nested
     /// dissection). Contact slots must be recomputed afterwards ([`Self::compute_slots`]).
-    pub fn build(
+    pub fn build<V: Vector>(
         &mut self,
         dofs: &DofMap,
         pairs: &[(u32, u32)],
         ordering: OrderingPolicy,
-        positions: &[DVec2],
+        positions: &[V],
     ) -> Result<()> {
         let t = std::time::Instant::now();
         let r = self.build_inner(dofs, pairs, ordering, positions);
@@ -130,12 +130,12 @@ impl SparseSystem {
         r
     }
 
-    fn build_inner(
+    fn build_inner<V: Vector>(
         &mut self,
         dofs: &DofMap,
         pairs: &[(u32, u32)],
         ordering: OrderingPolicy,
-        positions: &[DVec2],
+        positions: &[V],
     ) -> Result<()> {
         let nd = dofs.ndof;
         let w = 2 * dofs.comps;
@@ -460,7 +460,11 @@ impl SparseSystem {
 /// Dof elimination order from the geometric nested dissection of the particles: each
 /// particle's own unknowns in component order, the unknowns several particles share (rigid
 /// platens) last.
-fn dof_ordering(dofs: &DofMap, pairs: &[(u32, u32)], x: &[DVec2]) -> (Vec<usize>, Vec<usize>) {
+fn dof_ordering<V: Vector>(
+    dofs: &DofMap,
+    pairs: &[(u32, u32)],
+    x: &[V],
+) -> (Vec<usize>, Vec<usize>) {
     let n = x.len();
     let mut start = vec![0usize; n + 1];
     for &(i, j) in pairs {

@@ -8,30 +8,32 @@
 //!
 //! with `C` the damping matrix assembled from the contacts' `eta_hat n n^T` blocks
 //! (model.md section 7). Rigid platens are reduced degrees of freedom: all members of a
-//! [`GroupMotion::RigidY`] group share one vertical unknown, the vertical velocity of a
-//! [`GroupMotion::PrescribedY`] group is known and moves to the right-hand side. The
+//! [`GroupMotion::RigidAxial`] group share one axial unknown, the axial velocity of a
+//! [`GroupMotion::PrescribedAxial`] group is known and moves to the right-hand side. The
 //! symbolic analysis (pattern, fill-reducing ordering, elimination tree) is kept while the
 //! contact pattern and the group motions are unchanged, and redone when contacts form or
 //! break; in the steady state a step allocates nothing.
 
 use super::{
-    contact_forces, contact_forces_spin, EnergyIdentity, Integrator, StepInfo, StepSystem,
+    contact_forces, contact_forces_spin, CellScheme, CellStep, EnergyIdentity, Integrator, Scratch,
+    StepInfo, StepSystem,
 };
 use crate::contact::CellGrid;
-use crate::damping::{block, lever_arms, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
+use crate::damping::{lever_arms, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
 use crate::error::{positive, Error, Result};
 use crate::loading::GroupMotion;
 use crate::measure::platen_height;
-use glam::DVec2;
+use crate::space::{Space, Vector};
 use std::collections::HashSet;
 
 /// The reduced damping system of a bounded specimen and its factorisation, reused
 /// between steps: the dof map of the group motions on the one damping layer
-/// ([`crate::damping`]).
+/// ([`crate::damping`]). Written once for every [`Space`]; its force buffers are those of
+/// the dimension last stepped.
 #[derive(Default)]
 struct DampingSolver {
-    /// Particle count, group-motion kinds and spins of the dof map.
-    dof_key: Option<(usize, [u8; 3], bool)>,
+    /// Particle count, group-motion kinds, spins and dimension of the dof map.
+    dof_key: Option<(usize, [u8; 3], bool, usize)>,
     /// Contact topology the slots were computed for.
     contact_key: Option<(u64, usize)>,
     /// Particle pairs the sparsity pattern covers (a superset of the contacts).
@@ -39,19 +41,26 @@ struct DampingSolver {
     dofs: DofMap,
     sys: SparseSystem,
     rhs: Vec<f64>,
-    f: Vec<DVec2>,
+    /// Forces and torques ([`SolverForces`]).
+    scratch: Scratch,
     load: Vec<f64>,
-    torque: Vec<f64>,
     load_rot: Vec<f64>,
     /// Dissipation of the dashpots at the last step's velocities (W per unit thickness).
     dissipation: f64,
 }
 
-fn kind(m: GroupMotion) -> u8 {
+/// The per-dimension buffers of [`DampingSolver::finish`].
+#[derive(Debug, Default)]
+struct SolverForces<S: Space> {
+    f: Vec<S::Vector>,
+    torque: Vec<S::Spin>,
+}
+
+fn kind<S: Space>(m: GroupMotion<S>) -> u8 {
     match m {
         GroupMotion::Free => 0,
-        GroupMotion::RigidY => 1,
-        GroupMotion::PrescribedY(_) => 2,
+        GroupMotion::RigidAxial => 1,
+        GroupMotion::PrescribedAxial(_) => 2,
         GroupMotion::Prescribed(_) => 3,
     }
 }
@@ -59,14 +68,14 @@ fn kind(m: GroupMotion) -> u8 {
 impl DampingSolver {
     /// Rebuilds the dof map and the symbolic analysis if the pattern changed; refreshes
     /// the prescribed velocities in any case.
-    fn prepare(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+    fn prepare<S: Space>(&mut self, sys: &StepSystem<'_, S>) -> Result<()> {
         let n = sys.x.len();
         let kinds = [
             kind(sys.motions[0]),
             kind(sys.motions[1]),
             kind(sys.motions[2]),
         ];
-        let key = (n, kinds, sys.spins.is_some());
+        let key = (n, kinds, sys.spins.is_some(), S::DIM);
         if self.dof_key != Some(key) {
             self.build_dofs(sys);
             self.build_pattern(sys)?;
@@ -85,78 +94,75 @@ impl DampingSolver {
             self.compute_slots(sys);
             self.contact_key = Some(ckey);
         }
+        let c = self.dofs.comps;
         for i in 0..n {
             let m = sys.motions[sys.groups[i].index()];
-            let c = self.dofs.comps;
-            if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, 1), m.prescribed_y()) {
-                self.dofs.dof[c * i + 1] = Dof::Fixed(v);
+            if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, S::AXIS), m.prescribed_axial()) {
+                self.dofs.dof[c * i + S::AXIS] = Dof::Fixed(v);
             }
-            if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, 0), m.prescribed_x()) {
-                self.dofs.dof[c * i] = Dof::Fixed(v);
+            for k in (0..S::DIM).filter(|&k| k != S::AXIS) {
+                if let (Dof::Fixed(_), Some(v)) = (self.dofs.get(i, k), m.prescribed_component(k)) {
+                    self.dofs.dof[c * i + k] = Dof::Fixed(v);
+                }
             }
         }
         Ok(())
     }
 
-    /// Unknowns: every particle's x velocity (`0..N`), then in particle order the y
-    /// velocity of each free particle and one per rigid group, then (with spins) every
-    /// particle's spin.
-    fn build_dofs(&mut self, sys: &StepSystem<'_>) {
+    /// Unknowns: every particle's velocity along each lateral axis in turn (`0..N` for x
+    /// when no wall prescribes them), then in particle order the axial velocity of each
+    /// free particle and one per rigid group, then (with spins) every particle's spin
+    /// components.
+    fn build_dofs<S: Space>(&mut self, sys: &StepSystem<'_, S>) {
         let n = sys.x.len();
         let d = &mut self.dofs;
         let spins = sys.spins.is_some();
-        d.comps = if spins { 3 } else { 2 };
+        let dim = S::DIM;
+        let sd = <S::Spin as Vector>::DIM;
+        d.dim = dim;
+        d.comps = if spins { dim + sd } else { dim };
+        let c = d.comps;
         d.dof.clear();
-        // x unknowns first (0..N when no wall prescribes them), in particle order.
+        d.dof.resize(n * c, Dof::Fixed(0.0));
         let mut next = 0u32;
-        let mut xdof = Vec::with_capacity(n);
-        for i in 0..n {
-            xdof.push(match sys.motions[sys.groups[i].index()].prescribed_x() {
-                Some(v) => Dof::Fixed(v),
-                None => {
-                    next += 1;
-                    Dof::Free(next - 1)
-                }
-            });
+        let mut fresh = || {
+            next += 1;
+            next - 1
+        };
+        for k in (0..dim).filter(|&k| k != S::AXIS) {
+            for i in 0..n {
+                d.dof[c * i + k] = match sys.motions[sys.groups[i].index()].prescribed_component(k)
+                {
+                    Some(v) => Dof::Fixed(v),
+                    None => Dof::Free(fresh()),
+                };
+            }
         }
         let mut group_dof = [None::<u32>; 3];
-        for (i, &xd) in xdof.iter().enumerate() {
-            d.dof.push(xd);
-            if spins {
-                // Placeholder, numbered below.
-                d.dof.push(Dof::Fixed(0.0));
-                d.dof.push(Dof::Fixed(0.0));
-            } else {
-                d.dof.push(Dof::Fixed(0.0));
-            }
+        for i in 0..n {
             let g = sys.groups[i].index();
-            d.dof[d.comps * i + 1] = match sys.motions[g] {
-                GroupMotion::Free => {
-                    next += 1;
-                    Dof::Free(next - 1)
-                }
-                GroupMotion::RigidY => Dof::Free(*group_dof[g].get_or_insert_with(|| {
-                    next += 1;
-                    next - 1
-                })),
-                GroupMotion::PrescribedY(v) => Dof::Fixed(v),
-                GroupMotion::Prescribed(v) => Dof::Fixed(v.y),
+            d.dof[c * i + S::AXIS] = match sys.motions[g] {
+                GroupMotion::Free => Dof::Free(fresh()),
+                GroupMotion::RigidAxial => Dof::Free(*group_dof[g].get_or_insert_with(&mut fresh)),
+                GroupMotion::PrescribedAxial(v) => Dof::Fixed(v),
+                GroupMotion::Prescribed(v) => Dof::Fixed(v.get(S::AXIS)),
             };
         }
         if spins {
             for i in 0..n {
-                d.dof[3 * i + 2] = Dof::Free(next);
-                next += 1;
+                for q in 0..sd {
+                    d.dof[c * i + dim + q] = Dof::Free(fresh());
+                }
             }
         }
-        d.ndof = next as usize;
+        d.ndof = fresh() as usize;
         d.finish(sys.masses, sys.spins.as_ref().map(|s| s.inertia));
     }
 
     /// Sparsity pattern and symbolic analysis for the current contacts plus every pair
     /// within `(a_i + a_j)(1 + PATTERN_MARGIN)`, so that contacts forming nearby keep the
     /// symbolic analysis valid.
-    fn build_pattern(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+    fn build_pattern<S: Space>(&mut self, sys: &StepSystem<'_, S>) -> Result<()> {
         const PATTERN_MARGIN: f64 = 0.25;
         let t = std::time::Instant::now();
         let c = sys.contacts;
@@ -166,7 +172,7 @@ impl DampingSolver {
             self.pattern_pairs.insert((i.min(j), i.max(j)));
         }
         let rmax = sys.radii.iter().cloned().fold(0.0, f64::max);
-        let grid = CellGrid::build(sys.x, 2.0 * rmax * (1.0 + PATTERN_MARGIN));
+        let grid = CellGrid::<S>::build(sys.x, 2.0 * rmax * (1.0 + PATTERN_MARGIN));
         let pp = &mut self.pattern_pairs;
         grid.for_each_pair(sys.x, |i, j, d2| {
             let reach = (sys.radii[i] + sys.radii[j]) * (1.0 + PATTERN_MARGIN);
@@ -187,7 +193,7 @@ impl DampingSolver {
         Ok(())
     }
 
-    fn compute_slots(&mut self, sys: &StepSystem<'_>) {
+    fn compute_slots<S: Space>(&mut self, sys: &StepSystem<'_, S>) {
         let c = sys.contacts;
         self.sys.compute_slots(
             &self.dofs,
@@ -197,13 +203,13 @@ impl DampingSolver {
 
     /// Assembles `mass_scale M + C` and the right-hand side
     /// `mass_scale M V_old + F_ext - C_free,fixed V_fixed`.
-    fn assemble(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
+    fn assemble<S: Space>(&mut self, sys: &StepSystem<'_, S>, mass_scale: f64) {
         let t = std::time::Instant::now();
         self.assemble_inner(sys, mass_scale);
         self.sys.stats.assemble_s += t.elapsed().as_secs_f64();
     }
 
-    fn assemble_inner(&mut self, sys: &StepSystem<'_>, mass_scale: f64) {
+    fn assemble_inner<S: Space>(&mut self, sys: &StepSystem<'_, S>, mass_scale: f64) {
         let s = &mut self.sys;
         s.values.fill(0.0);
         self.rhs.fill(0.0);
@@ -211,13 +217,15 @@ impl DampingSolver {
             s.values[s.diag[d]] += mass_scale * self.dofs.mass[d];
         }
         let c = sys.contacts;
-        let mut b = [0.0; 36];
+        let comps = self.dofs.comps;
+        let ww = 4 * comps * comps;
+        let mut b = [0.0; 144];
         match sys.spins.as_ref() {
             None => {
                 for k in 0..c.len() {
                     let pair = (c.first()[k] as usize, c.second()[k] as usize);
-                    block(
-                        2,
+                    S::block(
+                        comps,
                         c.normals()[k],
                         c.eta_hat()[k],
                         0.0,
@@ -225,7 +233,7 @@ impl DampingSolver {
                         false,
                         &mut b,
                     );
-                    s.add_block(&self.dofs, k, pair, &b[..16], &mut self.rhs);
+                    s.add_block(&self.dofs, k, pair, &b[..ww], &mut self.rhs);
                 }
             }
             Some(sp) => {
@@ -233,27 +241,25 @@ impl DampingSolver {
                     let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
                     let (en, l) = (c.eta_hat()[k], c.lengths()[k]);
                     let arms = lever_arms(l, sys.radii[i], sys.radii[j]);
-                    block(3, c.normals()[k], en, sp.beta * en, arms, false, &mut b);
-                    s.add_block(&self.dofs, k, (i, j), &b, &mut self.rhs);
+                    S::block(comps, c.normals()[k], en, sp.beta * en, arms, false, &mut b);
+                    s.add_block(&self.dofs, k, (i, j), &b[..ww], &mut self.rhs);
                 }
                 for i in 0..sys.x.len() {
-                    if let Dof::Free(d) = self.dofs.get(i, 2) {
-                        self.rhs[d as usize] += mass_scale * sp.inertia[i] * sp.omega[i];
+                    for q in 0..<S::Spin as Vector>::DIM {
+                        if let Dof::Free(d) = self.dofs.get(i, S::DIM + q) {
+                            self.rhs[d as usize] += mass_scale * sp.inertia[i] * sp.omega[i].get(q);
+                        }
                     }
                 }
             }
         }
         for i in 0..sys.x.len() {
             let m = sys.masses[i] * mass_scale;
-            let (fx, fy) = match sys.f_ext.get(i) {
-                Some(f) => (f.x, f.y),
-                None => (0.0, 0.0),
-            };
-            if let Dof::Free(d) = self.dofs.get(i, 0) {
-                self.rhs[d as usize] += m * sys.v[i].x + fx;
-            }
-            if let Dof::Free(d) = self.dofs.get(i, 1) {
-                self.rhs[d as usize] += m * sys.v[i].y + fy;
+            let fe = sys.f_ext.get(i).copied().unwrap_or(S::Vector::ZERO);
+            for k in 0..S::DIM {
+                if let Dof::Free(d) = self.dofs.get(i, k) {
+                    self.rhs[d as usize] += m * sys.v[i].get(k) + fe.get(k);
+                }
             }
         }
     }
@@ -263,34 +269,54 @@ impl DampingSolver {
         self.sys.solve(&mut self.rhs)
     }
 
-    /// Velocity of particle `i` from the solution in `rhs` (prescribed components as given).
-    fn solved_velocity(&self, i: usize) -> DVec2 {
-        let comp = |p: usize| match self.dofs.get(i, p) {
-            Dof::Free(d) => self.rhs[d as usize],
-            Dof::Fixed(v) => v,
-        };
-        DVec2::new(comp(0), comp(1))
-    }
-
-    /// Spin of particle `i` from the solution in `rhs` (scenes with spins).
-    fn solved_spin(&self, i: usize) -> f64 {
-        match self.dofs.get(i, 2) {
+    /// Component `p` of particle `i` from the solution in `rhs` (prescribed ones as given).
+    fn solved(&self, i: usize, p: usize) -> f64 {
+        match self.dofs.get(i, p) {
             Dof::Free(d) => self.rhs[d as usize],
             Dof::Fixed(v) => v,
         }
     }
 
+    /// Velocity of particle `i` from the solution in `rhs`.
+    fn solved_velocity<V: Vector>(&self, i: usize) -> V {
+        V::from_fn(|p| self.solved(i, p))
+    }
+
+    /// Spin of particle `i` from the solution in `rhs` (scenes with spins).
+    fn solved_spin<S: Space>(&self, i: usize) -> S::Spin {
+        S::Spin::from_fn(|q| self.solved(i, S::DIM + q))
+    }
+
     /// Writes the solution into the velocities, advances the positions, and returns the
     /// report (explicit bound of the new state and the reactions of prescribed groups).
-    fn finish(&mut self, mut sys: StepSystem<'_>, dt: f64, mass_scale: f64) -> Result<StepInfo> {
+    fn finish<S: Space>(
+        &mut self,
+        mut sys: StepSystem<'_, S>,
+        dt: f64,
+        mass_scale: f64,
+    ) -> Result<StepInfo> {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let r = self.finish_with(scratch.get::<SolverForces<S>>(), &mut sys, dt, mass_scale);
+        self.scratch = scratch;
+        r
+    }
+
+    fn finish_with<S: Space>(
+        &mut self,
+        bufs: &mut SolverForces<S>,
+        sys: &mut StepSystem<'_, S>,
+        dt: f64,
+        mass_scale: f64,
+    ) -> Result<StepInfo> {
         let n = sys.x.len();
-        let mut vy_old = [0.0; 3];
-        let mut vx_old = [0.0; 3];
+        let ax = S::AXIS;
+        let mut v_old = [S::Vector::ZERO; 3];
         let mut my = [0.0; 3];
         for i in 0..n {
             let g = sys.groups[i].index();
-            vy_old[g] += sys.masses[i] * sys.v[i].y;
-            vx_old[g] += sys.masses[i] * sys.v[i].x;
+            for k in 0..S::DIM {
+                v_old[g].set(k, v_old[g].get(k) + sys.masses[i] * sys.v[i].get(k));
+            }
             my[g] += sys.masses[i];
         }
         for i in 0..n {
@@ -305,12 +331,12 @@ impl DampingSolver {
                 });
             }
         }
-        self.f.resize(n, DVec2::ZERO);
+        bufs.f.resize(n, S::Vector::ZERO);
         self.load.resize(n, 0.0);
         let mut bound = f64::INFINITY;
         if let Some(sp) = sys.spins.as_mut() {
             for i in 0..n {
-                sp.omega[i] = self.solved_spin(i);
+                sp.omega[i] = self.solved_spin::<S>(i);
                 if !sp.omega[i].is_finite() {
                     return Err(Error::NonFiniteState {
                         what: "spin (implicit solve)",
@@ -319,7 +345,7 @@ impl DampingSolver {
                     });
                 }
             }
-            self.torque.resize(n, 0.0);
+            bufs.torque.resize(n, S::Spin::ZERO);
             self.load_rot.resize(n, 0.0);
             contact_forces_spin(
                 sys.contacts,
@@ -327,16 +353,16 @@ impl DampingSolver {
                 sys.v,
                 sp.omega,
                 sp.beta,
-                &mut self.f,
-                &mut self.torque,
+                &mut bufs.f,
+                &mut bufs.torque,
                 &mut self.load,
                 &mut self.load_rot,
             );
-            let rot: f64 = self
+            let rot: f64 = bufs
                 .torque
                 .iter()
                 .zip(sp.omega.iter())
-                .map(|(t, w)| t * w)
+                .map(|(t, w)| t.dot(*w))
                 .sum();
             for i in 0..n {
                 if self.load_rot[i] > 0.0 {
@@ -346,47 +372,49 @@ impl DampingSolver {
             }
             self.dissipation = -rot;
         } else {
-            contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+            contact_forces(sys.contacts, sys.v, &mut bufs.f, &mut self.load);
             self.dissipation = 0.0;
         }
         // Power of the contact forces on the particles: minus the dissipation.
-        self.dissipation -= self
+        self.dissipation -= bufs
             .f
             .iter()
             .zip(sys.v.iter())
             .map(|(f, v)| f.dot(*v))
             .sum::<f64>();
-        let mut reaction = [0.0; 3];
-        let mut reaction_x = [0.0; 3];
-        let mut fy = [0.0; 3];
-        let mut fx = [0.0; 3];
+        let mut info = StepInfo {
+            dt,
+            stable_dt: 0.0,
+            ..StepInfo::default()
+        };
+        let mut fsum = [S::Vector::ZERO; 3];
         for i in 0..n {
             if self.load[i] > 0.0 {
                 bound = bound.min(sys.masses[i] / self.load[i]);
             }
             let g = sys.groups[i].index();
-            fy[g] += self.f[i].y + sys.f_ext.get(i).map_or(0.0, |f| f.y);
-            fx[g] += self.f[i].x + sys.f_ext.get(i).map_or(0.0, |f| f.x);
+            let fe = sys.f_ext.get(i).copied().unwrap_or(S::Vector::ZERO);
+            let fi = bufs.f[i];
+            // The axial sum first, then the lateral ones (each its own running sum).
+            fsum[g].set(ax, fsum[g].get(ax) + (fi.get(ax) + fe.get(ax)));
+            for k in (0..S::DIM).filter(|&k| k != ax) {
+                fsum[g].set(k, fsum[g].get(k) + (fi.get(k) + fe.get(k)));
+            }
         }
         for g in 0..3 {
-            if let Some(v) = sys.motions[g].prescribed_y() {
-                // M dV/dt = F + R for the group (M/dt -> 0 in the inertia-free limit).
-                reaction[g] = mass_scale * (my[g] * v - vy_old[g]) - fy[g];
-            }
-            if let Some(v) = sys.motions[g].prescribed_x() {
-                reaction_x[g] = mass_scale * (my[g] * v - vx_old[g]) - fx[g];
+            for k in 0..S::DIM {
+                if let Some(v) = sys.motions[g].prescribed_component(k) {
+                    // M dV/dt = F + R for the group (M/dt -> 0 in the inertia-free limit).
+                    *info.reaction_mut::<S>(k, g) =
+                        mass_scale * (my[g] * v - v_old[g].get(k)) - fsum[g].get(k);
+                }
             }
         }
         for (x, v) in sys.x.iter_mut().zip(sys.v.iter()) {
             *x += *v * dt;
         }
-        Ok(StepInfo {
-            dt,
-            stable_dt: bound,
-            reaction,
-            reaction_x,
-            regularisation_power: 0.0,
-        })
+        info.stable_dt = bound;
+        Ok(info)
     }
 }
 
@@ -397,8 +425,6 @@ impl DampingSolver {
 pub struct BackwardEuler {
     dt: f64,
     solver: DampingSolver,
-    /// The damping system of a periodic cell (used there only).
-    cell: crate::periodic::DampingSystem,
 }
 
 impl DampingSolver {
@@ -445,7 +471,6 @@ impl BackwardEuler {
         Ok(Self {
             dt,
             solver: DampingSolver::default(),
-            cell: Default::default(),
         })
     }
     /// The linear-algebra counters.
@@ -461,7 +486,7 @@ impl BackwardEuler {
     }
 }
 
-impl Integrator for BackwardEuler {
+impl<S: Space> Integrator<S> for BackwardEuler {
     fn name(&self) -> &'static str {
         "backward Euler"
     }
@@ -473,14 +498,13 @@ impl Integrator for BackwardEuler {
             tol: self.solver.identity_tolerance(),
         }
     }
-    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
-        if sys.cell.is_some() {
-            return crate::periodic::implicit_cell_step(
-                &mut self.cell,
-                sys,
-                1.0 / self.dt,
-                crate::periodic::CellDt::Fixed(self.dt),
-            );
+    fn step(&mut self, mut sys: StepSystem<'_, S>) -> Result<StepInfo> {
+        if let Some(cell) = sys.cell.take() {
+            let scheme = CellScheme::Implicit {
+                mass_over_dt: 1.0 / self.dt,
+                step: CellStep::Fixed(self.dt),
+            };
+            return cell.step(sys, scheme);
         }
         self.solver.prepare(&sys)?;
         let s = 1.0 / self.dt;
@@ -531,14 +555,13 @@ pub struct InertiaFree {
     control: StepControl,
     eps: f64,
     current: f64,
-    v_prev: Vec<DVec2>,
+    /// The previous step's velocities (`Vec` of the dimension last stepped).
+    v_prev: Scratch,
     checked_version: Option<(u64, usize)>,
     solver: DampingSolver,
     parent: Vec<usize>,
     /// Largest share of the power the drag may take ([`FLOPPY_FRACTION`]).
     floppy: f64,
-    /// The damping system of a periodic cell (used there only).
-    cell: crate::periodic::DampingSystem,
 }
 
 /// Default largest share of the external power the inertia-free regularisation drag may
@@ -577,12 +600,11 @@ impl InertiaFree {
             control,
             eps: 1e-9,
             current,
-            v_prev: vec![],
+            v_prev: Scratch::default(),
             checked_version: None,
             solver: DampingSolver::default(),
             parent: vec![],
             floppy: FLOPPY_FRACTION,
-            cell: Default::default(),
         })
     }
 
@@ -635,7 +657,7 @@ impl InertiaFree {
     }
 
     /// Refuses a loaded part of the network that has no support.
-    fn check_connected(&mut self, sys: &StepSystem<'_>) -> Result<()> {
+    fn check_connected<S: Space>(&mut self, sys: &StepSystem<'_, S>) -> Result<()> {
         let key = (sys.contacts.topology_version(), sys.contacts.len());
         if self.checked_version == Some(key) || sys.f_ext.is_empty() {
             return Ok(());
@@ -666,7 +688,7 @@ impl InertiaFree {
                 }
             }
         }
-        let mut net = vec![DVec2::ZERO; n];
+        let mut net = vec![S::Vector::ZERO; n];
         let mut size = vec![0usize; n];
         let mut anchored = vec![false; n];
         let mut scale = 0.0;
@@ -677,14 +699,14 @@ impl InertiaFree {
             scale += sys.f_ext[i].length();
             if matches!(
                 sys.motions[sys.groups[i].index()],
-                GroupMotion::PrescribedY(_) | GroupMotion::Prescribed(_)
+                GroupMotion::PrescribedAxial(_) | GroupMotion::Prescribed(_)
             ) {
                 anchored[r] = true;
             }
         }
         for i in 0..n {
             let r = Self::find(p, i);
-            if !anchored[r] && net[r].length() > 1e-9 * scale && sys.f_ext[i] != DVec2::ZERO {
+            if !anchored[r] && net[r].length() > 1e-9 * scale && sys.f_ext[i] != S::Vector::ZERO {
                 return Err(Error::DisconnectedLoad {
                     particle: i,
                     size: size[r],
@@ -697,7 +719,7 @@ impl InertiaFree {
     }
 }
 
-impl Integrator for InertiaFree {
+impl<S: Space> Integrator<S> for InertiaFree {
     fn name(&self) -> &'static str {
         "inertia-free"
     }
@@ -713,11 +735,11 @@ impl Integrator for InertiaFree {
                 .max(10.0 * f64::EPSILON / self.eps),
         }
     }
-    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
-        if sys.cell.is_some() {
+    fn step(&mut self, mut sys: StepSystem<'_, S>) -> Result<StepInfo> {
+        if let Some(cell) = sys.cell.take() {
             let step = match self.control {
-                StepControl::Time(dt) => crate::periodic::CellDt::Fixed(dt),
-                StepControl::Strain(de) => crate::periodic::CellDt::Strain(de),
+                StepControl::Time(dt) => CellStep::Fixed(dt),
+                StepControl::Strain(de) => CellStep::Strain(de),
                 StepControl::Adaptive { .. } => {
                     return Err(Error::UnsupportedEffect {
                         effect: "adaptive step control",
@@ -726,7 +748,11 @@ impl Integrator for InertiaFree {
                     })
                 }
             };
-            return crate::periodic::implicit_cell_step(&mut self.cell, sys, 0.0, step);
+            let scheme = CellScheme::Implicit {
+                mass_over_dt: 0.0,
+                step,
+            };
+            return cell.step(sys, scheme);
         }
         self.check_connected(&sys)?;
         self.solver.prepare(&sys)?;
@@ -760,9 +786,9 @@ impl Integrator for InertiaFree {
         let dt = match self.control {
             StepControl::Time(dt) => dt,
             StepControl::Strain(_) | StepControl::Adaptive { .. } => {
-                let mut v = std::mem::take(&mut self.v_prev);
+                let mut v = std::mem::take(self.v_prev.get::<Vec<S::Vector>>());
                 v.clear();
-                v.extend((0..n).map(|i| s.solved_velocity(i)));
+                v.extend((0..n).map(|i| s.solved_velocity::<S::Vector>(i)));
                 if let StepControl::Adaptive { tol, min, max, .. } = self.control {
                     // Local error estimate from the change of velocity since the last step.
                     let (mut dv2, mut v2) = (0.0, 0.0);
@@ -770,7 +796,7 @@ impl Integrator for InertiaFree {
                         dv2 += m * (*vn - *vo).length_squared();
                         v2 += m * vn.length_squared();
                     }
-                    if v2 > 0.0 && sys.v.iter().any(|u| *u != DVec2::ZERO) {
+                    if v2 > 0.0 && sys.v.iter().any(|u| *u != S::Vector::ZERO) {
                         let err = 0.5 * (dv2 / v2).sqrt();
                         let f = if err > 0.0 {
                             (0.9 * (tol / err).sqrt()).clamp(0.2, 2.0)
@@ -780,12 +806,12 @@ impl Integrator for InertiaFree {
                         self.current = (self.current * f).clamp(min, max);
                     }
                 }
-                let (h, hdot) = platen_height(sys.x, &v, sys.masses, sys.groups).ok_or({
+                let (h, hdot) = platen_height::<S>(sys.x, &v, sys.masses, sys.groups).ok_or({
                     Error::MissingPlatenGroups {
                         needed_by: "strain step control",
                     }
                 })?;
-                self.v_prev = v;
+                *self.v_prev.get::<Vec<S::Vector>>() = v;
                 if hdot.is_nan() || hdot == 0.0 {
                     return Err(Error::PlatensAtRest { rate: hdot });
                 }

@@ -15,18 +15,21 @@ use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
 use crate::loading::{GroupMotion, GroupMotions};
 use crate::particles::Group;
-use glam::DVec2;
+use crate::space::{Space, Vector, D2};
 use rayon::prelude::*;
 use std::sync::Arc;
+
+mod scratch;
+pub(crate) use scratch::Scratch;
 
 /// What an integrator advances: the particles' kinematics, under the contacts' dashpots,
 /// the external forces and the group motions.
 #[derive(Debug)]
-pub struct StepSystem<'a> {
+pub struct StepSystem<'a, S: Space = D2> {
     /// Positions (m), advanced in place.
-    pub x: &'a mut [DVec2],
+    pub x: &'a mut [S::Vector],
     /// Velocities (m/s), advanced in place.
-    pub v: &'a mut [DVec2],
+    pub v: &'a mut [S::Vector],
     /// Masses (kg per unit thickness).
     pub masses: &'a [f64],
     /// Radii (m).
@@ -34,11 +37,11 @@ pub struct StepSystem<'a> {
     /// Groups.
     pub groups: &'a [Group],
     /// Contacts with current geometry and coefficients.
-    pub contacts: &'a ContactList,
+    pub contacts: &'a ContactList<S>,
     /// External forces (N per unit thickness); empty when the scene has none.
-    pub f_ext: &'a [DVec2],
-    /// Vertical motion of each group.
-    pub motions: &'a GroupMotions,
+    pub f_ext: &'a [S::Vector],
+    /// Motion of each group.
+    pub motions: &'a GroupMotions<S>,
     /// Whether the contacts' normals and lengths are up to date for `x`. When false (the
     /// simulation skipped the geometry stage because nothing but this integrator needs
     /// it, see [`Integrator::needs_geometry`]) the integrator computes the normals itself.
@@ -46,27 +49,47 @@ pub struct StepSystem<'a> {
     pub geometry_fresh: bool,
     /// Particle spins, present when the scene declares tangential dashpots
     /// ([`crate::contact::ContactLaw::tangential_ratio`]).
-    pub spins: Option<SpinSystem<'a>>,
-    /// The macroscopic part of a periodic cell, present in a periodic domain. There `v`
-    /// holds the fluctuation velocities `u` (the velocity is `L x + u`), a contact's
+    pub spins: Option<SpinSystem<'a, S>>,
+    /// The macroscopic closure of a periodic cell, present in a periodic domain. There
+    /// `v` holds the fluctuation velocities `u` (the velocity is `L x + u`), a contact's
     /// relative velocity is `u_j - u_i + L r` with `r` its branch vector through the
-    /// images, and the integrator does not move `x`: the cell's owner advances the cell
-    /// and the fractional positions from the step's `u`, `L` and `dt`.
-    pub cell: Option<CellSystem<'a>>,
+    /// images, and the integrator hands the whole step to the closure with its scheme
+    /// ([`CellScheme`]): the closure solves the macroscopic equations with the particle
+    /// ones (the Schur complement of the implicit schemes, the instantaneous stress of the
+    /// explicit one) and its owner advances the cell and the fractional positions.
+    pub cell: Option<&'a mut dyn CellClosure<S>>,
 }
 
-/// The macroscopic part of a periodic cell's step (docs/theory.md, the periodic cell):
-/// what the integrator closes the macroscopic equations with, and where it reports them.
-#[derive(Debug)]
-pub struct CellSystem<'a> {
-    /// Branch vectors of the contacts through their images, `h (s_j + k - s_i)` (m).
-    pub branches: &'a [DVec2],
-    /// Cell area (m^2).
-    pub area: f64,
-    /// Per Voigt component an imposed rate or an imposed stress.
-    pub control: &'a crate::periodic::MacroControl,
-    /// What the step found.
-    pub result: &'a mut CellResult,
+/// A domain's macroscopic closure: the part of a periodic cell's step that couples the
+/// particle unknowns to the cell's rate `L` under mixed rate/stress control
+/// (docs/theory.md, the periodic cell). Implemented by the periodic domain; every
+/// integrator hands it its steps through [`StepSystem::cell`].
+pub trait CellClosure<S: Space = D2>: Send + std::fmt::Debug {
+    /// Advances `sys` (whose `cell` is `None`) by one step of `scheme`.
+    fn step(&mut self, sys: StepSystem<'_, S>, scheme: CellScheme) -> Result<StepInfo>;
+}
+
+/// The integration scheme a [`CellClosure`] steps with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CellScheme {
+    /// Symplectic Euler with this step policy.
+    Explicit(StepSize),
+    /// Backward Euler (`mass_over_dt = 1 / dt`) or inertia-free (`mass_over_dt = 0`).
+    Implicit {
+        /// `1 / dt` (1/s), or 0 for creeping flow.
+        mass_over_dt: f64,
+        /// How the step is chosen.
+        step: CellStep,
+    },
+}
+
+/// How an implicit scheme chooses a periodic cell's step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CellStep {
+    /// A fixed step (s).
+    Fixed(f64),
+    /// The largest macroscopic rate component moves by this per step.
+    Strain(f64),
 }
 
 /// What an integrator found for a periodic cell's step.
@@ -84,11 +107,12 @@ pub struct CellResult {
 /// The rotational part of a [`StepSystem`]: one spin unknown per particle, driven by the
 /// torques of objective tangential dashpots (`crate::damping` module docs).
 #[derive(Debug)]
-pub struct SpinSystem<'a> {
-    /// Angular velocities (rad/s, counter-clockwise), advanced in place.
-    pub omega: &'a mut [f64],
-    /// Orientation angles (rad), advanced in place (`+= dt omega`).
-    pub angle: &'a mut [f64],
+pub struct SpinSystem<'a, S: Space = D2> {
+    /// Angular velocities (rad/s; counter-clockwise in 2D), advanced in place.
+    pub omega: &'a mut [S::Spin],
+    /// Orientations (rad), advanced in place (`+= dt omega`: the angle in 2D, the
+    /// accumulated rotation vector in 3D).
+    pub angle: &'a mut [S::Spin],
     /// Moments of inertia (kg m^2 per unit thickness; `m a^2 / 2` for a disk).
     pub inertia: &'a [f64],
     /// Tangential ratio `beta`: `eta_t = beta eta_hat` on every contact.
@@ -103,13 +127,16 @@ pub struct StepInfo {
     /// Explicit stability bound of this step, `min_i m_i / sum_{c at i} eta_hat_c` (s);
     /// infinite for a particle with no contacts.
     pub stable_dt: f64,
-    /// Vertical force (N per unit thickness) the constraint exerts on each group with
-    /// prescribed motion (zero for the others), from the force balance of the step.
+    /// Axial force (N per unit thickness; along [`Space::AXIS`]) the constraint exerts on
+    /// each group with prescribed motion (zero for the others), from the force balance of
+    /// the step.
     pub reaction: [f64; 3],
-    /// Horizontal force (N per unit thickness) the constraint exerts on each group whose
-    /// horizontal velocity is prescribed ([`GroupMotion::Prescribed`]; zero for the
-    /// others).
+    /// Force along x (N per unit thickness) the constraint exerts on each group whose
+    /// full velocity is prescribed ([`GroupMotion::Prescribed`]; zero for the others).
     pub reaction_x: [f64; 3],
+    /// Force along y (N) on each such group in 3D (where y is lateral); zero in 2D, where
+    /// the y force is [`Self::reaction`].
+    pub reaction_y: [f64; 3],
     /// Power dissipated by the inertia-free regularisation drag `eps diag(C)`,
     /// `V^T eps diag(C) V` (W per unit thickness); zero for the other integrators. A
     /// sizeable fraction of the external power here means a loaded part of the network is
@@ -156,8 +183,32 @@ impl EnergyIdentity {
     }
 }
 
-/// An integrator. It is handed the whole system, so it may assemble and solve.
-pub trait Integrator: Send {
+impl StepInfo {
+    /// The force the constraint exerts on group `g` along axis `k` (N per unit
+    /// thickness in 2D).
+    pub fn reaction_along<S: Space>(&self, k: usize, g: usize) -> f64 {
+        if k == S::AXIS {
+            self.reaction[g]
+        } else if k == 0 {
+            self.reaction_x[g]
+        } else {
+            self.reaction_y[g]
+        }
+    }
+    fn reaction_mut<S: Space>(&mut self, k: usize, g: usize) -> &mut f64 {
+        if k == S::AXIS {
+            &mut self.reaction[g]
+        } else if k == 0 {
+            &mut self.reaction_x[g]
+        } else {
+            &mut self.reaction_y[g]
+        }
+    }
+}
+
+/// An integrator, in a [`Space`] (disks by default; the integrators of this module work
+/// in every one). It is handed the whole system, so it may assemble and solve.
+pub trait Integrator<S: Space = D2>: Send {
     /// Short name.
     fn name(&self) -> &'static str;
     /// Lends the integrator the simulation's thread pool (`None`: one thread). An
@@ -180,7 +231,7 @@ pub trait Integrator: Send {
         None
     }
     /// Advances the system by one step.
-    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo>;
+    fn step(&mut self, sys: StepSystem<'_, S>) -> Result<StepInfo>;
 }
 
 /// How the explicit step is chosen.
@@ -225,17 +276,25 @@ impl StepSize {
 #[derive(Debug, Clone)]
 pub struct Explicit {
     step: StepSize,
-    f: Vec<DVec2>,
+    /// Forces, per-contact forces and torques of the dimension last stepped ([`Forces`]).
+    scratch: Scratch,
     load: Vec<f64>,
     pool: Option<Arc<rayon::ThreadPool>>,
-    /// Per-contact forces and the particle -> contact adjacency, for the threaded gather.
-    fc: Vec<DVec2>,
+    /// The particle -> contact adjacency, for the threaded gather.
     adj_start: Vec<u32>,
     adj: Vec<u32>,
     adj_key: Option<(u64, usize, usize)>,
-    /// Torques and rotational stability sums (scenes with spins).
-    torque: Vec<f64>,
+    /// Rotational stability sums (scenes with spins).
     load_rot: Vec<f64>,
+}
+
+/// The explicit step's per-dimension buffers: forces, per-contact forces (threaded
+/// gather) and torques.
+#[derive(Debug, Default)]
+struct Forces<S: Space> {
+    f: Vec<S::Vector>,
+    fc: Vec<S::Vector>,
+    torque: Vec<S::Spin>,
 }
 
 /// Contacts or particles per parallel task: fixed, so that the work split never depends
@@ -256,14 +315,12 @@ impl Explicit {
     fn with_step(step: StepSize) -> Self {
         Self {
             step,
-            f: vec![],
+            scratch: Scratch::default(),
             load: vec![],
             pool: None,
-            fc: vec![],
             adj_start: vec![],
             adj: vec![],
             adj_key: None,
-            torque: vec![],
             load_rot: vec![],
         }
     }
@@ -300,10 +357,10 @@ impl Explicit {
 }
 
 /// Contact forces `f` and per-particle dashpot sums `load`, from the stored normals.
-pub(crate) fn contact_forces(
-    contacts: &ContactList,
-    v: &[DVec2],
-    f: &mut [DVec2],
+pub(crate) fn contact_forces<S: Space>(
+    contacts: &ContactList<S>,
+    v: &[S::Vector],
+    f: &mut [S::Vector],
     load: &mut [f64],
 ) {
     let nn = contacts.normals();
@@ -317,19 +374,19 @@ pub(crate) fn contact_forces(
 /// `dt <= min_i min(m_i / load_i, I_i / load_rot_i)` bounds the explicit step
 /// (docs/theory.md). Uses the stored normals and lengths.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn contact_forces_spin(
-    contacts: &ContactList,
+pub(crate) fn contact_forces_spin<S: Space>(
+    contacts: &ContactList<S>,
     radii: &[f64],
-    v: &[DVec2],
-    omega: &[f64],
+    v: &[S::Vector],
+    omega: &[S::Spin],
     beta: f64,
-    f: &mut [DVec2],
-    torque: &mut [f64],
+    f: &mut [S::Vector],
+    torque: &mut [S::Spin],
     load: &mut [f64],
     load_rot: &mut [f64],
 ) {
-    f.fill(DVec2::ZERO);
-    torque.fill(0.0);
+    f.fill(S::Vector::ZERO);
+    torque.fill(S::Spin::ZERO);
     load.fill(0.0);
     load_rot.fill(0.0);
     let (ci, cj, eh) = (contacts.first(), contacts.second(), contacts.eta_hat());
@@ -339,7 +396,7 @@ pub(crate) fn contact_forces_spin(
         let (n, en) = (nn[c], eh[c]);
         let et = beta * en;
         let l = crate::damping::lever_arms(len[c], radii[i], radii[j]);
-        let d = crate::damping::dashpot(n, en, et, l, v[j] - v[i], [omega[i], omega[j]]);
+        let d = S::dashpot(n, en, et, l, v[j] - v[i], [omega[i], omega[j]]);
         f[i] += d.force;
         f[j] -= d.force;
         torque[i] += d.torque[0];
@@ -355,7 +412,7 @@ pub(crate) fn contact_forces_spin(
 /// The unit normal of contact `k` from the positions, exactly as
 /// [`ContactList::update_geometry`] computes it; `None` for coincident centres.
 #[inline]
-fn normal_from(x: &[DVec2], c: &ContactList, k: usize) -> Option<DVec2> {
+fn normal_from<S: Space>(x: &[S::Vector], c: &ContactList<S>, k: usize) -> Option<S::Vector> {
     let r = x[c.second()[k] as usize] - x[c.first()[k] as usize];
     let len = r.length();
     (len.is_finite() && len > crate::contact::COINCIDENT_BRANCH * c.touching()[k]).then(|| r / len)
@@ -363,11 +420,11 @@ fn normal_from(x: &[DVec2], c: &ContactList, k: usize) -> Option<DVec2> {
 
 /// [`contact_forces`] with the normals computed from `x` in the same loop (no stored
 /// geometry read or written). Errors on coincident centres.
-fn contact_forces_from_positions(
-    contacts: &ContactList,
-    x: &[DVec2],
-    v: &[DVec2],
-    f: &mut [DVec2],
+fn contact_forces_from_positions<S: Space>(
+    contacts: &ContactList<S>,
+    x: &[S::Vector],
+    v: &[S::Vector],
+    f: &mut [S::Vector],
     load: &mut [f64],
 ) -> Result<()> {
     scatter_forces(contacts, v, f, load, |c| {
@@ -378,14 +435,14 @@ fn contact_forces_from_positions(
 /// The serial scatter of the dashpot forces of eq. 1 over the contacts in index order
 /// (the order the threaded gather reproduces), with each contact's normal from `normal`.
 #[inline]
-fn scatter_forces(
-    contacts: &ContactList,
-    v: &[DVec2],
-    f: &mut [DVec2],
+fn scatter_forces<S: Space>(
+    contacts: &ContactList<S>,
+    v: &[S::Vector],
+    f: &mut [S::Vector],
     load: &mut [f64],
-    mut normal: impl FnMut(usize) -> Result<DVec2>,
+    mut normal: impl FnMut(usize) -> Result<S::Vector>,
 ) -> Result<()> {
-    f.fill(DVec2::ZERO);
+    f.fill(S::Vector::ZERO);
     load.fill(0.0);
     let (ci, cj, eh) = (contacts.first(), contacts.second(), contacts.eta_hat());
     for c in 0..ci.len() {
@@ -400,7 +457,7 @@ fn scatter_forces(
     Ok(())
 }
 
-fn coincident(c: &ContactList, x: &[DVec2], k: usize) -> Error {
+fn coincident<S: Space>(c: &ContactList<S>, x: &[S::Vector], k: usize) -> Error {
     let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
     Error::CoincidentCentres {
         i,
@@ -417,13 +474,15 @@ impl Explicit {
     /// in IEEE arithmetic): the result is bitwise that of one thread.
     /// Also adds the external forces `f_ext` (if any) after the contact sum, as the serial
     /// path does, and returns the stability bound `min m / load`.
-    fn contact_forces_threaded(
+    #[allow(clippy::too_many_arguments)]
+    fn contact_forces_threaded<S: Space>(
         &mut self,
+        bufs: &mut Forces<S>,
         pool: &rayon::ThreadPool,
-        c: &ContactList,
-        x: Option<&[DVec2]>,
-        v: &[DVec2],
-        f_ext: &[DVec2],
+        c: &ContactList<S>,
+        x: Option<&[S::Vector]>,
+        v: &[S::Vector],
+        f_ext: &[S::Vector],
         masses: &[f64],
     ) -> Result<f64> {
         let n = v.len();
@@ -452,10 +511,10 @@ impl Explicit {
             }
             self.adj_key = Some(key);
         }
-        self.fc.resize(c.len(), DVec2::ZERO);
+        bufs.fc.resize(c.len(), S::Vector::ZERO);
         let (ci, cj, nn, eh) = (c.first(), c.second(), c.normals(), c.eta_hat());
-        let (fc, adj, start) = (&mut self.fc, &self.adj, &self.adj_start);
-        let (f, load) = (&mut self.f, &mut self.load);
+        let (fc, adj, start) = (&mut bufs.fc, &self.adj, &self.adj_start);
+        let (f, load) = (&mut bufs.f, &mut self.load);
         pool.install(|| {
             let bad = fc
                 .par_chunks_mut(CHUNK)
@@ -470,7 +529,7 @@ impl Explicit {
                                 Some(n) => n,
                                 None => {
                                     bad = bad.or(Some(k));
-                                    DVec2::ZERO
+                                    S::Vector::ZERO
                                 }
                             },
                         };
@@ -490,7 +549,7 @@ impl Explicit {
                     let mut bound = f64::INFINITY;
                     for (q, (fi, li)) in fo.iter_mut().zip(lo.iter_mut()).enumerate() {
                         let i = b * CHUNK + q;
-                        let (mut s, mut l) = (DVec2::ZERO, 0.0);
+                        let (mut s, mut l) = (S::Vector::ZERO, 0.0);
                         for &e in &adj[start[i] as usize..start[i + 1] as usize] {
                             let k = (e >> 1) as usize;
                             if e & 1 == 0 {
@@ -522,16 +581,20 @@ impl Explicit {
     /// on velocities and spins. Kept out of line: the scenes without spins run the
     /// normal-only step, whose code layout this must not change.
     #[inline(never)]
-    fn step_with_spins(&mut self, mut sys: StepSystem<'_>) -> Result<StepInfo> {
+    fn step_with_spins<S: Space>(
+        &mut self,
+        bufs: &mut Forces<S>,
+        mut sys: StepSystem<'_, S>,
+    ) -> Result<StepInfo> {
         let n = sys.x.len();
         let Some(sp) = sys.spins.take() else {
             return Err(Error::NotFactorised {
                 what: "spin step without spins",
             });
         };
-        self.f.resize(n, DVec2::ZERO);
+        bufs.f.resize(n, S::Vector::ZERO);
         self.load.resize(n, 0.0);
-        self.torque.resize(n, 0.0);
+        bufs.torque.resize(n, S::Spin::ZERO);
         self.load_rot.resize(n, 0.0);
         contact_forces_spin(
             sys.contacts,
@@ -539,8 +602,8 @@ impl Explicit {
             sys.v,
             sp.omega,
             sp.beta,
-            &mut self.f,
-            &mut self.torque,
+            &mut bufs.f,
+            &mut bufs.torque,
             &mut self.load,
             &mut self.load_rot,
         );
@@ -554,45 +617,50 @@ impl Explicit {
             }
         }
         if !sys.f_ext.is_empty() {
-            for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
+            for (f, fe) in bufs.f.iter_mut().zip(sys.f_ext) {
                 *f += *fe;
             }
         }
         let dt = self.step.dt(bound)?;
-        let gs = group_motion(&sys, &self.f, dt);
+        let gs = group_motion(&sys, &bufs.f, dt);
         for i in 0..n {
-            let mut vi = sys.v[i] + self.f[i] * (dt / sys.masses[i]);
+            let mut vi = sys.v[i] + bufs.f[i] * (dt / sys.masses[i]);
             let g = sys.groups[i].index();
             if sys.motions[g] != GroupMotion::Free {
-                vi.y = gs.vy[g];
+                vi.set(S::AXIS, gs.vy[g]);
             }
-            if let Some(vx) = gs.vx[g] {
-                vi.x = vx;
+            if let Some(vl) = gs.vx[g] {
+                set_lateral::<S>(&mut vi, vl);
             }
             sys.v[i] = vi;
             sys.x[i] += vi * dt;
-            sp.omega[i] += self.torque[i] * (dt / sp.inertia[i]);
+            sp.omega[i] += bufs.torque[i] * (dt / sp.inertia[i]);
             sp.angle[i] += sp.omega[i] * dt;
         }
-        Ok(StepInfo {
-            dt,
-            stable_dt: bound,
-            reaction: gs.reaction,
-            reaction_x: gs.reaction_x,
-            regularisation_power: 0.0,
-        })
+        Ok(gs.info(dt, bound))
     }
 }
 
-/// New vertical velocities of the constrained groups and the reactions of the prescribed
+/// Sets the lateral components of `v` to those of `w` (the axial one is kept).
+#[inline]
+fn set_lateral<S: Space>(v: &mut S::Vector, w: S::Vector) {
+    for k in 0..S::DIM {
+        if k != S::AXIS {
+            v.set(k, w.get(k));
+        }
+    }
+}
+
+/// New axial velocities of the constrained groups and the reactions of the prescribed
 /// ones, for symplectic Euler with forces `f` (contact plus external).
 #[allow(clippy::needless_range_loop)]
 #[inline]
-fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> GroupStep {
+fn group_motion<S: Space>(sys: &StepSystem<'_, S>, f: &[S::Vector], dt: f64) -> GroupStep<S> {
+    let ax = S::AXIS;
     let mut fy = [0.0; 3];
     let mut my = [0.0; 3];
     let mut vy = [0.0; 3];
-    let (mut fx, mut vx) = ([0.0; 3], [0.0; 3]);
+    let (mut fx, mut vx) = ([S::Vector::ZERO; 3], [S::Vector::ZERO; 3]);
     let constrained = sys.motions.iter().any(|m| *m != GroupMotion::Free);
     let walls = sys
         .motions
@@ -601,37 +669,42 @@ fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> GroupStep {
     if constrained {
         for i in 0..sys.x.len() {
             let g = sys.groups[i].index();
-            fy[g] += f[i].y;
+            fy[g] += f[i].get(ax);
             my[g] += sys.masses[i];
-            vy[g] += sys.masses[i] * sys.v[i].y;
+            vy[g] += sys.masses[i] * sys.v[i].get(ax);
             if walls {
-                fx[g] += f[i].x;
-                vx[g] += sys.masses[i] * sys.v[i].x;
+                for k in (0..S::DIM).filter(|&k| k != ax) {
+                    fx[g].set(k, fx[g].get(k) + f[i].get(k));
+                    vx[g].set(k, vx[g].get(k) + sys.masses[i] * sys.v[i].get(k));
+                }
             }
         }
     }
-    let mut out = GroupStep::default();
+    let mut out = GroupStep::<S>::default();
     for g in 0..3 {
         match sys.motions[g] {
             GroupMotion::Free => {}
-            GroupMotion::RigidY => {
+            GroupMotion::RigidAxial => {
                 if my[g] > 0.0 {
                     out.vy[g] = vy[g] / my[g] + dt * fy[g] / my[g];
                 }
             }
-            GroupMotion::PrescribedY(v) => {
+            GroupMotion::PrescribedAxial(v) => {
                 out.vy[g] = v;
                 // M dV/dt = F + R  =>  R = M (V_new - V_old)/dt - F.
                 if my[g] > 0.0 {
-                    out.reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
+                    out.info.reaction[g] = my[g] * (v - vy[g] / my[g]) / dt - fy[g];
                 }
             }
             GroupMotion::Prescribed(v) => {
-                out.vy[g] = v.y;
-                out.vx[g] = Some(v.x);
+                out.vy[g] = v.get(ax);
+                out.vx[g] = Some(v);
                 if my[g] > 0.0 {
-                    out.reaction[g] = my[g] * (v.y - vy[g] / my[g]) / dt - fy[g];
-                    out.reaction_x[g] = my[g] * (v.x - vx[g] / my[g]) / dt - fx[g];
+                    out.info.reaction[g] = my[g] * (v.get(ax) - vy[g] / my[g]) / dt - fy[g];
+                    for k in (0..S::DIM).filter(|&k| k != ax) {
+                        *out.info.reaction_mut::<S>(k, g) =
+                            my[g] * (v.get(k) - vx[g].get(k) / my[g]) / dt - fx[g].get(k);
+                    }
                 }
             }
         }
@@ -641,14 +714,28 @@ fn group_motion(sys: &StepSystem<'_>, f: &[DVec2], dt: f64) -> GroupStep {
 
 /// New group velocities and reactions of an explicit step ([`group_motion`]).
 #[derive(Debug, Default)]
-struct GroupStep {
+struct GroupStep<S: Space> {
+    /// New axial velocity of each constrained group.
     vy: [f64; 3],
-    vx: [Option<f64>; 3],
-    reaction: [f64; 3],
-    reaction_x: [f64; 3],
+    /// New velocity of each group whose whole velocity is prescribed (its lateral
+    /// components are set).
+    vx: [Option<S::Vector>; 3],
+    /// The reactions.
+    info: StepInfo,
 }
 
-impl Integrator for Explicit {
+impl<S: Space> GroupStep<S> {
+    /// The step's report: `dt`, the bound and the reactions.
+    fn info(&self, dt: f64, stable_dt: f64) -> StepInfo {
+        StepInfo {
+            dt,
+            stable_dt,
+            ..self.info
+        }
+    }
+}
+
+impl<S: Space> Integrator<S> for Explicit {
     fn name(&self) -> &'static str {
         "explicit"
     }
@@ -668,15 +755,33 @@ impl Integrator for Explicit {
         EnergyIdentity::Explicit
     }
 
-    fn step(&mut self, sys: StepSystem<'_>) -> Result<StepInfo> {
-        if sys.cell.is_some() {
-            return crate::periodic::explicit_cell_step(sys, self.step);
+    fn step(&mut self, mut sys: StepSystem<'_, S>) -> Result<StepInfo> {
+        if let Some(cell) = sys.cell.take() {
+            return cell.step(sys, CellScheme::Explicit(self.step));
         }
-        if sys.spins.is_some() {
-            return self.step_with_spins(sys);
-        }
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let bufs = scratch.get::<Forces<S>>();
+        let r = if sys.spins.is_some() {
+            self.step_with_spins(bufs, sys)
+        } else {
+            self.step_normal(bufs, sys)
+        };
+        self.scratch = scratch;
+        r
+    }
+}
+
+impl Explicit {
+    /// The step of a scene with normal dashpots only (threaded above `PARALLEL_MIN`
+    /// particles, the same bits for any thread count).
+    #[allow(clippy::needless_range_loop)]
+    fn step_normal<S: Space>(
+        &mut self,
+        bufs: &mut Forces<S>,
+        sys: StepSystem<'_, S>,
+    ) -> Result<StepInfo> {
         let n = sys.x.len();
-        self.f.resize(n, DVec2::ZERO);
+        bufs.f.resize(n, S::Vector::ZERO);
         self.load.resize(n, 0.0);
         let pool = if n >= PARALLEL_MIN {
             self.pool.clone()
@@ -686,17 +791,25 @@ impl Integrator for Explicit {
         let bound = match pool.clone() {
             Some(pool) => {
                 let x = (!sys.geometry_fresh).then_some(&*sys.x);
-                self.contact_forces_threaded(&pool, sys.contacts, x, sys.v, sys.f_ext, sys.masses)?
+                self.contact_forces_threaded(
+                    bufs,
+                    &pool,
+                    sys.contacts,
+                    x,
+                    sys.v,
+                    sys.f_ext,
+                    sys.masses,
+                )?
             }
             None => {
                 if sys.geometry_fresh {
-                    contact_forces(sys.contacts, sys.v, &mut self.f, &mut self.load);
+                    contact_forces(sys.contacts, sys.v, &mut bufs.f, &mut self.load);
                 } else {
                     contact_forces_from_positions(
                         sys.contacts,
                         sys.x,
                         sys.v,
-                        &mut self.f,
+                        &mut bufs.f,
                         &mut self.load,
                     )?;
                 }
@@ -707,7 +820,7 @@ impl Integrator for Explicit {
                     }
                 }
                 if !sys.f_ext.is_empty() {
-                    for (f, fe) in self.f.iter_mut().zip(sys.f_ext) {
+                    for (f, fe) in bufs.f.iter_mut().zip(sys.f_ext) {
                         *f += *fe;
                     }
                 }
@@ -715,23 +828,24 @@ impl Integrator for Explicit {
             }
         };
         let dt = self.step.dt(bound)?;
-        // Group sums for rigid and prescribed vertical motion.
-        let gs = group_motion(&sys, &self.f, dt);
+        // Group sums for rigid and prescribed axial motion.
+        let gs = group_motion(&sys, &bufs.f, dt);
         let (new_vy, new_vx) = (gs.vy, gs.vx);
-        // Which groups' vertical velocity the step sets, decided once (not per particle).
+        // Which groups' axial velocity the step sets, decided once (not per particle).
         let set_y = sys.motions.map(|m| m != GroupMotion::Free);
-        let update = |x: &mut DVec2, v: &mut DVec2, f: DVec2, m: f64, g: Group| {
+        let update = |x: &mut S::Vector, v: &mut S::Vector, f: S::Vector, m: f64, g: Group| {
             let mut vi = *v + f * (dt / m);
             let g = g.index();
             if set_y[g] {
-                vi.y = new_vy[g];
-                if let Some(vx) = new_vx[g] {
-                    vi.x = vx;
+                vi.set(S::AXIS, new_vy[g]);
+                if let Some(vl) = new_vx[g] {
+                    set_lateral::<S>(&mut vi, vl);
                 }
             }
             *v = vi;
             *x += vi * dt;
         };
+        let f = &bufs.f;
         match &pool {
             Some(pool) => pool.install(|| {
                 sys.x
@@ -741,7 +855,7 @@ impl Integrator for Explicit {
                     .for_each(|(b, (xs, vs))| {
                         for (q, (x, v)) in xs.iter_mut().zip(vs.iter_mut()).enumerate() {
                             let i = b * CHUNK + q;
-                            update(x, v, self.f[i], sys.masses[i], sys.groups[i]);
+                            update(x, v, f[i], sys.masses[i], sys.groups[i]);
                         }
                     })
             }),
@@ -750,19 +864,13 @@ impl Integrator for Explicit {
                     update(
                         &mut sys.x[i],
                         &mut sys.v[i],
-                        self.f[i],
+                        f[i],
                         sys.masses[i],
                         sys.groups[i],
                     );
                 }
             }
         }
-        Ok(StepInfo {
-            dt,
-            stable_dt: bound,
-            reaction: gs.reaction,
-            reaction_x: gs.reaction_x,
-            regularisation_power: 0.0,
-        })
+        Ok(gs.info(dt, bound))
     }
 }

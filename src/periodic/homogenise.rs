@@ -18,8 +18,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::contact::ContactList;
-use crate::damping::{block, lever_arms, Dof, DofMap, OrderingPolicy, SparseSystem};
+use crate::damping::{lever_arms, Dof, DofMap, OrderingPolicy, SparseSystem};
 use crate::error::{positive, Error, Result};
+use crate::space::Space;
 use crate::space::D2;
 use crate::tensor::Tensor4;
 use glam::DVec2;
@@ -172,6 +173,7 @@ impl DampingSystem {
     fn build_pattern(&mut self, p: &Parts<'_>, spins: bool) -> Result<()> {
         let (c, n) = (p.contacts, p.masses.len());
         let d = &mut self.dofs;
+        d.dim = 2;
         if spins {
             d.comps = 3;
             d.dof = (0..n as u32)
@@ -194,7 +196,7 @@ impl DampingSystem {
             }
         }
         self.sys
-            .build(&self.dofs, &pairs, OrderingPolicy::Amd, &[])?;
+            .build::<glam::DVec2>(&self.dofs, &pairs, OrderingPolicy::Amd, &[])?;
         // A self-image contact (i == j) adds nothing to C.
         self.sys.compute_slots(
             &self.dofs,
@@ -291,7 +293,7 @@ impl DampingSystem {
                 // A contact with the particle's own image still turns its spin: its
                 // translational entries cancel, the spin ones add up to eta_t |r|^2.
                 let l = lever_arms(c.length[k], p.radii[i], p.radii[j]);
-                block(3, nrm, en, et, l, false, &mut blk);
+                D2::block(3, nrm, en, et, l, false, &mut blk);
                 self.sys.add_block(&self.dofs, k, (i, j), &blk, &mut no_rhs);
                 // dW/d omega = -l eta_t s, s = t . (E r) for the affine modes.
                 let t = nrm.perp();
@@ -301,7 +303,7 @@ impl DampingSystem {
                     self.b[m * nd + 2 * n + j] -= l[1] * ts;
                 }
             } else {
-                block(2, nrm, en, et, [0.0; 2], true, &mut blk);
+                D2::block(2, nrm, en, et, [0.0; 2], true, &mut blk);
                 self.sys
                     .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
             }

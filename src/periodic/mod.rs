@@ -18,7 +18,6 @@ pub use homogenise::{
     homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,
     REGULARISATION,
 };
-pub(crate) use simulation::{explicit_cell_step, implicit_cell_step, CellDt};
 pub use simulation::{
     Macro, MacroControl, PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep,
 };

@@ -8,15 +8,16 @@ use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, modes, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactRule};
 use crate::counters::Counters;
-use crate::damping::{dashpot, lever_arms};
+use crate::damping::lever_arms;
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use crate::integrate::{
-    BackwardEuler, CellResult, CellSystem, InertiaFree, Integrator, SpinSystem, StepControl,
-    StepInfo, StepSystem,
+    BackwardEuler, CellClosure, CellResult, CellScheme, CellStep, InertiaFree, Integrator,
+    SpinSystem, StepControl, StepInfo, StepSystem,
 };
 use crate::loading::GroupMotion;
 use crate::particles::Group;
+use crate::space::{Space, D2};
 use glam::{DMat2, DVec2};
 
 /// One component of the macroscopic control.
@@ -116,7 +117,7 @@ impl PeriodicStep {
 /// A periodic-cell simulation (2D): the cell's data (fractional positions, image shifts,
 /// the cell matrix) and contact topology, stepped by any [`Integrator`] (explicit,
 /// backward Euler, inertia-free), which closes the macroscopic equations of the
-/// [`MacroControl`] as part of its solve ([`crate::integrate::CellSystem`]).
+/// [`MacroControl`] as part of its solve ([`crate::integrate::CellClosure`]).
 pub struct PeriodicSimulation {
     asm: PeriodicAssembly,
     law: Box<dyn ContactLaw>,
@@ -126,8 +127,10 @@ pub struct PeriodicSimulation {
     rule: ContactRule,
     calibrator: Option<Calibrator>,
     state: AssemblyState,
-    /// The calibrator's damping system (the integrator keeps its own).
+    /// The calibrator's damping system.
     system: DampingSystem,
+    /// The damping system of the implicit steps (the closure's).
+    step_system: DampingSystem,
     eta: Vec<f64>,
     h0: DMat2,
     time: f64,
@@ -331,6 +334,7 @@ impl PeriodicSimulation {
             calibrator: None,
             state: AssemblyState::default(),
             system: DampingSystem::default(),
+            step_system: DampingSystem::default(),
             eta: vec![],
             time: 0.0,
             counters: Counters::default(),
@@ -571,11 +575,12 @@ impl PeriodicSimulation {
             motions: &[GroupMotion::Free; 3],
             geometry_fresh: true,
             spins,
-            cell: Some(CellSystem {
+            cell: Some(&mut CellStepData {
                 branches: &branches,
                 area,
                 control: &self.control,
                 result: &mut self.result,
+                system: &mut self.step_system,
             }),
         });
         self.pos_buf = x;
@@ -633,29 +638,48 @@ fn solve3(a: [[f64; 3]; 3], b: [f64; 3], m: usize) -> Option<[f64; 3]> {
     crate::tensor::solve_small(a6, b6, m).map(|x| [x[0], x[1], x[2]])
 }
 
-/// How an integrator chooses a periodic cell's step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) enum CellDt {
-    /// A fixed step (s).
-    Fixed(f64),
-    /// The largest Voigt rate (`|L_xx|`, `|L_yy|`, `|L_xy|`) moves by this per step.
-    Strain(f64),
+/// The cell's part of one step, handed to the integrator as the domain's macroscopic
+/// closure ([`CellClosure`]): the branches through the images, the area, the control,
+/// where the result goes, and the damping system of the implicit steps.
+#[derive(Debug)]
+pub(crate) struct CellStepData<'a> {
+    /// Branch vectors of the contacts through their images, `h (s_j + k - s_i)` (m).
+    branches: &'a [DVec2],
+    /// Cell area (m^2).
+    area: f64,
+    /// Per Voigt component an imposed rate or an imposed stress.
+    control: &'a MacroControl,
+    /// What the step found.
+    result: &'a mut CellResult,
+    /// The implicit steps' damping system (pattern and factorisation kept).
+    system: &'a mut DampingSystem,
 }
 
-impl CellDt {
-    fn dt(self, e: &[f64; 3]) -> Result<f64> {
-        match self {
-            CellDt::Fixed(dt) => Ok(dt),
-            CellDt::Strain(increment) => {
-                let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
-                if !(emax > 0.0 && emax.is_finite()) {
-                    return Err(Error::NonPositive {
-                        what: "macroscopic rate (strain-controlled step)",
-                        value: emax,
-                    });
-                }
-                Ok(increment / emax)
+impl CellClosure<D2> for CellStepData<'_> {
+    fn step(&mut self, sys: StepSystem<'_>, scheme: CellScheme) -> Result<StepInfo> {
+        match scheme {
+            CellScheme::Explicit(step) => explicit_cell_step(self, sys, step),
+            CellScheme::Implicit { mass_over_dt, step } => {
+                implicit_cell_step(self, sys, mass_over_dt, step)
             }
+        }
+    }
+}
+
+/// The step `step` chooses for the Voigt rates `e`: fixed, or the largest rate
+/// (`|L_xx|`, `|L_yy|`, `|L_xy|`) moving by the increment.
+fn cell_dt(step: CellStep, e: &[f64; 3]) -> Result<f64> {
+    match step {
+        CellStep::Fixed(dt) => Ok(dt),
+        CellStep::Strain(increment) => {
+            let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
+            if !(emax > 0.0 && emax.is_finite()) {
+                return Err(Error::NonPositive {
+                    what: "macroscopic rate (strain-controlled step)",
+                    value: emax,
+                });
+            }
+            Ok(increment / emax)
         }
     }
 }
@@ -667,17 +691,13 @@ impl CellDt {
 /// for the stress-controlled components, then `u = y - X e` (and the spins with it).
 /// Writes `u` into `sys.v`, the spins into `sys.spins`, the rates, stress and (inertia
 /// free) tensors into the cell result; `x` is not moved.
-pub(crate) fn implicit_cell_step(
-    system: &mut DampingSystem,
+fn implicit_cell_step(
+    cell: &mut CellStepData<'_>,
     mut sys: StepSystem<'_>,
     mass_over_dt: f64,
-    step: CellDt,
+    step: CellStep,
 ) -> Result<StepInfo> {
-    let Some(cell) = sys.cell.take() else {
-        return Err(Error::NotFactorised {
-            what: "cell step without a cell",
-        });
-    };
+    let system = &mut *cell.system;
     let n = sys.v.len();
     let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
     let parts = super::homogenise::Parts {
@@ -740,7 +760,7 @@ pub(crate) fn implicit_cell_step(
     }
     let sig = cell_stress(&sys, cell.branches, &u, &omega, beta, &e, area);
     let tensors = (mass_over_dt == 0.0).then(|| Homogenised::from_voigt(system.d, s_bare, area));
-    let dt = step.dt(&e)?;
+    let dt = cell_dt(step, &e)?;
     if !(e.iter().all(|v| v.is_finite())
         && u.iter().all(|v| v.is_finite())
         && omega.iter().all(|w| w.is_finite()))
@@ -769,6 +789,7 @@ pub(crate) fn implicit_cell_step(
         reaction: [0.0; 3],
         reaction_x: [0.0; 3],
         regularisation_power: 0.0,
+        reaction_y: [0.0; 3],
     })
 }
 
@@ -840,7 +861,7 @@ fn cell_stress(
             apply_k(nrm, en, beta * en, dv)
         } else {
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            dashpot(nrm, en, beta * en, l, dv, [omega[i], omega[j]]).force
+            D2::dashpot(nrm, en, beta * en, l, dv, [omega[i], omega[j]]).force
         };
         // Symmetric part of f r^T, Voigt.
         sig[0] += f.x * r.x;
@@ -857,15 +878,11 @@ fn cell_stress(
 /// step is `step` of the explicit stability bound (docs/theory.md), as in bounded
 /// specimens.
 #[inline(never)]
-pub(crate) fn explicit_cell_step(
+fn explicit_cell_step(
+    cell: &mut CellStepData<'_>,
     mut sys: StepSystem<'_>,
     step: crate::integrate::StepSize,
 ) -> Result<StepInfo> {
-    let Some(cell) = sys.cell.take() else {
-        return Err(Error::NotFactorised {
-            what: "cell step without a cell",
-        });
-    };
     let n = sys.v.len();
     let c = sys.contacts;
     let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
@@ -901,7 +918,7 @@ pub(crate) fn explicit_cell_step(
             apply_k(nrm, en, et, dv)
         } else {
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            let d = dashpot(nrm, en, et, l, dv, [omega[i], omega[j]]);
+            let d = D2::dashpot(nrm, en, et, l, dv, [omega[i], omega[j]]);
             torque[i] += d.torque[0];
             torque[j] += d.torque[1];
             load_rot[i] += 2.0 * et * l[0] * l[0];
@@ -953,5 +970,6 @@ pub(crate) fn explicit_cell_step(
         reaction: [0.0; 3],
         reaction_x: [0.0; 3],
         regularisation_power: 0.0,
+        reaction_y: [0.0; 3],
     })
 }
