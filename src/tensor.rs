@@ -443,6 +443,21 @@ mod tests {
     use crate::space::D3;
     use approx::assert_relative_eq;
 
+    /// `solve_small` refuses a matrix with a non-finite entry (and a zero one) instead of
+    /// eliminating with it.
+    #[test]
+    fn solve_small_refuses_non_finite_and_zero_matrices() {
+        let mut a = [[0.0; 6]; 6];
+        for (i, row) in a.iter_mut().enumerate() {
+            row[i] = 2.0;
+        }
+        let b = [1.0; 6];
+        assert_eq!(solve_small(a, b, 3).unwrap()[..3], [0.5; 3]);
+        a[1][2] = f64::INFINITY;
+        assert_eq!(solve_small(a, b, 3), None);
+        assert_eq!(solve_small([[0.0; 6]; 6], b, 3), None);
+    }
+
     #[test]
     fn eq8_quarter_is_eq7() {
         let eta = 2.5;

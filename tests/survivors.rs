@@ -1,0 +1,154 @@
+//! Facts the redesign's mutation sample found unasserted (docs/testing.md, "After the
+//! one-engine redesign"): each test names the survivor it kills.
+
+use glam::DVec2;
+use std::f64::consts::PI;
+use viscodem::contact::{ContactRule, Raw};
+use viscodem::fabric::{harmonics, solve_isotropic_weights, FourierPsi, WeightPolicy};
+use viscodem::integrate::Explicit;
+use viscodem::periodic::{periodic_packing, Calibrator};
+use viscodem::scene::{disordered_packing, PackingParams};
+use viscodem::{Domain, Group, ParticleStorage, Particles, Simulation};
+
+/// `FourierPsi::check_order`: the largest order is accepted, one more is refused.
+#[test]
+fn fourier_order_boundary() {
+    let k = FourierPsi::MAX_ORDER;
+    assert_eq!(FourierPsi::check_order(k).unwrap(), k);
+    assert!(FourierPsi::check_order(k + 1).is_err());
+}
+
+/// `FourierPsi::minimum` refines the grid minimum (golden section): for
+/// `psi = Z/(2 pi) (1 + a cos 2t + b sin 2t)` the minimum lies at `2t = atan2(b, a) + pi`
+/// with value `Z/(2 pi) (1 - sqrt(a^2 + b^2))`, off the search grid (a grid-only answer
+/// errs by 5e-4 rad and 2e-7 in value).
+#[test]
+fn psi_minimum_is_refined_off_the_grid() {
+    let (z, a, b) = (4.0, 0.5, 0.3);
+    let p = FourierPsi::new(z, vec![a], vec![b]).unwrap();
+    let (t, v) = p.minimum();
+    let t_star = ((b.atan2(a) + PI) / 2.0).rem_euclid(PI);
+    let v_star = z / (2.0 * PI) * (1.0 - (a * a + b * b).sqrt());
+    assert!((t - t_star).abs() < 1e-6, "{t} vs {t_star}");
+    assert!((v - v_star).abs() < 1e-12, "{v} vs {v_star}");
+}
+
+/// `Calibrator::factor_with` is `1 + w . (h_2c, h_2s, h_4c, h_4s)`; a new calibrator has
+/// zero harmonic weights and scale 1.
+#[test]
+fn calibrator_factor_and_initial_weights() {
+    let n = DVec2::new(0.6, 0.8);
+    let w = [0.1, -0.2, 0.3, 0.05];
+    let h = harmonics(n);
+    let want = 1.0 + 0.1 * h[1] - 0.2 * h[2] + 0.3 * h[3] + 0.05 * h[4];
+    assert!((Calibrator::factor_with(&w, n) - want).abs() < 1e-15);
+    let c = Calibrator::new(1.0, 1).unwrap();
+    assert_eq!(c.weights(), [0.0; 4]);
+    assert_eq!(c.scale(), 1.0);
+    assert_eq!(c.multiplier(n), 1.0);
+}
+
+/// `NeighbourSearch::form`: a scene at rest builds its candidate list once, however many
+/// steps it takes (a rebuild needs a particle to move half the skin).
+#[test]
+fn neighbour_search_rebuilds_only_after_half_the_skin() {
+    let spec = disordered_packing(&PackingParams {
+        n: 120,
+        sweeps: 60,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let mut sim = Simulation::builder(spec.particles)
+        .contacts(spec.bonds)
+        .rule(ContactRule::default())
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(Explicit::fixed(1e-3).unwrap())
+        .build()
+        .unwrap();
+    for _ in 0..20 {
+        sim.step().unwrap();
+    }
+    assert_eq!(sim.counters().contact_formation_checks, 20);
+    assert_eq!(sim.counters().neighbour_searches, 1);
+}
+
+/// The search through the seam of a domain periodic along x keeps pairs within
+/// `a_i + a_j + skin` (squared distance against the squared reach): large disks
+/// (`a = 5`, skin 1.5, reach 11.5) 11 apart through the seam are candidates from the first
+/// search and touch after one of them moved 1 (the rebuild after 0.75 keeps them).
+#[test]
+fn large_disks_form_a_contact_through_the_seam() {
+    let (a, w) = (5.0, 30.0);
+    let x = vec![DVec2::new(2.0, 0.0), DVec2::new(21.0, 0.0)];
+    let mut p = Particles::uniform(x, a, 1.0, vec![Group::Free; 2]).unwrap();
+    p = Particles::new(
+        p.positions().to_vec(),
+        vec![DVec2::new(-1.0, 0.0), DVec2::ZERO],
+        p.radii().to_vec(),
+        p.masses().to_vec(),
+        p.groups().to_vec(),
+    )
+    .unwrap();
+    let mut sim = Simulation::builder(p)
+        .domain(Domain::periodic_x(w).unwrap())
+        .law(Raw::constant(1.0).unwrap())
+        .integrator(Explicit::fixed(1e-2).unwrap())
+        .build()
+        .unwrap();
+    assert_eq!(sim.contacts().len(), 0);
+    let mut steps = 0;
+    while sim.contacts().is_empty() && steps < 300 {
+        sim.step().unwrap();
+        steps += 1;
+    }
+    assert_eq!(sim.contacts().len(), 1, "no contact after {steps} steps");
+    assert!((95..=110).contains(&steps), "formed after {steps} steps");
+    assert_ne!(sim.contacts().images().unwrap()[0], [0, 0]);
+}
+
+/// `periodic_packing` reaches the packing fraction it is asked for (the solid area
+/// `sum pi a^2` sizes the cell).
+#[test]
+fn periodic_packing_reaches_its_packing_fraction() {
+    for phi in [0.75, 0.84] {
+        let asm = periodic_packing(&PackingParams {
+            n: 150,
+            phi,
+            sweeps: 40,
+            ..PackingParams::default()
+        })
+        .unwrap();
+        assert!(
+            (asm.packing_fraction() - phi).abs() < 1e-9,
+            "{} vs {phi}",
+            asm.packing_fraction()
+        );
+    }
+}
+
+/// The exact weights' active set: clipped weights sit at the floor and the loop re-solves
+/// the others until no weight is below it (a strongly anisotropic fabric needs clipping).
+#[test]
+fn clipped_weights_respect_the_floor() {
+    let mut normals = vec![];
+    for k in 0..60 {
+        let t = -0.2 + 0.4 * k as f64 / 59.0;
+        normals.push(DVec2::from_angle(t));
+    }
+    for t in [0.7, 0.9, 1.4, 1.6, 1.75, 2.3, 2.5] {
+        normals.push(DVec2::from_angle(t));
+    }
+    let mean = 1.0;
+    let floor = 0.2;
+    let (report, w) =
+        solve_isotropic_weights(&normals, None, mean, None, WeightPolicy::Clip { floor }).unwrap();
+    assert!(report.clipped > 0, "{report:?}");
+    assert!(report.min_unconstrained < floor, "{report:?}");
+    let wmin = w.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(
+        wmin >= floor * mean * (1.0 - 1e-12),
+        "smallest weight {wmin}"
+    );
+    let m = w.iter().sum::<f64>() / w.len() as f64;
+    assert!((m - mean).abs() < 1e-9 * mean, "mean weight {m}");
+}
