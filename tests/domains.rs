@@ -673,3 +673,53 @@ fn small_facts_of_cells_and_bounds() {
     let info = sim.step().unwrap();
     approx::assert_relative_eq!(info.stable_dt, 0.5 / 40.0, max_relative = 1e-14);
 }
+
+/// The explicit cell step takes `fraction` of the bound of docs/theory.md,
+/// `min_i min(m_i / sum_c max(eta, 2 eta_t), I_i / sum_c 2 eta_t l_i^2)` with
+/// `I = m a^2 / 2` and the lever arms `l_i = |r| a_i / (a_i + a_j)` (self-image contacts
+/// counted at both ends), recomputed here from the assembly: normal dashpots only, and
+/// tangential ones weak and strong enough that the rotational bound binds.
+#[test]
+fn explicit_cell_step_takes_the_stability_bound() {
+    let asm = cell();
+    for beta in [0.0, 0.5, 3.0] {
+        let law: Box<dyn ContactLaw> = if beta == 0.0 {
+            Box::new(Raw::constant(1.0).unwrap())
+        } else {
+            Box::new(Tangential::new(Raw::constant(1.0).unwrap(), beta).unwrap())
+        };
+        let mut sim = PeriodicSimulation::builder(asm.clone())
+            .law_boxed(law)
+            .control(MacroControl::uniaxial_stress(SIGMA))
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        let st = sim.step().unwrap();
+        let (c, m, a) = (asm.contacts(), asm.masses(), asm.radii());
+        let n = m.len();
+        let (mut load, mut load_rot) = (vec![0.0; n], vec![0.0; n]);
+        for k in 0..c.len() {
+            let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
+            let r = asm.branch(k).length();
+            let (en, et) = (1.0, beta);
+            for (p, ap) in [(i, a[i]), (j, a[j])] {
+                load[p] += f64::max(en, 2.0 * et);
+                let l = r * ap / (a[i] + a[j]);
+                load_rot[p] += 2.0 * et * l * l;
+            }
+        }
+        let mut bound = f64::INFINITY;
+        for p in 0..n {
+            bound = bound.min(m[p] / load[p]);
+            if load_rot[p] > 0.0 {
+                bound = bound.min(0.5 * m[p] * a[p] * a[p] / load_rot[p]);
+            }
+        }
+        assert!(
+            (st.dt / (0.5 * bound) - 1.0).abs() < 1e-12,
+            "beta {beta}: dt {} vs half the bound {}",
+            st.dt,
+            0.5 * bound
+        );
+    }
+}

@@ -107,13 +107,15 @@ fn large_disks_form_a_contact_through_the_seam() {
 }
 
 /// `periodic_packing` reaches the packing fraction it is asked for (the solid area
-/// `sum pi a^2` sizes the cell).
+/// `sum pi a^2` sizes the cell) in a cell of the aspect ratio asked for (width over
+/// height).
 #[test]
 fn periodic_packing_reaches_its_packing_fraction() {
-    for phi in [0.75, 0.84] {
+    for (phi, aspect) in [(0.75, 1.0), (0.84, 2.0)] {
         let asm = periodic_packing(&PackingParams {
             n: 150,
             phi,
+            aspect,
             sweeps: 40,
             ..PackingParams::default()
         })
@@ -123,6 +125,8 @@ fn periodic_packing_reaches_its_packing_fraction() {
             "{} vs {phi}",
             asm.packing_fraction()
         );
+        let [lx, ly] = asm.cell().widths();
+        assert!((lx / ly / aspect - 1.0).abs() < 1e-12, "{lx} x {ly}");
     }
 }
 

@@ -384,7 +384,6 @@ impl DampingSolver {
             .sum::<f64>();
         let mut info = StepInfo {
             dt,
-            stable_dt: 0.0,
             ..StepInfo::default()
         };
         let mut fsum = [S::Vector::ZERO; 3];
