@@ -645,20 +645,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         })?;
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());
-        let bad = |(i, (x, v)): (usize, (&S::Vector, &S::Vector))| {
-            (!(x.is_finite() && v.is_finite())).then_some(i)
-        };
-        let first_bad = match self.pool.as_ref().filter(|_| xs.len() >= 16_384) {
-            Some(pool) => pool.install(|| {
-                use rayon::prelude::*;
-                xs.par_iter()
-                    .zip(vs.par_iter())
-                    .enumerate()
-                    .filter_map(bad)
-                    .min()
-            }),
-            None => xs.iter().zip(vs).enumerate().find_map(bad),
-        };
+        let first_bad = first_non_finite(xs, vs, self.pool.as_deref());
         if let Some(i) = first_bad {
             let what = if vs[i].is_finite() {
                 "position"
@@ -1050,6 +1037,29 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     /// [`crate::experiment::run_uniaxial`], reads of the record it is called for.
     pub fn last_observation(&self) -> Option<&Observation<S>> {
         self.last_observation.as_ref()
+    }
+}
+
+/// The first particle whose position or velocity is not finite (threaded in fixed order
+/// above 16,384 particles: the same answer for any thread count). Kept out of line: the
+/// step's own loops then keep their registers.
+#[inline(never)]
+fn first_non_finite<V: Vector>(
+    xs: &[V],
+    vs: &[V],
+    pool: Option<&rayon::ThreadPool>,
+) -> Option<usize> {
+    let bad = |(i, (x, v)): (usize, (&V, &V))| (!(x.is_finite() && v.is_finite())).then_some(i);
+    match pool.filter(|_| xs.len() >= 16_384) {
+        Some(pool) => pool.install(|| {
+            use rayon::prelude::*;
+            xs.par_iter()
+                .zip(vs.par_iter())
+                .enumerate()
+                .filter_map(bad)
+                .min()
+        }),
+        None => xs.iter().zip(vs).enumerate().find_map(bad),
     }
 }
 

@@ -420,6 +420,7 @@ fn normal_from<S: Space>(x: &[S::Vector], c: &ContactList<S>, k: usize) -> Optio
 
 /// [`contact_forces`] with the normals computed from `x` in the same loop (no stored
 /// geometry read or written). Errors on coincident centres.
+#[inline(never)]
 fn contact_forces_from_positions<S: Space>(
     contacts: &ContactList<S>,
     x: &[S::Vector],
