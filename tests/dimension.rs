@@ -97,8 +97,9 @@ fn sphere_lattice_creeping_limit() {
         false,
     );
     let refused = (0..40).find_map(|_| sim.step().err());
+    // The drag's share of the power, `R / (R + D)`, is a fraction.
     assert!(
-        matches!(refused, Some(Error::FloppyLoad { .. })),
+        matches!(refused, Some(Error::FloppyLoad { fraction }) if fraction > 1e-3 && fraction <= 1.0),
         "{refused:?}"
     );
     let ratio = |integrator: Box<dyn Integrator<D3>>, steps: usize| {

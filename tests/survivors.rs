@@ -4,9 +4,12 @@
 use glam::DVec2;
 use std::f64::consts::PI;
 use viscodem::contact::{ContactRule, Raw};
+use viscodem::contact::{Exact, Tangential};
 use viscodem::fabric::{harmonics, solve_isotropic_weights, FourierPsi, WeightPolicy};
 use viscodem::integrate::Explicit;
-use viscodem::periodic::{periodic_packing, Calibrator};
+use viscodem::periodic::{
+    periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
+};
 use viscodem::scene::{disordered_packing, PackingParams};
 use viscodem::{Domain, Group, ParticleStorage, Particles, Simulation};
 
@@ -155,4 +158,39 @@ fn clipped_weights_respect_the_floor() {
     );
     let m = w.iter().sum::<f64>() / w.len() as f64;
     assert!((m - mean).abs() < 1e-9 * mean, "mean weight {m}");
+}
+
+/// The stress of a periodic cell with tangential dashpots and spins (`cell_stress`, its
+/// tangential and torque terms) under an imposed rate is the relaxed tensor (with spins)
+/// times the rate, as for normal dashpots (tests/beyond.rs).
+#[test]
+fn stress_of_a_cell_with_spins_is_the_relaxed_tensor_times_the_rate() {
+    let asm = periodic_packing(&PackingParams {
+        n: 150,
+        phi: 0.9,
+        seed: 7,
+        sweeps: 150,
+        stages: 20,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let e = [2e-4, -1e-4, 5e-5];
+    let mut s = PeriodicSimulation::new(
+        asm,
+        Box::new(Tangential::new(Exact::new(1.0).unwrap(), 0.6).unwrap()),
+        MacroControl::strain_rate(e),
+        PeriodicIntegrator::InertiaFreeStrain { increment: 1e-3 },
+    )
+    .unwrap();
+    let h = s.homogenise().unwrap();
+    let st = s.step().unwrap();
+    let scale = h.relaxed_voigt[0][0] * 2e-4;
+    for (i, row) in h.relaxed_voigt.iter().enumerate() {
+        let expect: f64 = row.iter().zip(&e).map(|(m, v)| m * v).sum();
+        assert!(
+            (st.stress[i] - expect).abs() < 1e-9 * scale,
+            "{i}: {} vs {expect}",
+            st.stress[i]
+        );
+    }
 }
