@@ -113,8 +113,8 @@ pub trait Loading<S: Space = D2>: Send {
 /// How a uniaxial stress is transmitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Transmission {
-    /// Rigid frictionless platens: the top and bottom groups each move with one vertical
-    /// velocity, free horizontally; the load acts on the platen as a whole.
+    /// Rigid frictionless platens: the top and bottom groups each move with one axial
+    /// velocity (along `Space::AXIS`), free laterally; the load acts on the platen as a whole.
     Platens,
     /// Forces on the tagged particles themselves, `F / n` each, corrected linearly in `x`
     /// so that both rows' force centroids lie at the same `x` (zero net torque; equal
