@@ -682,7 +682,21 @@ fn small_facts_of_cells_and_bounds() {
 #[test]
 fn explicit_cell_step_takes_the_stability_bound() {
     let asm = cell();
-    for beta in [0.0, 0.5, 3.0] {
+    // The same contacts listed the other way round (`(j, i, -k)`): the bound is symmetric
+    // in the two ends of a contact, so it must not move.
+    let mut reversed = asm.clone();
+    reversed.clear_contacts();
+    for k in 0..asm.contacts().len() {
+        let (i, j) = (asm.contacts().first()[k], asm.contacts().second()[k]);
+        let s = asm.shifts()[k];
+        reversed
+            .push_contact(j as usize, i as usize, [-s[0], -s[1]])
+            .unwrap();
+    }
+    for (beta, asm) in [0.0, 0.5, 3.0]
+        .into_iter()
+        .flat_map(|b| [(b, asm.clone()), (b, reversed.clone())])
+    {
         let law: Box<dyn ContactLaw> = if beta == 0.0 {
             Box::new(Raw::constant(1.0).unwrap())
         } else {
