@@ -302,29 +302,18 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     let mut vel = vec![DVec2::ZERO; p.n];
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
     for stage in 1..=p.stages {
-        let phi = phi0 + (p.phi - phi0) * stage as f64 / p.stages as f64;
+        let (phi, sweeps) = stage_schedule(p, phi0, stage);
         let new_scale = (p.phi / phi).sqrt();
         let f = new_scale / scale;
         x.iter_mut().for_each(|q| *q *= f);
         scale = new_scale;
         let (w, h) = (w_final * scale, h_final * scale);
-        let sweeps = if stage == p.stages {
-            4 * p.sweeps
-        } else {
-            p.sweeps
-        };
         vel.fill(DVec2::ZERO);
         for _ in 0..sweeps {
             disp.fill(DVec2::ZERO);
             grid.rebuild(&x, 2.0 * rmax);
             grid.for_each_pair(&x, |i, j, d2| {
-                let t = radii[i] + radii[j];
-                if d2 < t * t && d2 > 0.0 {
-                    let d = d2.sqrt();
-                    let n = (x[j] - x[i]) / d;
-                    disp[i] -= n * (t - d);
-                    disp[j] += n * (t - d);
-                }
+                overlap_push(&mut disp, i, j, x[j] - x[i], d2, radii[i] + radii[j]);
             });
             for (((q, dq), u), &r) in x
                 .iter_mut()
@@ -335,10 +324,7 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
                 let mut d = *dq;
                 d.x += (r - q.x).max(0.0) - (q.x - (w - r)).max(0.0);
                 d.y += (r - q.y).max(0.0) - (q.y - (h - r)).max(0.0);
-                // Heavy-ball descent: momentum 0.8, step 0.1 (stable for up to ~9
-                // unit-stiffness overlaps per disk).
-                *u = *u * 0.8 + d * 0.1;
-                *q += *u;
+                *q += heavy_ball(u, d);
             }
         }
     }
@@ -396,6 +382,40 @@ pub(crate) fn check_packing(phi: f64, polydispersity: f64, bond_gap: f64) -> Res
         });
     }
     Ok(())
+}
+
+/// The packing fraction and the number of relaxation sweeps of stage `stage` of the
+/// compression schedule shared by both packing generators: `phi` grows linearly from
+/// `phi0` to the target over `stages` stages, and the last stage relaxes four times as long.
+pub(crate) fn stage_schedule(p: &PackingParams, phi0: f64, stage: usize) -> (f64, usize) {
+    let phi = phi0 + (p.phi - phi0) * stage as f64 / p.stages as f64;
+    let sweeps = if stage == p.stages {
+        4 * p.sweeps
+    } else {
+        p.sweeps
+    };
+    (phi, sweeps)
+}
+
+/// One overlapping pair's push in the overlap relaxation of both packing generators:
+/// branch `r` from `i` to `j` (squared length `d2`), touching distance `t`; each moves by
+/// the overlap along the branch.
+#[inline]
+pub(crate) fn overlap_push(disp: &mut [DVec2], i: usize, j: usize, r: DVec2, d2: f64, t: f64) {
+    if d2 < t * t && d2 > 0.0 {
+        let d = d2.sqrt();
+        let n = r / d;
+        disp[i] -= n * (t - d);
+        disp[j] += n * (t - d);
+    }
+}
+
+/// The heavy-ball step of the overlap relaxation: momentum 0.8, step 0.1 (stable for up
+/// to about 9 unit-stiffness overlaps per disk); returns the new velocity.
+#[inline]
+pub(crate) fn heavy_ball(v: &mut DVec2, d: DVec2) -> DVec2 {
+    *v = *v * 0.8 + d * 0.1;
+    *v
 }
 
 /// Checks the relaxation stage count of a packing generator.

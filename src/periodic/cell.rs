@@ -3,7 +3,7 @@
 
 use crate::contact::ContactList;
 use crate::error::{finite_vec, positive, Error, Result};
-use crate::scene::{PackingParams, SplitMix64};
+use crate::scene::{heavy_ball, overlap_push, stage_schedule, PackingParams, SplitMix64};
 use glam::{DMat2, DVec2};
 use std::collections::HashSet;
 
@@ -532,33 +532,19 @@ pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
     let mut disp = vec![DVec2::ZERO; p.n];
     let mut vel = vec![DVec2::ZERO; p.n];
     for stage in 0..=p.stages {
-        let phi = phi0 + (p.phi - phi0) * stage as f64 / p.stages as f64;
+        let (phi, sweeps) = stage_schedule(p, phi0, stage);
         let l = (solid / phi).sqrt() * shape;
         asm.cell = Cell::rectangle(l.x, l.y)?;
-        let sweeps = if stage == p.stages {
-            4 * p.sweeps
-        } else {
-            p.sweeps
-        };
         vel.fill(DVec2::ZERO);
         for _ in 0..sweeps {
             disp.fill(DVec2::ZERO);
             let radii = &asm.radii;
             asm.for_each_pair_within(2.0 * rmax, |i, j, _, r| {
-                let t = radii[i] + radii[j];
-                let d2 = r.length_squared();
-                if d2 < t * t && d2 > 0.0 {
-                    let d = d2.sqrt();
-                    let n = r / d;
-                    disp[i] -= n * (t - d);
-                    disp[j] += n * (t - d);
-                }
+                overlap_push(&mut disp, i, j, r, r.length_squared(), radii[i] + radii[j]);
             })?;
             let inv = DVec2::ONE / l;
             for ((s, d), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
-                // Heavy-ball descent as in the walled packing.
-                *v = *v * 0.8 + *d * 0.1;
-                *s += *v * inv;
+                *s += heavy_ball(v, *d) * inv;
             }
             for s in asm.s.iter_mut() {
                 *s -= s.floor();
