@@ -230,3 +230,56 @@ fn sphere_contacts_form_on_touch() {
         "touched at z = {z}"
     );
 }
+
+/// Eq. 9 in 3D with the isotropic estimate (`psi = Z / 4 pi`, order 0): every contact's
+/// coefficient is `2 m C / (r^2 psi gamma)` with `C = 3 eta / (2 pi)` (model.md section 6),
+/// `gamma` the mass over the envelope volume. What 3D lacks yet is refused with a typed
+/// error, never a panic: a fitted density of higher order, the exact weights, row forces.
+#[test]
+fn corrected_law_in_3d_and_what_is_not_there_yet() {
+    use viscodem::contact::{Corrected, Exact};
+    use viscodem::fabric::{dashpot_eq9_mass, ContactDensity};
+    let p = lattice(3, 3, 4);
+    let eta = 2.0;
+    let mut sim = Simulation::builder(p.clone())
+        .law(Corrected::new(eta).unwrap().with_order(0).unwrap())
+        .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+        .build()
+        .unwrap();
+    sim.step().unwrap();
+    let state = sim.assembly_state();
+    let n = p.len() as f64;
+    let z = 2.0 * sim.contacts().len() as f64 / n;
+    let psi = state.psi.as_ref().unwrap();
+    assert!((psi.coordination() - z).abs() < 1e-15);
+    let gamma = state.gamma.unwrap();
+    let m = p.masses()[0];
+    for (k, e) in sim.contacts().eta_hat().iter().enumerate() {
+        let r = sim.contacts().lengths()[k];
+        let want =
+            dashpot_eq9_mass::<D3>(m, eta, r, z / (4.0 * std::f64::consts::PI), gamma).unwrap();
+        assert!((e / want - 1.0).abs() < 1e-12, "contact {k}: {e} vs {want}");
+    }
+    let refused = |law: Box<dyn viscodem::contact::ContactLaw<D3>>| {
+        let mut sim = Simulation::builder(p.clone())
+            .law_boxed(law)
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        sim.step().err()
+    };
+    assert!(matches!(
+        refused(Box::new(Corrected::new(eta).unwrap())),
+        Some(Error::UnsupportedEffect { .. })
+    ));
+    assert!(matches!(
+        refused(Box::new(Exact::new(eta).unwrap())),
+        Some(Error::UnsupportedEffect { .. })
+    ));
+    let mut rows = Simulation::builder(p)
+        .law(Raw::constant(1.0).unwrap())
+        .loading(UniaxialStress::new(1e-3, Transmission::RowForces).unwrap())
+        .build()
+        .unwrap();
+    assert!(matches!(rows.step(), Err(Error::UnsupportedEffect { .. })));
+}
