@@ -995,11 +995,11 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             .find_map(|l| l.axial_stress())
             .unwrap_or(stress.get(S::AXIS, S::AXIS));
         let l = affine_fit::<S::Vector>(x, v);
-        let lateral: Vec<usize> = (0..S::DIM).filter(|&k| k != S::AXIS).collect();
-        let l_lateral = lateral[1..]
-            .iter()
-            .fold(l.get(lateral[0], lateral[0]), |a, &k| a + l.get(k, k))
-            / lateral.len() as f64;
+        // The mean of the lateral diagonal components of L (L_xx in 2D).
+        let mut lateral = (0..S::DIM).filter(|&k| k != S::AXIS);
+        let first = lateral.next().map_or(0.0, |k| l.get(k, k));
+        let (sum, count) = lateral.fold((first, 1.0), |(s, c), k| (s + l.get(k, k), c + 1.0));
+        let l_lateral = sum / count;
         let zc = c.coordination(x.len());
         let obs = Observation {
             time: self.time,
