@@ -354,8 +354,7 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
         (0..Self::DIM)
             .filter(|&k| k != Self::AXIS)
             .map(|k| extent.get(k))
-            .fold(None, |p: Option<f64>, e| Some(p.map_or(e, |p| p * e)))
-            .unwrap_or(1.0)
+            .product()
     }
 
     /// Angular momentum per unit mass of a point at `x` moving at `v`: `x x v`.

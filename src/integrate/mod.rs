@@ -630,7 +630,7 @@ impl Explicit {
             if sys.motions[g] != GroupMotion::Free {
                 vi.set(S::AXIS, gs.vy[g]);
             }
-            if let Some(vl) = gs.vx[g] {
+            if let Some(vl) = gs.wall[g] {
                 set_lateral::<S>(&mut vi, vl);
             }
             sys.v[i] = vi;
@@ -699,7 +699,7 @@ fn group_motion<S: Space>(sys: &StepSystem<'_, S>, f: &[S::Vector], dt: f64) -> 
             }
             GroupMotion::Prescribed(v) => {
                 out.vy[g] = v.get(ax);
-                out.vx[g] = Some(v);
+                out.wall[g] = Some(v);
                 if my[g] > 0.0 {
                     out.info.reaction[g] = my[g] * (v.get(ax) - vy[g] / my[g]) / dt - fy[g];
                     for k in (0..S::DIM).filter(|&k| k != ax) {
@@ -718,9 +718,9 @@ fn group_motion<S: Space>(sys: &StepSystem<'_, S>, f: &[S::Vector], dt: f64) -> 
 struct GroupStep<S: Space> {
     /// New axial velocity of each constrained group.
     vy: [f64; 3],
-    /// New velocity of each group whose whole velocity is prescribed (its lateral
+    /// New velocity of each group whose whole velocity is prescribed (a wall; its lateral
     /// components are set).
-    vx: [Option<S::Vector>; 3],
+    wall: [Option<S::Vector>; 3],
     /// The reactions.
     info: StepInfo,
 }
@@ -831,7 +831,7 @@ impl Explicit {
         let dt = self.step.dt(bound)?;
         // Group sums for rigid and prescribed axial motion.
         let gs = group_motion(&sys, &bufs.f, dt);
-        let (new_vy, new_vx) = (gs.vy, gs.vx);
+        let (new_vy, new_wall) = (gs.vy, gs.wall);
         // Which groups' axial velocity the step sets, decided once (not per particle).
         let set_y = sys.motions.map(|m| m != GroupMotion::Free);
         let update = |x: &mut S::Vector, v: &mut S::Vector, f: S::Vector, m: f64, g: Group| {
@@ -839,7 +839,7 @@ impl Explicit {
             let g = g.index();
             if set_y[g] {
                 vi.set(S::AXIS, new_vy[g]);
-                if let Some(vl) = new_vx[g] {
+                if let Some(vl) = new_wall[g] {
                     set_lateral::<S>(&mut vi, vl);
                 }
             }
