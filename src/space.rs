@@ -381,10 +381,11 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
     /// [`Space::dashpot`]), row-major over `(a, p), (b, q)` (`a, b`: the contact's first
     /// and second particle, `p, q < comps`), into `out[..(2 comps)^2]`. `comps` is `DIM`
     /// (velocities only; `eta_t` must then be 0: tangential dashpots come with spins, the
-    /// only objective form) or `DIM + Spin::DIM`. Without spins the entries are
-    /// `+-eta_n n_p n_q`, computed in that order (with `mirror`, the entries below the
-    /// diagonal of each 2x2 sub-block repeat those above it).
+    /// only objective form) or `DIM + Spin::DIM` ([`Space::spin_block`]). Without spins
+    /// the entries are `+-eta_n n_p n_q`, computed in that order (with `mirror`, the
+    /// entries below the diagonal of each sub-block repeat those above it).
     #[allow(clippy::too_many_arguments)]
+    #[inline]
     fn block(
         comps: usize,
         n: Self::Vector,
@@ -393,7 +394,22 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
         l: [f64; 2],
         mirror: bool,
         out: &mut [f64],
-    );
+    ) {
+        if comps == Self::DIM {
+            debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
+            normal_block(n, eta_n, mirror, out);
+            return;
+        }
+        debug_assert!(
+            comps == Self::DIM + <Self::Spin as Vector>::DIM,
+            "tangential dashpots need spins"
+        );
+        Self::spin_block(n, eta_n, eta_t, l, out);
+    }
+
+    /// The block with spins (`comps = DIM + Spin::DIM`): `eta_n g_n g_n^T + eta_t G^T G`,
+    /// `G` the rows of the contact point's slip (one in 2D, three in 3D).
+    fn spin_block(n: Self::Vector, eta_n: f64, eta_t: f64, l: [f64; 2], out: &mut [f64]);
 
     /// Per-contact weights `w_c` that make `sum_c w_c n n n n` isotropic with mean `mean`
     /// (the exact law's weight system), written into `w`.
@@ -481,21 +497,8 @@ impl Space for D2 {
         }
     }
     #[inline]
-    fn block(
-        comps: usize,
-        n: DVec2,
-        eta_n: f64,
-        eta_t: f64,
-        l: [f64; 2],
-        mirror: bool,
-        out: &mut [f64],
-    ) {
-        if comps == 2 {
-            debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
-            normal_block(n, eta_n, mirror, out);
-            return;
-        }
-        debug_assert!(comps == 3, "tangential dashpots need spins (3 components)");
+    fn spin_block(n: DVec2, eta_n: f64, eta_t: f64, l: [f64; 2], out: &mut [f64]) {
+        let comps = 3;
         let w = 2 * comps;
         let nv = [n.x, n.y];
         // g_n and g_t over the 2 comps entries.
@@ -617,21 +620,8 @@ impl Space for D3 {
             torque: [nf * l[0], nf * l[1]],
         }
     }
-    fn block(
-        comps: usize,
-        n: DVec3,
-        eta_n: f64,
-        eta_t: f64,
-        l: [f64; 2],
-        mirror: bool,
-        out: &mut [f64],
-    ) {
-        if comps == 3 {
-            debug_assert!(eta_t == 0.0, "tangential dashpots need spins");
-            normal_block(n, eta_n, mirror, out);
-            return;
-        }
-        debug_assert!(comps == 6, "tangential dashpots need spins (6 components)");
+    fn spin_block(n: DVec3, eta_n: f64, eta_t: f64, l: [f64; 2], out: &mut [f64]) {
+        let comps = 6;
         let w = 2 * comps;
         let mut gn = [0.0; 12];
         for p in 0..3 {
