@@ -1,8 +1,6 @@
 //! A uniform cell grid for pair searches (`O(N)` per build).
 
 use crate::space::{Space, Vector, D2};
-#[cfg(test)]
-use glam::DVec2;
 
 /// Particles binned into square (cubic) cells of side `h`; pairs closer than `h` lie in
 /// the same or adjacent cells. Written once for every [`Space`].
@@ -173,62 +171,42 @@ impl<S: Space> CellGrid<S> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn finds_the_same_pairs_as_brute_force() {
-        let mut s = 12345u64;
+    /// `for_each_pair` against every pair by brute force, for `n` random points in a box
+    /// of the given sides (xorshift seed `seed`); returns the number of pairs.
+    fn against_brute_force<S: Space>(n: usize, sides: &[f64], h: f64, mut seed: u64) -> usize {
         let mut rnd = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        let x: Vec<DVec2> = (0..400)
-            .map(|_| DVec2::new(rnd() * 20.0, rnd() * 7.0))
+        let x: Vec<S::Vector> = (0..n)
+            .map(|_| S::Vector::from_fn(|k| rnd() * sides[k]))
             .collect();
-        let h = 1.1;
         let mut brute = vec![];
         for i in 0..x.len() {
             for j in i + 1..x.len() {
-                if x[i].distance_squared(x[j]) <= h * h {
+                if (x[i] - x[j]).length_squared() <= h * h {
                     brute.push((i, j));
                 }
             }
         }
         let mut got = vec![];
-        CellGrid::<D2>::build(&x, h).for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
+        CellGrid::<S>::build(&x, h).for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
         got.sort();
         assert_eq!(got, brute);
+        brute.len()
+    }
+
+    #[test]
+    fn finds_the_same_pairs_as_brute_force() {
+        assert!(against_brute_force::<D2>(400, &[20.0, 7.0], 1.1, 12345) > 100);
     }
 
     /// The same in 3D: the 13-cell half stencil finds every pair once.
     #[test]
     fn finds_the_same_pairs_as_brute_force_in_3d() {
-        use glam::DVec3;
-        let mut s = 987654u64;
-        let mut rnd = || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
-        let x: Vec<DVec3> = (0..500)
-            .map(|_| DVec3::new(rnd() * 8.0, rnd() * 5.0, rnd() * 6.0))
-            .collect();
-        let h = 1.2;
-        let mut brute = vec![];
-        for i in 0..x.len() {
-            for j in i + 1..x.len() {
-                if x[i].distance_squared(x[j]) <= h * h {
-                    brute.push((i, j));
-                }
-            }
-        }
-        assert!(brute.len() > 100);
         assert_eq!(CellGrid::<crate::D3>::stencil().len(), 13);
-        let mut got = vec![];
-        CellGrid::<crate::D3>::build(&x, h)
-            .for_each_pair(&x, |i, j, _| got.push((i.min(j), i.max(j))));
-        got.sort();
-        assert_eq!(got, brute);
+        assert!(against_brute_force::<crate::D3>(500, &[8.0, 5.0, 6.0], 1.2, 987654) > 100);
     }
 }
