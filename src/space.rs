@@ -24,7 +24,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::error::Result;
-use glam::{DVec2, DVec3};
+use glam::{DMat2, DMat3, DVec2, DVec3};
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, Div, Mul, MulAssign, Neg, Sub, SubAssign};
 
@@ -248,6 +248,119 @@ impl Matrix for [[f64; 3]; 3] {
     }
 }
 
+/// A linear map of a space's vectors with glam's arithmetic: a periodic cell's matrix
+/// `h` (columns the cell vectors), its deformation gradient `F = h h0^-1`, a velocity
+/// gradient `L`. Implemented for [`DMat2`] and [`DMat3`] (forwarding to glam, so generic
+/// code computes the bits of code written on the concrete type).
+pub trait LinearMap:
+    Copy
+    + Debug
+    + PartialEq
+    + Send
+    + Sync
+    + 'static
+    + Mul<Self, Output = Self>
+    + Add<Self, Output = Self>
+    + Mul<f64, Output = Self>
+{
+    /// The vectors it maps (their [`Point::Space`] names the map's dimension).
+    type Vector: Point;
+    /// The identity.
+    const IDENTITY: Self;
+    /// `M v`.
+    fn apply(&self, v: Self::Vector) -> Self::Vector;
+    /// `det M`.
+    fn determinant(&self) -> f64;
+    /// `M^-1` (glam's; non-finite for a singular map: callers check the determinant).
+    fn inverse(&self) -> Self;
+    /// Column `k`.
+    fn col(&self, k: usize) -> Self::Vector;
+    /// The map with columns `f(0), f(1), ..`.
+    fn from_cols_fn(f: impl FnMut(usize) -> Self::Vector) -> Self;
+    /// Entry `(row, col)`.
+    #[inline]
+    fn entry(&self, row: usize, col: usize) -> f64 {
+        self.col(col).get(row)
+    }
+}
+
+macro_rules! linear_map {
+    ($m:ty, $v:ty, $d:expr) => {
+        impl LinearMap for $m {
+            type Vector = $v;
+            const IDENTITY: Self = <$m>::IDENTITY;
+            #[inline]
+            fn apply(&self, v: $v) -> $v {
+                *self * v
+            }
+            #[inline]
+            fn determinant(&self) -> f64 {
+                <$m>::determinant(self)
+            }
+            #[inline]
+            fn inverse(&self) -> Self {
+                <$m>::inverse(self)
+            }
+            #[inline]
+            fn col(&self, k: usize) -> $v {
+                <$m>::col(self, k)
+            }
+            fn from_cols_fn(mut f: impl FnMut(usize) -> $v) -> Self {
+                let cols: [$v; $d] = std::array::from_fn(|k| f(k));
+                let mut m = <$m>::ZERO;
+                for (k, c) in cols.into_iter().enumerate() {
+                    *m.col_mut(k) = c;
+                }
+                m
+            }
+        }
+    };
+}
+linear_map!(DMat2, DVec2, 2);
+linear_map!(DMat3, DVec3, 3);
+
+/// What a Voigt-indexed array ([`Space::Voigt`]) may hold.
+pub trait VoigtItem: Copy + Debug + PartialEq + Send + Sync + 'static {}
+impl<T: Copy + Debug + PartialEq + Send + Sync + 'static> VoigtItem for T {}
+
+/// A symmetric tensor's components in Voigt order ([`Space::VOIGT_PAIRS`]).
+pub type VoigtVector<S> = <S as Space>::Voigt<f64>;
+/// A Voigt matrix (`VOIGT x VOIGT`): `sigma_I = sum_J m[I][J] e_J`, engineering shear.
+pub type VoigtMatrix<S> = <S as Space>::Voigt<<S as Space>::Voigt<f64>>;
+
+/// Entry `(a, b)` of a Voigt matrix.
+#[inline]
+pub fn voigt_get<S: Space>(m: &VoigtMatrix<S>, a: usize, b: usize) -> f64 {
+    m.as_ref()[a].as_ref()[b]
+}
+
+/// Entry `(a, b)` of a Voigt matrix, mutably.
+#[inline]
+pub fn voigt_at<S: Space>(m: &mut VoigtMatrix<S>, a: usize, b: usize) -> &mut f64 {
+    &mut m.as_mut()[a].as_mut()[b]
+}
+
+/// The zero Voigt matrix.
+#[inline]
+pub fn voigt_zero<S: Space>() -> VoigtMatrix<S> {
+    S::voigt_splat(S::voigt_splat(0.0))
+}
+
+/// `E_I r` for Voigt mode `I = (i, j)` ([`Space::VOIGT_PAIRS`]): the velocity the unit
+/// rate of that component gives a branch `r`, `r_i e_i` for `i == j`, else
+/// `(r_j e_i + r_i e_j) / 2` (engineering shear).
+#[inline]
+pub fn voigt_mode<V: Vector>(r: V, (i, j): (usize, usize)) -> V {
+    let mut g = V::ZERO;
+    if i == j {
+        g.set(i, r.get(i));
+    } else {
+        g.set(i, 0.5 * r.get(j));
+        g.set(j, 0.5 * r.get(i));
+    }
+    g
+}
+
 /// A position vector: the vector type of exactly one [`Space`] (`DVec2` of [`D2`],
 /// `DVec3` of [`D3`]), so that a constructor handed positions knows its dimension
 /// (`Particles::new(vec![DVec2::ZERO], ..)` is a `Particles<D2>`).
@@ -317,12 +430,56 @@ pub trait Space: Copy + Clone + Debug + Default + PartialEq + Send + Sync + 'sta
         + Send
         + Sync
         + 'static
+        + Eq
+        + std::hash::Hash
         + AsRef<[i32]>
         + AsMut<[i32]>;
     /// Velocity gradients and stresses (`DIM x DIM`).
     type Matrix: Matrix;
     /// The contact density the corrected law estimates every step (eq. 9's `psi`).
     type Density: crate::fabric::DensityEstimate<Self>;
+    /// A periodic cell's matrix and other linear maps with glam's arithmetic
+    /// ([`DMat2`], [`DMat3`]).
+    type CellMatrix: LinearMap<Vector = Self::Vector>;
+    /// An array over the Voigt components ([`Self::VOIGT_PAIRS`]): `[T; 3]` or `[T; 6]`
+    /// (macroscopic rates, stresses, their control, Voigt matrices).
+    type Voigt<T: VoigtItem>: VoigtItem + AsRef<[T]> + AsMut<[T]>;
+    /// The index pairs of the Voigt components: `11, 22, 12` in 2D, `11, 22, 33, 23, 13,
+    /// 12` in 3D (as [`crate::tensor::Voigt`]).
+    const VOIGT_PAIRS: &'static [(usize, usize)];
+
+    /// A Voigt array with every entry `t`.
+    fn voigt_splat<T: VoigtItem>(t: T) -> Self::Voigt<T>;
+
+    /// Widths of a periodic cell of matrix `h` across each pair of opposite faces (sides
+    /// in 2D): the distance between the planes spanned by the other cell vectors (m).
+    fn cell_widths(h: &Self::CellMatrix) -> Self::Vector;
+
+    /// The symmetric velocity gradient `L` of Voigt rates `e` ([`Self::VOIGT_PAIRS`],
+    /// engineering shear: `L_ij = L_ji = e_I / 2` for `i != j`).
+    fn rate_matrix(e: &[f64]) -> Self::CellMatrix {
+        Self::CellMatrix::from_cols_fn(|col| {
+            Self::Vector::from_fn(|row| {
+                let k = Self::VOIGT_PAIRS
+                    .iter()
+                    .position(|&(i, j)| (i, j) == (row, col) || (j, i) == (row, col))
+                    .expect("every index pair has a Voigt component");
+                if row == col {
+                    e[k]
+                } else {
+                    0.5 * e[k]
+                }
+            })
+        })
+    }
+
+    /// Index of the Voigt component of the pair `(i, j)` (either order).
+    fn voigt_index(i: usize, j: usize) -> usize {
+        Self::VOIGT_PAIRS
+            .iter()
+            .position(|&(a, b)| (a, b) == (i, j) || (b, a) == (i, j))
+            .expect("an index pair of the dimension")
+    }
 
     /// Measure of one particle of radius `a`: area `pi a^2` (2D) or volume
     /// `4/3 pi a^3` (3D); the particle mass is this times the material density.
@@ -456,6 +613,16 @@ impl Space for D2 {
     type Image = [i32; 2];
     type Matrix = [[f64; 2]; 2];
     type Density = crate::fabric::FourierPsi;
+    type CellMatrix = DMat2;
+    type Voigt<T: VoigtItem> = [T; 3];
+    const VOIGT_PAIRS: &'static [(usize, usize)] = &[(0, 0), (1, 1), (0, 1)];
+    fn voigt_splat<T: VoigtItem>(t: T) -> [T; 3] {
+        [t; 3]
+    }
+    fn cell_widths(h: &DMat2) -> DVec2 {
+        let a = h.determinant().abs();
+        DVec2::new(a / h.y_axis.length(), a / h.x_axis.length())
+    }
 
     fn particle_measure(a: f64) -> f64 {
         std::f64::consts::PI * a * a
@@ -583,6 +750,22 @@ impl Space for D3 {
     type Image = [i32; 3];
     type Matrix = [[f64; 3]; 3];
     type Density = crate::fabric::IsotropicSphere;
+    type CellMatrix = DMat3;
+    type Voigt<T: VoigtItem> = [T; 6];
+    const VOIGT_PAIRS: &'static [(usize, usize)] =
+        &[(0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1)];
+    fn voigt_splat<T: VoigtItem>(t: T) -> [T; 6] {
+        [t; 6]
+    }
+    fn cell_widths(h: &DMat3) -> DVec3 {
+        let v = h.determinant().abs();
+        let (a, b, c) = (h.x_axis, h.y_axis, h.z_axis);
+        DVec3::new(
+            v / b.cross(c).length(),
+            v / c.cross(a).length(),
+            v / a.cross(b).length(),
+        )
+    }
 
     fn particle_measure(a: f64) -> f64 {
         4.0 / 3.0 * std::f64::consts::PI * a * a * a

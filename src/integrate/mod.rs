@@ -93,15 +93,25 @@ pub enum CellStep {
 }
 
 /// What an integrator found for a periodic cell's step.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct CellResult {
-    /// Voigt rates `(L_xx, L_yy, 2 L_xy)` (1/s).
-    pub rate: [f64; 3],
-    /// Voigt stress `(sigma_xx, sigma_yy, sigma_xy)` (Pa m) from the contact forces.
-    pub stress: [f64; 3],
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellResult<S: Space = D2> {
+    /// Voigt rates (2D: `(L_xx, L_yy, 2 L_xy)`, 1/s).
+    pub rate: crate::space::VoigtVector<S>,
+    /// Voigt stress (2D: `(sigma_xx, sigma_yy, sigma_xy)`, Pa m) from the contact forces.
+    pub stress: crate::space::VoigtVector<S>,
     /// Affine and relaxed tensors of the configuration, where the step's factorisation
     /// gives them (inertia-free steps).
-    pub tensors: Option<crate::periodic::Homogenised>,
+    pub tensors: Option<crate::periodic::Homogenised<S>>,
+}
+
+impl<S: Space> Default for CellResult<S> {
+    fn default() -> Self {
+        Self {
+            rate: S::voigt_splat(0.0),
+            stress: S::voigt_splat(0.0),
+            tensors: None,
+        }
+    }
 }
 
 /// The rotational part of a [`StepSystem`]: one spin unknown per particle, driven by the

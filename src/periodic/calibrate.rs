@@ -4,10 +4,64 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::cell::PeriodicAssembly;
-use super::homogenise::{homogenise_with, DampingSystem, Moduli};
+use super::homogenise::{DampingSystem, Homogenised, Moduli, Parts};
 use crate::error::{positive, Error, Result};
 use crate::fabric::harmonics;
+use crate::space::{Space, D2};
 use glam::DVec2;
+
+/// A calibration of a periodic cell's contact coefficients, which the cell runs every
+/// [`CellCalibration::every`] steps between the law and the integrator: it finds the
+/// per-contact multipliers (and possibly the tangential ratio) from the relaxed response
+/// of the configuration. [`Calibrator`] (2D, Fourier weights) implements it.
+pub trait CellCalibration<S: Space>: std::fmt::Debug + Send {
+    /// Steps between calibrations.
+    fn every(&self) -> usize;
+    /// The tangential ratio it calibrated, if it calibrates one.
+    fn beta(&self) -> Option<f64>;
+    /// The multiplier of a contact with unit normal `n`.
+    fn multiplier(&self, n: S::Vector) -> f64;
+    /// Calibrates on the cell's parts with the law's coefficients `base`.
+    #[doc(hidden)]
+    fn calibrate_cell(
+        &mut self,
+        sys: &mut DampingSystem<S>,
+        parts: &CellParts<'_, S>,
+        base: &[f64],
+    ) -> Result<CalibrationReport>;
+    /// The calibration as [`std::any::Any`] (to recover a concrete calibrator).
+    fn as_any(&self) -> &dyn std::any::Any;
+}
+
+/// A periodic cell's configuration as a calibration sees it.
+#[doc(hidden)]
+pub struct CellParts<'a, S: Space> {
+    pub(crate) parts: Parts<'a, S>,
+    pub(crate) area: f64,
+}
+
+impl CellCalibration<D2> for Calibrator {
+    fn every(&self) -> usize {
+        self.every
+    }
+    fn beta(&self) -> Option<f64> {
+        self.beta
+    }
+    fn multiplier(&self, n: DVec2) -> f64 {
+        Calibrator::multiplier(self, n)
+    }
+    fn calibrate_cell(
+        &mut self,
+        sys: &mut DampingSystem<D2>,
+        parts: &CellParts<'_, D2>,
+        base: &[f64],
+    ) -> Result<CalibrationReport> {
+        self.calibrate_parts(sys, parts, base)
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
 
 /// Settings and state of the relaxed calibration.
 ///
@@ -125,10 +179,10 @@ impl Calibrator {
         self.scale * Self::factor_with(&self.weights, n)
     }
 
-    fn factors(w: &[f64; 4], asm: &PeriodicAssembly, base: &[f64], out: &mut Vec<f64>) -> f64 {
+    fn factors(w: &[f64; 4], normals: &[DVec2], base: &[f64], out: &mut Vec<f64>) -> f64 {
         out.clear();
         let mut min = f64::INFINITY;
-        for (b, n) in base.iter().zip(asm.contacts.normals()) {
+        for (b, n) in base.iter().zip(normals) {
             let f = Self::factor_with(w, *n);
             min = min.min(f);
             out.push(b * f);
@@ -160,6 +214,25 @@ impl Calibrator {
         asm: &PeriodicAssembly,
         base: &[f64],
     ) -> Result<CalibrationReport> {
+        let branches: Vec<DVec2> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
+        let cell = CellParts {
+            parts: Parts {
+                contacts: &asm.contacts,
+                branches: &branches,
+                radii: &asm.radii,
+                masses: &asm.masses,
+            },
+            area: asm.cell.area(),
+        };
+        self.calibrate_parts(sys, &cell, base)
+    }
+
+    fn calibrate_parts(
+        &mut self,
+        sys: &mut DampingSystem,
+        cell: &CellParts<'_, D2>,
+        base: &[f64],
+    ) -> Result<CalibrationReport> {
         let np = if self.beta.is_some() { 5 } else { 4 };
         let mut buf = vec![];
         let mut evaluations = 0;
@@ -168,9 +241,11 @@ impl Calibrator {
                         sys: &mut DampingSystem|
          -> Result<([[f64; 3]; 3], f64)> {
             let w = [q[0], q[1], q[2], q[3]];
-            let min = Self::factors(&w, asm, base, buf);
+            let min = Self::factors(&w, cell.parts.contacts.normals(), base, buf);
             evaluations += 1;
-            let h = homogenise_with(sys, asm, buf, if np == 5 { q[4] } else { 0.0 })?;
+            sys.assemble_factor_parts(&cell.parts, buf, if np == 5 { q[4] } else { 0.0 }, 0.0)?;
+            let s = sys.relax()?;
+            let h = Homogenised::<D2>::from_voigt(sys.d, s, cell.area);
             Ok((h.relaxed_voigt, min))
         };
         let mut q = [
@@ -238,7 +313,7 @@ impl Calibrator {
         if self.beta.is_some() {
             self.beta = Some(q[4]);
         }
-        let t = crate::periodic::homogenise::tensor_from_voigt(&s);
+        let t = crate::periodic::homogenise::tensor_from_voigt::<D2>(&s);
         let moduli = Moduli::of(&t)?;
         // The tensor is homogeneous of degree one in the coefficients.
         let target = 16.0 / 15.0 * self.eta;

@@ -20,71 +20,60 @@
 use crate::contact::ContactList;
 use crate::damping::{lever_arms, Dof, DofMap, OrderingPolicy, SparseSystem};
 use crate::error::{positive, Error, Result};
-use crate::space::Space;
-use crate::space::D2;
+use crate::space::{voigt_at, voigt_get, voigt_mode, voigt_zero, Space, Vector, VoigtMatrix, D2};
 use crate::tensor::Tensor4;
-use glam::DVec2;
 
 use super::cell::PeriodicAssembly;
 
-/// Voigt index of the symmetric pair `(i, j)` in 2D: `xx -> 0`, `yy -> 1`, `xy -> 2`.
+/// The 4th-order tensor of a Voigt matrix (engineering shear: `sigma_I = m_IJ e_J`,
+/// `e_12 = 2 epsdot_12`), so that `eta_ijkl = m[I(ij)][I(kl)]` ([`Space::VOIGT_PAIRS`]).
+pub fn tensor_from_voigt<S: Space>(m: &VoigtMatrix<S>) -> Tensor4<S> {
+    Tensor4::from_fn(|i, j, k, l| voigt_get::<S>(m, S::voigt_index(i, j), S::voigt_index(k, l)))
+}
+
+/// `E_I r` for the Voigt modes (2D: `(r_x, 0)`, `(0, r_y)`, `(r_y, r_x) / 2`), into
+/// `out[..VOIGT]`.
 #[inline]
-fn voigt_index(i: usize, j: usize) -> usize {
-    if i == j {
-        i
-    } else {
-        2
+pub(crate) fn modes_into<S: Space>(r: S::Vector, out: &mut [S::Vector; 6]) {
+    for (g, &pair) in out.iter_mut().zip(S::VOIGT_PAIRS) {
+        *g = voigt_mode(r, pair);
     }
-}
-
-/// The 4th-order tensor of a 2D Voigt matrix (engineering shear: `sigma_I = m_IJ e_J`,
-/// `e_3 = 2 epsdot_12`), so that `eta_ijkl = m[I(ij)][I(kl)]`.
-pub fn tensor_from_voigt(m: &[[f64; 3]; 3]) -> Tensor4<D2> {
-    Tensor4::from_fn(|i, j, k, l| m[voigt_index(i, j)][voigt_index(k, l)])
-}
-
-/// `E_I r` for the three Voigt modes: `(r_x, 0)`, `(0, r_y)`, `(r_y, r_x) / 2`.
-#[inline]
-pub(crate) fn modes(r: DVec2) -> [DVec2; 3] {
-    [
-        DVec2::new(r.x, 0.0),
-        DVec2::new(0.0, r.y),
-        DVec2::new(0.5 * r.y, 0.5 * r.x),
-    ]
 }
 
 /// `K v` for `K = eta_n n n^T + eta_t (I - n n^T)`.
 #[inline]
-pub(crate) fn apply_k(n: DVec2, eta_n: f64, eta_t: f64, v: DVec2) -> DVec2 {
+pub(crate) fn apply_k<V: Vector>(n: V, eta_n: f64, eta_t: f64, v: V) -> V {
     let vn = v.dot(n);
     n * (eta_n * vn) + (v - n * vn) * eta_t
 }
 
 /// Relaxed and affine tensors of a periodic configuration.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Homogenised {
+pub struct Homogenised<S: Space = D2> {
     /// Affine (Voigt, Love-Weber) tensor `D / A` (Pa s).
-    pub affine: Tensor4<D2>,
+    pub affine: Tensor4<S>,
     /// Relaxed tensor `(D - B^T C^-1 B) / A` (Pa s): the response once the particles have
     /// found their non-affine fluctuations.
-    pub relaxed: Tensor4<D2>,
+    pub relaxed: Tensor4<S>,
     /// The affine Voigt matrix.
-    pub affine_voigt: [[f64; 3]; 3],
+    pub affine_voigt: VoigtMatrix<S>,
     /// The relaxed Voigt matrix.
-    pub relaxed_voigt: [[f64; 3]; 3],
+    pub relaxed_voigt: VoigtMatrix<S>,
 }
 
-/// Isotropic summary of a 2D tensor: the nearest isotropic tensor's bulk and shear
-/// viscosities, and the uniaxial response along y.
+/// Isotropic summary of a tensor: the nearest isotropic tensor's bulk and shear
+/// viscosities, and the uniaxial response along the loading axis (y in 2D, z in 3D).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Moduli {
-    /// Bulk viscosity `lambda + mu` (2D: mean stress over areal strain rate), Pa s.
+    /// Bulk viscosity `lambda + 2 mu / DIM` (mean stress over volumetric strain rate;
+    /// `lambda + mu` in 2D), Pa s.
     pub bulk: f64,
     /// Shear viscosity `mu` (Pa s).
     pub shear: f64,
-    /// Uniaxial response along y, `sigma_yy / epsdot_yy` (Pa s).
+    /// Uniaxial response along the loading axis, `sigma_aa / epsdot_aa` (Pa s).
     pub uniaxial: f64,
-    /// Lateral ratio `-epsdot_xx / epsdot_yy` under uniaxial stress along y.
+    /// Lateral ratio `-epsdot_bb / epsdot_aa` under uniaxial stress along the loading
+    /// axis.
     pub lateral_ratio: f64,
     /// Relative anisotropy ([`Tensor4::anisotropy`]).
     pub anisotropy: f64,
@@ -94,12 +83,12 @@ impl Moduli {
     /// The summary of `t`.
     ///
     /// Errors: a singular tensor (no uniaxial response).
-    pub fn of(t: &Tensor4<D2>) -> Result<Self> {
+    pub fn of<S: Space>(t: &Tensor4<S>) -> Result<Self> {
         let iso = t.isotropic_part();
         let mu = 0.5 * (iso.mu_a + iso.mu_b);
-        let u = t.uniaxial(1)?;
+        let u = t.uniaxial(S::AXIS)?;
         Ok(Self {
-            bulk: iso.lambda + mu,
+            bulk: iso.lambda + 2.0 * mu / S::DIM as f64,
             shear: mu,
             uniaxial: u.viscosity,
             lateral_ratio: u.lateral_ratio,
@@ -108,15 +97,23 @@ impl Moduli {
     }
 }
 
-impl Homogenised {
+impl<S: Space> Homogenised<S> {
     /// From `D` and the Schur complement `S` (Voigt matrices times the area) of a cell of
-    /// area `area` (m^2).
-    pub(crate) fn from_voigt(d: [[f64; 3]; 3], s: [[f64; 3]; 3], area: f64) -> Self {
-        let scale = |m: [[f64; 3]; 3]| m.map(|row| row.map(|v| v / area));
+    /// area (volume) `area`.
+    pub(crate) fn from_voigt(d: VoigtMatrix<S>, s: VoigtMatrix<S>, area: f64) -> Self {
+        let scale = |m: VoigtMatrix<S>| {
+            let mut out = m;
+            for a in 0..S::VOIGT {
+                for b in 0..S::VOIGT {
+                    *voigt_at::<S>(&mut out, a, b) = voigt_get::<S>(&m, a, b) / area;
+                }
+            }
+            out
+        };
         let (av, rv) = (scale(d), scale(s));
         Self {
-            affine: tensor_from_voigt(&av),
-            relaxed: tensor_from_voigt(&rv),
+            affine: tensor_from_voigt::<S>(&av),
+            relaxed: tensor_from_voigt::<S>(&rv),
             affine_voigt: av,
             relaxed_voigt: rv,
         }
@@ -140,22 +137,35 @@ pub const REGULARISATION: f64 = 1e-9;
 /// [`crate::damping`]), with its factorisation and the homogenisation's `B`, `D` and
 /// `X = C^-1 B`. The sparse pattern and the symbolic analysis are kept while the contact
 /// topology is unchanged.
-#[derive(Default)]
-pub struct DampingSystem {
+pub struct DampingSystem<S: Space = D2> {
     key: Option<(u64, usize, usize, bool)>,
     dofs: DofMap,
     sys: SparseSystem,
-    /// Coupling `B`, column-major `ndof x 3`.
+    /// Coupling `B`, column-major `ndof x VOIGT`.
     pub(crate) b: Vec<f64>,
     /// `D` (affine Voigt matrix times the area).
-    pub(crate) d: [[f64; 3]; 3],
-    /// Solutions `X = C^-1 B`, column-major `ndof x 3`.
+    pub(crate) d: VoigtMatrix<S>,
+    /// Solutions `X = C^-1 B`, column-major `ndof x VOIGT`.
     pub(crate) x: Vec<f64>,
     /// Number of factorisations so far.
     pub factorisations: u64,
 }
 
-impl std::fmt::Debug for DampingSystem {
+impl<S: Space> Default for DampingSystem<S> {
+    fn default() -> Self {
+        Self {
+            key: None,
+            dofs: DofMap::default(),
+            sys: SparseSystem::default(),
+            b: vec![],
+            d: voigt_zero::<S>(),
+            x: vec![],
+            factorisations: 0,
+        }
+    }
+}
+
+impl<S: Space> std::fmt::Debug for DampingSystem<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("DampingSystem")
             .field("unknowns", &self.dofs.ndof)
@@ -165,27 +175,34 @@ impl std::fmt::Debug for DampingSystem {
     }
 }
 
-impl DampingSystem {
-    /// Unknowns `2p, 2p + 1` per particle (and its spin `2N + p` with tangential
-    /// dashpots), the pattern of every particle's own block and of each contact pair,
-    /// ordered by AMD (on a periodic cell the geometric dissection of the wrapped
-    /// positions cuts across the images).
-    fn build_pattern(&mut self, p: &Parts<'_>, spins: bool) -> Result<()> {
+impl<S: Space> DampingSystem<S> {
+    /// Unknowns `DIM p + a` per particle (and its spin components
+    /// `DIM N + SPIN p + q` with tangential dashpots; 2D: `2p, 2p + 1`, `2N + p`), the
+    /// pattern of every particle's own block and of each contact pair, ordered by AMD (on
+    /// a periodic cell the geometric dissection of the wrapped positions cuts across the
+    /// images).
+    fn build_pattern(&mut self, p: &Parts<'_, S>, spins: bool) -> Result<()> {
         let (c, n) = (p.contacts, p.masses.len());
+        let (dim, sd) = (S::DIM as u32, <S::Spin as Vector>::DIM as u32);
         let d = &mut self.dofs;
-        d.dim = 2;
+        d.dim = S::DIM;
         if spins {
-            d.comps = 3;
+            d.comps = S::DIM + <S::Spin as Vector>::DIM;
             d.dof = (0..n as u32)
-                .flat_map(|p| [2 * p, 2 * p + 1, 2 * n as u32 + p].map(Dof::Free))
+                .flat_map(|p| {
+                    (0..dim)
+                        .map(move |a| dim * p + a)
+                        .chain((0..sd).map(move |q| dim * n as u32 + sd * p + q))
+                        .map(Dof::Free)
+                })
                 .collect();
-            d.ndof = 3 * n;
-            let inertia = inertias_of(p.masses, p.radii);
+            d.ndof = d.comps * n;
+            let inertia = inertias_of::<S>(p.masses, p.radii);
             d.finish(p.masses, Some(&inertia));
         } else {
-            d.comps = 2;
-            d.dof = (0..2 * n as u32).map(Dof::Free).collect();
-            d.ndof = 2 * n;
+            d.comps = S::DIM;
+            d.dof = (0..dim * n as u32).map(Dof::Free).collect();
+            d.ndof = S::DIM * n;
             d.finish(p.masses, None);
         }
         let mut pairs: Vec<(u32, u32)> = (0..n as u32).map(|p| (p, p)).collect();
@@ -196,7 +213,7 @@ impl DampingSystem {
             }
         }
         self.sys
-            .build::<glam::DVec2>(&self.dofs, &pairs, OrderingPolicy::Amd, &[])?;
+            .build::<S::Vector>(&self.dofs, &pairs, OrderingPolicy::Amd, &[])?;
         // A self-image contact (i == j) adds nothing to C.
         self.sys.compute_slots(
             &self.dofs,
@@ -214,12 +231,12 @@ impl DampingSystem {
     /// not positive definite.
     pub fn assemble_factor(
         &mut self,
-        asm: &PeriodicAssembly,
+        asm: &PeriodicAssembly<S>,
         eta_n: &[f64],
         beta: f64,
         mass_over_dt: f64,
     ) -> Result<()> {
-        let branches: Vec<DVec2> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
+        let branches: Vec<S::Vector> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
         let parts = Parts {
             contacts: &asm.contacts,
             branches: &branches,
@@ -232,7 +249,7 @@ impl DampingSystem {
     /// [`Self::assemble_factor`] from the assembly's parts (what an integrator sees).
     pub(crate) fn assemble_factor_parts(
         &mut self,
-        p: &Parts<'_>,
+        p: &Parts<'_, S>,
         eta_n: &[f64],
         beta: f64,
         mass_over_dt: f64,
@@ -267,23 +284,30 @@ impl DampingSystem {
             self.build_pattern(p, spins)?;
             self.key = Some(key);
         }
-        let nd = self.dofs.ndof;
+        let (nd, nv, dim) = (self.dofs.ndof, S::VOIGT, S::DIM);
+        let sd = <S::Spin as Vector>::DIM;
         self.sys.values.fill(0.0);
         self.b.clear();
-        self.b.resize(3 * nd, 0.0);
-        self.d = [[0.0; 3]; 3];
-        let mut blk = [0.0; 36];
+        self.b.resize(nv * nd, 0.0);
+        self.d = voigt_zero::<S>();
+        let mut blk = [0.0; 144];
         let mut no_rhs: [f64; 0] = [];
+        let mut g = [S::Vector::ZERO; 6];
+        let mut kg = [S::Vector::ZERO; 6];
+        let comps = self.dofs.comps;
+        let bs = (2 * comps) * (2 * comps);
         for k in 0..c.len() {
             let (i, j) = (c.i[k] as usize, c.j[k] as usize);
             let nrm = c.normal[k];
             let (en, et) = (eta_n[k], beta * eta_n[k]);
             let r = p.branches[k];
-            let g = modes(r);
-            let kg = g.map(|gi| apply_k(nrm, en, et, gi));
-            for a in 0..3 {
-                for b in 0..3 {
-                    self.d[a][b] += g[a].dot(kg[b]);
+            modes_into::<S>(r, &mut g);
+            for m in 0..nv {
+                kg[m] = apply_k(nrm, en, et, g[m]);
+            }
+            for a in 0..nv {
+                for b in 0..nv {
+                    *voigt_at::<S>(&mut self.d, a, b) += g[a].dot(kg[b]);
                 }
             }
             if i == j && !spins {
@@ -291,31 +315,36 @@ impl DampingSystem {
             }
             if spins {
                 // A contact with the particle's own image still turns its spin: its
-                // translational entries cancel, the spin ones add up to eta_t |r|^2.
+                // translational entries cancel, the spin ones add up.
                 let l = lever_arms(c.length[k], p.radii[i], p.radii[j]);
-                D2::block(3, nrm, en, et, l, false, &mut blk);
-                self.sys.add_block(&self.dofs, k, (i, j), &blk, &mut no_rhs);
-                // dW/d omega = -l eta_t s, s = t . (E r) for the affine modes.
-                let t = nrm.perp();
-                for (m, gm) in g.iter().enumerate() {
-                    let ts = et * t.dot(*gm);
-                    self.b[m * nd + 2 * n + i] -= l[0] * ts;
-                    self.b[m * nd + 2 * n + j] -= l[1] * ts;
+                S::block(comps, nrm, en, et, l, false, &mut blk);
+                self.sys
+                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut no_rhs);
+                // dW/d omega = -(the torque of the affine mode's relative velocity).
+                let zero = [<S::Spin as Vector>::ZERO; 2];
+                for (m, gm) in g.iter().take(nv).enumerate() {
+                    let t = S::dashpot(nrm, en, et, l, *gm, zero).torque;
+                    for q in 0..sd {
+                        self.b[m * nd + dim * n + sd * i + q] -= t[0].get(q);
+                        self.b[m * nd + dim * n + sd * j + q] -= t[1].get(q);
+                    }
                 }
             } else {
-                D2::block(2, nrm, en, et, [0.0; 2], true, &mut blk);
+                S::block(dim, nrm, en, et, [0.0; 2], true, &mut blk);
                 self.sys
-                    .add_block(&self.dofs, k, (i, j), &blk[..16], &mut no_rhs);
+                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut no_rhs);
             }
             if i == j {
                 continue;
             }
             // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
-            for (m, v) in kg.iter().enumerate() {
-                self.b[m * nd + 2 * j] += v.x;
-                self.b[m * nd + 2 * j + 1] += v.y;
-                self.b[m * nd + 2 * i] -= v.x;
-                self.b[m * nd + 2 * i + 1] -= v.y;
+            for (m, v) in kg.iter().take(nv).enumerate() {
+                for a in 0..dim {
+                    self.b[m * nd + dim * j + a] += v.get(a);
+                }
+                for a in 0..dim {
+                    self.b[m * nd + dim * i + a] -= v.get(a);
+                }
             }
         }
         let s = &mut self.sys;
@@ -342,84 +371,90 @@ impl DampingSystem {
 
     /// Solves `C X = B` and returns the Schur complement `S = D - B^T X` (Voigt matrix
     /// of the relaxed response times the area).
-    pub fn relax(&mut self) -> Result<[[f64; 3]; 3]> {
+    pub fn relax(&mut self) -> Result<VoigtMatrix<S>> {
+        let nv = S::VOIGT;
         let mut x = std::mem::take(&mut self.x);
         x.clear();
         x.extend_from_slice(&self.b);
-        self.solve_in_place(&mut x, 3)?;
+        self.solve_in_place(&mut x, nv)?;
         let nd = self.dofs.ndof;
         let mut s = self.d;
-        for a in 0..3 {
-            for b in 0..3 {
+        for a in 0..nv {
+            for b in 0..nv {
                 let dot: f64 = self.b[a * nd..(a + 1) * nd]
                     .iter()
                     .zip(&x[b * nd..(b + 1) * nd])
                     .map(|(p, q)| p * q)
                     .sum();
-                s[a][b] -= dot;
+                *voigt_at::<S>(&mut s, a, b) -= dot;
             }
         }
         // Symmetrise the round-off.
-        for a in 0..3 {
-            for b in a + 1..3 {
-                let m = 0.5 * (s[a][b] + s[b][a]);
-                s[a][b] = m;
-                s[b][a] = m;
+        for a in 0..nv {
+            for b in a + 1..nv {
+                let m = 0.5 * (voigt_get::<S>(&s, a, b) + voigt_get::<S>(&s, b, a));
+                *voigt_at::<S>(&mut s, a, b) = m;
+                *voigt_at::<S>(&mut s, b, a) = m;
             }
         }
         self.x = x;
         Ok(s)
     }
 
-    /// Unknowns (`2 N`, or `3 N` with the spins of tangential dashpots).
+    /// Unknowns (`DIM N`, or `(DIM + SPIN) N` with the spins of tangential dashpots).
     pub fn unknowns(&self) -> usize {
         self.dofs.ndof
     }
 
     /// Whether the system carries spins (it was last assembled with `beta > 0`).
     pub fn has_spins(&self) -> bool {
-        self.dofs.comps == 3
+        self.dofs.comps > self.dofs.dim
     }
 }
 
-/// Moments of inertia of the disks, `m a^2 / 2` (kg m^2 per unit thickness).
-pub(crate) fn inertias(asm: &PeriodicAssembly) -> Vec<f64> {
-    inertias_of(&asm.masses, &asm.radii)
+/// Moments of inertia of the particles, `INERTIA_FACTOR m a^2` (kg m^2; per unit
+/// thickness in 2D).
+pub(crate) fn inertias<S: Space>(asm: &PeriodicAssembly<S>) -> Vec<f64> {
+    inertias_of::<S>(&asm.masses, &asm.radii)
 }
 
-fn inertias_of(masses: &[f64], radii: &[f64]) -> Vec<f64> {
+fn inertias_of<S: Space>(masses: &[f64], radii: &[f64]) -> Vec<f64> {
     masses
         .iter()
         .zip(radii)
-        .map(|(m, a)| <D2 as crate::space::Space>::INERTIA_FACTOR * m * a * a)
+        .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
         .collect()
 }
 
 /// What the damping system of a cell is assembled from.
-pub(crate) struct Parts<'a> {
-    pub contacts: &'a ContactList,
-    pub branches: &'a [DVec2],
+pub(crate) struct Parts<'a, S: Space = D2> {
+    pub contacts: &'a ContactList<S>,
+    pub branches: &'a [S::Vector],
     pub radii: &'a [f64],
     pub masses: &'a [f64],
 }
 
 /// The relaxed and affine tensors of `asm` with coefficients `eta_n` (N s/m per unit
-/// thickness; one per contact) and tangential ratio `beta` (`eta_t = beta eta_n`; 0 for
-/// normal dashpots only): one factorisation, three solves.
+/// thickness in 2D; one per contact) and tangential ratio `beta` (`eta_t = beta eta_n`;
+/// 0 for normal dashpots only): one factorisation, `VOIGT` solves.
 ///
 /// Errors: mismatched lengths, a singular damping matrix.
-pub fn homogenise(asm: &PeriodicAssembly, eta_n: &[f64], beta: f64) -> Result<Homogenised> {
+pub fn homogenise<S: Space>(
+    asm: &PeriodicAssembly<S>,
+    eta_n: &[f64],
+    beta: f64,
+) -> Result<Homogenised<S>> {
     let mut sys = DampingSystem::default();
     homogenise_with(&mut sys, asm, eta_n, beta)
 }
 
 /// [`homogenise`] reusing a [`DampingSystem`]'s pattern and buffers.
-pub fn homogenise_with(
-    sys: &mut DampingSystem,
-    asm: &PeriodicAssembly,
+pub fn homogenise_with<S: Space>(
+    sys: &mut DampingSystem<S>,
+    asm: &PeriodicAssembly<S>,
     eta_n: &[f64],
     beta: f64,
-) -> Result<Homogenised> {
+) -> Result<Homogenised<S>> {
     if !(beta.is_finite() && beta >= 0.0) {
         return Err(Error::OutOfRange {
             what: "tangential ratio beta",

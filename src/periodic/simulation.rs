@@ -3,22 +3,23 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
-use super::calibrate::{CalibrationReport, Calibrator};
+use super::calibrate::{CalibrationReport, Calibrator, CellCalibration, CellParts};
 use super::cell::PeriodicAssembly;
-use super::homogenise::{apply_k, modes, DampingSystem, Homogenised};
+use super::homogenise::{apply_k, modes_into, DampingSystem, Homogenised};
 use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactRule};
 use crate::counters::Counters;
 use crate::damping::lever_arms;
 use crate::error::{positive, Error, Result};
-use crate::fabric::FourierPsi;
+use crate::fabric::DensityEstimate;
 use crate::integrate::{
     BackwardEuler, CellClosure, CellResult, CellScheme, CellStep, InertiaFree, Integrator,
     SpinSystem, StepControl, StepInfo, StepSystem,
 };
 use crate::loading::GroupMotion;
 use crate::particles::Group;
-use crate::space::{Space, D2};
-use glam::{DMat2, DVec2};
+use crate::space::{
+    voigt_at, voigt_get, voigt_zero, LinearMap, Space, Vector, VoigtMatrix, VoigtVector, D2,
+};
 
 /// One component of the macroscopic control.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,29 +30,40 @@ pub enum Macro {
     Stress(f64),
 }
 
-/// Macroscopic control of the cell: per Voigt component (`xx`, `yy`, `xy`) an imposed
-/// rate or an imposed stress. The spin is zero (the cell does not rotate).
+/// Macroscopic control of the cell: per Voigt component ([`Space::VOIGT_PAIRS`]: `xx`,
+/// `yy`, `xy` in 2D; `xx`, `yy`, `zz`, `yz`, `xz`, `xy` in 3D) an imposed rate or an
+/// imposed stress. The spin is zero (the cell does not rotate).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MacroControl {
-    /// The three components.
-    pub components: [Macro; 3],
+pub struct MacroControl<S: Space = D2> {
+    /// The components, in Voigt order.
+    pub components: S::Voigt<Macro>,
 }
 
-impl MacroControl {
-    /// Uniaxial stress `sigma_yy = s`, lateral and shear stress free.
+impl<S: Space> MacroControl<S> {
+    /// Uniaxial stress `sigma_aa = s` along the loading axis ([`Space::AXIS`]: y in 2D,
+    /// z in 3D), lateral and shear stress free.
     pub fn uniaxial_stress(s: f64) -> Self {
+        let mut components = S::voigt_splat(Macro::Stress(0.0));
+        components.as_mut()[S::AXIS] = Macro::Stress(s);
+        Self { components }
+    }
+    /// Every component stress-free.
+    pub fn stress_free() -> Self {
         Self {
-            components: [Macro::Stress(0.0), Macro::Stress(s), Macro::Stress(0.0)],
+            components: S::voigt_splat(Macro::Stress(0.0)),
         }
     }
-    /// A fully imposed velocity gradient (Voigt rates `L_xx, L_yy, 2 L_xy`).
-    pub fn strain_rate(e: [f64; 3]) -> Self {
-        Self {
-            components: e.map(Macro::Rate),
+    /// A fully imposed velocity gradient (Voigt rates, engineering shear: `L_xx, L_yy,
+    /// 2 L_xy` in 2D).
+    pub fn strain_rate(e: S::Voigt<f64>) -> Self {
+        let mut components = S::voigt_splat(Macro::Rate(0.0));
+        for (c, v) in components.as_mut().iter_mut().zip(e.as_ref()) {
+            *c = Macro::Rate(*v);
         }
+        Self { components }
     }
     fn validate(&self) -> Result<()> {
-        for c in self.components {
+        for &c in self.components.as_ref() {
             let (Macro::Rate(v) | Macro::Stress(v)) = c;
             crate::error::finite("macroscopic control", v)?;
         }
@@ -86,69 +98,72 @@ pub enum PeriodicIntegrator {
 
 /// What one step measured (at the configuration the step started from).
 #[derive(Debug, Clone, PartialEq)]
-pub struct PeriodicStep {
+pub struct PeriodicStep<S: Space = D2> {
     /// Time step taken (s).
     pub dt: f64,
-    /// Voigt rates `(L_xx, L_yy, 2 L_xy)` (1/s).
-    pub rate: [f64; 3],
-    /// Voigt stress `(sigma_xx, sigma_yy, sigma_xy)` (Pa m), from the contact forces.
-    pub stress: [f64; 3],
+    /// Voigt rates (2D: `(L_xx, L_yy, 2 L_xy)`) (1/s).
+    pub rate: VoigtVector<S>,
+    /// Voigt stress (2D: `(sigma_xx, sigma_yy, sigma_xy)`, Pa m; Pa in 3D), from the
+    /// contact forces.
+    pub stress: VoigtVector<S>,
     /// Affine and relaxed tensors of the configuration, which an inertia-free step gets
     /// from the factorisation it solves with (the relaxed tensor is what the step
     /// followed). `None` for backward Euler, whose factorisation includes the mass term:
     /// [`PeriodicSimulation::homogenise`] gives the creeping tensors at one more
     /// factorisation.
-    pub tensors: Option<Homogenised>,
+    pub tensors: Option<Homogenised<S>>,
     /// Calibration report, on steps that recalibrated.
     pub calibration: Option<CalibrationReport>,
 }
 
-impl PeriodicStep {
-    /// `sigma_yy / L_yy` (Pa s): the viscosity a uniaxial test along y measures.
+impl<S: Space> PeriodicStep<S> {
+    /// `sigma_aa / L_aa` along the loading axis (Pa s): the viscosity a uniaxial test
+    /// measures (y in 2D, z in 3D).
     pub fn eta_meas(&self) -> f64 {
-        self.stress[1] / self.rate[1]
+        self.stress.as_ref()[S::AXIS] / self.rate.as_ref()[S::AXIS]
     }
-    /// `-L_xx / L_yy`.
+    /// `-L_xx / L_aa` (the first lateral axis over the loading axis).
     pub fn lateral_ratio(&self) -> f64 {
-        -self.rate[0] / self.rate[1]
+        -self.rate.as_ref()[0] / self.rate.as_ref()[S::AXIS]
     }
 }
 
-/// A periodic-cell simulation (2D): the cell's data (fractional positions, image shifts,
-/// the cell matrix) and contact topology, stepped by any [`Integrator`] (explicit,
-/// backward Euler, inertia-free), which closes the macroscopic equations of the
-/// [`MacroControl`] as part of its solve ([`crate::integrate::CellClosure`]).
-pub struct PeriodicSimulation {
-    asm: PeriodicAssembly,
-    law: Box<dyn ContactLaw>,
+/// A periodic-cell simulation (disks by default, spheres as `PeriodicSimulation<D3>`): the
+/// cell's data (fractional positions, image shifts, the cell matrix) and contact
+/// topology, stepped by any [`Integrator`] (explicit, backward Euler, inertia-free),
+/// which closes the macroscopic equations of the [`MacroControl`] as part of its solve
+/// ([`crate::integrate::CellClosure`]).
+pub struct PeriodicSimulation<S: Space = D2> {
+    asm: PeriodicAssembly<S>,
+    law: Box<dyn ContactLaw<S>>,
     beta: f64,
-    control: MacroControl,
-    integrator: Box<dyn Integrator>,
+    control: MacroControl<S>,
+    integrator: Box<dyn Integrator<S>>,
     rule: ContactRule,
-    calibrator: Option<Calibrator>,
-    state: AssemblyState,
+    calibrator: Option<Box<dyn CellCalibration<S>>>,
+    state: AssemblyState<S>,
     /// The calibrator's damping system.
-    system: DampingSystem,
+    system: DampingSystem<S>,
     /// The damping system of the implicit steps (the closure's).
-    step_system: DampingSystem,
+    step_system: DampingSystem<S>,
     eta: Vec<f64>,
-    h0: DMat2,
+    h0: S::CellMatrix,
     time: f64,
     counters: Counters,
     /// Buffers reused from step to step: Cartesian positions, branch vectors, the new
     /// fluctuation velocities.
-    pos_buf: Vec<DVec2>,
-    branch_buf: Vec<DVec2>,
-    u_buf: Vec<DVec2>,
+    pos_buf: Vec<S::Vector>,
+    branch_buf: Vec<S::Vector>,
+    u_buf: Vec<S::Vector>,
     groups: Vec<Group>,
-    result: CellResult,
+    result: CellResult<S>,
     /// Spins (rad/s), angles (rad) and moments of inertia, with tangential dashpots.
-    omega: Vec<f64>,
-    angle: Vec<f64>,
+    omega: Vec<S::Spin>,
+    angle: Vec<S::Spin>,
     inertia: Vec<f64>,
 }
 
-impl std::fmt::Debug for PeriodicSimulation {
+impl<S: Space> std::fmt::Debug for PeriodicSimulation<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PeriodicSimulation")
             .field("particles", &self.asm.len())
@@ -166,17 +181,17 @@ impl std::fmt::Debug for PeriodicSimulation {
 /// assembly, then the law (required), the macroscopic control (default: every component
 /// stress-free), the integrator (default: explicit, adaptive at half the stability
 /// bound), the contact rule (default: bonded), the calibration and the worker threads.
-pub struct PeriodicBuilder {
-    asm: PeriodicAssembly,
-    law: Option<Box<dyn ContactLaw>>,
-    control: MacroControl,
-    integrator: Option<Box<dyn Integrator>>,
+pub struct PeriodicBuilder<S: Space = D2> {
+    asm: PeriodicAssembly<S>,
+    law: Option<Box<dyn ContactLaw<S>>>,
+    control: MacroControl<S>,
+    integrator: Option<Box<dyn Integrator<S>>>,
     rule: ContactRule,
-    calibrator: Option<Calibrator>,
+    calibrator: Option<Box<dyn CellCalibration<S>>>,
     threads: usize,
 }
 
-impl std::fmt::Debug for PeriodicBuilder {
+impl<S: Space> std::fmt::Debug for PeriodicBuilder<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PeriodicBuilder")
             .field("particles", &self.asm.len())
@@ -190,29 +205,29 @@ impl std::fmt::Debug for PeriodicBuilder {
     }
 }
 
-impl PeriodicBuilder {
+impl<S: Space> PeriodicBuilder<S> {
     /// The contact law (required).
-    pub fn law(mut self, law: impl ContactLaw + 'static) -> Self {
+    pub fn law(mut self, law: impl ContactLaw<S> + 'static) -> Self {
         self.law = Some(Box::new(law));
         self
     }
     /// The contact law, already boxed.
-    pub fn law_boxed(mut self, law: Box<dyn ContactLaw>) -> Self {
+    pub fn law_boxed(mut self, law: Box<dyn ContactLaw<S>>) -> Self {
         self.law = Some(law);
         self
     }
     /// The macroscopic control.
-    pub fn control(mut self, control: MacroControl) -> Self {
+    pub fn control(mut self, control: MacroControl<S>) -> Self {
         self.control = control;
         self
     }
     /// The integrator.
-    pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
+    pub fn integrator(mut self, integrator: impl Integrator<S> + 'static) -> Self {
         self.integrator = Some(Box::new(integrator));
         self
     }
     /// The integrator, already boxed.
-    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator>) -> Self {
+    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator<S>>) -> Self {
         self.integrator = Some(integrator);
         self
     }
@@ -221,9 +236,9 @@ impl PeriodicBuilder {
         self.rule = rule;
         self
     }
-    /// Relaxed calibration ([`Calibrator`]).
-    pub fn calibration(mut self, calibrator: Calibrator) -> Self {
-        self.calibrator = Some(calibrator);
+    /// Relaxed calibration ([`Calibrator`] in 2D, or any [`CellCalibration`]).
+    pub fn calibration(mut self, calibrator: impl CellCalibration<S> + 'static) -> Self {
+        self.calibrator = Some(Box::new(calibrator));
         self
     }
     /// Worker threads (default 1; results are bitwise the same for any count).
@@ -235,7 +250,7 @@ impl PeriodicBuilder {
     ///
     /// Errors: [`Error::MissingLaw`], and those of [`PeriodicSimulation::with_integrator`],
     /// [`PeriodicSimulation::with_rule`] and [`PeriodicSimulation::with_threads`].
-    pub fn build(self) -> Result<PeriodicSimulation> {
+    pub fn build(self) -> Result<PeriodicSimulation<S>> {
         let law = self.law.ok_or(Error::MissingLaw)?;
         let integrator = match self.integrator {
             Some(i) => i,
@@ -244,9 +259,7 @@ impl PeriodicBuilder {
         let mut sim = PeriodicSimulation::with_integrator(self.asm, law, self.control, integrator)?
             .with_rule(self.rule)?
             .with_threads(self.threads)?;
-        if let Some(c) = self.calibrator {
-            sim = sim.with_calibration(c);
-        }
+        sim.calibrator = self.calibrator;
         Ok(sim)
     }
 }
@@ -256,7 +269,7 @@ impl PeriodicIntegrator {
     /// increment (the largest Voigt rate), or [`BackwardEuler`].
     ///
     /// Errors: a step or increment that is not finite and positive.
-    pub fn into_integrator(self) -> Result<Box<dyn Integrator>> {
+    pub fn into_integrator<S: Space>(self) -> Result<Box<dyn Integrator<S>>> {
         Ok(match self {
             PeriodicIntegrator::InertiaFree { dt } => {
                 Box::new(InertiaFree::new(StepControl::Time(dt))?)
@@ -269,15 +282,13 @@ impl PeriodicIntegrator {
     }
 }
 
-impl PeriodicSimulation {
+impl<S: Space> PeriodicSimulation<S> {
     /// Starts a builder over `asm` ([`PeriodicBuilder`]).
-    pub fn builder(asm: PeriodicAssembly) -> PeriodicBuilder {
+    pub fn builder(asm: PeriodicAssembly<S>) -> PeriodicBuilder<S> {
         PeriodicBuilder {
             asm,
             law: None,
-            control: MacroControl {
-                components: [Macro::Stress(0.0); 3],
-            },
+            control: MacroControl::stress_free(),
             integrator: None,
             rule: ContactRule::bonded(),
             calibrator: None,
@@ -292,9 +303,9 @@ impl PeriodicSimulation {
     /// Errors: invalid control or integrator parameters, an empty contact set, or the
     /// law's own errors on the initial state.
     pub fn new(
-        asm: PeriodicAssembly,
-        law: Box<dyn ContactLaw>,
-        control: MacroControl,
+        asm: PeriodicAssembly<S>,
+        law: Box<dyn ContactLaw<S>>,
+        control: MacroControl<S>,
         integrator: PeriodicIntegrator,
     ) -> Result<Self> {
         control.validate()?;
@@ -309,10 +320,10 @@ impl PeriodicSimulation {
     ///
     /// Errors: as [`Self::new`].
     pub fn with_integrator(
-        asm: PeriodicAssembly,
-        law: Box<dyn ContactLaw>,
-        control: MacroControl,
-        integrator: Box<dyn Integrator>,
+        asm: PeriodicAssembly<S>,
+        law: Box<dyn ContactLaw<S>>,
+        control: MacroControl<S>,
+        integrator: Box<dyn Integrator<S>>,
     ) -> Result<Self> {
         control.validate()?;
         if asm.contacts.is_empty() {
@@ -364,14 +375,14 @@ impl PeriodicSimulation {
         Ok(self)
     }
 
-    /// Enables relaxed calibration ([`Calibrator`]).
-    pub fn with_calibration(mut self, calibrator: Calibrator) -> Self {
-        self.calibrator = Some(calibrator);
+    /// Enables relaxed calibration ([`Calibrator`] in 2D, or any [`CellCalibration`]).
+    pub fn with_calibration(mut self, calibrator: impl CellCalibration<S> + 'static) -> Self {
+        self.calibrator = Some(Box::new(calibrator));
         self
     }
 
     /// The assembly.
-    pub fn assembly(&self) -> &PeriodicAssembly {
+    pub fn assembly(&self) -> &PeriodicAssembly<S> {
         &self.asm
     }
     /// Time (s).
@@ -424,18 +435,18 @@ impl PeriodicSimulation {
     fn ensure_spins(&mut self) {
         if self.beta > 0.0 && self.omega.len() != self.asm.len() {
             let n = self.asm.len();
-            self.omega = vec![0.0; n];
-            self.angle = vec![0.0; n];
+            self.omega = vec![<S::Spin as Vector>::ZERO; n];
+            self.angle = vec![<S::Spin as Vector>::ZERO; n];
             self.inertia = super::homogenise::inertias(&self.asm);
         }
     }
     /// Deformation gradient of the cell since the start, `F = h h0^-1`.
-    pub fn deformation(&self) -> DMat2 {
+    pub fn deformation(&self) -> S::CellMatrix {
         self.asm.cell.h * self.h0.inverse()
     }
-    /// Engineering strain along y, `F_yy - 1`.
-    pub fn strain_yy(&self) -> f64 {
-        self.deformation().y_axis.y - 1.0
+    /// Engineering strain along the loading axis, `F_aa - 1` (y in 2D, z in 3D).
+    pub fn strain_axial(&self) -> f64 {
+        self.deformation().entry(S::AXIS, S::AXIS) - 1.0
     }
     /// Tangential ratio in force (law's or calibrated).
     pub fn beta(&self) -> f64 {
@@ -443,12 +454,12 @@ impl PeriodicSimulation {
     }
     /// Particle spins (rad/s), present with tangential dashpots (objective: they act on
     /// the contact point's relative velocity, `crate::damping` module docs).
-    pub fn spins(&self) -> Option<&[f64]> {
+    pub fn spins(&self) -> Option<&[S::Spin]> {
         (!self.omega.is_empty()).then_some(self.omega.as_slice())
     }
-    /// The calibrator, if any.
-    pub fn calibrator(&self) -> Option<&Calibrator> {
-        self.calibrator.as_ref()
+    /// The calibration, if any.
+    pub fn calibration(&self) -> Option<&dyn CellCalibration<S>> {
+        self.calibrator.as_deref()
     }
     /// The dashpot coefficients in use (N s/m per unit thickness), after calibration.
     pub fn coefficients(&self) -> &[f64] {
@@ -461,7 +472,7 @@ impl PeriodicSimulation {
         self.state.mean_mass = self.asm.masses.iter().sum::<f64>() / n as f64;
         if let Some(order) = needs.psi_order {
             let z = self.asm.coordination();
-            self.state.psi = Some(FourierPsi::fit_unit_normals(
+            self.state.psi = Some(S::Density::fit_unit_normals(
                 self.asm.contacts.normals(),
                 order,
                 z,
@@ -514,7 +525,19 @@ impl PeriodicSimulation {
         let mut report = None;
         if let Some(cal) = self.calibrator.as_mut() {
             if calibrate {
-                report = Some(cal.calibrate(&mut self.system, &self.asm, &self.eta)?);
+                let branches: Vec<S::Vector> = (0..self.asm.contacts.len())
+                    .map(|k| self.asm.branch(k))
+                    .collect();
+                let cell = CellParts {
+                    parts: super::homogenise::Parts {
+                        contacts: &self.asm.contacts,
+                        branches: &branches,
+                        radii: &self.asm.radii,
+                        masses: &self.asm.masses,
+                    },
+                    area: self.asm.cell.area(),
+                };
+                report = Some(cal.calibrate_cell(&mut self.system, &cell, &self.eta)?);
             }
             self.beta = cal.beta().unwrap_or(self.beta);
             for (e, n) in self.eta.iter_mut().zip(self.asm.contacts.normals()) {
@@ -526,7 +549,7 @@ impl PeriodicSimulation {
 
     /// The relaxed and affine tensors of the current configuration with the current
     /// coefficients (one factorisation, three solves).
-    pub fn homogenise(&mut self) -> Result<Homogenised> {
+    pub fn homogenise(&mut self) -> Result<Homogenised<S>> {
         self.asm.update_geometry()?;
         self.coefficients_now(false)?;
         super::homogenise::homogenise_with(&mut self.system, &self.asm, &self.eta, self.beta)
@@ -538,7 +561,7 @@ impl PeriodicSimulation {
     ///
     /// Errors: the law's errors, a singular macroscopic system (e.g. stress control on a
     /// cell that cannot resist it), non-finite results.
-    pub fn step(&mut self) -> Result<PeriodicStep> {
+    pub fn step(&mut self) -> Result<PeriodicStep<S>> {
         self.asm.update_geometry()?;
         self.topology()?;
         let calibrate = self
@@ -595,13 +618,13 @@ impl PeriodicSimulation {
         let e = self.result.rate;
         let dt = info.dt;
         // Advance: h <- (I + dt L) h, s <- s + dt h^-1 u.
-        let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
-        let h_new = (DMat2::IDENTITY + lmat * dt) * self.asm.cell.h;
-        positive("cell area after the step", h_new.determinant())?;
+        let lmat = S::rate_matrix(e.as_ref());
+        let h_new = (S::CellMatrix::IDENTITY + lmat * dt) * self.asm.cell.h;
+        positive("cell area (volume) after the step", h_new.determinant())?;
         let inv = h_new.inverse();
         self.asm.cell.h = h_new;
         for (s, v) in self.asm.s.iter_mut().zip(&u) {
-            *s += inv * (*v * dt);
+            *s += inv.apply(*v * dt);
         }
         std::mem::swap(&mut self.asm.u, &mut u);
         self.u_buf = u;
@@ -619,44 +642,33 @@ impl PeriodicSimulation {
 }
 
 /// The contact geometry of the periodic assembly for a law.
-fn split<'a>(
-    asm: &'a mut PeriodicAssembly,
-    positions: &'a [DVec2],
-) -> (ContactGeometry<'a>, &'a mut [f64]) {
+fn split<'a, S: Space>(
+    asm: &'a mut PeriodicAssembly<S>,
+    positions: &'a [S::Vector],
+) -> (ContactGeometry<'a, S>, &'a mut [f64]) {
     asm.contacts
         .split_for_law(positions, &asm.radii, &asm.masses)
-}
-
-/// Solves the leading `m x m` block of `a x = b`; `None` when singular.
-fn solve3(a: [[f64; 3]; 3], b: [f64; 3], m: usize) -> Option<[f64; 3]> {
-    let mut a6 = [[0.0; 6]; 6];
-    let mut b6 = [0.0; 6];
-    for r in 0..3 {
-        a6[r][..3].copy_from_slice(&a[r]);
-        b6[r] = b[r];
-    }
-    crate::tensor::solve_small(a6, b6, m).map(|x| [x[0], x[1], x[2]])
 }
 
 /// The cell's part of one step, handed to the integrator as the domain's macroscopic
 /// closure ([`CellClosure`]): the branches through the images, the area, the control,
 /// where the result goes, and the damping system of the implicit steps.
 #[derive(Debug)]
-pub(crate) struct CellStepData<'a> {
+pub(crate) struct CellStepData<'a, S: Space = D2> {
     /// Branch vectors of the contacts through their images, `h (s_j + k - s_i)` (m).
-    branches: &'a [DVec2],
-    /// Cell area (m^2).
+    branches: &'a [S::Vector],
+    /// Cell area (m^2; volume in 3D).
     area: f64,
     /// Per Voigt component an imposed rate or an imposed stress.
-    control: &'a MacroControl,
+    control: &'a MacroControl<S>,
     /// What the step found.
-    result: &'a mut CellResult,
+    result: &'a mut CellResult<S>,
     /// The implicit steps' damping system (pattern and factorisation kept).
-    system: &'a mut DampingSystem,
+    system: &'a mut DampingSystem<S>,
 }
 
-impl CellClosure<D2> for CellStepData<'_> {
-    fn step(&mut self, sys: StepSystem<'_>, scheme: CellScheme) -> Result<StepInfo> {
+impl<S: Space> CellClosure<S> for CellStepData<'_, S> {
+    fn step(&mut self, sys: StepSystem<'_, S>, scheme: CellScheme) -> Result<StepInfo> {
         match scheme {
             CellScheme::Explicit(step) => explicit_cell_step(self, sys, step),
             CellScheme::Implicit { mass_over_dt, step } => {
@@ -666,13 +678,29 @@ impl CellClosure<D2> for CellStepData<'_> {
     }
 }
 
+/// A Voigt vector from the leading `VOIGT` entries of `v`.
+fn to_voigt<S: Space>(v: &[f64; 6]) -> VoigtVector<S> {
+    let mut out = S::voigt_splat(0.0);
+    out.as_mut().copy_from_slice(&v[..S::VOIGT]);
+    out
+}
+
 /// The step `step` chooses for the Voigt rates `e`: fixed, or the largest rate
-/// (`|L_xx|`, `|L_yy|`, `|L_xy|`) moving by the increment.
-fn cell_dt(step: CellStep, e: &[f64; 3]) -> Result<f64> {
+/// (`|L_aa|`, `|L_ab|`) moving by the increment.
+fn cell_dt<S: Space>(step: CellStep, e: &[f64; 6]) -> Result<f64> {
     match step {
         CellStep::Fixed(dt) => Ok(dt),
         CellStep::Strain(increment) => {
-            let emax = e[0].abs().max(e[1].abs()).max(0.5 * e[2].abs());
+            let rate = |(k, &(i, j)): (usize, &(usize, usize))| {
+                if i == j {
+                    e[k].abs()
+                } else {
+                    0.5 * e[k].abs()
+                }
+            };
+            let mut it = S::VOIGT_PAIRS.iter().enumerate().map(rate);
+            let first = it.next().unwrap_or(0.0);
+            let emax = it.fold(first, f64::max);
             if !(emax > 0.0 && emax.is_finite()) {
                 return Err(Error::NonPositive {
                     what: "macroscopic rate (strain-controlled step)",
@@ -686,19 +714,20 @@ fn cell_dt(step: CellStep, e: &[f64; 3]) -> Result<f64> {
 
 /// The implicit step of a periodic cell (inertia-free for `mass_over_dt == 0`, backward
 /// Euler otherwise): assemble and factorise `C` (+ `M / dt`), `B`, `D` on the one damping
-/// layer, solve the three affine modes (`X = C^-1 B`, the Schur complement `S = D - B^T X`)
+/// layer, solve the affine modes (`X = C^-1 B`, the Schur complement `S = D - B^T X`)
 /// and the inertial response `y`, close the macroscopic equations `A sigma = S e + B^T y`
 /// for the stress-controlled components, then `u = y - X e` (and the spins with it).
 /// Writes `u` into `sys.v`, the spins into `sys.spins`, the rates, stress and (inertia
 /// free) tensors into the cell result; `x` is not moved.
-fn implicit_cell_step(
-    cell: &mut CellStepData<'_>,
-    mut sys: StepSystem<'_>,
+fn implicit_cell_step<S: Space>(
+    cell: &mut CellStepData<'_, S>,
+    mut sys: StepSystem<'_, S>,
     mass_over_dt: f64,
     step: CellStep,
 ) -> Result<StepInfo> {
     let system = &mut *cell.system;
     let n = sys.v.len();
+    let (dim, sd, nv) = (S::DIM, <S::Spin as Vector>::DIM, S::VOIGT);
     let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
     let parts = super::homogenise::Parts {
         contacts: sys.contacts,
@@ -713,19 +742,22 @@ fn implicit_cell_step(
     let spins = system.has_spins();
     // Backward Euler: the inertial right-hand side and its response y = C'^-1 g.
     let mut y = vec![0.0; nd];
-    let mut bty = [0.0; 3];
+    let mut bty = [0.0; 6];
     if mass_over_dt > 0.0 {
         for (p, (u, m)) in sys.v.iter().zip(sys.masses).enumerate() {
-            y[2 * p] = mass_over_dt * m * u.x;
-            y[2 * p + 1] = mass_over_dt * m * u.y;
+            for a in 0..dim {
+                y[dim * p + a] = mass_over_dt * m * u.get(a);
+            }
         }
         if let (true, Some(sp)) = (spins, sys.spins.as_ref()) {
             for p in 0..n {
-                y[2 * n + p] = mass_over_dt * sp.inertia[p] * sp.omega[p];
+                for q in 0..sd {
+                    y[dim * n + sd * p + q] = mass_over_dt * sp.inertia[p] * sp.omega[p].get(q);
+                }
             }
         }
         system.solve_in_place(&mut y, 1)?;
-        for (a, v) in bty.iter_mut().enumerate() {
+        for (a, v) in bty.iter_mut().take(nv).enumerate() {
             *v = system.b[a * nd..(a + 1) * nd]
                 .iter()
                 .zip(&y)
@@ -737,12 +769,13 @@ fn implicit_cell_step(
     let area = cell.area;
     let e = close_macro(cell.control, area, &s_bare, &bty)?;
     // u = y - X e.
-    let mut u = vec![DVec2::ZERO; n];
+    let mut u = vec![S::Vector::ZERO; n];
     for (p, up) in u.iter_mut().enumerate() {
-        let mut v = DVec2::new(y[2 * p], y[2 * p + 1]);
-        for (k, ek) in e.iter().enumerate() {
-            v.x -= system.x[k * nd + 2 * p] * ek;
-            v.y -= system.x[k * nd + 2 * p + 1] * ek;
+        let mut v = S::Vector::from_fn(|a| y[dim * p + a]);
+        for (k, ek) in e.iter().take(nv).enumerate() {
+            for a in 0..dim {
+                v.set(a, v.get(a) - system.x[k * nd + dim * p + a] * ek);
+            }
         }
         *up = v;
     }
@@ -750,17 +783,20 @@ fn implicit_cell_step(
     if spins {
         omega = (0..n)
             .map(|p| {
-                let mut w = y[2 * n + p];
-                for (k, ek) in e.iter().enumerate() {
-                    w -= system.x[k * nd + 2 * n + p] * ek;
+                let mut w = <S::Spin as Vector>::from_fn(|q| y[dim * n + sd * p + q]);
+                for (k, ek) in e.iter().take(nv).enumerate() {
+                    for q in 0..sd {
+                        w.set(q, w.get(q) - system.x[k * nd + dim * n + sd * p + q] * ek);
+                    }
                 }
                 w
             })
             .collect();
     }
     let sig = cell_stress(&sys, cell.branches, &u, &omega, beta, &e, area);
-    let tensors = (mass_over_dt == 0.0).then(|| Homogenised::from_voigt(system.d, s_bare, area));
-    let dt = cell_dt(step, &e)?;
+    let tensors =
+        (mass_over_dt == 0.0).then(|| Homogenised::<S>::from_voigt(system.d, s_bare, area));
+    let dt = cell_dt::<S>(step, &e)?;
     if !(e.iter().all(|v| v.is_finite())
         && u.iter().all(|v| v.is_finite())
         && omega.iter().all(|w| w.is_finite()))
@@ -777,10 +813,10 @@ fn implicit_cell_step(
             sp.omega.copy_from_slice(&omega);
         }
         for (a, w) in sp.angle.iter_mut().zip(sp.omega.iter()) {
-            *a += w * dt;
+            *a += *w * dt;
         }
     }
-    cell.result.rate = e;
+    cell.result.rate = to_voigt::<S>(&e);
     cell.result.stress = sig;
     cell.result.tensors = tensors;
     Ok(StepInfo {
@@ -793,17 +829,17 @@ fn implicit_cell_step(
     })
 }
 
-/// The macroscopic rates `e` that close `A sigma = S e + b` for the stress-controlled
-/// components of `control` (the others imposed).
-fn close_macro(
-    control: &MacroControl,
+/// The macroscopic rates `e` (leading `VOIGT` entries) that close `A sigma = S e + b` for
+/// the stress-controlled components of `control` (the others imposed).
+fn close_macro<S: Space>(
+    control: &MacroControl<S>,
     area: f64,
-    s_bare: &[[f64; 3]; 3],
-    b: &[f64; 3],
-) -> Result<[f64; 3]> {
-    let mut e = [0.0; 3];
+    s_bare: &VoigtMatrix<S>,
+    b: &[f64; 6],
+) -> Result<[f64; 6]> {
+    let mut e = [0.0; 6];
     let mut unknown = vec![];
-    for (k, c) in control.components.iter().enumerate() {
+    for (k, c) in control.components.as_ref().iter().enumerate() {
         match *c {
             Macro::Rate(v) => e[k] = v,
             Macro::Stress(_) => unknown.push(k),
@@ -811,23 +847,23 @@ fn close_macro(
     }
     if !unknown.is_empty() {
         let m = unknown.len();
-        let mut a = [[0.0; 3]; 3];
-        let mut rhs = [0.0; 3];
+        let mut a = [[0.0; 6]; 6];
+        let mut rhs = [0.0; 6];
         for (r, &k) in unknown.iter().enumerate() {
-            let Macro::Stress(sig) = control.components[k] else {
+            let Macro::Stress(sig) = control.components.as_ref()[k] else {
                 unreachable!()
             };
             rhs[r] = area * sig - b[k];
-            for (q, ek) in e.iter().enumerate() {
+            for (q, ek) in e.iter().take(S::VOIGT).enumerate() {
                 if !unknown.contains(&q) {
-                    rhs[r] -= s_bare[k][q] * ek;
+                    rhs[r] -= voigt_get::<S>(s_bare, k, q) * ek;
                 }
             }
             for (cidx, &q) in unknown.iter().enumerate() {
-                a[r][cidx] = s_bare[k][q];
+                a[r][cidx] = voigt_get::<S>(s_bare, k, q);
             }
         }
-        let sol = solve3(a, rhs, m).ok_or(Error::Singular {
+        let sol = crate::tensor::solve_small(a, rhs, m).ok_or(Error::Singular {
             system: "relaxed cell under the imposed stress",
         })?;
         for (r, &k) in unknown.iter().enumerate() {
@@ -839,36 +875,40 @@ fn close_macro(
 
 /// Voigt stress from the contact forces (Love-Weber) with fluctuation velocities `u`,
 /// spins `omega` (empty without), rates `e`.
-fn cell_stress(
-    sys: &StepSystem<'_>,
-    branches: &[DVec2],
-    u: &[DVec2],
-    omega: &[f64],
+fn cell_stress<S: Space>(
+    sys: &StepSystem<'_, S>,
+    branches: &[S::Vector],
+    u: &[S::Vector],
+    omega: &[S::Spin],
     beta: f64,
-    e: &[f64; 3],
+    e: &[f64; 6],
     area: f64,
-) -> [f64; 3] {
+) -> VoigtVector<S> {
     let c = sys.contacts;
-    let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
-    let mut sig = [0.0; 3];
+    let lmat = S::rate_matrix(&e[..S::VOIGT]);
+    let mut sig = [0.0; 6];
     for k in 0..c.len() {
         let (i, j) = (c.i[k] as usize, c.j[k] as usize);
         let r = branches[k];
-        let dv = u[j] - u[i] + lmat * r;
+        let dv = u[j] - u[i] + lmat.apply(r);
         let nrm = c.normal[k];
         let en = c.eta_hat()[k];
         let f = if omega.is_empty() {
             apply_k(nrm, en, beta * en, dv)
         } else {
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            D2::dashpot(nrm, en, beta * en, l, dv, [omega[i], omega[j]]).force
+            S::dashpot(nrm, en, beta * en, l, dv, [omega[i], omega[j]]).force
         };
         // Symmetric part of f r^T, Voigt.
-        sig[0] += f.x * r.x;
-        sig[1] += f.y * r.y;
-        sig[2] += 0.5 * (f.x * r.y + f.y * r.x);
+        for (a, &(p, q)) in S::VOIGT_PAIRS.iter().enumerate() {
+            if p == q {
+                sig[a] += f.get(p) * r.get(p);
+            } else {
+                sig[a] += 0.5 * (f.get(p) * r.get(q) + f.get(q) * r.get(p));
+            }
+        }
     }
-    sig.map(|v| v / area)
+    to_voigt::<S>(&sig.map(|v| v / area))
 }
 
 /// Symplectic Euler in a periodic cell: the stress-controlled rates close the macroscopic
@@ -878,34 +918,43 @@ fn cell_stress(
 /// step is `step` of the explicit stability bound (docs/theory.md), as in bounded
 /// specimens.
 #[inline(never)]
-fn explicit_cell_step(
-    cell: &mut CellStepData<'_>,
-    mut sys: StepSystem<'_>,
+fn explicit_cell_step<S: Space>(
+    cell: &mut CellStepData<'_, S>,
+    mut sys: StepSystem<'_, S>,
     step: crate::integrate::StepSize,
 ) -> Result<StepInfo> {
     let n = sys.v.len();
     let c = sys.contacts;
+    let nv = S::VOIGT;
     let beta = sys.spins.as_ref().map_or(0.0, |s| s.beta);
-    let omega: Vec<f64> = sys.spins.as_ref().map_or(vec![], |s| s.omega.to_vec());
+    let omega: Vec<S::Spin> = sys.spins.as_ref().map_or(vec![], |s| s.omega.to_vec());
     let area = cell.area;
     // D and the stress at e = 0.
-    let mut d = [[0.0; 3]; 3];
+    let mut d = voigt_zero::<S>();
+    let mut g = [S::Vector::ZERO; 6];
+    let mut kg = [S::Vector::ZERO; 6];
     for k in 0..c.len() {
         let nrm = c.normal[k];
         let en = c.eta_hat()[k];
-        let g = modes(cell.branches[k]);
-        let kg = g.map(|gi| apply_k(nrm, en, beta * en, gi));
-        for a in 0..3 {
-            for b in 0..3 {
-                d[a][b] += g[a].dot(kg[b]);
+        modes_into::<S>(cell.branches[k], &mut g);
+        for m in 0..nv {
+            kg[m] = apply_k(nrm, en, beta * en, g[m]);
+        }
+        for a in 0..nv {
+            for b in 0..nv {
+                *voigt_at::<S>(&mut d, a, b) += g[a].dot(kg[b]);
             }
         }
     }
-    let s0 = cell_stress(&sys, cell.branches, sys.v, &omega, beta, &[0.0; 3], area);
-    let e = close_macro(cell.control, area, &d, &s0.map(|v| v * area))?;
-    let lmat = DMat2::from_cols(DVec2::new(e[0], 0.5 * e[2]), DVec2::new(0.5 * e[2], e[1]));
-    let mut f = vec![DVec2::ZERO; n];
-    let mut torque = vec![0.0; n];
+    let s0 = cell_stress(&sys, cell.branches, sys.v, &omega, beta, &[0.0; 6], area);
+    let mut s0a = [0.0; 6];
+    for (a, v) in s0.as_ref().iter().enumerate() {
+        s0a[a] = v * area;
+    }
+    let e = close_macro(cell.control, area, &d, &s0a)?;
+    let lmat = S::rate_matrix(&e[..nv]);
+    let mut f = vec![S::Vector::ZERO; n];
+    let mut torque = vec![<S::Spin as Vector>::ZERO; n];
     let mut load = vec![0.0; n];
     let mut load_rot = vec![0.0; n];
     for k in 0..c.len() {
@@ -913,12 +962,12 @@ fn explicit_cell_step(
         let nrm = c.normal[k];
         let en = c.eta_hat()[k];
         let et = beta * en;
-        let dv = sys.v[j] - sys.v[i] + lmat * cell.branches[k];
+        let dv = sys.v[j] - sys.v[i] + lmat.apply(cell.branches[k]);
         let fc = if omega.is_empty() {
             apply_k(nrm, en, et, dv)
         } else {
             let l = lever_arms(c.length[k], sys.radii[i], sys.radii[j]);
-            let d = D2::dashpot(nrm, en, et, l, dv, [omega[i], omega[j]]);
+            let d = S::dashpot(nrm, en, et, l, dv, [omega[i], omega[j]]);
             torque[i] += d.torque[0];
             torque[j] += d.torque[1];
             load_rot[i] += 2.0 * et * l[0] * l[0];
@@ -961,7 +1010,7 @@ fn explicit_cell_step(
             step: 0,
         });
     }
-    cell.result.rate = e;
+    cell.result.rate = to_voigt::<S>(&e);
     cell.result.stress = sig;
     cell.result.tensors = None;
     Ok(StepInfo {
@@ -972,4 +1021,17 @@ fn explicit_cell_step(
         regularisation_power: 0.0,
         reaction_y: [0.0; 3],
     })
+}
+
+impl PeriodicSimulation<D2> {
+    /// Engineering strain along y, `F_yy - 1` ([`Self::strain_axial`] of disks).
+    pub fn strain_yy(&self) -> f64 {
+        self.strain_axial()
+    }
+    /// The [`Calibrator`], if the cell calibrates with one.
+    pub fn calibrator(&self) -> Option<&Calibrator> {
+        self.calibrator
+            .as_deref()
+            .and_then(|c| c.as_any().downcast_ref::<Calibrator>())
+    }
 }
