@@ -283,3 +283,192 @@ fn corrected_law_in_3d_and_what_is_not_there_yet() {
         .unwrap();
     assert!(matches!(rows.step(), Err(Error::UnsupportedEffect { .. })));
 }
+
+mod periodic_cell_3d {
+    //! The periodic cell in 3D through the same code as in 2D: an FCC lattice of touching
+    //! spheres (lattice constant `a0`, 12 nearest neighbours at `a0 / sqrt 2`) bonded to
+    //! its neighbours with equal dashpots `eta_hat`. Each particle carries one contact per
+    //! `<110>` line, so `D / V = eta_hat l^2 (N / V) sum_lines n n n n`: `C11 = 2 eta_hat
+    //! / a0`, `C12 = C44 = eta_hat / a0`. A Bravais lattice relaxes affinely (every
+    //! particle is a centre of inversion), so the relaxed tensor is the affine one, and
+    //! under uniaxial stress along z the cell responds with the cubic tensor's
+    //! `E = (C11 - C12)(C11 + 2 C12) / (C11 + C12) = 4/3 eta_hat / a0` and lateral ratio
+    //! `C12 / (C11 + C12) = 1/3`.
+    use glam::{DMat3, DVec3};
+    use viscodem::contact::{ContactLaw, Raw, Tangential};
+    use viscodem::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample};
+    use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, StepControl};
+    use viscodem::periodic::{
+        homogenise, Cell, MacroControl, PeriodicAssembly, PeriodicSimulation,
+    };
+    use viscodem::{Tensor4, D3};
+
+    const A0: f64 = 1.0;
+    const ETA: f64 = 2.5;
+
+    fn fcc(m: usize) -> PeriodicAssembly<D3> {
+        let basis = [
+            DVec3::ZERO,
+            DVec3::new(0.5, 0.5, 0.0),
+            DVec3::new(0.5, 0.0, 0.5),
+            DVec3::new(0.0, 0.5, 0.5),
+        ];
+        let mut x = vec![];
+        for k in 0..m {
+            for j in 0..m {
+                for i in 0..m {
+                    for b in basis {
+                        x.push((DVec3::new(i as f64, j as f64, k as f64) + b + 0.1) * A0);
+                    }
+                }
+            }
+        }
+        let n = x.len();
+        let a = A0 / (2.0 * 2f64.sqrt());
+        let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64 * A0))).unwrap();
+        let mut asm = PeriodicAssembly::new(cell, &x, vec![a; n], vec![1.0; n]).unwrap();
+        asm.bond_within(1.1).unwrap();
+        assert_eq!(asm.contacts().len(), 6 * n, "12 neighbours per particle");
+        asm
+    }
+
+    fn samples(asm: &PeriodicAssembly<D3>) -> Vec<ContactSample<D3>> {
+        let c = asm.contacts();
+        (0..c.len())
+            .map(|k| ContactSample {
+                normal: c.normals()[k],
+                length: c.lengths()[k],
+                eta_hat: ETA,
+            })
+            .collect()
+    }
+
+    fn close(a: &Tensor4<D3>, b: &Tensor4<D3>, tol: f64) {
+        let d = a.sub(b).norm() / b.norm();
+        assert!(d <= tol, "relative difference {d:e}");
+    }
+
+    /// Affine = Love-Weber = the cubic closed form; relaxed = affine (normal and
+    /// tangential dashpots: the spins are not excited either, `sum n x L n = 0` for a
+    /// cubic fabric and symmetric `L`).
+    #[test]
+    fn fcc_homogenises_to_its_affine_cubic_tensor() {
+        let asm = fcc(3);
+        let eta = vec![ETA; asm.contacts().len()];
+        let h = homogenise(&asm, &eta, 0.0).unwrap();
+        let v = asm.cell().area();
+        close(
+            &h.affine,
+            &love_weber_iter(samples(&asm), v).unwrap(),
+            1e-13,
+        );
+        close(&h.relaxed, &h.affine, 1e-12);
+        let m = h.affine_voigt;
+        let (c11, c12) = (2.0 * ETA / A0, ETA / A0);
+        for a in 0..3 {
+            approx::assert_relative_eq!(m[a][a], c11, max_relative = 1e-13);
+            approx::assert_relative_eq!(m[a + 3][a + 3], c12, max_relative = 1e-13);
+            approx::assert_relative_eq!(m[a][(a + 1) % 3], c12, max_relative = 1e-13);
+            for b in 3..6 {
+                assert!(m[a][b].abs() < 1e-13 * c11, "no normal-shear coupling");
+            }
+        }
+        let beta = 0.3;
+        let ht = homogenise(&asm, &eta, beta).unwrap();
+        close(
+            &ht.affine,
+            &love_weber_tangential_iter(samples(&asm), beta, v).unwrap(),
+            1e-13,
+        );
+        close(&ht.relaxed, &ht.affine, 1e-12);
+    }
+
+    /// Uniaxial stress along z, stepped by each integrator through the cell's closure:
+    /// `sigma_zz / L_zz = 4/3 eta_hat / a0`, lateral ratio 1/3, the measured stress the
+    /// imposed one (normal dashpots; with tangential ones the step follows the stiffer
+    /// tangential tensor, and the spins stay at rest).
+    #[test]
+    fn fcc_cell_steps_in_uniaxial_stress_with_every_integrator() {
+        let e = 4.0 / 3.0 * ETA / A0;
+        let sigma = 1e-3;
+        let laws: [(Box<dyn ContactLaw<D3>>, bool); 2] = [
+            (Box::new(Raw::constant(ETA).unwrap()), false),
+            (
+                Box::new(Tangential::new(Raw::constant(ETA).unwrap(), 0.2).unwrap()),
+                true,
+            ),
+        ];
+        for (law, tangential) in laws {
+            let mut sim = PeriodicSimulation::builder(fcc(3))
+                .law_boxed(law)
+                .control(MacroControl::uniaxial_stress(sigma))
+                .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+                .build()
+                .unwrap();
+            for step in 0..3 {
+                let s = sim.step().unwrap();
+                approx::assert_relative_eq!(s.stress[2], sigma, max_relative = 1e-9);
+                for k in [0, 1, 3, 4, 5] {
+                    assert!(
+                        s.stress[k].abs() < 1e-9 * sigma,
+                        "stress {k}: {}",
+                        s.stress[k]
+                    );
+                }
+                // The step follows its configuration's tensor (which drifts with the
+                // strain, 3e-4 per step); the first is the undeformed lattice's.
+                // B's rows cancel to round-off only once the lattice has deformed, and the
+                // regularised translations (1e-9 diag C) amplify that round-off.
+                let t = s.tensors.as_ref().unwrap();
+                close(&t.relaxed, &t.affine, 1e-6);
+                let u = t.relaxed.uniaxial(2).unwrap();
+                approx::assert_relative_eq!(s.eta_meas(), u.viscosity, max_relative = 1e-9);
+                approx::assert_relative_eq!(
+                    s.lateral_ratio(),
+                    u.lateral_ratio,
+                    max_relative = 1e-9
+                );
+                if step == 0 && !tangential {
+                    approx::assert_relative_eq!(s.eta_meas(), e, max_relative = 1e-9);
+                    approx::assert_relative_eq!(s.lateral_ratio(), 1.0 / 3.0, max_relative = 1e-9);
+                }
+            }
+            assert!(
+                sim.strain_axial() > 0.0,
+                "tension lengthens the cell along z"
+            );
+            assert_eq!(sim.spins().is_some(), tangential);
+            if let Some(w) = sim.spins() {
+                let wmax = w.iter().map(|w| w.length()).fold(0.0, f64::max);
+                assert!(wmax < 1e-9 * sigma / e, "spins at rest: {wmax:e}");
+            }
+        }
+        // Backward Euler and explicit creep towards the same rate (inertia decays on the
+        // time scale m / eta_hat = 0.4).
+        let mut be = PeriodicSimulation::builder(fcc(3))
+            .law(Raw::constant(ETA).unwrap())
+            .control(MacroControl::uniaxial_stress(sigma))
+            .integrator(BackwardEuler::new(0.5).unwrap())
+            .build()
+            .unwrap();
+        let mut last = 0.0;
+        for _ in 0..60 {
+            last = be.step().unwrap().eta_meas();
+        }
+        let now = be.homogenise().unwrap().relaxed.uniaxial(2).unwrap();
+        approx::assert_relative_eq!(last, now.viscosity, max_relative = 1e-3);
+        let mut ex = PeriodicSimulation::builder(fcc(3))
+            .law(Raw::constant(ETA).unwrap())
+            .control(MacroControl::uniaxial_stress(sigma))
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        let mut s = ex.step().unwrap();
+        while ex.time() < 30.0 {
+            s = ex.step().unwrap();
+        }
+        let now = ex.homogenise().unwrap().relaxed.uniaxial(2).unwrap();
+        approx::assert_relative_eq!(s.eta_meas(), now.viscosity, max_relative = 1e-3);
+        approx::assert_relative_eq!(s.lateral_ratio(), now.lateral_ratio, max_relative = 1e-3);
+    }
+}

@@ -1,5 +1,7 @@
 //! The periodic cell, its assembly (particles in fractional coordinates, contacts with
 //! image shifts) and the generators of periodic packings.
+// Small fixed-size index arithmetic reads best with index loops.
+#![allow(clippy::needless_range_loop)]
 
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
@@ -424,7 +426,7 @@ pub(crate) fn cell_pairs_within<S: Space>(
     let mut nb = [0usize; 3];
     for k in 0..d {
         let b = (w.get(k) / cut).floor();
-        if !(b >= 3.0) {
+        if b.is_nan() || b < 3.0 {
             return Err(Error::CellTooNarrow {
                 width: (0..d).fold(f64::INFINITY, |m, q| m.min(w.get(q))),
                 cut,
