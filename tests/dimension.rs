@@ -369,8 +369,8 @@ mod periodic_cell_3d {
             approx::assert_relative_eq!(m[a][a], c11, max_relative = 1e-13);
             approx::assert_relative_eq!(m[a + 3][a + 3], c12, max_relative = 1e-13);
             approx::assert_relative_eq!(m[a][(a + 1) % 3], c12, max_relative = 1e-13);
-            for b in 3..6 {
-                assert!(m[a][b].abs() < 1e-13 * c11, "no normal-shear coupling");
+            for v in &m[a][3..6] {
+                assert!(v.abs() < 1e-13 * c11, "no normal-shear coupling");
             }
         }
         let beta = 0.3;
