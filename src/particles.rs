@@ -134,6 +134,24 @@ impl<S: Space> Particles<S> {
         Ok(p)
     }
 
+    /// The storage of already validated parts (a periodic assembly's); the simulation's
+    /// builder validates it again.
+    pub(crate) fn from_parts_unchecked(
+        x: Vec<S::Vector>,
+        v: Vec<S::Vector>,
+        radius: Vec<f64>,
+        mass: Vec<f64>,
+        group: Vec<Group>,
+    ) -> Self {
+        Self {
+            x,
+            v,
+            radius,
+            mass,
+            group,
+        }
+    }
+
     /// Monodisperse particles of radius `a` and density `rho` at rest (mass
     /// [`Space::particle_measure`]` rho`: `pi a^2 rho` for disks).
     pub fn uniform<V: Point<Space = S>>(

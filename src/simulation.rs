@@ -25,11 +25,16 @@ use crate::fabric::{love_weber_iter, love_weber_tangential_iter, ContactSample, 
 use crate::integrate::{Explicit, Integrator, SpinSystem, StepInfo, StepSystem};
 use crate::loading::{GroupMotion, GroupMotions, LoadContext, Loading};
 use crate::measure::{affine_fit, platen_height, Extent, Observation};
-use crate::particles::{check_separation, validate_storage, Group, ParticleStorage};
-use crate::space::{Matrix, Space, Vector, D2};
+use crate::particles::{check_separation, validate_storage, Group, ParticleStorage, Particles};
+use crate::periodic::domain::CellState;
+use crate::periodic::{
+    CalibrationReport, CellCalibration, Homogenised, MacroControl, PeriodicAssembly,
+};
+use crate::space::{LinearMap, Matrix, Space, Vector, D2};
 use std::sync::Arc;
 
-/// Builds a [`Simulation`]: particles, contact rule, law, integrator, loadings.
+/// Builds a [`Simulation`]: particles, domain, contact rule, law, integrator, loadings
+/// (bounded domains) or the macroscopic control and calibration (a periodic cell).
 pub struct SimulationBuilder<T: ParticleStorage<S>, S: Space = D2> {
     particles: T,
     rule: ContactRule,
@@ -38,7 +43,11 @@ pub struct SimulationBuilder<T: ParticleStorage<S>, S: Space = D2> {
     loadings: Vec<Box<dyn Loading<S>>>,
     contacts: Option<ContactList<S>>,
     threads: usize,
-    domain: Domain,
+    domain: Domain<S>,
+    control: Option<MacroControl<S>>,
+    calibration: Option<Box<dyn CellCalibration<S>>>,
+    /// A periodic assembly's own fractional coordinates ([`Simulation::periodic`]).
+    fractional: Option<Vec<S::Vector>>,
 }
 
 impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
@@ -46,9 +55,30 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
     /// wraps the positions into `[0, W)`, gives given contacts the image of their nearest
     /// pair (minimum image) and detects the default contacts through the images; the
     /// period must exceed twice the search distance `2 (2 a_max + skin)`
-    /// ([`Error::CellTooNarrow`]).
-    pub fn domain(mut self, domain: Domain) -> Self {
+    /// ([`Error::CellTooNarrow`]). In [`Domain::Periodic`] it wraps the positions into the
+    /// cell, gives given contacts their minimum image and detects the default contacts
+    /// through the images (the cell at least three contact distances wide); the
+    /// velocities are the fluctuations, and loadings are refused (the control imposes the
+    /// cell's rates and stresses).
+    pub fn domain(mut self, domain: Domain<S>) -> Self {
         self.domain = domain;
+        self
+    }
+    /// The macroscopic control of a periodic cell (default: every component stress-free);
+    /// refused in another domain ([`Error::UnsupportedEffect`]).
+    pub fn control(mut self, control: MacroControl<S>) -> Self {
+        self.control = Some(control);
+        self
+    }
+    /// The relaxed calibration of a periodic cell ([`crate::periodic::Calibrator`] in
+    /// 2D); refused in another domain ([`Error::UnsupportedEffect`]).
+    pub fn calibration(mut self, calibration: impl CellCalibration<S> + 'static) -> Self {
+        self.calibration = Some(Box::new(calibration));
+        self
+    }
+    /// [`Self::calibration`], already boxed.
+    pub fn calibration_boxed(mut self, calibration: Box<dyn CellCalibration<S>>) -> Self {
+        self.calibration = Some(calibration);
         self
     }
     /// Worker threads (default 1). Results are bitwise identical for any count; 0 is
@@ -99,8 +129,55 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         self
     }
 
+    /// The periodic cell's state, in [`Domain::Periodic`]: the fractional coordinates
+    /// (wrapped) and the positions rewritten as `h s`. Refuses a control, a calibration
+    /// or loadings elsewhere or there.
+    fn cell_state(
+        domain: Domain<S>,
+        control: Option<MacroControl<S>>,
+        calibration: Option<Box<dyn CellCalibration<S>>>,
+        loadings: usize,
+        fractional: Option<Vec<S::Vector>>,
+        particles: &mut T,
+    ) -> Result<Option<CellState<S>>> {
+        let Some(c) = domain.cell() else {
+            let what = if control.is_some() {
+                Some("a macroscopic control")
+            } else if calibration.is_some() {
+                Some("a relaxed calibration")
+            } else {
+                None
+            };
+            return match what {
+                Some(effect) => Err(Error::UnsupportedEffect {
+                    effect,
+                    engine: "a domain that is not a periodic cell",
+                    hint: "declare Domain::Periodic(cell) for a cell under macroscopic control",
+                }),
+                None => Ok(None),
+            };
+        };
+        if loadings > 0 {
+            return Err(Error::UnsupportedEffect {
+                effect: "loadings",
+                engine: "a periodic cell",
+                hint: "the cell's MacroControl imposes its rates and stresses",
+            });
+        }
+        let s = match fractional {
+            Some(s) => s,
+            None => CellState::<S>::fractional_of(&c.h, particles.positions()),
+        };
+        let control = control.unwrap_or_else(MacroControl::stress_free);
+        control.validate()?;
+        let mut state = CellState::new(c, s, control);
+        state.calibration = calibration;
+        state.positions_into(particles.split_mut().x);
+        Ok(Some(state))
+    }
+
     /// Validates everything and builds the simulation.
-    pub fn build(self) -> Result<Simulation<T, S>> {
+    pub fn build(mut self) -> Result<Simulation<T, S>> {
         let mut particles = self.particles;
         if self.threads == 0 {
             return Err(Error::InvalidCount {
@@ -117,6 +194,14 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
             return Err(Error::Empty { what: "particles" });
         }
         let mean_radius = particles.radii().iter().sum::<f64>() / n as f64;
+        let mut cell = Self::cell_state(
+            self.domain,
+            self.control.take(),
+            self.calibration.take(),
+            self.loadings.len(),
+            self.fractional.take(),
+            &mut particles,
+        )?;
         let period = self.domain.period_x();
         if let Some(w) = period {
             let rmax = particles.radii().iter().cloned().fold(0.0, f64::max);
@@ -133,21 +218,39 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
                 x.set(0, x0);
             }
         }
-        let mut contacts = match self.contacts {
-            Some(mut c) => {
+        let mut contacts = match (self.contacts, cell.as_ref()) {
+            (Some(mut c), None) => {
                 c.check_indices(n)?;
                 if let Some(w) = period {
                     c.set_period_x(particles.positions(), w);
                 }
                 c
             }
-            None => match period {
+            (Some(mut c), Some(cell)) => {
+                c.check_indices(n)?;
+                if c.periodic != crate::contact::Periodicity::Cell {
+                    c.set_cell_minimum_image(&cell.s);
+                }
+                c
+            }
+            (None, None) => match period {
                 None => ContactList::<S>::detect(particles.positions(), particles.radii())?,
                 Some(w) => detect_periodic_x::<S>(particles.positions(), particles.radii(), w),
             },
+            (None, Some(cell)) => cell.detect(particles.radii())?,
         };
-        contacts.update_geometry(particles.positions())?;
-        let search = self.rule.form_on_touch.then(|| {
+        match cell.as_mut() {
+            None => contacts.update_geometry(particles.positions())?,
+            Some(cell) => {
+                cell.geometry(&mut contacts)?;
+                if contacts.is_empty() {
+                    return Err(Error::Empty {
+                        what: "contacts of the periodic assembly",
+                    });
+                }
+            }
+        }
+        let search = (self.rule.form_on_touch && cell.is_none()).then(|| {
             let s = NeighbourSearch::new(self.rule.skin * mean_radius);
             match period {
                 Some(w) => s.with_period_x(w),
@@ -172,18 +275,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
             Some(i) => i,
             None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),
         };
-        let pool = if self.threads > 1 {
-            Some(Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(self.threads)
-                    .build()
-                    .map_err(|e| Error::ThreadPool {
-                        reason: e.to_string(),
-                    })?,
-            ))
-        } else {
-            None
-        };
+        let pool = thread_pool(self.threads)?;
         integrator.set_thread_pool(pool.clone());
         let total_mass = particles.masses().iter().sum::<f64>();
         let forces_needed = self.loadings.iter().any(|l| l.adds_forces());
@@ -221,6 +313,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
             rot,
             last_observation: None,
             domain: self.domain,
+            cell: cell.map(Box::new),
         };
         let init = sim.law.initial_needs();
         sim.compute_state(init)?;
@@ -271,7 +364,9 @@ pub struct Simulation<T: ParticleStorage<S>, S: Space = D2> {
     rot: Option<Rotation<S>>,
     /// The last observation, for observer callbacks that hold the simulation shared.
     last_observation: Option<Observation<S>>,
-    domain: Domain,
+    domain: Domain<S>,
+    /// The periodic cell's state, in [`Domain::Periodic`].
+    cell: Option<Box<CellState<S>>>,
 }
 
 /// The rotational state of a scene with tangential dashpots.
@@ -303,6 +398,46 @@ impl<S: Space> Rotation<S> {
             inertia: &self.inertia,
             beta: self.beta,
         }
+    }
+}
+
+impl<S: Space> Simulation<Particles<S>, S> {
+    /// Starts a builder over a periodic assembly: its particles (positions `h s`,
+    /// fluctuation velocities), its contacts with their image shifts and its cell as the
+    /// domain ([`Domain::Periodic`]); the rest as [`Simulation::builder`] (the macroscopic
+    /// control defaults to every component stress-free).
+    pub fn periodic(asm: PeriodicAssembly<S>) -> SimulationBuilder<Particles<S>, S> {
+        let PeriodicAssembly {
+            cell,
+            s,
+            u,
+            radii,
+            masses,
+            contacts,
+        } = asm;
+        let x = s.iter().map(|p| cell.to_cartesian(*p)).collect();
+        let n = s.len();
+        let particles = Particles::from_parts_unchecked(x, u, radii, masses, vec![Group::Free; n]);
+        let mut b = Simulation::builder(particles)
+            .domain(Domain::Periodic(cell))
+            .contacts(contacts);
+        b.fractional = Some(s);
+        b
+    }
+
+    /// The periodic assembly now (a copy: cell, fractional coordinates, fluctuation
+    /// velocities, contacts with their images), in [`Domain::Periodic`].
+    pub fn periodic_assembly(&self) -> Option<PeriodicAssembly<S>> {
+        let cell = self.cell.as_ref()?;
+        let p = &self.particles;
+        Some(PeriodicAssembly {
+            cell: cell.cell(),
+            s: cell.s.clone(),
+            u: p.velocities().to_vec(),
+            radii: p.radii().to_vec(),
+            masses: p.masses().to_vec(),
+            contacts: self.contacts.clone(),
+        })
     }
 }
 
@@ -358,17 +493,159 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             contacts: None,
             threads: 1,
             domain: Domain::Bounded,
+            control: None,
+            calibration: None,
+            fractional: None,
         }
     }
 
-    /// The domain.
-    pub fn domain(&self) -> Domain {
+    /// The domain (as declared: a periodic cell's matrix at the start).
+    pub fn domain(&self) -> Domain<S> {
         self.domain
+    }
+
+    /// The periodic cell now (after the steps so far), in [`Domain::Periodic`].
+    pub fn cell(&self) -> Option<crate::periodic::Cell<S>> {
+        self.cell.as_ref().map(|c| c.cell())
+    }
+    /// The fractional coordinates `s` (positions are `h s`), in [`Domain::Periodic`].
+    pub fn fractional(&self) -> Option<&[S::Vector]> {
+        self.cell.as_ref().map(|c| c.s.as_slice())
+    }
+    /// The cell's deformation gradient since the start, `F = h h0^-1`, in
+    /// [`Domain::Periodic`].
+    pub fn deformation(&self) -> Option<S::CellMatrix> {
+        self.cell.as_ref().map(|c| c.h * c.h0.inverse())
+    }
+    /// What the last step's macroscopic closure found (rates, stress, tensors), in
+    /// [`Domain::Periodic`].
+    pub fn last_cell_step(&self) -> Option<&crate::integrate::CellResult<S>> {
+        self.cell.as_ref().map(|c| &c.result)
+    }
+    /// The relaxed calibration, if the cell declares one.
+    pub fn calibration(&self) -> Option<&dyn CellCalibration<S>> {
+        self.cell.as_ref().and_then(|c| c.calibration.as_deref())
+    }
+    /// The tangential ratio `eta_t / eta_hat` in use (the law's or the calibration's; 0
+    /// without tangential dashpots).
+    pub fn tangential_ratio(&self) -> f64 {
+        self.rot.as_ref().map_or(0.0, |r| r.beta)
+    }
+    /// The tensors the last step found (moved out) and the calibration report of that
+    /// step, if it recalibrated.
+    pub(crate) fn take_cell_report(
+        &mut self,
+    ) -> (Option<Homogenised<S>>, Option<CalibrationReport>) {
+        match self.cell.as_mut() {
+            Some(c) => (c.result.tensors.take(), c.report.take()),
+            None => (None, None),
+        }
+    }
+
+    /// The relaxed and affine tensors of a periodic cell's current configuration with the
+    /// current coefficients (one factorisation, `VOIGT` solves; contacts neither formed
+    /// nor broken).
+    ///
+    /// Errors: [`Error::UnsupportedEffect`] outside [`Domain::Periodic`] (a bounded
+    /// specimen has no macroscopic fluctuation problem), the law's errors, a singular
+    /// damping matrix.
+    pub fn homogenise(&mut self) -> Result<Homogenised<S>> {
+        if self.cell.is_none() {
+            return Err(Error::UnsupportedEffect {
+                effect: "homogenisation (the relaxed tensor)",
+                engine: "a domain that is not a periodic cell",
+                hint: "declare Domain::Periodic(cell), or use periodic::homogenise",
+            });
+        }
+        let step_power = self.pending_step_power();
+        self.prepare(false)?;
+        self.power_of_last_step = false;
+        self.step_power = step_power;
+        let beta = self.tangential_ratio();
+        let cell = self.cell.as_mut().expect("a periodic cell");
+        let p = &self.particles;
+        cell.homogenise(&self.contacts, p.radii(), p.masses(), beta)
+    }
+
+    /// A periodic cell's contact rule, changed after the build (the cell has no
+    /// neighbour search to rebuild).
+    pub(crate) fn set_cell_rule(&mut self, rule: ContactRule) -> Result<()> {
+        rule.validate()?;
+        self.rule = rule;
+        Ok(())
+    }
+
+    /// A periodic cell's calibration, declared after the build.
+    pub(crate) fn set_cell_calibration(&mut self, calibration: Box<dyn CellCalibration<S>>) {
+        if let Some(cell) = self.cell.as_mut() {
+            cell.calibration = Some(calibration);
+        }
+    }
+
+    /// A new pool of `threads` worker threads for the integrator (1: none).
+    pub(crate) fn set_threads(&mut self, threads: usize) -> Result<()> {
+        self.pool = thread_pool(threads)?;
+        self.integrator.set_thread_pool(self.pool.clone());
+        Ok(())
+    }
+
+    /// Sets the tangential ratio (a calibration's): spins appear with the first positive
+    /// ratio.
+    fn set_tangential_ratio(&mut self, beta: f64) {
+        match self.rot.as_mut() {
+            Some(r) => r.beta = beta,
+            None if beta > 0.0 => {
+                let n = self.particles.len();
+                let p = &self.particles;
+                self.rot = Some(Rotation {
+                    omega: vec![S::Spin::ZERO; n],
+                    angle: vec![S::Spin::ZERO; n],
+                    inertia: p
+                        .masses()
+                        .iter()
+                        .zip(p.radii())
+                        .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
+                        .collect(),
+                    beta,
+                });
+            }
+            None => {}
+        }
+    }
+
+    /// The power balance of the last step, while the stored state is still the one its
+    /// velocities were solved with.
+    fn pending_step_power(&self) -> Option<(f64, f64, f64)> {
+        match self.step_power {
+            Some(pd) => Some(pd),
+            None if self.power_of_last_step => {
+                let (p, d) = self.power_balance();
+                Some((p, d, self.last.regularisation_power))
+            }
+            None => None,
+        }
+    }
+
+    /// The relative velocity of contact `k`'s centres, `v_j - v_i`, plus the affine part
+    /// `L r` of the last step's rate in a periodic cell (whose velocities are the
+    /// fluctuations).
+    #[inline]
+    fn relative_velocity(&self, k: usize) -> S::Vector {
+        let v = self.particles.velocities();
+        let c = &self.contacts;
+        let d = v[c.second()[k] as usize] - v[c.first()[k] as usize];
+        match self.cell.as_ref() {
+            None => d,
+            Some(cell) => d + cell.affine_velocity(cell.branches[k]),
+        }
     }
 
     /// Area of the assembly (m^2 per unit thickness; volume in 3D): the envelope's, or in
     /// a domain periodic along x the same with the period for the x extent.
     fn area(&self) -> f64 {
+        if let Some(cell) = self.cell.as_ref() {
+            return cell.area();
+        }
         let ext = Extent::<S>::of(self.particles.positions(), self.particles.radii());
         match self.domain.period_x() {
             Some(w) => {
@@ -426,6 +703,9 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         if let Err(e) = self.check_modified(&backup) {
             self.particles = backup;
             return Err(e);
+        }
+        if let Some(cell) = self.cell.as_mut() {
+            cell.moved(self.particles.split_mut().x, &mut self.contacts);
         }
         self.step_power = None;
         self.power_of_last_step = false;
@@ -491,6 +771,9 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     /// Engineering strain `h / h0 - 1` of the specimen height (cheap: one pass over the
     /// particles; positive in tension).
     pub fn strain(&self) -> f64 {
+        if let Some(cell) = self.cell.as_ref() {
+            return cell.strain_along(S::AXIS);
+        }
         self.height().0 / self.h0 - 1.0
     }
 
@@ -546,7 +829,9 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     fn prepare(&mut self, topology: bool) -> Result<()> {
         // On a step the geometry stage runs only if something needs it; an observer always
         // refreshes it.
-        if !(topology && self.geometry_skippable()) {
+        if let Some(cell) = self.cell.as_mut() {
+            cell.geometry(&mut self.contacts)?;
+        } else if !(topology && self.geometry_skippable()) {
             self.contacts
                 .update_geometry_in(self.particles.positions(), self.pool.as_deref())?;
         }
@@ -561,6 +846,12 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                     }
                 })?;
                 self.counters.contacts_broken += broken as u64;
+                changed = broken > 0 && self.cell.is_some();
+            }
+            if let (Some(cell), true) = (self.cell.as_mut(), self.rule.form_on_touch) {
+                self.counters.contact_formation_checks += 1;
+                let formed = cell.form_touching(self.particles.radii(), &mut self.contacts)?;
+                self.counters.contacts_formed += formed as u64;
             }
             if let Some(search) = self.search.as_mut() {
                 self.counters.contact_formation_checks += 1;
@@ -573,13 +864,30 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 self.counters.contacts_formed += formed as u64;
                 changed = formed > 0;
             }
-            if changed && !self.geometry_skippable() {
-                self.contacts.update_geometry(self.particles.positions())?;
+            match self.cell.as_mut() {
+                Some(cell) => {
+                    if changed {
+                        // Broken contacts left the list: the branches follow.
+                        cell.geometry(&mut self.contacts)?;
+                    }
+                    if self.contacts.is_empty() {
+                        return Err(Error::Empty {
+                            what: "contacts of the periodic assembly",
+                        });
+                    }
+                }
+                None => {
+                    if changed && !self.geometry_skippable() {
+                        self.contacts.update_geometry(self.particles.positions())?;
+                    }
+                }
             }
         }
         self.compute_state(self.needs)?;
         let topo = (self.contacts.topology_version(), self.contacts.len());
-        if !(self.law.is_constant() && self.law_topology == Some(topo)) {
+        // A calibration multiplies the law's coefficients in place: the law runs anew.
+        let calibrated = self.cell.as_ref().is_some_and(|c| c.calibration.is_some());
+        if calibrated || !(self.law.is_constant() && self.law_topology == Some(topo)) {
             let p = &self.particles;
             let (g, eta) = self
                 .contacts
@@ -598,6 +906,18 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                     what: "dashpot coefficient from the contact law",
                     value: bad,
                 });
+            }
+        }
+        if let (true, Some(cell)) = (calibrated, self.cell.as_mut()) {
+            let due = topology
+                && cell
+                    .calibration
+                    .as_ref()
+                    .is_some_and(|c| self.counters.steps.is_multiple_of(c.every() as u64));
+            let p = &self.particles;
+            let beta = cell.calibrate(&mut self.contacts, p.radii(), p.masses(), due)?;
+            if let Some(beta) = beta {
+                self.set_tangential_ratio(beta);
             }
         }
         if !self.loadings.is_empty() {
@@ -630,6 +950,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         #[cfg(debug_assertions)]
         let before = self.debug_before_step(geometry_fresh);
         let p = self.particles.split_mut();
+        let mut closure = self.cell.as_mut().map(|c| c.closure());
         let info = self.integrator.step(StepSystem {
             x: p.x,
             v: p.v,
@@ -641,8 +962,15 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             motions: &self.motions,
             geometry_fresh,
             spins: self.rot.as_mut().map(Rotation::system),
-            cell: None,
+            cell: closure
+                .as_mut()
+                .map(|c| c as &mut dyn crate::integrate::CellClosure<S>),
         })?;
+        if let Some(cell) = self.cell.as_mut() {
+            // Stage 8 of a cell: h, s and the positions advance, the images follow.
+            let p = self.particles.split_mut();
+            cell.advance(info.dt, p.v, p.x, &mut self.contacts)?;
+        }
         self.counters.steps += 1;
         let (xs, vs) = (self.particles.positions(), self.particles.velocities());
         let first_bad = first_non_finite(xs, vs, self.pool.as_deref());
@@ -696,8 +1024,9 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         // those of this step: checked when no group motion is prescribed.
         let start_power = (identity == crate::integrate::EnergyIdentity::Explicit
             && geometry_fresh
-            && !prescribed)
-            .then(|| self.power_balance());
+            && !prescribed
+            && self.cell.is_none())
+        .then(|| self.power_balance());
         for (k, e) in self.contacts.eta_hat().iter().enumerate() {
             debug_assert!(
                 e.is_finite() && *e > 0.0,
@@ -719,6 +1048,11 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     #[cfg(debug_assertions)]
     fn debug_after_step(&self, before: DebugBefore<S>) {
         use crate::integrate::EnergyIdentity as E;
+        if self.cell.is_some() {
+            // A cell's velocities are fluctuations under the macroscopic closure: its
+            // balance is that of the closure (tests/domains.rs), not the particles'.
+            return;
+        }
         let p = &self.particles;
         let (v, m) = (p.velocities(), p.masses());
         let dt = self.last.dt;
@@ -813,7 +1147,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
 
     /// The dashpot of contact `k` (stored geometry) with the spins (`crate::damping`).
     fn dashpot(&self, r: &Rotation<S>, k: usize) -> crate::space::Dashpot<S> {
-        let (v, a) = (self.particles.velocities(), self.particles.radii());
+        let a = self.particles.radii();
         let c = &self.contacts;
         let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
         let e = c.eta_hat()[k];
@@ -823,7 +1157,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             e,
             r.beta * e,
             l,
-            v[j] - v[i],
+            self.relative_velocity(k),
             [r.omega[i], r.omega[j]],
         )
     }
@@ -887,12 +1221,17 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         let v = self.particles.velocities();
         let c = &self.contacts;
         let mut dissipation = 0.0;
+        // A periodic cell's macroscopic power: the contact forces on the affine velocities.
+        let mut cell_power = 0.0;
         match self.rot.as_ref() {
             None => {
                 for k in 0..c.len() {
-                    let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
-                    let rel = (v[j] - v[i]).dot(c.normals()[k]);
+                    let rel = self.relative_velocity(k).dot(c.normals()[k]);
                     dissipation += c.eta_hat()[k] * rel * rel;
+                    if let Some(cell) = self.cell.as_ref() {
+                        let lr = cell.affine_velocity(cell.branches[k]);
+                        cell_power += c.eta_hat()[k] * rel * c.normals()[k].dot(lr);
+                    }
                 }
             }
             Some(r) => {
@@ -900,10 +1239,14 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                     let e = c.eta_hat()[k];
                     let d = self.dashpot(r, k);
                     dissipation += e * d.vn * d.vn + r.beta * e * d.slip * d.slip;
+                    if let Some(cell) = self.cell.as_ref() {
+                        cell_power += d.force.dot(cell.affine_velocity(cell.branches[k]));
+                    }
                 }
             }
         }
         let mut external_power: f64 = self.f_ext.iter().zip(v).map(|(f, u)| f.dot(*u)).sum();
+        external_power += cell_power;
         for g in Group::ALL {
             let (gi, m) = (g.index(), self.motions[g.index()]);
             if let Some(vy) = m.prescribed_axial() {
@@ -926,14 +1269,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     /// that in the inertia-free limit it closes to the solver's regularisation (model.md
     /// section 7); every other field is of the current positions.
     pub fn observe(&mut self) -> Result<Observation<S>> {
-        let step_power = match self.step_power {
-            Some(pd) => Some(pd),
-            None if self.power_of_last_step => {
-                let (p, d) = self.power_balance();
-                Some((p, d, self.last.regularisation_power))
-            }
-            None => None,
-        };
+        let step_power = self.pending_step_power();
         self.prepare(false)?;
         self.power_of_last_step = false;
         let (external_power, dissipation, regularisation_dissipation) = match step_power {
@@ -949,17 +1285,27 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         let (x, v, r) = (p.positions(), p.velocities(), p.radii());
         let ext = Extent::<S>::of(x, r);
         let area = self.area();
-        let width = self.domain.period_x().unwrap_or(ext.width());
-        let (h, hdot) = self.height();
-        let strain_rate = hdot / h;
+        let (width, h, strain_rate, strain) = match self.cell.as_ref() {
+            // A cell: its widths across the faces, the last step's rate and the strain
+            // of its deformation gradient along the loading axis.
+            Some(cell) => {
+                let w = S::cell_widths(&cell.h);
+                let rate = cell.rate_along(S::AXIS);
+                (w.get(0), w.get(S::AXIS), rate, cell.strain_along(S::AXIS))
+            }
+            None => {
+                let width = self.domain.period_x().unwrap_or(ext.width());
+                let (h, hdot) = self.height();
+                (width, h, hdot / h, h / self.h0 - 1.0)
+            }
+        };
         let c = &self.contacts;
         let mut stress = S::Matrix::default();
         for k in 0..c.len() {
-            let (i, j) = (c.first()[k] as usize, c.second()[k] as usize);
             let n = c.normals()[k];
             let f = match self.rot.as_ref() {
                 None => {
-                    let rel = (v[j] - v[i]).dot(n);
+                    let rel = self.relative_velocity(k).dot(n);
                     n * (c.eta_hat()[k] * rel) // force on i
                 }
                 Some(r) => self.dashpot(r, k).force,
@@ -994,7 +1340,17 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             .iter()
             .find_map(|l| l.axial_stress())
             .unwrap_or(stress.get(S::AXIS, S::AXIS));
-        let l = affine_fit::<S::Vector>(x, v);
+        let l = match self.cell.as_ref() {
+            // A cell's velocities are the fluctuations: its gradient is the step's rate.
+            Some(cell) => {
+                let mut m = S::Matrix::default();
+                for k in 0..S::DIM {
+                    *m.at(k, k) = cell.rate_along(k);
+                }
+                m
+            }
+            None => affine_fit::<S::Vector>(x, v),
+        };
         // The mean of the lateral diagonal components of L (L_xx in 2D).
         let mut lateral = (0..S::DIM).filter(|&k| k != S::AXIS);
         let first = lateral.next().map_or(0.0, |k| l.get(k, k));
@@ -1007,13 +1363,13 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             height: h,
             width,
             area,
-            strain: h / self.h0 - 1.0,
+            strain,
             strain_rate,
             axial_stress,
             eta_meas: axial_stress / strain_rate,
             // A domain periodic along x keeps its width: no lateral strain.
             lateral_ratio: match self.domain {
-                Domain::Bounded => -l_lateral / strain_rate,
+                Domain::Bounded | Domain::Periodic(_) => -l_lateral / strain_rate,
                 Domain::PeriodicX { .. } => 0.0,
             },
             coordination: 2.0 * c.len() as f64 / x.len() as f64,
@@ -1037,6 +1393,29 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     /// [`crate::experiment::run_uniaxial`], reads of the record it is called for.
     pub fn last_observation(&self) -> Option<&Observation<S>> {
         self.last_observation.as_ref()
+    }
+}
+
+/// A pool of `threads` worker threads (none for 1).
+///
+/// Errors: [`Error::InvalidCount`] for 0, [`Error::ThreadPool`] when the pool cannot
+/// start.
+fn thread_pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>> {
+    match threads {
+        0 => Err(Error::InvalidCount {
+            what: "worker threads",
+            value: 0,
+            requirement: ">= 1",
+        }),
+        1 => Ok(None),
+        n => Ok(Some(Arc::new(
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| Error::ThreadPool {
+                    reason: e.to_string(),
+                })?,
+        ))),
     }
 }
 

@@ -194,6 +194,22 @@ impl<S: Space> ContactList<S> {
         self.periodic = Periodicity::Cell;
         self.image = vec![S::Image::default(); self.len()];
     }
+    /// Makes this the contact list of a periodic cell with fractional coordinates `s`,
+    /// giving each contact the image shift of the nearest image of its pair (minimum
+    /// image: `k = -round(s_j - s_i)` per axis).
+    pub(crate) fn set_cell_minimum_image(&mut self, s: &[S::Vector]) {
+        self.periodic = Periodicity::Cell;
+        self.image = (0..self.len())
+            .map(|c| {
+                let d = s[self.j[c] as usize] - s[self.i[c] as usize];
+                let mut k = S::Image::default();
+                for (a, v) in k.as_mut().iter_mut().enumerate() {
+                    *v = (-d.get(a)).round() as i32;
+                }
+                k
+            })
+            .collect();
+    }
     /// Makes this the contact list of a domain periodic along x with period `w` (m),
     /// giving each contact the image count of the nearest image of its pair (minimum
     /// image). Crate use: the simulation's domain sets it.

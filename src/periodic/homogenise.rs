@@ -414,10 +414,6 @@ impl<S: Space> DampingSystem<S> {
 
 /// Moments of inertia of the particles, `INERTIA_FACTOR m a^2` (kg m^2; per unit
 /// thickness in 2D).
-pub(crate) fn inertias<S: Space>(asm: &PeriodicAssembly<S>) -> Vec<f64> {
-    inertias_of::<S>(&asm.masses, &asm.radii)
-}
-
 fn inertias_of<S: Space>(masses: &[f64], radii: &[f64]) -> Vec<f64> {
     masses
         .iter()

@@ -9,10 +9,11 @@
 
 mod calibrate;
 mod cell;
+pub(crate) mod domain;
 mod homogenise;
 mod simulation;
 
-pub use calibrate::{CalibrationReport, Calibrator};
+pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
 pub use cell::{periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly};
 pub use homogenise::{
     homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,

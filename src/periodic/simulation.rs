@@ -3,20 +3,19 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
-use super::calibrate::{CalibrationReport, Calibrator, CellCalibration, CellParts};
+use super::calibrate::{CalibrationReport, Calibrator, CellCalibration};
 use super::cell::PeriodicAssembly;
 use super::homogenise::{apply_k, modes_into, DampingSystem, Homogenised};
-use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactRule};
+use crate::contact::{ContactLaw, ContactRule};
 use crate::counters::Counters;
 use crate::damping::lever_arms;
-use crate::error::{positive, Error, Result};
-use crate::fabric::DensityEstimate;
+use crate::error::{Error, Result};
 use crate::integrate::{
     BackwardEuler, CellClosure, CellResult, CellScheme, CellStep, InertiaFree, Integrator,
-    SpinSystem, StepControl, StepInfo, StepSystem,
+    StepControl, StepInfo, StepSystem,
 };
-use crate::loading::GroupMotion;
-use crate::particles::Group;
+use crate::particles::Particles;
+use crate::simulation::Simulation;
 use crate::space::{
     voigt_at, voigt_get, voigt_zero, LinearMap, Space, Vector, VoigtMatrix, VoigtVector, D2,
 };
@@ -62,7 +61,7 @@ impl<S: Space> MacroControl<S> {
         }
         Self { components }
     }
-    fn validate(&self) -> Result<()> {
+    pub(crate) fn validate(&self) -> Result<()> {
         for &c in self.components.as_ref() {
             let (Macro::Rate(v) | Macro::Stress(v)) = c;
             crate::error::finite("macroscopic control", v)?;
@@ -128,51 +127,22 @@ impl<S: Space> PeriodicStep<S> {
     }
 }
 
-/// A periodic-cell simulation (disks by default, spheres as `PeriodicSimulation<D3>`): the
-/// cell's data (fractional positions, image shifts, the cell matrix) and contact
-/// topology, stepped by any [`Integrator`] (explicit, backward Euler, inertia-free),
-/// which closes the macroscopic equations of the [`MacroControl`] as part of its solve
-/// ([`crate::integrate::CellClosure`]).
+/// A periodic-cell simulation (disks by default, spheres as `PeriodicSimulation<D3>`): a
+/// [`Simulation`] in [`crate::Domain::Periodic`] (the one step pipeline: geometry through
+/// the images, topology, the law and the calibration, the integrator with the cell's
+/// macroscopic closure, the cell's advance) that reports each step as a
+/// [`PeriodicStep`] and keeps the API of the periodic cell. Any [`Integrator`]
+/// (explicit, backward Euler, inertia-free) steps it.
 pub struct PeriodicSimulation<S: Space = D2> {
-    asm: PeriodicAssembly<S>,
-    law: Box<dyn ContactLaw<S>>,
-    beta: f64,
-    control: MacroControl<S>,
-    integrator: Box<dyn Integrator<S>>,
-    rule: ContactRule,
-    calibrator: Option<Box<dyn CellCalibration<S>>>,
-    state: AssemblyState<S>,
-    /// The calibrator's damping system.
-    system: DampingSystem<S>,
-    /// The damping system of the implicit steps (the closure's).
-    step_system: DampingSystem<S>,
-    eta: Vec<f64>,
-    h0: S::CellMatrix,
-    time: f64,
-    counters: Counters,
-    /// Buffers reused from step to step: Cartesian positions, branch vectors, the new
-    /// fluctuation velocities.
-    pos_buf: Vec<S::Vector>,
-    branch_buf: Vec<S::Vector>,
-    u_buf: Vec<S::Vector>,
-    groups: Vec<Group>,
-    result: CellResult<S>,
-    /// Spins (rad/s), angles (rad) and moments of inertia, with tangential dashpots.
-    omega: Vec<S::Spin>,
-    angle: Vec<S::Spin>,
-    inertia: Vec<f64>,
+    sim: Simulation<Particles<S>, S>,
+    /// The assembly of the current state, built when asked for.
+    snapshot: std::cell::OnceCell<PeriodicAssembly<S>>,
 }
 
 impl<S: Space> std::fmt::Debug for PeriodicSimulation<S> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PeriodicSimulation")
-            .field("particles", &self.asm.len())
-            .field("contacts", &self.asm.contacts.len())
-            .field("law", &self.law.name())
-            .field("integrator", &self.integrator.name())
-            .field("control", &self.control)
-            .field("time", &self.time)
-            .field("steps", &self.counters.steps)
+            .field("simulation", &self.sim)
             .finish_non_exhaustive()
     }
 }
@@ -252,15 +222,18 @@ impl<S: Space> PeriodicBuilder<S> {
     /// [`PeriodicSimulation::with_rule`] and [`PeriodicSimulation::with_threads`].
     pub fn build(self) -> Result<PeriodicSimulation<S>> {
         let law = self.law.ok_or(Error::MissingLaw)?;
-        let integrator = match self.integrator {
-            Some(i) => i,
-            None => Box::new(crate::integrate::Explicit::adaptive(0.5, f64::INFINITY)?),
-        };
-        let mut sim = PeriodicSimulation::with_integrator(self.asm, law, self.control, integrator)?
-            .with_rule(self.rule)?
-            .with_threads(self.threads)?;
-        sim.calibrator = self.calibrator;
-        Ok(sim)
+        let mut b = Simulation::periodic(self.asm)
+            .law_boxed(law)
+            .control(self.control)
+            .rule(self.rule)
+            .threads(self.threads);
+        if let Some(i) = self.integrator {
+            b = b.integrator_boxed(i);
+        }
+        if let Some(c) = self.calibrator {
+            b = b.calibration_boxed(c);
+        }
+        Ok(PeriodicSimulation::wrap(b.build()?))
     }
 }
 
@@ -296,6 +269,13 @@ impl<S: Space> PeriodicSimulation<S> {
         }
     }
 
+    fn wrap(sim: Simulation<Particles<S>, S>) -> Self {
+        Self {
+            sim,
+            snapshot: std::cell::OnceCell::new(),
+        }
+    }
+
     /// A simulation of `asm` under `law` and `control`. Tangential dashpots
     /// (`eta_t = beta eta_hat`) come from the law's
     /// [`ContactLaw::tangential_ratio`] and are off unless the law declares them.
@@ -325,124 +305,76 @@ impl<S: Space> PeriodicSimulation<S> {
         control: MacroControl<S>,
         integrator: Box<dyn Integrator<S>>,
     ) -> Result<Self> {
-        control.validate()?;
-        if asm.contacts.is_empty() {
-            return Err(Error::Empty {
-                what: "contacts of the periodic assembly",
-            });
-        }
-        let beta = law.tangential_ratio().unwrap_or(0.0);
-        let mut asm = asm;
-        asm.update_geometry()?;
-        let mut sim = Self {
-            h0: asm.cell.h,
-            asm,
-            law,
-            beta,
-            control,
-            integrator,
-            rule: ContactRule::bonded(),
-            calibrator: None,
-            state: AssemblyState::default(),
-            system: DampingSystem::default(),
-            step_system: DampingSystem::default(),
-            eta: vec![],
-            time: 0.0,
-            counters: Counters::default(),
-            pos_buf: vec![],
-            branch_buf: vec![],
-            u_buf: vec![],
-            groups: vec![],
-            result: CellResult::default(),
-            omega: vec![],
-            angle: vec![],
-            inertia: vec![],
-        };
-        sim.groups = vec![Group::Free; sim.asm.len()];
-        sim.ensure_spins();
-        let init = sim.law.initial_needs();
-        sim.compute_state(init)?;
-        let positions = sim.asm.positions();
-        let (g, _) = split(&mut sim.asm, &positions);
-        sim.law.init(g, &sim.state)?;
-        Ok(sim)
+        Self::builder(asm)
+            .law_boxed(law)
+            .control(control)
+            .integrator_boxed(integrator)
+            .build()
     }
 
     /// Sets the contact rule (default: bonded, nothing forms or breaks).
+    ///
+    /// Errors: an invalid rule ([`ContactRule::validate`]).
     pub fn with_rule(mut self, rule: ContactRule) -> Result<Self> {
-        rule.validate()?;
-        self.rule = rule;
+        self.sim.set_cell_rule(rule)?;
         Ok(self)
     }
 
     /// Enables relaxed calibration ([`Calibrator`] in 2D, or any [`CellCalibration`]).
     pub fn with_calibration(mut self, calibrator: impl CellCalibration<S> + 'static) -> Self {
-        self.calibrator = Some(Box::new(calibrator));
+        self.sim.set_cell_calibration(Box::new(calibrator));
         self
     }
 
-    /// The assembly.
-    pub fn assembly(&self) -> &PeriodicAssembly<S> {
-        &self.asm
-    }
-    /// Time (s).
-    pub fn time(&self) -> f64 {
-        self.time
-    }
-    /// Steps taken.
-    pub fn steps(&self) -> u64 {
-        self.counters.steps
-    }
-    /// Work counters (steps, law evaluations, psi estimates, contacts formed and broken).
-    pub fn counters(&self) -> &Counters {
-        &self.counters
-    }
-    /// The integrator's name.
-    pub fn integrator_name(&self) -> &'static str {
-        self.integrator.name()
-    }
     /// Lends the integrator a pool of `threads` worker threads (1: none); results are
     /// bitwise the same for any count.
     ///
     /// Errors: [`Error::InvalidCount`] for 0, [`Error::ThreadPool`] when the pool cannot
     /// start.
     pub fn with_threads(mut self, threads: usize) -> Result<Self> {
-        if threads == 0 {
-            return Err(Error::InvalidCount {
-                what: "worker threads",
-                value: 0,
-                requirement: ">= 1",
-            });
-        }
-        let pool = if threads > 1 {
-            Some(std::sync::Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .map_err(|e| Error::ThreadPool {
-                        reason: e.to_string(),
-                    })?,
-            ))
-        } else {
-            None
-        };
-        self.integrator.set_thread_pool(pool);
+        self.sim.set_threads(threads)?;
         Ok(self)
     }
 
-    /// Spins exist while the tangential ratio is positive (declared by the law or
-    /// calibrated).
-    fn ensure_spins(&mut self) {
-        if self.beta > 0.0 && self.omega.len() != self.asm.len() {
-            let n = self.asm.len();
-            self.omega = vec![<S::Spin as Vector>::ZERO; n];
-            self.angle = vec![<S::Spin as Vector>::ZERO; n];
-            self.inertia = super::homogenise::inertias(&self.asm);
-        }
+    /// The simulation this cell runs in.
+    pub fn simulation(&self) -> &Simulation<Particles<S>, S> {
+        &self.sim
+    }
+    /// The simulation, owned (to step and observe it as any other).
+    pub fn into_simulation(self) -> Simulation<Particles<S>, S> {
+        self.sim
+    }
+
+    /// The assembly: cell, fractional coordinates, fluctuation velocities, contacts with
+    /// their image shifts (of the current state).
+    pub fn assembly(&self) -> &PeriodicAssembly<S> {
+        self.snapshot.get_or_init(|| {
+            self.sim
+                .periodic_assembly()
+                .expect("a periodic simulation runs in a periodic cell")
+        })
+    }
+    /// Time (s).
+    pub fn time(&self) -> f64 {
+        self.sim.time()
+    }
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.sim.counters().steps
+    }
+    /// Work counters (steps, law evaluations, psi estimates, contacts formed and broken).
+    pub fn counters(&self) -> &Counters {
+        self.sim.counters()
+    }
+    /// The integrator's name.
+    pub fn integrator_name(&self) -> &'static str {
+        self.sim.integrator_name()
     }
     /// Deformation gradient of the cell since the start, `F = h h0^-1`.
     pub fn deformation(&self) -> S::CellMatrix {
-        self.asm.cell.h * self.h0.inverse()
+        self.sim
+            .deformation()
+            .expect("a periodic simulation runs in a periodic cell")
     }
     /// Engineering strain along the loading axis, `F_aa - 1` (y in 2D, z in 3D).
     pub fn strain_axial(&self) -> f64 {
@@ -450,204 +382,52 @@ impl<S: Space> PeriodicSimulation<S> {
     }
     /// Tangential ratio in force (law's or calibrated).
     pub fn beta(&self) -> f64 {
-        self.beta
+        self.sim.tangential_ratio()
     }
     /// Particle spins (rad/s), present with tangential dashpots (objective: they act on
     /// the contact point's relative velocity, `crate::damping` module docs).
     pub fn spins(&self) -> Option<&[S::Spin]> {
-        (!self.omega.is_empty()).then_some(self.omega.as_slice())
+        self.sim.spins()
     }
     /// The calibration, if any.
     pub fn calibration(&self) -> Option<&dyn CellCalibration<S>> {
-        self.calibrator.as_deref()
+        self.sim.calibration()
     }
     /// The dashpot coefficients in use (N s/m per unit thickness), after calibration.
     pub fn coefficients(&self) -> &[f64] {
-        &self.eta
-    }
-
-    fn compute_state(&mut self, needs: crate::contact::Needs) -> Result<()> {
-        let n = self.asm.len();
-        self.state.particles = n;
-        self.state.mean_mass = self.asm.masses.iter().sum::<f64>() / n as f64;
-        if let Some(order) = needs.psi_order {
-            let z = self.asm.coordination();
-            self.state.psi = Some(S::Density::fit_unit_normals(
-                self.asm.contacts.normals(),
-                order,
-                z,
-            )?);
-            self.counters.psi_estimates += 1;
-        }
-        if needs.gamma {
-            self.state.gamma = Some(self.asm.gamma());
-            self.counters.gamma_estimates += 1;
-        }
-        Ok(())
-    }
-
-    /// Contacts: break and form by the rule.
-    fn topology(&mut self) -> Result<()> {
-        if let Some(b) = self.rule.break_ratio {
-            self.counters.break_checks += 1;
-            let broken =
-                crate::contact::break_contacts_images(&mut self.asm.contacts, b, |_, _, _| {})?;
-            self.counters.contacts_broken += broken as u64;
-        }
-        if self.rule.form_on_touch {
-            self.counters.contact_formation_checks += 1;
-            self.counters.contacts_formed += self.asm.form_touching()? as u64;
-        }
-        if self.asm.contacts.is_empty() {
-            return Err(Error::Empty {
-                what: "contacts of the periodic assembly",
-            });
-        }
-        Ok(())
-    }
-
-    /// Evaluates the law (and the calibration weights) for the current configuration.
-    fn coefficients_now(&mut self, calibrate: bool) -> Result<Option<CalibrationReport>> {
-        self.compute_state(self.law.needs())?;
-        let mut positions = std::mem::take(&mut self.pos_buf);
-        self.asm.positions_into(&mut positions);
-        let (g, eta) = split(&mut self.asm, &positions);
-        self.law.dashpots(g, &self.state, eta)?;
-        if let Some(&bad) = eta.iter().find(|e| !(e.is_finite() && **e > 0.0)) {
-            return Err(Error::NonPositive {
-                what: "dashpot coefficient from the contact law",
-                value: bad,
-            });
-        }
-        self.pos_buf = positions;
-        self.eta.clear();
-        self.eta.extend_from_slice(self.asm.contacts.eta_hat());
-        let mut report = None;
-        if let Some(cal) = self.calibrator.as_mut() {
-            if calibrate {
-                let branches: Vec<S::Vector> = (0..self.asm.contacts.len())
-                    .map(|k| self.asm.branch(k))
-                    .collect();
-                let cell = CellParts {
-                    parts: super::homogenise::Parts {
-                        contacts: &self.asm.contacts,
-                        branches: &branches,
-                        radii: &self.asm.radii,
-                        masses: &self.asm.masses,
-                    },
-                    area: self.asm.cell.area(),
-                };
-                report = Some(cal.calibrate_cell(&mut self.system, &cell, &self.eta)?);
-            }
-            self.beta = cal.beta().unwrap_or(self.beta);
-            for (e, n) in self.eta.iter_mut().zip(self.asm.contacts.normals()) {
-                *e *= cal.multiplier(*n);
-            }
-        }
-        Ok(report)
+        self.sim.contacts().eta_hat()
     }
 
     /// The relaxed and affine tensors of the current configuration with the current
-    /// coefficients (one factorisation, three solves).
+    /// coefficients (one factorisation, `VOIGT` solves).
     pub fn homogenise(&mut self) -> Result<Homogenised<S>> {
-        self.asm.update_geometry()?;
-        self.coefficients_now(false)?;
-        super::homogenise::homogenise_with(&mut self.system, &self.asm, &self.eta, self.beta)
+        self.snapshot.take();
+        self.sim.homogenise()
     }
 
-    /// Advances one step: geometry through the images, contact topology, the law (and the
-    /// calibration), then the integrator's step with the cell's macroscopic closure, then
-    /// the cell `h <- (I + dt L) h` and the fractional positions `s <- s + dt h^-1 u`.
+    /// Advances one step of the pipeline ([`Simulation::step`] in a periodic cell):
+    /// geometry through the images, contact topology, the law (and the calibration), then
+    /// the integrator's step with the cell's macroscopic closure, then the cell
+    /// `h <- (I + dt L) h` and the fractional positions `s <- s + dt h^-1 u`.
     ///
     /// Errors: the law's errors, a singular macroscopic system (e.g. stress control on a
     /// cell that cannot resist it), non-finite results.
     pub fn step(&mut self) -> Result<PeriodicStep<S>> {
-        self.asm.update_geometry()?;
-        self.topology()?;
-        let calibrate = self
-            .calibrator
-            .as_ref()
-            .is_some_and(|c| self.counters.steps.is_multiple_of(c.every() as u64));
-        let report = self.coefficients_now(calibrate)?;
-        self.counters.law_evaluations += 1;
-        // The integrator reads the coefficients in use (calibrated) from the contacts.
-        self.asm.contacts.eta_hat.copy_from_slice(&self.eta);
-        self.ensure_spins();
-        let mut branches = std::mem::take(&mut self.branch_buf);
-        branches.clear();
-        branches.extend((0..self.asm.contacts.len()).map(|k| self.asm.branch(k)));
-        let mut u = std::mem::take(&mut self.u_buf);
-        u.clear();
-        u.extend_from_slice(&self.asm.u);
-        let mut x = std::mem::take(&mut self.pos_buf);
-        let area = self.asm.cell.area();
-        let spins = (self.beta > 0.0).then(|| SpinSystem {
-            omega: &mut self.omega,
-            angle: &mut self.angle,
-            inertia: &self.inertia,
-            beta: self.beta,
-        });
-        let info = self.integrator.step(StepSystem {
-            x: &mut x,
-            v: &mut u,
-            masses: &self.asm.masses,
-            radii: &self.asm.radii,
-            groups: &self.groups,
-            contacts: &self.asm.contacts,
-            f_ext: &[],
-            motions: &[GroupMotion::Free; 3],
-            geometry_fresh: true,
-            spins,
-            cell: Some(&mut CellStepData {
-                branches: &branches,
-                area,
-                control: &self.control,
-                result: &mut self.result,
-                system: &mut self.step_system,
-            }),
-        });
-        self.pos_buf = x;
-        self.branch_buf = branches;
-        let info = match info {
-            Ok(info) => info,
-            Err(e) => {
-                self.u_buf = u;
-                return Err(e);
-            }
-        };
-        let e = self.result.rate;
-        let dt = info.dt;
-        // Advance: h <- (I + dt L) h, s <- s + dt h^-1 u.
-        let lmat = S::rate_matrix(e.as_ref());
-        let h_new = (S::CellMatrix::IDENTITY + lmat * dt) * self.asm.cell.h;
-        positive("cell area (volume) after the step", h_new.determinant())?;
-        let inv = h_new.inverse();
-        self.asm.cell.h = h_new;
-        for (s, v) in self.asm.s.iter_mut().zip(&u) {
-            *s += inv.apply(*v * dt);
-        }
-        std::mem::swap(&mut self.asm.u, &mut u);
-        self.u_buf = u;
-        self.asm.wrap();
-        self.time += dt;
-        self.counters.steps += 1;
+        self.snapshot.take();
+        let info = self.sim.step()?;
+        let (tensors, calibration) = self.sim.take_cell_report();
+        let r = self
+            .sim
+            .last_cell_step()
+            .expect("a periodic simulation runs in a periodic cell");
         Ok(PeriodicStep {
-            dt,
-            rate: e,
-            stress: self.result.stress,
-            tensors: self.result.tensors.take(),
-            calibration: report,
+            dt: info.dt,
+            rate: r.rate,
+            stress: r.stress,
+            tensors,
+            calibration,
         })
     }
-}
-
-/// The contact geometry of the periodic assembly for a law.
-fn split<'a, S: Space>(
-    asm: &'a mut PeriodicAssembly<S>,
-    positions: &'a [S::Vector],
-) -> (ContactGeometry<'a, S>, &'a mut [f64]) {
-    asm.contacts
-        .split_for_law(positions, &asm.radii, &asm.masses)
 }
 
 /// The cell's part of one step, handed to the integrator as the domain's macroscopic
@@ -656,15 +436,15 @@ fn split<'a, S: Space>(
 #[derive(Debug)]
 pub(crate) struct CellStepData<'a, S: Space = D2> {
     /// Branch vectors of the contacts through their images, `h (s_j + k - s_i)` (m).
-    branches: &'a [S::Vector],
+    pub branches: &'a [S::Vector],
     /// Cell area (m^2; volume in 3D).
-    area: f64,
+    pub area: f64,
     /// Per Voigt component an imposed rate or an imposed stress.
-    control: &'a MacroControl<S>,
+    pub control: &'a MacroControl<S>,
     /// What the step found.
-    result: &'a mut CellResult<S>,
+    pub result: &'a mut CellResult<S>,
     /// The implicit steps' damping system (pattern and factorisation kept).
-    system: &'a mut DampingSystem<S>,
+    pub system: &'a mut DampingSystem<S>,
 }
 
 impl<S: Space> CellClosure<S> for CellStepData<'_, S> {
@@ -1030,8 +810,8 @@ impl PeriodicSimulation<D2> {
     }
     /// The [`Calibrator`], if the cell calibrates with one.
     pub fn calibrator(&self) -> Option<&Calibrator> {
-        self.calibrator
-            .as_deref()
+        self.sim
+            .calibration()
             .and_then(|c| c.as_any().downcast_ref::<Calibrator>())
     }
 }
