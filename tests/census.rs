@@ -721,6 +721,73 @@ fn census() -> Vec<Case> {
             sim.modify_spins(|w| w.fill(1.0))
         }
     );
+    case!(
+        c,
+        f,
+        "macroscopic control in a bounded domain",
+        Error::UnsupportedEffect { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .control(viscodem::periodic::MacroControl::uniaxial_stress(1.0))
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "relaxed calibration in a bounded domain",
+        Error::UnsupportedEffect { .. },
+        {
+            let s = small_lattice();
+            Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .calibration(viscodem::periodic::Calibrator::new(1.0, 1).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "a loading in a periodic cell",
+        Error::UnsupportedEffect { .. },
+        {
+            Simulation::periodic(periodic_lattice())
+                .law(Raw::constant(1.0).unwrap())
+                .loading(viscodem::loading::Gravity::new(DVec2::new(0.0, -9.81)).unwrap())
+                .build()
+        }
+    );
+    case!(
+        c,
+        f,
+        "homogenisation of a bounded specimen",
+        Error::UnsupportedEffect { .. },
+        {
+            let s = small_lattice();
+            let mut sim = Simulation::builder(s.particles)
+                .contacts(s.bonds)
+                .law(Raw::constant(1.0).unwrap())
+                .build()
+                .unwrap();
+            sim.homogenise()
+        }
+    );
+    case!(
+        c,
+        f,
+        "a periodic cell's control NaN",
+        Error::NonFinite { .. },
+        {
+            Simulation::periodic(periodic_lattice())
+                .law(Raw::constant(1.0).unwrap())
+                .control(viscodem::periodic::MacroControl::uniaxial_stress(f64::NAN))
+                .build()
+        }
+    );
     case!(c, f, "spin NaN", Error::NonFinite { .. }, {
         let s = small_lattice();
         let mut sim = Simulation::builder(s.particles)

@@ -737,3 +737,80 @@ fn explicit_cell_step_takes_the_stability_bound() {
         );
     }
 }
+
+/// The periodic cell is a domain of the one `Simulation`: built from plain particles
+/// (`Domain::Periodic`, default contacts detected through the images with their minimum
+/// image) it steps as the assembly's `PeriodicSimulation` does, to round-off (the
+/// contacts come in another order); its observer reads the cell: the stress is the
+/// imposed one, `eta_meas` and the lateral ratio those of the step, the strain that of
+/// the deformation gradient, and the power balance closes (the contact forces' power on
+/// the affine velocities is what the fluctuations dissipate, to the 1e-9 regularisation).
+#[test]
+fn periodic_cell_is_a_domain_of_the_simulation() {
+    use viscodem::periodic::periodic_hex_lattice;
+    use viscodem::{Domain, Particles, Simulation};
+    let a = 0.5;
+    // Slightly overlapping neighbours, so that detection by touch finds the six bonds.
+    let asm = periodic_hex_lattice(6, 6, a, 1.95 * a, 1.0).unwrap();
+    let sigma = 1e-3;
+    let dt = 1e-4;
+    let mut reference = PeriodicSimulation::builder(asm.clone())
+        .law(viscodem::contact::Corrected::new(1.0).unwrap())
+        .control(MacroControl::uniaxial_stress(sigma))
+        .integrator(InertiaFree::new(StepControl::Time(dt)).unwrap())
+        .build()
+        .unwrap();
+    let particles =
+        Particles::uniform(asm.positions(), a, 1.0, vec![Default::default(); asm.len()]).unwrap();
+    let mut sim = Simulation::builder(particles)
+        .domain(Domain::Periodic(*asm.cell()))
+        .control(MacroControl::uniaxial_stress(sigma))
+        .law(viscodem::contact::Corrected::new(1.0).unwrap())
+        .integrator(InertiaFree::new(StepControl::Time(dt)).unwrap())
+        .rule(viscodem::contact::ContactRule::bonded())
+        .build()
+        .unwrap();
+    assert_eq!(sim.contacts().len(), asm.contacts().len());
+    assert_eq!(
+        sim.contacts().images().map(|k| k.len()),
+        Some(asm.contacts().len())
+    );
+    for _ in 0..5 {
+        let st = reference.step().unwrap();
+        let info = sim.step().unwrap();
+        assert_eq!(info.dt, st.dt);
+        let r = sim.last_cell_step().unwrap();
+        for k in 0..3 {
+            let scale = st.rate[1].abs();
+            assert!((r.rate[k] - st.rate[k]).abs() <= 1e-11 * scale, "rate {k}");
+        }
+        // A hexagonal lattice is isotropic and relaxes affinely: lateral ratio 1/3.
+        approx::assert_relative_eq!(st.lateral_ratio(), 1.0 / 3.0, max_relative = 1e-6);
+    }
+    let f = sim.deformation().unwrap();
+    let fr = reference.deformation();
+    assert!((f - fr).to_cols_array().iter().all(|d| d.abs() < 1e-12));
+    approx::assert_relative_eq!(sim.strain(), reference.strain_yy(), max_relative = 1e-9);
+    assert!(sim.strain() > 0.0, "tension");
+    let o = sim.observe().unwrap();
+    let rate = sim.last_cell_step().unwrap().rate;
+    approx::assert_relative_eq!(o.stress[1][1], sigma, max_relative = 1e-4);
+    assert!(o.stress[0][0].abs() < 1e-4 * sigma);
+    approx::assert_relative_eq!(o.strain_rate, rate[1], max_relative = 1e-15);
+    approx::assert_relative_eq!(o.lateral_ratio, -rate[0] / rate[1], max_relative = 1e-15);
+    approx::assert_relative_eq!(o.eta_meas, o.axial_stress / rate[1], max_relative = 1e-15);
+    approx::assert_relative_eq!(o.area, sim.cell().unwrap().area(), max_relative = 1e-15);
+    approx::assert_relative_eq!(o.external_power, o.dissipation, max_relative = 1e-6);
+    assert!(o.dissipation > 0.0);
+    // The same tensors from the simulation and from the wrapper's.
+    let h1 = sim.homogenise().unwrap();
+    let h2 = reference.homogenise().unwrap();
+    assert!(h1.relaxed.sub(&h2.relaxed).norm() <= 1e-12 * h2.relaxed.norm());
+    // The wrapper is the simulation.
+    assert_eq!(reference.simulation().counters().steps, 5);
+    assert!(reference
+        .assembly()
+        .fractional()
+        .iter()
+        .all(|s| s.x >= 0.0 && s.x < 1.0));
+}
