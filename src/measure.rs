@@ -109,6 +109,19 @@ pub struct Observation<S: Space = D2> {
     pub kinetic_energy: f64,
 }
 
+/// The surface layer of a bounded specimen: the particles whose centre lies within
+/// `width` (m) of a face of the envelope ([`Extent`]), every face (the free surfaces and
+/// the platen faces). Hold them at the affine velocity to measure the interior
+/// ([`crate::periodic::homogenise_kinematic`]).
+pub fn surface_layer<S: Space>(x: &[S::Vector], radii: &[f64], width: f64) -> Vec<bool> {
+    let e = Extent::<S>::of(x, radii);
+    x.iter()
+        .map(|p| {
+            (0..S::DIM).any(|k| p.get(k) - e.lo.get(k) < width || e.hi.get(k) - p.get(k) < width)
+        })
+        .collect()
+}
+
 /// Specimen height between the platens and its rate: the mass-weighted mean height of
 /// the [`Group::Top`](crate::Group::Top) particles minus that of the
 /// [`Group::Bottom`](crate::Group::Bottom) ones, `(h, hdot)`; `None` without both groups.

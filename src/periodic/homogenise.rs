@@ -138,8 +138,13 @@ pub const REGULARISATION: f64 = 1e-9;
 /// `X = C^-1 B`. The sparse pattern and the symbolic analysis are kept while the contact
 /// topology is unchanged.
 pub struct DampingSystem<S: Space = D2> {
-    key: Option<(u64, usize, usize, bool)>,
+    key: Option<(u64, usize, usize, bool, u64)>,
     dofs: DofMap,
+    /// Particles whose fluctuation (and spin) is held at zero (kinematic boundary
+    /// conditions of a bounded specimen's surface layer); empty for a periodic cell.
+    fixed: Vec<bool>,
+    /// Right-hand side the couplings to held particles go to (they are zero).
+    held: Vec<f64>,
     sys: SparseSystem,
     /// Coupling `B`, column-major `ndof x VOIGT`.
     pub(crate) b: Vec<f64>,
@@ -156,6 +161,8 @@ impl<S: Space> Default for DampingSystem<S> {
         Self {
             key: None,
             dofs: DofMap::default(),
+            fixed: vec![],
+            held: vec![],
             sys: SparseSystem::default(),
             b: vec![],
             d: voigt_zero::<S>(),
@@ -186,7 +193,36 @@ impl<S: Space> DampingSystem<S> {
         let (dim, sd) = (S::DIM as u32, <S::Spin as Vector>::DIM as u32);
         let d = &mut self.dofs;
         d.dim = S::DIM;
-        if spins {
+        if !self.fixed.is_empty() {
+            // Held particles: every component prescribed (zero); the others numbered in
+            // particle order, velocities first, then the spins.
+            let free: Vec<u32> = {
+                let mut next = 0u32;
+                self.fixed
+                    .iter()
+                    .map(|&f| {
+                        let r = next;
+                        next += u32::from(!f);
+                        r
+                    })
+                    .collect()
+            };
+            let nfree = self.fixed.iter().filter(|f| !**f).count() as u32;
+            d.comps = if spins { S::DIM + sd as usize } else { S::DIM };
+            d.dof = (0..n)
+                .flat_map(|p| {
+                    let (held, q) = (self.fixed[p], free[p]);
+                    let tr = (0..dim).map(move |a| dim * q + a);
+                    let sp = (0..sd).map(move |k| dim * nfree + sd * q + k);
+                    let sp = sp.take(if spins { sd as usize } else { 0 });
+                    tr.chain(sp)
+                        .map(move |i| if held { Dof::Fixed(0.0) } else { Dof::Free(i) })
+                })
+                .collect();
+            d.ndof = d.comps * nfree as usize;
+            let inertia = inertias_of::<S>(p.masses, p.radii);
+            d.finish(p.masses, spins.then_some(inertia.as_slice()));
+        } else if spins {
             d.comps = S::DIM + <S::Spin as Vector>::DIM;
             d.dof = (0..n as u32)
                 .flat_map(|p| {
@@ -279,7 +315,22 @@ impl<S: Space> DampingSystem<S> {
         }
         let n = p.masses.len();
         let spins = beta > 0.0;
-        let key = (c.topology_version(), c.len(), n, spins);
+        if !self.fixed.is_empty() && self.fixed.len() != n {
+            return Err(Error::LengthMismatch {
+                what: "held-particle mask",
+                got: self.fixed.len(),
+                expected: n,
+            });
+        }
+        let mask = self
+            .fixed
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| **f)
+            .fold(0xcbf2_9ce4_8422_2325u64, |h, (i, _)| {
+                (h ^ i as u64).wrapping_mul(0x0100_0000_01b3)
+            });
+        let key = (c.topology_version(), c.len(), n, spins, mask);
         if self.key != Some(key) {
             self.build_pattern(p, spins)?;
             self.key = Some(key);
@@ -291,7 +342,9 @@ impl<S: Space> DampingSystem<S> {
         self.b.resize(nv * nd, 0.0);
         self.d = voigt_zero::<S>();
         let mut blk = [0.0; 144];
-        let mut no_rhs: [f64; 0] = [];
+        let mut held = std::mem::take(&mut self.held);
+        held.clear();
+        held.resize(if self.fixed.is_empty() { 0 } else { nd }, 0.0);
         let mut g = [S::Vector::ZERO; 6];
         let mut kg = [S::Vector::ZERO; 6];
         let comps = self.dofs.comps;
@@ -319,20 +372,24 @@ impl<S: Space> DampingSystem<S> {
                 let l = lever_arms(c.length[k], p.radii[i], p.radii[j]);
                 S::block(comps, nrm, en, et, l, false, &mut blk);
                 self.sys
-                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut no_rhs);
+                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut held);
                 // dW/d omega = -(the torque of the affine mode's relative velocity).
                 let zero = [<S::Spin as Vector>::ZERO; 2];
                 for (m, gm) in g.iter().take(nv).enumerate() {
                     let t = S::dashpot(nrm, en, et, l, *gm, zero).torque;
                     for q in 0..sd {
-                        self.b[m * nd + dim * n + sd * i + q] -= t[0].get(q);
-                        self.b[m * nd + dim * n + sd * j + q] -= t[1].get(q);
+                        if let Dof::Free(d) = self.dofs.get(i, dim + q) {
+                            self.b[m * nd + d as usize] -= t[0].get(q);
+                        }
+                        if let Dof::Free(d) = self.dofs.get(j, dim + q) {
+                            self.b[m * nd + d as usize] -= t[1].get(q);
+                        }
                     }
                 }
             } else {
                 S::block(dim, nrm, en, et, [0.0; 2], true, &mut blk);
                 self.sys
-                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut no_rhs);
+                    .add_block(&self.dofs, k, (i, j), &blk[..bs], &mut held);
             }
             if i == j {
                 continue;
@@ -340,13 +397,18 @@ impl<S: Space> DampingSystem<S> {
             // dW/du_j = K dv, dW/du_i = -K dv: B gets +K g at j, -K g at i.
             for (m, v) in kg.iter().take(nv).enumerate() {
                 for a in 0..dim {
-                    self.b[m * nd + dim * j + a] += v.get(a);
+                    if let Dof::Free(d) = self.dofs.get(j, a) {
+                        self.b[m * nd + d as usize] += v.get(a);
+                    }
                 }
                 for a in 0..dim {
-                    self.b[m * nd + dim * i + a] -= v.get(a);
+                    if let Dof::Free(d) = self.dofs.get(i, a) {
+                        self.b[m * nd + d as usize] -= v.get(a);
+                    }
                 }
             }
         }
+        self.held = held;
         let s = &mut self.sys;
         let mean_diag = s.diag.iter().map(|&d| s.values[d]).sum::<f64>() / nd as f64;
         for (dof, &d) in s.diag.iter().enumerate() {
@@ -461,4 +523,72 @@ pub fn homogenise_with<S: Space>(
     sys.assemble_factor(asm, eta_n, beta, 0.0)?;
     let s = sys.relax()?;
     Ok(Homogenised::from_voigt(sys.d, s, asm.cell.area()))
+}
+
+/// The relaxed and affine tensors of a bounded specimen under kinematic boundary
+/// conditions: the particles marked in `held` move with the affine velocity (their
+/// fluctuations and spins are zero), the others relax (`C_ff u_f = -B_f e`), so that the
+/// relaxed tensor is `(D - B_f^T C_ff^-1 B_f) / area` with `D` and `B` over every contact
+/// (branches `x_j - x_i`, through the image along x in a domain periodic along x).
+/// Holding a surface layer of a few diameters ([`crate::measure::surface_layer`]) gives the
+/// response of the interior without its free surfaces: one factorisation, `VOIGT` solves,
+/// as [`homogenise`] of a periodic cell. `area` is the region's (m^2; volume in 3D), e.g.
+/// the envelope's; `beta` the tangential ratio (0: normal dashpots only).
+///
+/// Errors: mismatched lengths, a coefficient that is not finite and positive, a singular
+/// damping matrix, a non-positive area.
+#[allow(clippy::too_many_arguments)]
+pub fn homogenise_kinematic<S: Space>(
+    sys: &mut DampingSystem<S>,
+    x: &[S::Vector],
+    radii: &[f64],
+    masses: &[f64],
+    contacts: &ContactList<S>,
+    eta_n: &[f64],
+    beta: f64,
+    held: &[bool],
+    area: f64,
+) -> Result<Homogenised<S>> {
+    positive("region area (volume in 3D)", area)?;
+    if !(beta.is_finite() && beta >= 0.0) {
+        return Err(Error::OutOfRange {
+            what: "tangential ratio beta",
+            value: beta,
+            range: "[0, inf)",
+        });
+    }
+    for (what, len) in [
+        ("radii", radii.len()),
+        ("masses", masses.len()),
+        ("held mask", held.len()),
+    ] {
+        if len != x.len() {
+            return Err(Error::LengthMismatch {
+                what,
+                got: len,
+                expected: x.len(),
+            });
+        }
+    }
+    contacts.check_indices(x.len())?;
+    let branches: Vec<S::Vector> = (0..contacts.len()).map(|c| contacts.branch(x, c)).collect();
+    let parts = Parts {
+        contacts,
+        branches: &branches,
+        radii,
+        masses,
+    };
+    sys.fixed.clear();
+    sys.fixed.extend_from_slice(held);
+    if !held.iter().any(|h| !*h) {
+        // Everything held: the affine tensor.
+        sys.fixed.clear();
+        sys.assemble_factor_parts(&parts, eta_n, beta, 0.0)?;
+        return Ok(Homogenised::from_voigt(sys.d, sys.d, area));
+    }
+    let r = sys.assemble_factor_parts(&parts, eta_n, beta, 0.0);
+    let out = r.and_then(|_| sys.relax());
+    sys.fixed.clear();
+    let s = out?;
+    Ok(Homogenised::from_voigt(sys.d, s, area))
 }

@@ -16,8 +16,8 @@ mod simulation;
 pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
 pub use cell::{periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly};
 pub use homogenise::{
-    homogenise, homogenise_with, tensor_from_voigt, DampingSystem, Homogenised, Moduli,
-    REGULARISATION,
+    homogenise, homogenise_kinematic, homogenise_with, tensor_from_voigt, DampingSystem,
+    Homogenised, Moduli, REGULARISATION,
 };
 pub use simulation::{
     Macro, MacroControl, PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep,
