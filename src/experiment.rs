@@ -3,7 +3,7 @@
 //! `eta_meas` (eq. 10), the affine `eta` of the current contacts, the lateral ratio, `Z`
 //! and `gamma` at fixed strain marks.
 
-use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw};
+use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw, Relaxed};
 use crate::error::{positive, Result};
 use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
@@ -28,6 +28,14 @@ pub enum LawChoice {
         /// Local exact weights instead of a local Fourier `psi`.
         exact: bool,
     },
+    /// Eq. 9 recalibrated on the relaxed tensor of the specimen's interior
+    /// ([`Relaxed`] over [`Corrected`] with the 2D [`crate::periodic::Calibrator`]).
+    Relaxed {
+        /// Surface layer held at the affine velocity (mean diameters).
+        layer: f64,
+        /// Law evaluations between calibrations.
+        every: usize,
+    },
 }
 
 impl Default for LawChoice {
@@ -48,6 +56,7 @@ impl LawChoice {
             LawChoice::Exact => "exact",
             LawChoice::Local { exact: false, .. } => "local",
             LawChoice::Local { exact: true, .. } => "local-exact",
+            LawChoice::Relaxed { .. } => "relaxed",
         }
     }
     /// The law for target viscosity `eta`.
@@ -61,6 +70,11 @@ impl LawChoice {
             } else {
                 Local::fourier(eta, radius)?
             }),
+            LawChoice::Relaxed { layer, every } => Box::new(Relaxed::new(
+                Corrected::new(eta)?,
+                crate::periodic::Calibrator::new(eta, every)?,
+                layer,
+            )?),
         })
     }
 }

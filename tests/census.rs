@@ -724,6 +724,27 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
+        "relaxed law with a calibrated tangential ratio",
+        Error::UnsupportedEffect { .. },
+        viscodem::contact::Relaxed::new(
+            Raw::constant(1.0).unwrap(),
+            viscodem::periodic::Calibrator::new(1.0, 1)
+                .unwrap()
+                .with_tangential(0.1)
+                .unwrap(),
+            1.0,
+        )
+    );
+    case!(c, f, "relaxed law layer 0", Error::NonPositive { .. }, {
+        viscodem::contact::Relaxed::new(
+            Raw::constant(1.0).unwrap(),
+            viscodem::periodic::Calibrator::new(1.0, 1).unwrap(),
+            0.0,
+        )
+    });
+    case!(
+        c,
+        f,
         "macroscopic control in a bounded domain",
         Error::UnsupportedEffect { .. },
         {

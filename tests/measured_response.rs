@@ -88,3 +88,76 @@ fn a_disordered_interior_relaxes_and_stiffens_with_the_layer() {
         max_relative = 1e-12
     );
 }
+
+/// The relaxed law's defining property: after it calibrates, the interior's relaxed tensor
+/// (its surface layer held) with the coefficients it set is isotropic with the uniaxial
+/// response `16/15 eta` (to the calibration's tolerance), whatever the base law's drift.
+#[test]
+fn the_relaxed_law_holds_the_interior_at_the_target() {
+    use viscodem::contact::{Corrected, Relaxed};
+    use viscodem::periodic::Calibrator;
+    use viscodem::Simulation;
+    let s = disordered_packing(&PackingParams {
+        n: 400,
+        seed: 7,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let eta = 2.0;
+    let layer = 1.0;
+    let law = Relaxed::new(
+        Corrected::new(eta).unwrap(),
+        Calibrator::new(eta, 10).unwrap(),
+        layer,
+    )
+    .unwrap();
+    let mut sim = Simulation::builder(s.particles.clone())
+        .contacts(s.bonds.clone())
+        .law(law)
+        .build()
+        .unwrap();
+    sim.observe().unwrap();
+    let p = sim.particles();
+    let d = 2.0 * s.a;
+    let held = surface_layer::<D2>(p.positions(), p.radii(), layer * d);
+    let area = Extent::of(p.positions(), p.radii()).area();
+    let c = sim.contacts();
+    let h = homogenise_kinematic(
+        &mut DampingSystem::default(),
+        p.positions(),
+        p.radii(),
+        p.masses(),
+        c,
+        c.eta_hat(),
+        0.0,
+        &held,
+        area,
+    )
+    .unwrap();
+    let m = h.relaxed_moduli().unwrap();
+    approx::assert_relative_eq!(m.uniaxial, 16.0 / 15.0 * eta, max_relative = 1e-6);
+    assert!(m.anisotropy < 1e-6, "anisotropy {}", m.anisotropy);
+    // The base law alone is below the target on this interior (the relaxation it corrects).
+    let base: Vec<f64> = {
+        let mut b = Simulation::builder(s.particles.clone())
+            .contacts(s.bonds.clone())
+            .law(Corrected::new(eta).unwrap())
+            .build()
+            .unwrap();
+        b.observe().unwrap();
+        b.contacts().eta_hat().to_vec()
+    };
+    let h0 = homogenise_kinematic(
+        &mut DampingSystem::default(),
+        p.positions(),
+        p.radii(),
+        p.masses(),
+        c,
+        &base,
+        0.0,
+        &held,
+        area,
+    )
+    .unwrap();
+    assert!(h0.relaxed_moduli().unwrap().uniaxial < 0.97 * 16.0 / 15.0 * eta);
+}

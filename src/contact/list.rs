@@ -189,6 +189,17 @@ impl<S: Space> ContactList<S> {
         }
         r
     }
+    /// A bounded contact list with the pairs, touching distances, normals and lengths of
+    /// a law's view (coefficients zero).
+    pub(crate) fn from_geometry(g: &crate::contact::ContactGeometry<'_, S>) -> Self {
+        let mut c = Self::empty();
+        for k in 0..g.first.len() {
+            c.push_unchecked(g.first[k] as usize, g.second[k] as usize, g.touching[k]);
+        }
+        c.normal.copy_from_slice(g.normals);
+        c.length.copy_from_slice(g.lengths);
+        c
+    }
     /// Makes this the (empty) contact list of a periodic cell.
     pub(crate) fn set_cell_periodic(&mut self) {
         self.periodic = Periodicity::Cell;

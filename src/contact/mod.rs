@@ -5,6 +5,7 @@ mod grid;
 mod law;
 mod list;
 mod local;
+mod relaxed;
 
 pub use grid::CellGrid;
 pub use law::{
@@ -16,3 +17,4 @@ pub(crate) use list::{
     break_contacts_images, image_x, normal_and_length, periodic_x_pairs, Periodicity,
 };
 pub use local::{lucy, lucy_inside, Local, LocalVariant};
+pub use relaxed::Relaxed;

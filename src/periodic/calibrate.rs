@@ -239,14 +239,18 @@ impl Calibrator {
         let mut eval = |q: &[f64; 5],
                         buf: &mut Vec<f64>,
                         sys: &mut DampingSystem|
-         -> Result<([[f64; 3]; 3], f64)> {
+         -> Result<Option<([[f64; 3]; 3], f64)>> {
             let w = [q[0], q[1], q[2], q[3]];
             let min = Self::factors(&w, cell.parts.contacts.normals(), base, buf);
+            if min <= 0.0 {
+                // Some coefficient would not be positive: not a candidate.
+                return Ok(None);
+            }
             evaluations += 1;
             sys.assemble_factor_parts(&cell.parts, buf, if np == 5 { q[4] } else { 0.0 }, 0.0)?;
             let s = sys.relax()?;
             let h = Homogenised::<D2>::from_voigt(sys.d, s, cell.area);
-            Ok((h.relaxed_voigt, min))
+            Ok(Some((h.relaxed_voigt, min)))
         };
         let mut q = [
             self.weights[0],
@@ -255,7 +259,15 @@ impl Calibrator {
             self.weights[3],
             self.beta.unwrap_or(0.0),
         ];
-        let (mut s, mut min) = eval(&q, &mut buf, sys)?;
+        let (mut s, mut min) = match eval(&q, &mut buf, sys)? {
+            Some(v) => v,
+            None => {
+                // The kept weights make some contact of the new configuration
+                // non-positive: start again from uniform weights.
+                q[..4].fill(0.0);
+                eval(&q, &mut buf, sys)?.expect("uniform weights give positive factors")
+            }
+        };
         let mut r = self.residuals(&s);
         let norm = |r: &[f64; 5]| r.iter().take(np).fold(0.0f64, |m, v| m.max(v.abs()));
         let mut iterations = 0;
@@ -267,7 +279,9 @@ impl Calibrator {
                 let hstep = 1e-6 * (1.0 + q[p].abs());
                 let mut qp = q;
                 qp[p] += hstep;
-                let (sp, _) = eval(&qp, &mut buf, sys)?;
+                let (sp, _) = eval(&qp, &mut buf, sys)?.ok_or(Error::Singular {
+                    system: "calibration Jacobian (a difference step leaves the positive factors)",
+                })?;
                 let rp = self.residuals(&sp);
                 for k in 0..np {
                     jac[k][p] = (rp[k] - r[k]) / hstep;
@@ -293,7 +307,10 @@ impl Calibrator {
                     t *= 0.5;
                     continue;
                 }
-                let (sn, mn) = eval(&qn, &mut buf, sys)?;
+                let Some((sn, mn)) = eval(&qn, &mut buf, sys)? else {
+                    t *= 0.5;
+                    continue;
+                };
                 let rn = self.residuals(&sn);
                 if mn >= MIN_FACTOR && norm(&rn) < norm(&r) {
                     q = qn;
@@ -315,6 +332,14 @@ impl Calibrator {
         }
         let t = crate::periodic::homogenise::tensor_from_voigt::<D2>(&s);
         let moduli = Moduli::of(&t)?;
+        if !(moduli.uniaxial.is_finite() && moduli.uniaxial > 0.0) {
+            // A configuration that cannot carry a uniaxial stress (a floppy network, or
+            // an interior too little constrained): no positive scale reaches the target.
+            return Err(Error::NonPositive {
+                what: "relaxed uniaxial response of the configuration (calibration)",
+                value: moduli.uniaxial,
+            });
+        }
         // The tensor is homogeneous of degree one in the coefficients.
         let target = 16.0 / 15.0 * self.eta;
         self.scale = target / moduli.uniaxial;

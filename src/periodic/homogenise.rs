@@ -463,6 +463,13 @@ impl<S: Space> DampingSystem<S> {
         Ok(s)
     }
 
+    /// Holds the particles marked in `held` at zero fluctuation in the next assemblies
+    /// (empty: none, a periodic cell).
+    pub(crate) fn set_held(&mut self, held: &[bool]) {
+        self.fixed.clear();
+        self.fixed.extend_from_slice(held);
+    }
+
     /// Unknowns (`DIM N`, or `(DIM + SPIN) N` with the spins of tangential dashpots).
     pub fn unknowns(&self) -> usize {
         self.dofs.ndof

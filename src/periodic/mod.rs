@@ -7,10 +7,10 @@
 //! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`], [`PeriodicBuilder`], [`MacroControl`], [`PeriodicIntegrator`] |
 //! | relaxed calibration | [`Calibrator`] |
 
-mod calibrate;
+pub(crate) mod calibrate;
 mod cell;
 pub(crate) mod domain;
-mod homogenise;
+pub(crate) mod homogenise;
 mod simulation;
 
 pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
