@@ -1,6 +1,7 @@
 //! The paper's experiment (the crate's main job): uniaxial tension and compression at
 //! constant stress to 30 % strain on the 1056-disk specimen, raw vs corrected (eq. 9, the
-//! paper's Fourier `psi`) vs exact isotropisation (docs/beyond.md) dashpots. Prints a
+//! paper's Fourier `psi`) vs exact isotropisation (docs/beyond.md) dashpots, then the
+//! relaxed law (docs/measured-response.md). Prints a
 //! table, writes `target/uniaxial/uniaxial.csv` and
 //! `target/uniaxial/uniaxial.svg` (eta_meas / eta against strain, like the paper's Fig. 3),
 //! plus VTU particle snapshots every 5 % strain with one `.pvd` series per case.
@@ -41,7 +42,16 @@ fn main() -> viscodem::Result<()> {
         rep.psi.sin_coefficients()
     );
     let mut runs: Vec<UniaxialRun> = vec![];
-    for law in [LawChoice::Raw, LawChoice::Corrected, LawChoice::Exact] {
+    for law in [
+        LawChoice::Raw,
+        LawChoice::Corrected,
+        LawChoice::Exact,
+        // The remedy of docs/measured-response.md (its rows follow the paper's three).
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 10,
+        },
+    ] {
         for tension in [true, false] {
             let case = UniaxialCase {
                 integrator,
@@ -128,7 +138,9 @@ fn main() -> viscodem::Result<()> {
     }
     let dir = std::path::Path::new("target/uniaxial");
     csv.write(dir.join("uniaxial.csv"))?;
-    let colors = ["#d62728", "#ff7f0e", "#1f77b4", "#2ca02c"];
+    let colors = [
+        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#7f7f7f",
+    ];
     let mut series: Vec<Series> = runs
         .iter()
         .zip(colors)

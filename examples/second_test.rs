@@ -1,0 +1,107 @@
+//! The second test of docs/measured-response.md: simple shear of a layer periodic in x
+//! between bonded platens, on a fresh specimen, predicted from the target tensor (eq. 8
+//! with `nu = 1/4`: an isotropic 2D body of uniaxial response `16/15 eta` has shear
+//! viscosity `mu = 2/5 eta`), with the remedy's parameters fixed on the uniaxial test.
+//!
+//! The specimen is a periodic packing cut open along y: its contacts through the x images
+//! are kept, those through the y images dropped, and the rows within 1.5 mean diameters of
+//! the bottom and the top become the platens (`GroupVelocity`: the bottom at rest, the
+//! top moving along x). The shear viscosity is `tau / gamma_dot`, `tau` the top platen's
+//! x reaction per width, `gamma_dot = V / h` with `h` the platens' distance.
+//!
+//! `cargo run --release --example second_test [-- seed]`
+use glam::DVec2;
+use viscodem::contact::ContactList;
+use viscodem::experiment::LawChoice;
+use viscodem::integrate::{InertiaFree, StepControl};
+use viscodem::loading::GroupVelocity;
+use viscodem::periodic::periodic_packing;
+use viscodem::scene::PackingParams;
+use viscodem::{Domain, Group, Particles, Simulation};
+
+fn main() -> viscodem::Result<()> {
+    let seed = std::env::args()
+        .nth(1)
+        .map_or(11, |s| s.parse().expect("seed"));
+    let params = PackingParams {
+        seed,
+        ..PackingParams::default()
+    };
+    let cell = periodic_packing(&params)?;
+    let (w, hcell) = {
+        let h = cell.cell().matrix();
+        (h.x_axis.x, h.y_axis.y)
+    };
+    let x = cell.positions();
+    let r = cell.radii().to_vec();
+    let d = 2.0 * r.iter().sum::<f64>() / r.len() as f64;
+    let groups: Vec<Group> = x
+        .iter()
+        .map(|p| {
+            if p.y < 1.5 * d {
+                Group::Bottom
+            } else if p.y > hcell - 1.5 * d {
+                Group::Top
+            } else {
+                Group::Free
+            }
+        })
+        .collect();
+    let mut bonds = ContactList::default();
+    let c = cell.contacts();
+    for (k, s) in cell.shifts().iter().enumerate() {
+        if s[1] == 0 {
+            bonds.push(c.first()[k] as usize, c.second()[k] as usize, c.touching()[k])?;
+        }
+    }
+    let particles = Particles::new(
+        x.clone(),
+        vec![DVec2::ZERO; x.len()],
+        r.clone(),
+        cell.masses().to_vec(),
+        groups,
+    )?;
+    let eta = 1.0;
+    let predicted = 0.4 * eta;
+    println!(
+        "fresh specimen: periodic packing seed {seed}, N = {}, width {w:.2}, height {hcell:.2}; predicted shear viscosity 2/5 eta = {predicted}\n",
+        x.len()
+    );
+    println!("| law | shear strain | tau / gamma_dot | / prediction |\n|---|---:|---:|---:|");
+    let v = 1e-4;
+    for law in [
+        LawChoice::Corrected,
+        LawChoice::Exact,
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 10,
+        },
+    ] {
+        let mut sim = Simulation::builder(particles.clone())
+            .domain(Domain::periodic_x(w)?)
+            .contacts(bonds.clone())
+            .law_boxed(law.build(eta)?)
+            .integrator(InertiaFree::new(StepControl::Time(10.0))?)
+            .loading(GroupVelocity::new(Group::Top, DVec2::new(v, 0.0))?)
+            .loading(GroupVelocity::new(Group::Bottom, DVec2::ZERO)?)
+            .build()?;
+        let h = sim.initial_height();
+        let gamma_dot = v / h;
+        let mut next = 0.05;
+        while sim.time() * gamma_dot < 0.30 + 1e-9 {
+            let info = sim.step()?;
+            let gamma = sim.time() * gamma_dot;
+            if gamma >= next - 1e-9 {
+                next += 0.05;
+                let tau = info.reaction_x[Group::Top.index()] / w;
+                let m = tau / gamma_dot;
+                println!(
+                    "| {} | {gamma:.2} | {m:.4} | {:.3} |",
+                    law.name(),
+                    m / predicted
+                );
+            }
+        }
+    }
+    Ok(())
+}
