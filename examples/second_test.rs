@@ -51,7 +51,11 @@ fn main() -> viscodem::Result<()> {
     let c = cell.contacts();
     for (k, s) in cell.shifts().iter().enumerate() {
         if s[1] == 0 {
-            bonds.push(c.first()[k] as usize, c.second()[k] as usize, c.touching()[k])?;
+            bonds.push(
+                c.first()[k] as usize,
+                c.second()[k] as usize,
+                c.touching()[k],
+            )?;
         }
     }
     let particles = Particles::new(

@@ -161,3 +161,60 @@ fn the_relaxed_law_holds_the_interior_at_the_target() {
     .unwrap();
     assert!(h0.relaxed_moduli().unwrap().uniaxial < 0.97 * 16.0 / 15.0 * eta);
 }
+
+/// The band the relaxed law reaches (docs/measured-response.md), with its parameters as
+/// fixed before the runs (layer 1 mean diameter, every 10 evaluations): on the paper
+/// specimen `eta_meas` stays within 5 % of `16/15 eta` from 5 % to 30 % in tension and to
+/// 20 % in compression (past 25 % it falls below: the surface's share, documented).
+#[test]
+fn relaxed_law_band_on_the_paper_specimen() {
+    use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase};
+    let spec = viscodem::scene::paper_specimen().unwrap();
+    let law = LawChoice::Relaxed {
+        layer: 1.0,
+        every: 10,
+    };
+    for (tension, reach) in [(true, 0.30), (false, 0.20)] {
+        let case = UniaxialCase {
+            max_strain: reach,
+            ..UniaxialCase::paper(law, tension)
+        };
+        let run = run_uniaxial(&spec, &case, |_, _| {}).unwrap();
+        for p in run.points.iter().filter(|p| p.strain.abs() >= 0.05 - 1e-9) {
+            let r = p.eta_meas / (16.0 / 15.0);
+            assert!(
+                (r - 1.0).abs() <= 0.05,
+                "{} at {}: {r}",
+                case.mode(),
+                p.strain
+            );
+        }
+    }
+}
+
+/// The full band on a 4,000-disk specimen (three seeds measured in
+/// docs/measured-response.md; this is seed 4): both modes within 5 % of `16/15 eta` over
+/// 5-30 %. About 3 min in release:
+/// `cargo test --release --test measured_response -- --ignored`.
+#[test]
+#[ignore]
+fn relaxed_law_full_band_on_4000_disks() {
+    use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase};
+    let spec = disordered_packing(&PackingParams {
+        n: 4000,
+        seed: 4,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let law = LawChoice::Relaxed {
+        layer: 1.0,
+        every: 10,
+    };
+    for tension in [true, false] {
+        let run = run_uniaxial(&spec, &UniaxialCase::paper(law, tension), |_, _| {}).unwrap();
+        for p in run.points.iter().filter(|p| p.strain.abs() >= 0.05 - 1e-9) {
+            let r = p.eta_meas / (16.0 / 15.0);
+            assert!((r - 1.0).abs() <= 0.05, "at {}: {r}", p.strain);
+        }
+    }
+}
