@@ -99,6 +99,11 @@ fn main() -> viscodem::Result<()> {
         None | Some("corrected") => LawChoice::Corrected,
         Some("exact") => LawChoice::Exact,
         Some("raw") => LawChoice::Raw,
+        Some(l) if l.starts_with("tangential") => LawChoice::RelaxedTangential {
+            layer: l["tangential".len()..].parse().unwrap_or(1.0),
+            every: 10,
+            beta0: 0.2,
+        },
         Some(l) if l.starts_with("relaxed") => LawChoice::Relaxed {
             layer: l["relaxed".len()..].parse().unwrap_or(2.0),
             every: 10,
@@ -127,9 +132,9 @@ fn main() -> viscodem::Result<()> {
         law.name()
     );
     println!(
-        "| mode | strain | eta_meas | affine | interior 2d | interior 4d | meas / interior 4d | Z | stretched | eta_hat p10-p90 / mean | (touch/r)^2 p10-p90 | harmonics 2, 4, 6 | D2min / d^2 | h / w |"
+        "| mode | strain | eta_meas | lateral | affine | interior 2d | interior 4d | meas / interior 4d | Z | stretched | eta_hat p10-p90 / mean | (touch/r)^2 p10-p90 | harmonics 2, 4, 6 | D2min / d^2 | h / w |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let x0 = spec.particles.positions().to_vec();
     for tension in [true, false] {
         let case = UniaxialCase::paper(law, tension);
@@ -187,10 +192,11 @@ fn main() -> viscodem::Result<()> {
             let d2 = d2min_median(x, &x0, c.first(), c.second(), d);
             let ext = Extent::<D2>::of(x, r);
             println!(
-                "| {} | {:+.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2}-{:.2} | {:.2}-{:.2} | {:.3}, {:.3}, {:.3} | {:.1e} | {:.2} |",
+                "| {} | {:+.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.2}-{:.2} | {:.2}-{:.2} | {:.3}, {:.3}, {:.3} | {:.1e} | {:.2} |",
                 case.mode(),
                 p.strain,
                 p.eta_meas / target,
+                p.lateral_ratio,
                 p.eta_affine / target,
                 i2 / target,
                 i4 / target,

@@ -80,6 +80,11 @@ fn main() -> viscodem::Result<()> {
             layer: 1.0,
             every: 10,
         },
+        LawChoice::RelaxedTangential {
+            layer: 1.0,
+            every: 10,
+            beta0: 0.2,
+        },
     ] {
         let mut sim = Simulation::builder(particles.clone())
             .domain(Domain::periodic_x(w)?)

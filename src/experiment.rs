@@ -36,6 +36,16 @@ pub enum LawChoice {
         /// Law evaluations between calibrations.
         every: usize,
     },
+    /// [`LawChoice::Relaxed`] with tangential dashpots whose ratio is calibrated too (to
+    /// the interior's lateral ratio 1/3), from `beta0`.
+    RelaxedTangential {
+        /// Surface layer held at the affine velocity (mean diameters).
+        layer: f64,
+        /// Law evaluations between calibrations.
+        every: usize,
+        /// Starting tangential ratio.
+        beta0: f64,
+    },
 }
 
 impl Default for LawChoice {
@@ -57,6 +67,7 @@ impl LawChoice {
             LawChoice::Local { exact: false, .. } => "local",
             LawChoice::Local { exact: true, .. } => "local-exact",
             LawChoice::Relaxed { .. } => "relaxed",
+            LawChoice::RelaxedTangential { .. } => "relaxed-tangential",
         }
     }
     /// The law for target viscosity `eta`.
@@ -73,6 +84,15 @@ impl LawChoice {
             LawChoice::Relaxed { layer, every } => Box::new(Relaxed::new(
                 Corrected::new(eta)?,
                 crate::periodic::Calibrator::new(eta, every)?,
+                layer,
+            )?),
+            LawChoice::RelaxedTangential {
+                layer,
+                every,
+                beta0,
+            } => Box::new(Relaxed::new(
+                Corrected::new(eta)?,
+                crate::periodic::Calibrator::new(eta, every)?.with_tangential(beta0)?,
                 layer,
             )?),
         })

@@ -908,6 +908,10 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 });
             }
         }
+        // A law whose tangential ratio moves (a calibrated one) is followed.
+        if let (Some(beta), Some(r)) = (self.law.tangential_ratio(), self.rot.as_mut()) {
+            r.beta = beta;
+        }
         if let (true, Some(cell)) = (calibrated, self.cell.as_mut()) {
             let due = topology
                 && cell

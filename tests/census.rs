@@ -724,10 +724,10 @@ fn census() -> Vec<Case> {
     case!(
         c,
         f,
-        "relaxed law with a calibrated tangential ratio",
+        "relaxed law calibrating the tangential ratio of a tangential base law",
         Error::UnsupportedEffect { .. },
         viscodem::contact::Relaxed::new(
-            Raw::constant(1.0).unwrap(),
+            viscodem::contact::Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap(),
             viscodem::periodic::Calibrator::new(1.0, 1)
                 .unwrap()
                 .with_tangential(0.1)

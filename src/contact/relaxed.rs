@@ -48,20 +48,25 @@ impl<S: Space> Relaxed<S> {
     /// `base` recalibrated by `calibration` (its interval and target) on the interior
     /// inside a surface layer of `layer` mean diameters.
     ///
-    /// Errors: a layer that is not finite and positive; a calibration of the tangential
-    /// ratio ([`Error::UnsupportedEffect`]: a bounded specimen's spins are declared by its
-    /// law when it is built).
+    /// A calibration that also calibrates the tangential ratio
+    /// ([`crate::periodic::Calibrator::with_tangential`], to the lateral ratio 1/3) gives
+    /// the scene tangential dashpots (and spins) from the start, at its starting ratio;
+    /// the simulation follows the calibrated ratio after every evaluation.
+    ///
+    /// Errors: a layer that is not finite and positive; a base law with tangential
+    /// dashpots of its own together with a calibrated ratio ([`Error::UnsupportedEffect`]:
+    /// one of the two sets it).
     pub fn new(
         base: impl ContactLaw<S> + 'static,
         calibration: impl CellCalibration<S> + 'static,
         layer: f64,
     ) -> Result<Self> {
         positive("surface layer (mean diameters)", layer)?;
-        if calibration.beta().is_some() {
+        if calibration.beta().is_some() && base.tangential_ratio().is_some() {
             return Err(Error::UnsupportedEffect {
-                effect: "a calibrated tangential ratio",
-                engine: "the relaxed law of a bounded specimen",
-                hint: "calibrate the harmonic weights and the scale only",
+                effect: "a calibrated tangential ratio over a base law with its own",
+                engine: "the relaxed law",
+                hint: "give a base law with normal dashpots only",
             });
         }
         Ok(Self {
@@ -98,7 +103,10 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
         self.base.init(geometry, state)
     }
     fn tangential_ratio(&self) -> Option<f64> {
-        self.base.tangential_ratio()
+        let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        st.calibration
+            .beta()
+            .or_else(|| self.base.tangential_ratio())
     }
     fn dashpots(
         &self,
