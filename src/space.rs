@@ -627,15 +627,6 @@ impl Space for D2 {
     fn particle_measure(a: f64) -> f64 {
         std::f64::consts::PI * a * a
     }
-    fn component(v: DVec2, i: usize) -> f64 {
-        v[i]
-    }
-    fn from_components(c: &[f64]) -> DVec2 {
-        DVec2::new(c[0], c[1])
-    }
-    fn dot(a: DVec2, b: DVec2) -> f64 {
-        a.dot(b)
-    }
     fn cross_section(extent: DVec2) -> f64 {
         extent.x
     }
@@ -769,15 +760,6 @@ impl Space for D3 {
 
     fn particle_measure(a: f64) -> f64 {
         4.0 / 3.0 * std::f64::consts::PI * a * a * a
-    }
-    fn component(v: DVec3, i: usize) -> f64 {
-        v[i]
-    }
-    fn from_components(c: &[f64]) -> DVec3 {
-        DVec3::new(c[0], c[1], c[2])
-    }
-    fn dot(a: DVec3, b: DVec3) -> f64 {
-        a.dot(b)
     }
     fn moment(x: DVec3, v: DVec3) -> DVec3 {
         x.cross(v)

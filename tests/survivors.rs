@@ -194,3 +194,141 @@ fn stress_of_a_cell_with_spins_is_the_relaxed_tensor_times_the_rate() {
         );
     }
 }
+
+/// Survivors of the sample at the one-pipeline commit (docs/testing.md, third round).
+mod one_pipeline_round {
+    use glam::DVec2;
+    use viscodem::contact::{ContactRule, Raw};
+    use viscodem::integrate::Explicit;
+    use viscodem::loading::{GroupVelocity, LoadContext, Transmission, UniaxialStress};
+    use viscodem::scene::hex_lattice;
+    use viscodem::{Group, ParticleStorage, Simulation, Space, Tensor4, Vector, D2};
+
+    /// `group_motion`: with every group prescribed (the free one too) the walls' sums are
+    /// still taken: from rest, a wall's reaction is `M v / dt` (no dashpot is strained by
+    /// a uniform motion).
+    #[test]
+    fn every_group_prescribed_still_reports_reactions() {
+        let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let v = DVec2::new(0.3, -0.2);
+        let dt = 0.01;
+        let mut sim = Simulation::builder(s.particles.clone())
+            .rule(ContactRule::bonded())
+            .contacts(s.bonds.clone())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(Explicit::fixed(dt).unwrap())
+            .loading(GroupVelocity::new(Group::Top, v).unwrap())
+            .loading(GroupVelocity::new(Group::Bottom, v).unwrap())
+            .loading(GroupVelocity::new(Group::Free, v).unwrap())
+            .build()
+            .unwrap();
+        let info = sim.step().unwrap();
+        let p = sim.particles();
+        let m_top: f64 = p
+            .masses()
+            .iter()
+            .zip(p.groups())
+            .filter(|(_, g)| **g == Group::Top)
+            .map(|(m, _)| m)
+            .sum();
+        let t = Group::Top.index();
+        approx::assert_relative_eq!(info.reaction_x[t], m_top * v.x / dt, max_relative = 1e-12);
+        approx::assert_relative_eq!(info.reaction[t], m_top * v.y / dt, max_relative = 1e-12);
+    }
+
+    /// `group_motion`, rigid platen: from rest the platen's velocity after one explicit
+    /// step is `dt F / M`, also when that exceeds 1 m/s per kilogram of platen (the update
+    /// is a division, not a remainder).
+    #[test]
+    fn rigid_platen_velocity_after_one_explicit_step() {
+        let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let sigma = 1e3;
+        let dt = 0.01;
+        let mut sim = Simulation::builder(s.particles.clone())
+            .rule(ContactRule::bonded())
+            .contacts(s.bonds.clone())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(Explicit::fixed(dt).unwrap())
+            .loading(UniaxialStress::new(sigma, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        let width = {
+            let p = sim.particles();
+            viscodem::measure::Extent::<D2>::of(p.positions(), p.radii()).width()
+        };
+        sim.step().unwrap();
+        let p = sim.particles();
+        let top: Vec<usize> = (0..p.len())
+            .filter(|&i| p.groups()[i] == Group::Top)
+            .collect();
+        let m_top: f64 = top.iter().map(|&i| p.masses()[i]).sum();
+        let want = dt * sigma * width / m_top;
+        assert!(want > 1.0, "the test needs dt F > M: {want}");
+        for &i in &top {
+            approx::assert_relative_eq!(p.velocities()[i].y, want, max_relative = 1e-12);
+        }
+    }
+
+    /// `LoadContext::width`: the envelope's width, or the period along x.
+    #[test]
+    fn load_context_width() {
+        let x = [DVec2::new(0.0, 0.0), DVec2::new(3.0, 1.0)];
+        let r = [0.5, 0.25];
+        let m = [1.0, 1.0];
+        let g = [Group::Free; 2];
+        let mut ctx = LoadContext::<D2> {
+            positions: &x,
+            velocities: &x,
+            radii: &r,
+            masses: &m,
+            groups: &g,
+            time: 0.0,
+            period_x: None,
+        };
+        assert_eq!(ctx.width(), 3.25 + 0.5);
+        ctx.period_x = Some(7.0);
+        assert_eq!(ctx.width(), 7.0);
+    }
+
+    /// The scalar spin's vector operations and a dimension's components.
+    #[test]
+    fn scalar_spin_and_components() {
+        assert_eq!(<f64 as Vector>::length_squared(-3.0), 9.0);
+        assert_eq!(<f64 as Vector>::length(-3.0), 3.0);
+        assert_eq!(<f64 as Vector>::dot(2.0, -4.0), -8.0);
+        let v = DVec2::new(0.25, -2.0);
+        assert_eq!(D2::component(v, 0), 0.25);
+        assert_eq!(D2::component(v, 1), -2.0);
+        assert_eq!(D2::from_components(&[0.25, -2.0]), v);
+        assert_eq!(D2::dot(v, DVec2::new(4.0, 1.0)), -1.0);
+    }
+
+    /// `Tensor4::major_symmetry_error` of a tensor without major symmetry.
+    #[test]
+    fn major_symmetry_error_of_an_asymmetric_tensor() {
+        let t = Tensor4::<D2>::from_fn(|i, j, k, l| {
+            if (i, j, k, l) == (0, 0, 1, 1) {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        assert_eq!(t.major_symmetry_error(), 1.0);
+        assert_eq!(Tensor4::<D2>::lame(1.0, 0.5).major_symmetry_error(), 0.0);
+    }
+
+    /// `Tangential::initial_needs` is the inner law's.
+    #[test]
+    fn tangential_initial_needs_are_the_inner_laws() {
+        use viscodem::contact::{ContactLaw, Tangential};
+        let inner = Raw::matching_eq9(1.0).unwrap();
+        let want = ContactLaw::<D2>::initial_needs(&inner);
+        assert_ne!(
+            want,
+            viscodem::contact::Needs::NONE,
+            "the test needs a law with initial needs"
+        );
+        let t = Tangential::new(inner, 0.1).unwrap();
+        assert_eq!(ContactLaw::<D2>::initial_needs(&t), want);
+    }
+}

@@ -234,9 +234,16 @@ fn coincident_centres_during_a_run_are_reported() {
         }
     }
     match err {
-        Some(Error::CoincidentCentres { i, j, distance, .. }) => {
+        Some(Error::CoincidentCentres {
+            i,
+            j,
+            distance,
+            tolerance,
+        }) => {
             assert_eq!((i, j), (0, 1));
             assert!(distance < 1e-9, "{distance}");
+            // The tolerance is COINCIDENT_BRANCH of the touching distance 1.
+            assert_eq!(tolerance, viscodem::contact::COINCIDENT_BRANCH * 1.0);
         }
         other => panic!("{other:?}"),
     }
