@@ -393,8 +393,20 @@ pub(crate) fn cell_geometry<S: Space>(
     s: &[S::Vector],
     contacts: &mut ContactList<S>,
 ) -> Result<()> {
+    cell_geometry_into(h, s, contacts, &mut vec![])
+}
+
+/// [`cell_geometry`], writing each contact's branch into `branches` (cleared first).
+pub(crate) fn cell_geometry_into<S: Space>(
+    h: &S::CellMatrix,
+    s: &[S::Vector],
+    contacts: &mut ContactList<S>,
+    branches: &mut Vec<S::Vector>,
+) -> Result<()> {
+    branches.clear();
     for c in 0..contacts.len() {
         let r = cell_branch(h, s, contacts, c);
+        branches.push(r);
         let touch = contacts.touch[c];
         let Some((n, l)) = crate::contact::normal_and_length(r, touch) else {
             return Err(Error::CoincidentCentres {

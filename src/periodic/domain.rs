@@ -17,7 +17,7 @@
 //! | 8 advance | [`CellState::advance`]: `h <- (I + dt L) h`, `s <- s + dt h^-1 u`, wrap, `x = h s` |
 
 use super::calibrate::{CalibrationReport, CellCalibration, CellParts};
-use super::cell::{cell_branch, cell_form_touching, cell_geometry, cell_wrap, floor_of, Cell};
+use super::cell::{cell_form_touching, cell_geometry_into, cell_wrap, floor_of, Cell};
 use super::homogenise::{DampingSystem, Homogenised, Parts};
 use super::simulation::{CellStepData, MacroControl};
 use crate::contact::ContactList;
@@ -100,11 +100,7 @@ impl<S: Space> CellState<S> {
 
     /// Stage 1: every contact's branch through its image, normal and length.
     pub fn geometry(&mut self, contacts: &mut ContactList<S>) -> Result<()> {
-        cell_geometry(&self.h, &self.s, contacts)?;
-        self.branches.clear();
-        self.branches
-            .extend((0..contacts.len()).map(|c| cell_branch(&self.h, &self.s, contacts, c)));
-        Ok(())
+        cell_geometry_into(&self.h, &self.s, contacts, &mut self.branches)
     }
 
     /// Every pair touching through its nearest image (`|r| <= a_i + a_j`), as contacts
