@@ -331,4 +331,80 @@ mod one_pipeline_round {
         let t = Tangential::new(inner, 0.1).unwrap();
         assert_eq!(ContactLaw::<D2>::initial_needs(&t), want);
     }
+
+    /// `Cell::boxed` spans its edges; `PeriodicAssembly::gamma` is the mass over the area;
+    /// `translate` wraps (the images follow: branches unchanged).
+    #[test]
+    fn boxed_cell_gamma_and_wrap() {
+        use glam::{DMat3, DVec3};
+        use viscodem::periodic::{periodic_hex_lattice, Cell};
+        let c = Cell::<viscodem::D3>::boxed(DVec3::new(2.0, 3.0, 4.0)).unwrap();
+        assert_eq!(c.matrix(), DMat3::from_diagonal(DVec3::new(2.0, 3.0, 4.0)));
+        assert_eq!(c.area(), 24.0);
+        let mut asm = periodic_hex_lattice(6, 6, 0.5, 1.0, 2.0).unwrap();
+        let mass: f64 = asm.masses().iter().sum();
+        approx::assert_relative_eq!(asm.gamma(), mass / asm.cell().area(), max_relative = 1e-15);
+        let b0: Vec<DVec2> = (0..asm.contacts().len()).map(|k| asm.branch(k)).collect();
+        asm.translate(DVec2::new(0.7, -0.45)).unwrap();
+        assert!(asm
+            .fractional()
+            .iter()
+            .all(|s| (0.0..1.0).contains(&s.x) && (0.0..1.0).contains(&s.y)));
+        for (k, b) in b0.iter().enumerate() {
+            assert!((asm.branch(k) - *b).length() < 1e-12, "contact {k}");
+        }
+    }
+
+    /// `Calibrator::beta` reports the tangential ratio it calibrates; `PackingState`
+    /// refuses non-positive fields.
+    #[test]
+    fn calibrator_beta_and_packing_state() {
+        use viscodem::fabric::PackingState;
+        use viscodem::periodic::Calibrator;
+        assert_eq!(Calibrator::new(1.0, 1).unwrap().beta(), None);
+        let c = Calibrator::new(1.0, 1)
+            .unwrap()
+            .with_tangential(0.3)
+            .unwrap();
+        assert_eq!(c.beta(), Some(0.3));
+        let ok = PackingState {
+            gamma: 1.0,
+            a: 0.5,
+            rho: 1.0,
+            r: 1.0,
+        };
+        assert!(ok.validate().is_ok());
+        for bad in [
+            PackingState { gamma: 0.0, ..ok },
+            PackingState { a: -1.0, ..ok },
+            PackingState {
+                rho: f64::NAN,
+                ..ok
+            },
+            PackingState { r: 0.0, ..ok },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
+
+    /// `BackwardEuler::solver_stats` reports its factorisations and their time.
+    #[test]
+    fn backward_euler_reports_its_solver() {
+        use viscodem::integrate::BackwardEuler;
+        let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let mut sim = Simulation::builder(s.particles.clone())
+            .rule(ContactRule::bonded())
+            .contacts(s.bonds.clone())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(BackwardEuler::new(0.1).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..3 {
+            sim.step().unwrap();
+        }
+        let st = sim.solver_stats().unwrap();
+        assert_eq!(st.numeric, 3);
+        assert!(st.unknowns > 0 && st.nonzeros > 0);
+        assert!(st.numeric_s > 0.0 && st.assemble_s > 0.0, "{st:?}");
+    }
 }
