@@ -407,4 +407,58 @@ mod one_pipeline_round {
         assert!(st.unknowns > 0 && st.nonzeros > 0);
         assert!(st.numeric_s > 0.0 && st.assemble_s > 0.0, "{st:?}");
     }
+
+    /// Steps that are not of unit length: backward Euler moves a translating lattice by
+    /// `v dt`; an inertia-free cell step turns the angles by `omega dt`; the explicit cell
+    /// step's bound is `m / sum_c max(eta_hat, 2 eta_t)` (the translational term binds on
+    /// a hexagonal lattice with `beta = 0.1`: six contacts, `m / (6 eta_hat)`).
+    #[test]
+    fn steps_of_other_lengths() {
+        use viscodem::contact::Tangential;
+        use viscodem::integrate::{BackwardEuler, InertiaFree, StepControl};
+        use viscodem::periodic::{periodic_hex_lattice, MacroControl, PeriodicSimulation};
+        let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let v = DVec2::new(0.3, -0.1);
+        let mut p = s.particles.clone();
+        let x0 = p.positions().to_vec();
+        p.split_mut().v.fill(v);
+        let dt = 0.25;
+        let mut sim = Simulation::builder(p)
+            .rule(ContactRule::bonded())
+            .contacts(s.bonds.clone())
+            .law(Raw::constant(1.0).unwrap())
+            .integrator(BackwardEuler::new(dt).unwrap())
+            .build()
+            .unwrap();
+        sim.step().unwrap();
+        for (x, x0) in sim.particles().positions().iter().zip(&x0) {
+            assert!((*x - (*x0 + v * dt)).length() < 1e-12);
+        }
+        let law = || Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap();
+        let cell = periodic_hex_lattice(6, 6, 0.5, 1.0, 1.0).unwrap();
+        let mut c = PeriodicSimulation::builder(cell.clone())
+            .law(law())
+            .control(MacroControl::strain_rate([1e-3, -2e-3, 5e-4]))
+            .integrator(InertiaFree::new(StepControl::Time(dt)).unwrap())
+            .build()
+            .unwrap();
+        c.step().unwrap();
+        let (w, a) = (c.spins().unwrap(), c.simulation().angles().unwrap());
+        for (w, a) in w.iter().zip(a) {
+            assert!((a - w * dt).abs() <= 1e-15 * w.abs().max(1e-300));
+        }
+        let mut e = PeriodicSimulation::builder(cell)
+            .law(law())
+            .control(MacroControl::strain_rate([1e-3, -2e-3, 5e-4]))
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        e.step().unwrap();
+        let m = std::f64::consts::PI * 0.25;
+        approx::assert_relative_eq!(
+            e.simulation().last_step().stable_dt,
+            m / 6.0,
+            max_relative = 1e-12
+        );
+    }
 }
