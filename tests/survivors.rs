@@ -461,4 +461,22 @@ mod one_pipeline_round {
             max_relative = 1e-12
         );
     }
+
+    /// `FourierPsi::value_checked_at` with a floor clamps to `f Z / (2 pi)` where the
+    /// estimate dips below it, and leaves it alone elsewhere.
+    #[test]
+    fn psi_floor_is_a_fraction_of_the_isotropic_density() {
+        use viscodem::fabric::{FourierPsi, PsiPolicy};
+        let z = 4.0;
+        // psi = Z/(2 pi) (1 + 0.9 cos 2t): 0.1 Z/(2 pi) at t = pi/2.
+        let p = FourierPsi::new(z, vec![0.9], vec![0.0]).unwrap();
+        let iso = z / (2.0 * std::f64::consts::PI);
+        let at = |t: f64| DVec2::new(t.cos(), t.sin());
+        let low = p
+            .value_checked_at(at(std::f64::consts::FRAC_PI_2), PsiPolicy::Floor(0.5))
+            .unwrap();
+        approx::assert_relative_eq!(low, 0.5 * iso, max_relative = 1e-14);
+        let high = p.value_checked_at(at(0.0), PsiPolicy::Floor(0.5)).unwrap();
+        approx::assert_relative_eq!(high, 1.9 * iso, max_relative = 1e-14);
+    }
 }
