@@ -219,7 +219,8 @@ fn coincident_centres_during_a_run_are_reported() {
     use viscodem::{Group, Particles};
     let x = vec![DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0)];
     let v = vec![DVec2::new(0.25, 0.0), DVec2::new(-0.25, 0.0)];
-    let p = Particles::new(x, v, vec![0.5, 0.5], vec![1.0, 1.0], vec![Group::Free; 2]).unwrap();
+    // Overlapping disks (touching distance 1.2), so that the tolerance's factor shows.
+    let p = Particles::new(x, v, vec![0.6, 0.6], vec![1.0, 1.0], vec![Group::Free; 2]).unwrap();
     let mut sim = Simulation::builder(p)
         .rule(viscodem::contact::ContactRule::bonded())
         .law(Raw::constant(1e-30).unwrap())
@@ -242,8 +243,8 @@ fn coincident_centres_during_a_run_are_reported() {
         }) => {
             assert_eq!((i, j), (0, 1));
             assert!(distance < 1e-9, "{distance}");
-            // The tolerance is COINCIDENT_BRANCH of the touching distance 1.
-            assert_eq!(tolerance, viscodem::contact::COINCIDENT_BRANCH * 1.0);
+            // The tolerance is COINCIDENT_BRANCH of the touching distance.
+            assert_eq!(tolerance, viscodem::contact::COINCIDENT_BRANCH * 1.2);
         }
         other => panic!("{other:?}"),
     }
