@@ -240,7 +240,7 @@ impl<S: Space> CellState<S> {
         self.result.rate.as_ref()[S::voigt_index(i, i)]
     }
 
-    /// The velocity gradient's diagonal entry `k` of zero: a helper for observers.
+    /// Engineering strain along axis `k` since the start, `F_kk - 1` (`F = h h0^-1`).
     pub fn strain_along(&self, k: usize) -> f64 {
         (self.h * self.h0.inverse()).entry(k, k) - 1.0
     }

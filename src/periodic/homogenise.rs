@@ -585,17 +585,16 @@ pub fn homogenise_kinematic<S: Space>(
         radii,
         masses,
     };
-    sys.fixed.clear();
-    sys.fixed.extend_from_slice(held);
+    sys.set_held(held);
     if !held.iter().any(|h| !*h) {
         // Everything held: the affine tensor.
-        sys.fixed.clear();
+        sys.set_held(&[]);
         sys.assemble_factor_parts(&parts, eta_n, beta, 0.0)?;
         return Ok(Homogenised::from_voigt(sys.d, sys.d, area));
     }
     let r = sys.assemble_factor_parts(&parts, eta_n, beta, 0.0);
     let out = r.and_then(|_| sys.relax());
-    sys.fixed.clear();
+    sys.set_held(&[]);
     let s = out?;
     Ok(Homogenised::from_voigt(sys.d, s, area))
 }
