@@ -10,6 +10,13 @@ pub struct Counters {
     pub psi_estimates: u64,
     /// `gamma` (specimen area) estimates.
     pub gamma_estimates: u64,
+    /// Contact-geometry passes (stage 1: normals and lengths stored in the contact list);
+    /// skipped on a step when only an integrator that computes the normals itself reads
+    /// them (the explicit step with a constant law and no break rule).
+    pub geometry_updates: u64,
+    /// Steps on which the external-force array was assembled (only scenes whose loadings
+    /// add forces, such as a uniaxial stress or gravity, have one).
+    pub external_force_assemblies: u64,
     /// Steps on which new contacts were looked for.
     pub contact_formation_checks: u64,
     /// Neighbour candidate lists built (cell-list searches).

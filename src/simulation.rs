@@ -831,9 +831,11 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         // refreshes it.
         if let Some(cell) = self.cell.as_mut() {
             cell.geometry(&mut self.contacts)?;
+            self.counters.geometry_updates += 1;
         } else if !(topology && self.geometry_skippable()) {
             self.contacts
                 .update_geometry_in(self.particles.positions(), self.pool.as_deref())?;
+            self.counters.geometry_updates += 1;
         }
         if topology {
             let mut changed = false;
@@ -869,6 +871,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                     if changed {
                         // Broken contacts left the list: the branches follow.
                         cell.geometry(&mut self.contacts)?;
+                        self.counters.geometry_updates += 1;
                     }
                     if self.contacts.is_empty() {
                         return Err(Error::Empty {
@@ -879,6 +882,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 None => {
                     if changed && !self.geometry_skippable() {
                         self.contacts.update_geometry(self.particles.positions())?;
+                        self.counters.geometry_updates += 1;
                     }
                 }
             }
@@ -928,6 +932,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             self.motions = [GroupMotion::Free; 3];
             if self.forces_needed {
                 self.f_ext.fill(S::Vector::ZERO);
+                self.counters.external_force_assemblies += 1;
             }
             let p = &self.particles;
             let ctx = LoadContext {

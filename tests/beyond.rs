@@ -542,7 +542,15 @@ fn periodic_compression_run_forms_contacts() {
     .unwrap();
     let a0 = s.assembly().cell().area();
     let mut area_rate = 0.0;
+    let mut steps = 0;
     while s.strain_yy() > -0.10 {
+        steps += 1;
+        // Strain increments of 1e-3: about 105 steps (ln 0.9 / 1e-3).
+        assert!(
+            steps < 1_000,
+            "strain {} after {steps} steps",
+            s.strain_yy()
+        );
         let st = s.step().unwrap();
         assert!((st.stress[1] / -1e-4 - 1.0).abs() < 1e-9);
         area_rate += (st.rate[0] + st.rate[1]) * st.dt;

@@ -464,8 +464,12 @@ mod periodic_cell_3d {
             .build()
             .unwrap();
         let mut s = ex.step().unwrap();
+        let mut steps = 1;
         while ex.time() < 30.0 {
             s = ex.step().unwrap();
+            steps += 1;
+            // Half the explicit cell's stability bound: 1,801 steps to t = 30.
+            assert!(steps < 10_000, "time {} after {steps} steps", ex.time());
         }
         let now = ex.homogenise().unwrap().relaxed.uniaxial(2).unwrap();
         approx::assert_relative_eq!(s.eta_meas(), now.viscosity, max_relative = 1e-3);

@@ -480,3 +480,145 @@ mod one_pipeline_round {
         approx::assert_relative_eq!(high, 1.9 * iso, max_relative = 1e-14);
     }
 }
+
+/// Survivors left after the one-pipeline round (docs/testing.md, fourth round).
+mod fourth_round {
+    use std::f64::consts::PI;
+    use viscodem::fabric::FourierPsi;
+
+    /// A small deterministic generator (64-bit LCG) for reproducible random cases.
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// `FourierPsi::minimum` finds the global minimum of densities with several local
+    /// minima (order 6, random coefficients): its grid of `64 (K + 1)` equally spaced
+    /// angles puts a node within `pi / (64 (K + 1))` of every minimum, so the best node
+    /// lies in the deepest basin and the refinement reaches its bottom. Checked against
+    /// a scan of 200,000 angles: the result is never above it (beyond round-off) and
+    /// within `1e-9 Z` of it.
+    #[test]
+    fn psi_minimum_is_global_for_many_local_minima() {
+        let mut s = 7u64;
+        let k = 6;
+        for case in 0..60 {
+            let a: Vec<f64> = (0..k).map(|_| 0.3 * (2.0 * lcg(&mut s) - 1.0)).collect();
+            let b: Vec<f64> = (0..k).map(|_| 0.3 * (2.0 * lcg(&mut s) - 1.0)).collect();
+            let p = FourierPsi::new(5.0, a, b).unwrap();
+            let (t, v) = p.minimum();
+            assert!((0.0..PI).contains(&t), "case {case}: angle {t}");
+            assert_eq!(v, p.value(t), "case {case}");
+            let m = 200_000;
+            let scan = (0..m)
+                .map(|q| p.value(PI * q as f64 / m as f64))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                v <= scan + 1e-12,
+                "case {case}: {v} above the scan's {scan}"
+            );
+            assert!(scan - v < 1e-9 * 5.0, "case {case}: {v} vs {scan}");
+        }
+    }
+
+    /// The work counters show that a scene pays only for what it declares: the explicit
+    /// step with a constant law and no break rule computes the normals itself (no stored
+    /// geometry pass on a step; an observation refreshes it once), backward Euler reads
+    /// the stored geometry on every step; a strain-rate loading adds no force (no
+    /// external-force array is assembled), a uniaxial stress adds one on every step.
+    #[test]
+    fn counters_show_the_stages_a_scene_pays_for() {
+        use viscodem::contact::{ContactRule, Raw};
+        use viscodem::integrate::{BackwardEuler, Explicit, Integrator};
+        use viscodem::loading::{Loading, StrainRate, Transmission, UniaxialStress};
+        use viscodem::scene::hex_lattice;
+        use viscodem::{Simulation, D2};
+        let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+        let run = |integrator: Box<dyn Integrator<D2>>, loading: Box<dyn Loading<D2>>| {
+            let mut sim = Simulation::builder(s.particles.clone())
+                .rule(ContactRule::bonded())
+                .contacts(s.bonds.clone())
+                .law(Raw::constant(1.0).unwrap())
+                .integrator_boxed(integrator)
+                .loading_boxed(loading)
+                .build()
+                .unwrap();
+            for _ in 0..5 {
+                sim.step().unwrap();
+            }
+            let stepped = *sim.counters();
+            sim.observe().unwrap();
+            (stepped, *sim.counters())
+        };
+        let rate = || Box::new(StrainRate::new(1e-3).unwrap()) as Box<dyn Loading<D2>>;
+        let stress = || {
+            Box::new(UniaxialStress::new(1e-3, Transmission::Platens).unwrap())
+                as Box<dyn Loading<D2>>
+        };
+        let explicit = || Box::new(Explicit::fixed(1e-3).unwrap()) as Box<dyn Integrator<D2>>;
+        let (c, observed) = run(explicit(), rate());
+        assert_eq!(c.steps, 5);
+        assert_eq!(c.geometry_updates, 0, "{c:?}");
+        assert_eq!(observed.geometry_updates, 1, "{observed:?}");
+        assert_eq!(c.external_force_assemblies, 0, "{c:?}");
+        let (c, _) = run(explicit(), stress());
+        assert_eq!(c.geometry_updates, 0, "{c:?}");
+        assert_eq!(c.external_force_assemblies, 5, "{c:?}");
+        let implicit = Box::new(BackwardEuler::new(1e-3).unwrap());
+        let (c, _) = run(implicit, rate());
+        assert_eq!(c.geometry_updates, 5, "{c:?}");
+        assert_eq!(c.external_force_assemblies, 0, "{c:?}");
+    }
+
+    /// The relaxed calibration with a tangential ratio started far above its solution
+    /// (`beta0` from 2 to 50): the undamped Newton step on `beta` would land below zero,
+    /// where a tangential dashpot pushes along the sliding motion; the damped step halves
+    /// until `beta >= 0`, and the calibration converges to the positive ratio that gives
+    /// the lateral ratio 1/3 (the same one from every start).
+    #[test]
+    fn calibration_keeps_beta_positive_from_far_starts() {
+        use viscodem::contact::Exact;
+        use viscodem::periodic::{
+            periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
+        };
+        use viscodem::scene::PackingParams;
+        let asm = periodic_packing(&PackingParams {
+            n: 200,
+            phi: 0.92,
+            seed: 11,
+            sweeps: 150,
+            stages: 20,
+            ..PackingParams::default()
+        })
+        .unwrap();
+        let mut betas = vec![];
+        for beta0 in [2.0, 5.0, 20.0, 50.0] {
+            let cal = Calibrator::new(1.0, 1)
+                .unwrap()
+                .with_tangential(beta0)
+                .unwrap();
+            let mut s = PeriodicSimulation::new(
+                asm.clone(),
+                Box::new(Exact::new(1.0).unwrap()),
+                MacroControl::uniaxial_stress(1e-4),
+                PeriodicIntegrator::InertiaFreeStrain { increment: 1e-3 },
+            )
+            .unwrap()
+            .with_calibration(cal);
+            let st = s.step().unwrap();
+            let rep = st.calibration.unwrap();
+            assert!(rep.converged, "beta0 {beta0}: {rep:?}");
+            assert!(rep.beta > 0.0, "beta0 {beta0}: {rep:?}");
+            assert!(
+                (st.lateral_ratio() - 1.0 / 3.0).abs() < 1e-6,
+                "beta0 {beta0}"
+            );
+            betas.push(rep.beta);
+        }
+        for b in &betas {
+            approx::assert_relative_eq!(*b, betas[0], max_relative = 1e-4);
+        }
+    }
+}
