@@ -90,6 +90,7 @@ fn fabric_and_laws(c: &mut Criterion) {
         gamma: Some(p.masses().iter().sum::<f64>() / Extent::of(p.positions(), p.radii()).area()),
         mean_mass: 1.0,
         particles: p.len(),
+        periods: [None; 3],
     };
     let raw = Raw::constant(1.0).unwrap();
     let corrected = Corrected::new(1.0).unwrap();

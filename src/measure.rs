@@ -114,12 +114,34 @@ pub struct Observation<S: Space = D2> {
 /// the platen faces). Hold them at the affine velocity to measure the interior
 /// ([`crate::periodic::homogenise_kinematic`]).
 pub fn surface_layer<S: Space>(x: &[S::Vector], radii: &[f64], width: f64) -> Vec<bool> {
+    surface_layer_in::<S>(x, radii, width, &[None; 3])
+}
+
+/// [`surface_layer`] in a domain periodic along some axes (`periods[k]` set, as in
+/// [`crate::contact::AssemblyState::periods`]): the faces normal to a periodic axis are
+/// seams, not surfaces, and hold nobody.
+pub fn surface_layer_in<S: Space>(
+    x: &[S::Vector],
+    radii: &[f64],
+    width: f64,
+    periods: &[Option<f64>; 3],
+) -> Vec<bool> {
     let e = Extent::<S>::of(x, radii);
     x.iter()
         .map(|p| {
-            (0..S::DIM).any(|k| p.get(k) - e.lo.get(k) < width || e.hi.get(k) - p.get(k) < width)
+            (0..S::DIM)
+                .filter(|&k| periods[k].is_none())
+                .any(|k| p.get(k) - e.lo.get(k) < width || e.hi.get(k) - p.get(k) < width)
         })
         .collect()
+}
+
+/// The area (volume) of the envelope of particles at `x` with radii `r` in a domain
+/// periodic along some axes: the period along those, the envelope's extent along the
+/// others (m^2 in 2D, m^3 in 3D).
+pub fn envelope_area_in<S: Space>(x: &[S::Vector], r: &[f64], periods: &[Option<f64>; 3]) -> f64 {
+    let e = Extent::<S>::of(x, r).size();
+    (0..S::DIM).fold(1.0, |a, k| a * periods[k].unwrap_or(e.get(k)))
 }
 
 /// Specimen height between the platens and its rate: the mass-weighted mean height of

@@ -296,6 +296,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
                 gamma: None,
                 mean_mass: total_mass / n as f64,
                 particles: n,
+                periods: [self.domain.period_x(), None, None],
             },
             total_mass,
             h0: 0.0,
@@ -787,6 +788,12 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
 
     fn compute_state(&mut self, needs: Needs) -> Result<()> {
         let n = self.particles.len();
+        if let Some(cell) = self.cell.as_ref() {
+            let w = S::cell_widths(&cell.h);
+            for k in 0..S::DIM {
+                self.state.periods[k] = Some(w.get(k));
+            }
+        }
         if let Some(order) = needs.psi_order {
             if self.contacts.is_empty() {
                 return Err(Error::Empty {

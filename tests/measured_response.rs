@@ -218,3 +218,73 @@ fn relaxed_law_full_band_on_4000_disks() {
         }
     }
 }
+
+/// In a domain periodic along x the faces normal to x are a seam, not a surface: the
+/// layer holds only the particles near the bounded faces, the envelope's area takes the
+/// period along x, and the simulation hands its laws the period
+/// (`AssemblyState::periods`), which the relaxed law's layer reads.
+#[test]
+fn the_layer_of_a_periodic_axis_is_empty() {
+    use std::sync::{Arc, Mutex};
+    use viscodem::contact::{AssemblyState, ContactGeometry, ContactLaw, Needs};
+    use viscodem::measure::{envelope_area_in, surface_layer_in};
+    use viscodem::{Domain, Simulation};
+    let s = hex_lattice(12, 10, 0.5, 1.0, 1.0, 0.0, 1).unwrap();
+    let p = &s.particles;
+    let (x, r) = (p.positions(), p.radii());
+    let e = Extent::<D2>::of(x, r);
+    let w = 12.0;
+    let periods = [Some(w), None, None];
+    let seam = surface_layer_in::<D2>(x, r, 1.0, &periods);
+    let every = surface_layer::<D2>(x, r, 1.0);
+    for (i, q) in x.iter().enumerate() {
+        let near_y = q.y - e.lo.y < 1.0 || e.hi.y - q.y < 1.0;
+        assert_eq!(seam[i], near_y, "particle {i} at {q}");
+        let near_x = q.x - e.lo.x < 1.0 || e.hi.x - q.x < 1.0;
+        assert_eq!(every[i], near_x || near_y, "particle {i} at {q}");
+    }
+    assert!(seam.iter().filter(|&&h| h).count() < every.iter().filter(|&&h| h).count());
+    assert_eq!(envelope_area_in::<D2>(x, r, &periods), w * e.size().y);
+    assert_eq!(envelope_area_in::<D2>(x, r, &[None; 3]), e.area());
+
+    /// A law that records the periods it is handed.
+    #[derive(Debug)]
+    struct Probe(Arc<Mutex<Vec<[Option<f64>; 3]>>>);
+    impl ContactLaw for Probe {
+        fn name(&self) -> &'static str {
+            "probe"
+        }
+        fn needs(&self) -> Needs {
+            Needs::NONE
+        }
+        fn is_constant(&self) -> bool {
+            false
+        }
+        fn dashpots(
+            &self,
+            _g: ContactGeometry<'_>,
+            state: &AssemblyState,
+            eta_hat: &mut [f64],
+        ) -> viscodem::Result<()> {
+            self.0.lock().unwrap().push(state.periods);
+            eta_hat.fill(1.0);
+            Ok(())
+        }
+    }
+    for (domain, want) in [
+        (Domain::Bounded, [None; 3]),
+        (Domain::periodic_x(w).unwrap(), periods),
+    ] {
+        let seen = Arc::new(Mutex::new(vec![]));
+        let mut sim = Simulation::builder(p.clone())
+            .contacts(s.bonds.clone())
+            .domain(domain)
+            .law(Probe(seen.clone()))
+            .build()
+            .unwrap();
+        sim.step().unwrap();
+        let seen = seen.lock().unwrap();
+        assert!(!seen.is_empty());
+        assert!(seen.iter().all(|&q| q == want), "{seen:?}");
+    }
+}

@@ -37,6 +37,9 @@ pub struct AssemblyState<S: Space = D2> {
     pub mean_mass: f64,
     /// Number of particles; always set.
     pub particles: usize,
+    /// The period (m) along each axis where the domain is periodic (no free surface
+    /// there; a cell's widths), `None` where it is bounded; entries `S::DIM..3` unused.
+    pub periods: [Option<f64>; 3],
 }
 
 impl<S: Space> Default for AssemblyState<S> {
@@ -46,6 +49,7 @@ impl<S: Space> Default for AssemblyState<S> {
             gamma: None,
             mean_mass: 0.0,
             particles: 0,
+            periods: [None; 3],
         }
     }
 }

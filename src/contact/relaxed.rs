@@ -15,7 +15,7 @@
 use super::law::{AssemblyState, ContactGeometry, ContactLaw, Needs};
 use super::list::ContactList;
 use crate::error::{positive, Error, Result};
-use crate::measure::{surface_layer, Extent};
+use crate::measure::{envelope_area_in, surface_layer_in};
 use crate::periodic::{CalibrationReport, CellCalibration, DampingSystem};
 use crate::space::{Space, D2};
 use std::sync::Mutex;
@@ -124,8 +124,9 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
                 .map(|k| g.normals[k] * g.lengths[k])
                 .collect();
             let d = 2.0 * g.radii.iter().sum::<f64>() / g.radii.len().max(1) as f64;
-            let held = surface_layer::<S>(g.positions, g.radii, self.layer * d);
-            let area = Extent::<S>::of(g.positions, g.radii).area();
+            // The layer along the bounded axes only: a periodic axis has a seam, no surface.
+            let held = surface_layer_in::<S>(g.positions, g.radii, self.layer * d, &state.periods);
+            let area = envelope_area_in::<S>(g.positions, g.radii, &state.periods);
             // A fresh pattern: the contacts may have changed with the same count.
             st.system = DampingSystem::default();
             st.system.set_held(&held);
