@@ -17,7 +17,7 @@
 //! | [`Space::Image`] (image shift) | `[i32; 2]` | `[i32; 3]` |
 //! | [`Space::AXIS`] (loading axis) | 1 (`y`) | 2 (`z`) |
 //! | [`Space::VOIGT`] | 3 | 6 |
-//! | [`Space::Density`] | [`FourierPsi`](crate::fabric::FourierPsi) | [`IsotropicSphere`](crate::fabric::IsotropicSphere) |
+//! | [`Space::Density`] | [`FourierPsi`](crate::fabric::FourierPsi) | [`SphericalPsi`](crate::fabric::SphericalPsi) |
 //! | [`Space::dashpot`], [`Space::block`] | one tangent `t = perp(n)` | the tangent plane |
 
 // Small fixed-size kernels read best with index loops.
@@ -687,10 +687,11 @@ impl Space for D2 {
     }
 }
 
-/// Three dimensions: spheres (model.md section 6). The constants, vector and spin types
-/// and the objective dashpot kernels are in place; the fitted contact density (spherical
-/// harmonics) and the exact weight system are the spheres issue's: until then
-/// [`Space::Density`] fits order 0 only and the weights are refused with a typed error.
+/// Three dimensions: spheres (model.md section 6): the constants, vector and spin types,
+/// the objective dashpot kernels, the fitted contact density
+/// ([`SphericalPsi`](crate::fabric::SphericalPsi): real spherical harmonics of degrees 0,
+/// 2, 4) and the exact weight system over the 15 harmonics
+/// ([`solve_isotropic_weights_3d_into`](crate::fabric::solve_isotropic_weights_3d_into)).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct D3;
 
@@ -740,7 +741,7 @@ impl Space for D3 {
     type Spin = DVec3;
     type Image = [i32; 3];
     type Matrix = [[f64; 3]; 3];
-    type Density = crate::fabric::IsotropicSphere;
+    type Density = crate::fabric::SphericalPsi;
     type CellMatrix = DMat3;
     type Voigt<T: VoigtItem> = [T; 6];
     const VOIGT_PAIRS: &'static [(usize, usize)] =
@@ -802,16 +803,12 @@ impl Space for D3 {
         }
     }
     fn isotropic_weights_into(
-        _normals: &[DVec3],
-        _mean: f64,
-        _policy: crate::fabric::WeightPolicy,
-        _w: &mut [f64],
+        normals: &[DVec3],
+        mean: f64,
+        policy: crate::fabric::WeightPolicy,
+        w: &mut [f64],
     ) -> Result<crate::fabric::WeightReport> {
-        Err(crate::Error::UnsupportedEffect {
-            effect: "exact isotropic weights (the exact law)",
-            engine: "3D (D3)",
-            hint: "the 3D weight system comes with the spheres issue; use the corrected or raw law",
-        })
+        crate::fabric::solve_isotropic_weights_3d_into(normals, None, mean, None, policy, w)
     }
 }
 

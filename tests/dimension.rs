@@ -233,8 +233,10 @@ fn sphere_contacts_form_on_touch() {
 
 /// Eq. 9 in 3D with the isotropic estimate (`psi = Z / 4 pi`, order 0): every contact's
 /// coefficient is `2 m C / (r^2 psi gamma)` with `C = 3 eta / (2 pi)` (model.md section 6),
-/// `gamma` the mass over the envelope volume. What 3D lacks yet is refused with a typed
-/// error, never a panic: a fitted density of higher order, the exact weights, row forces.
+/// `gamma` the mass over the envelope volume. The default order 2 (degrees up to 4) steps
+/// too; what this simple-cubic lattice cannot carry is refused with a typed error, never
+/// a panic: its three bond directions do not span the 15 harmonics of the exact weights
+/// ([`Error::Singular`]); row forces are 2D only.
 #[test]
 fn corrected_law_in_3d_and_what_is_not_there_yet() {
     use viscodem::contact::{Corrected, Exact};
@@ -268,20 +270,99 @@ fn corrected_law_in_3d_and_what_is_not_there_yet() {
             .unwrap();
         sim.step().err()
     };
-    assert!(matches!(
-        refused(Box::new(Corrected::new(eta).unwrap())),
-        Some(Error::UnsupportedEffect { .. })
-    ));
-    assert!(matches!(
-        refused(Box::new(Exact::new(eta).unwrap())),
-        Some(Error::UnsupportedEffect { .. })
-    ));
+    // The default order 2 evaluates the estimate at the contacts' own directions, where
+    // it is positive: it steps.
+    assert!(refused(Box::new(Corrected::new(eta).unwrap())).is_none());
+    let e = refused(Box::new(Exact::new(eta).unwrap()));
+    assert!(matches!(e, Some(Error::Singular { .. })), "{e:?}");
     let mut rows = Simulation::builder(p)
         .law(Raw::constant(1.0).unwrap())
         .loading(UniaxialStress::new(1e-3, Transmission::RowForces).unwrap())
         .build()
         .unwrap();
     assert!(matches!(rows.step(), Err(Error::UnsupportedEffect { .. })));
+}
+
+/// A disordered bond network of spheres: a jittered cubic lattice bonded to every
+/// neighbour within 1.5 spacings (faces and edges of the cube: many directions).
+fn jittered_network() -> (Particles<D3>, ContactList<D3>) {
+    let (n, h) = (5, 2.0 * A);
+    let mut s = 9u64;
+    let mut rnd = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let mut x = vec![];
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let jit = DVec3::new(rnd(), rnd(), rnd()) * (0.3 * h);
+                x.push(DVec3::new(i as f64, j as f64, k as f64) * h + jit);
+            }
+        }
+    }
+    let mut c = ContactList::<D3>::empty();
+    for i in 0..x.len() {
+        for j in i + 1..x.len() {
+            if (x[j] - x[i]).length() < 1.5 * h {
+                c.push(i, j, 2.0 * A).unwrap();
+            }
+        }
+    }
+    let groups = vec![Group::Free; x.len()];
+    (Particles::uniform(x, A, 1.0, groups).unwrap(), c)
+}
+
+/// The corrected (eq. 9, order 2: degrees 0, 2, 4) and exact laws in 3D on a disordered
+/// bond network. The exact law's weights make the affine (Love-Weber) tensor of its
+/// coefficients eq. 8 with `nu = 1/4` and the target `eta` (model.md sections 6 and 9) to
+/// round-off, as in 2D; eq. 9 with the fitted spherical-harmonic estimate reaches it to
+/// the estimate's truncation error, far closer than with the isotropic order-0 estimate.
+#[test]
+fn exact_and_corrected_laws_in_3d() {
+    use viscodem::contact::{Corrected, Exact};
+    use viscodem::fabric::{love_weber_iter, ContactSample};
+    use viscodem::Tensor4;
+    let (p, bonds) = jittered_network();
+    let eta = 1.5;
+    let eq8 = Tensor4::<D3>::eq8(eta, 0.25).unwrap();
+    let affine = |law: Box<dyn viscodem::contact::ContactLaw<D3>>| {
+        let mut sim = Simulation::builder(p.clone())
+            .contacts(bonds.clone())
+            .law_boxed(law)
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .build()
+            .unwrap();
+        sim.step().unwrap();
+        let gamma = sim.assembly_state().gamma.unwrap();
+        let volume = p.masses().iter().sum::<f64>() / gamma;
+        // The coefficients of the step just taken, at the configuration they were set on.
+        let c = sim.contacts();
+        let samples = (0..c.len()).map(|k| ContactSample {
+            normal: c.normals()[k],
+            length: c.lengths()[k],
+            eta_hat: c.eta_hat()[k],
+        });
+        love_weber_iter(samples, volume).unwrap()
+    };
+    let exact = affine(Box::new(Exact::new(eta).unwrap()));
+    assert!(
+        exact.relative_difference(&eq8) < 1e-12,
+        "{}",
+        exact.relative_difference(&eq8)
+    );
+    let order2 = affine(Box::new(Corrected::new(eta).unwrap()));
+    let order0 = affine(Box::new(
+        Corrected::new(eta).unwrap().with_order(0).unwrap(),
+    ));
+    let (d2, d0) = (
+        order2.relative_difference(&eq8),
+        order0.relative_difference(&eq8),
+    );
+    assert!(d2 < 0.5 * d0, "order 2: {d2}, order 0: {d0}");
+    assert!(d2 < 0.1, "order 2: {d2}");
 }
 
 mod periodic_cell_3d {

@@ -20,7 +20,8 @@
 //! many were clipped and how far from isotropic the result is.
 
 use crate::error::{Error, Result};
-use glam::DVec2;
+use crate::space::Vector;
+use glam::{DVec2, DVec3};
 
 /// The five harmonics `(1, cos 2theta, sin 2theta, cos 4theta, sin 4theta)` of a unit
 /// direction `n = (cos theta, sin theta)`, computed without trigonometric calls.
@@ -101,27 +102,52 @@ impl WeightPolicy {
 /// Rounds of the active-set clipping.
 pub const MAX_ACTIVE_SET: usize = 30;
 
-/// What [`solve_isotropic_weights`] did.
+/// What [`solve_isotropic_weights`] (or its 3D counterpart
+/// [`solve_isotropic_weights_3d_into`]) did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WeightReport {
-    /// The harmonic weights of the unclipped contacts.
-    pub weights: HarmonicWeights,
+    /// The coefficients of the weight function of the unclipped contacts over the
+    /// dimension's harmonics: in 2D the five of [`harmonics`] (entries 5 to 14 zero), in
+    /// 3D the constant and the 14 of [`real_harmonics`](crate::fabric::real_harmonics).
+    pub coefficients: [f64; 15],
     /// Contacts clipped to the floor.
     pub clipped: usize,
     /// Smallest weight of the unconstrained solution, over the mean weight (negative:
     /// exact isotropy would need negative dashpots).
     pub min_unconstrained: f64,
-    /// Largest harmonic moment `|sum_c k_c w_c h_k(theta_c)|, k = 2..5` over
-    /// `sum_c k_c w_c` after clipping: 0 (round-off) when the result is exactly isotropic.
+    /// Largest harmonic moment `|sum_c k_c w_c h_k(n_c)|, k >= 1` over `sum_c k_c w_c`
+    /// after clipping: 0 (round-off) when the result is exactly isotropic.
     pub residual: f64,
 }
 
-/// Solves a symmetric positive definite 5x5 system by Cholesky; `None` when not positive
-/// definite (the directions do not span the five harmonics).
+impl WeightReport {
+    /// The 2D weight function `w(theta) = a . h(theta)` (the first five coefficients).
+    pub fn weights(&self) -> HarmonicWeights {
+        let mut coeffs = [0.0; 5];
+        coeffs.copy_from_slice(&self.coefficients[..5]);
+        HarmonicWeights { coeffs }
+    }
+}
+
+/// The 15 harmonics of a unit direction `n` in 3D: the constant 1 and the 14 real
+/// spherical harmonics of degrees 2 and 4 ([`real_harmonics`](crate::fabric::real_harmonics)).
+/// Their moments `sum_c w_c h(n_c)` fix a fully symmetric 4th-order tensor in 3D (15
+/// independent components), which is isotropic exactly when the 14 non-constant moments
+/// vanish.
+#[inline]
+pub fn harmonics_3d(n: DVec3) -> [f64; 15] {
+    let y = crate::fabric::real_harmonics(n);
+    let mut h = [1.0; 15];
+    h[1..].copy_from_slice(&y);
+    h
+}
+
+/// Solves a symmetric positive definite `K x K` system by Cholesky; `None` when not
+/// positive definite (the directions do not span the `K` harmonics).
 #[allow(clippy::needless_range_loop)]
-fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
-    let scale = (0..5).map(|i| g[i][i]).fold(0.0, f64::max);
-    for j in 0..5 {
+fn cholesky<const K: usize>(mut g: [[f64; K]; K], mut b: [f64; K]) -> Option<[f64; K]> {
+    let scale = (0..K).map(|i| g[i][i]).fold(0.0, f64::max);
+    for j in 0..K {
         let mut d = g[j][j];
         for k in 0..j {
             d -= g[j][k] * g[j][k];
@@ -131,7 +157,7 @@ fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
         }
         let d = d.sqrt();
         g[j][j] = d;
-        for i in j + 1..5 {
+        for i in j + 1..K {
             let mut s = g[i][j];
             for k in 0..j {
                 s -= g[i][k] * g[j][k];
@@ -139,14 +165,14 @@ fn cholesky5(mut g: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
             g[i][j] = s / d;
         }
     }
-    for i in 0..5 {
+    for i in 0..K {
         for k in 0..i {
             b[i] -= g[i][k] * b[k];
         }
         b[i] /= g[i][i];
     }
-    for i in (0..5).rev() {
-        for k in i + 1..5 {
+    for i in (0..K).rev() {
+        for k in i + 1..K {
             b[i] -= g[k][i] * b[k];
         }
         b[i] /= g[i][i];
@@ -180,9 +206,61 @@ pub fn solve_isotropic_weights(
 
 /// [`solve_isotropic_weights`] writing the per-contact weights into `w` (no allocation
 /// besides the clipping mask).
-#[allow(clippy::needless_range_loop)]
 pub fn solve_isotropic_weights_into(
     normals: &[DVec2],
+    kernel: Option<&[f64]>,
+    mean: f64,
+    ridge: Option<f64>,
+    policy: WeightPolicy,
+    w: &mut [f64],
+) -> Result<WeightReport> {
+    weights_core::<DVec2, 5>(
+        normals,
+        harmonics,
+        "harmonic moments of the contact directions (they do not span the 5 harmonics)",
+        kernel,
+        mean,
+        ridge,
+        policy,
+        w,
+    )
+}
+
+/// Exact isotropic weights in 3D: the weight function `w(n) = a . h(n)` over the 15
+/// harmonics of [`harmonics_3d`] (the constant and the real spherical harmonics of
+/// degrees 2 and 4) that makes `sum_c k_c w_c n n n n` isotropic, `G a = t` with the
+/// 15 x 15 moment matrix `G = sum_c k_c h_c h_c^T` and `t = (w_mean sum_c k_c, 0, ...)`;
+/// the same kernel, ridge, floor and active-set clipping as the 2D
+/// [`solve_isotropic_weights`] (model.md section 9, with the mean weight `4 pi / Z`).
+///
+/// Errors: as in 2D; [`Error::Singular`] when the directions do not span the 15
+/// harmonics (fewer than 15 distinct directions, or all in one plane).
+pub fn solve_isotropic_weights_3d_into(
+    normals: &[DVec3],
+    kernel: Option<&[f64]>,
+    mean: f64,
+    ridge: Option<f64>,
+    policy: WeightPolicy,
+    w: &mut [f64],
+) -> Result<WeightReport> {
+    weights_core::<DVec3, 15>(
+        normals,
+        harmonics_3d,
+        "harmonic moments of the contact directions (they do not span the 15 harmonics)",
+        kernel,
+        mean,
+        ridge,
+        policy,
+        w,
+    )
+}
+
+/// The weight system of either dimension over its `K` harmonics `harm` (module docs).
+#[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+fn weights_core<V: Vector, const K: usize>(
+    normals: &[V],
+    harm: impl Fn(V) -> [f64; K],
+    singular: &'static str,
     kernel: Option<&[f64]>,
     mean: f64,
     ridge: Option<f64>,
@@ -229,7 +307,8 @@ pub fn solve_isotropic_weights_into(
     };
     let floor = policy.floor()? * mean;
     let kw = |c: usize| kernel.map_or(1.0, |k| k[c]);
-    let hs = |c: usize| harmonics(normals[c]);
+    let hs = |c: usize| harm(normals[c]);
+    let at = |a: &[f64; K], n: V| -> f64 { a.iter().zip(harm(n)).map(|(a, h)| a * h).sum() };
     let total: f64 = (0..normals.len()).map(kw).sum();
     if total.is_nan() || total <= 0.0 {
         return Err(Error::Empty {
@@ -240,42 +319,38 @@ pub fn solve_isotropic_weights_into(
     let mut report = WeightReport::default();
     for round in 0..=MAX_ACTIVE_SET {
         // Moments of the free contacts and the fixed contribution of the clipped ones.
-        let mut g = [[0.0; 5]; 5];
-        let mut t = [0.0; 5];
+        let mut g = [[0.0; K]; K];
+        let mut t = [0.0; K];
         t[0] = mean * total;
         for c in 0..normals.len() {
             let (k, h) = (kw(c), hs(c));
             if clipped[c] {
-                for i in 0..5 {
+                for i in 0..K {
                     t[i] -= k * floor * h[i];
                 }
             } else {
-                for i in 0..5 {
+                for i in 0..K {
                     for j in 0..=i {
                         g[i][j] += k * h[i] * h[j];
                     }
                 }
             }
         }
-        let tr = (0..5).map(|i| g[i][i]).sum::<f64>() / 5.0;
-        for i in 0..5 {
-            for j in i + 1..5 {
+        let tr = (0..K).map(|i| g[i][i]).sum::<f64>() / K as f64;
+        for i in 0..K {
+            for j in i + 1..K {
                 g[i][j] = g[j][i];
             }
             g[i][i] += ridge * tr;
         }
         t[0] += ridge * tr * mean;
-        let Some(a) = cholesky5(g, t) else {
-            return Err(Error::Singular {
-                system:
-                    "harmonic moments of the contact directions (they do not span the 5 harmonics)",
-            });
+        let Some(a) = cholesky(g, t) else {
+            return Err(Error::Singular { system: singular });
         };
-        let hw = HarmonicWeights { coeffs: a };
         let mut changed = false;
         let mut min = f64::INFINITY;
         for c in 0..normals.len() {
-            let v = hw.at(normals[c]);
+            let v = at(&a, normals[c]);
             min = min.min(v);
             if !clipped[c] && v < floor && kw(c) > 0.0 {
                 clipped[c] = true;
@@ -286,37 +361,40 @@ pub fn solve_isotropic_weights_into(
             report.min_unconstrained = min / mean;
             if let (WeightPolicy::Error { .. }, true) = (policy, changed) {
                 let (c, _) = (0..normals.len())
-                    .map(|c| (c, hw.at(normals[c])))
+                    .map(|c| (c, at(&a, normals[c])))
                     .fold((0, f64::INFINITY), |b, x| if x.1 < b.1 { x } else { b });
                 return Err(Error::WeightsNotPositive {
-                    theta: normals[c].y.atan2(normals[c].x),
+                    theta: normals[c].get(1).atan2(normals[c].get(0)),
                     ratio: min / mean,
                     floor: floor / mean,
                 });
             }
         }
-        report.weights = hw;
+        report.coefficients[..K].copy_from_slice(&a);
+        report.coefficients[K..].fill(0.0);
         if !changed {
             break;
         }
     }
     // Final weights and the residual anisotropy of the weighted moments.
-    let mut m = [0.0; 5];
+    let mut a = [0.0; K];
+    a.copy_from_slice(&report.coefficients[..K]);
+    let mut m = [0.0; K];
     let mut n_clipped = 0;
     for c in 0..normals.len() {
         let v = if clipped[c] {
             n_clipped += 1;
             floor
         } else {
-            report.weights.at(normals[c]).max(floor)
+            at(&a, normals[c]).max(floor)
         };
         w[c] = v;
         let (k, h) = (kw(c), hs(c));
-        for i in 0..5 {
+        for i in 0..K {
             m[i] += k * v * h[i];
         }
     }
     report.clipped = n_clipped;
-    report.residual = (1..5).map(|i| m[i].abs()).fold(0.0, f64::max) / m[0];
+    report.residual = (1..K).map(|i| m[i].abs()).fold(0.0, f64::max) / m[0];
     Ok(report)
 }

@@ -1,0 +1,462 @@
+//! The contact density of spheres (model.md section 6): real spherical harmonics of
+//! degrees 0, 2, 4, the 50-node sphere rule, eq. 4 analytic in 3D, the estimator and the
+//! positivity policy over the whole sphere.
+
+use glam::{DMat3, DVec3};
+use proptest::prelude::*;
+use std::f64::consts::PI;
+use viscodem::fabric::{
+    eq4_analytic, real_harmonics, sphere_rule, ContactDensity, DashpotRule, PackingState,
+    PsiPolicy, SphericalPsi,
+};
+use viscodem::{Error, Tensor4, D3};
+
+/// A small deterministic generator (64-bit LCG) for reproducible random cases.
+fn lcg(state: &mut u64) -> f64 {
+    *state = state
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    (*state >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// A uniformly distributed unit vector.
+fn unit(s: &mut u64) -> DVec3 {
+    let z = 2.0 * lcg(s) - 1.0;
+    let phi = 2.0 * PI * lcg(s);
+    let r = (1.0 - z * z).sqrt();
+    DVec3::new(r * phi.cos(), r * phi.sin(), z)
+}
+
+/// `integral x^a y^b z^c dOmega` over the unit sphere in closed form:
+/// `2 G((a+1)/2) G((b+1)/2) G((c+1)/2) / G((a+b+c+3)/2)` when all three are even, else 0.
+fn monomial(a: u32, b: u32, c: u32) -> f64 {
+    if a % 2 == 1 || b % 2 == 1 || c % 2 == 1 {
+        return 0.0;
+    }
+    // Gamma at half-integers k/2, k >= 1: G(1/2) = sqrt(pi), G(1) = 1, G(x + 1) = x G(x).
+    let gamma_half = |k: u32| -> f64 {
+        let (mut x, mut g) = if k % 2 == 1 {
+            (0.5, PI.sqrt())
+        } else {
+            (1.0, 1.0)
+        };
+        while x < k as f64 / 2.0 - 1e-12 {
+            g *= x;
+            x += 1.0;
+        }
+        g
+    };
+    2.0 * gamma_half(a + 1) * gamma_half(b + 1) * gamma_half(c + 1) / gamma_half(a + b + c + 3)
+}
+
+/// The brute-force quadrature the 50-node rule is checked against: composite Simpson in
+/// `z` (400 intervals, error `O(h^4)`, below 1e-6 relative for the degree-8 integrands
+/// here) times the midpoint rule in `phi` (800 azimuths, exact for every trigonometric
+/// term of order below 800).
+fn brute_force(f: impl Fn(DVec3) -> f64) -> f64 {
+    let (nz, np) = (400, 800);
+    let (dz, dp) = (2.0 / nz as f64, 2.0 * PI / np as f64);
+    let mut s = 0.0;
+    for i in 0..=nz {
+        let z = -1.0 + i as f64 * dz;
+        let r = (1.0 - z * z).max(0.0).sqrt();
+        let simpson = if i == 0 || i == nz {
+            1.0
+        } else if i % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
+        let ring: f64 = (0..np)
+            .map(|j| {
+                let p = (j as f64 + 0.5) * dp;
+                f(DVec3::new(r * p.cos(), r * p.sin(), z))
+            })
+            .sum();
+        s += simpson * ring;
+    }
+    s * dz / 3.0 * dp
+}
+
+/// The 50-node rule integrates every monomial of degree <= 9 exactly (to round-off), and
+/// its weights sum to `4 pi`; degree 10 is where it stops.
+#[test]
+fn sphere_rule_is_exact_to_degree_nine() {
+    let q = sphere_rule();
+    assert_eq!(q.len(), 50);
+    let total: f64 = q.iter().map(|(_, w)| w).sum();
+    approx::assert_relative_eq!(total, 4.0 * PI, max_relative = 1e-14);
+    for (n, _) in &q {
+        approx::assert_relative_eq!(n.length(), 1.0, max_relative = 1e-15);
+    }
+    for deg in 0..=9u32 {
+        for a in 0..=deg {
+            for b in 0..=deg - a {
+                let c = deg - a - b;
+                let got: f64 = q
+                    .iter()
+                    .map(|(n, w)| w * n.x.powi(a as i32) * n.y.powi(b as i32) * n.z.powi(c as i32))
+                    .sum();
+                let want = monomial(a, b, c);
+                assert!(
+                    (got - want).abs() < 1e-14 * 4.0 * PI,
+                    "x^{a} y^{b} z^{c}: {got} vs {want}"
+                );
+            }
+        }
+    }
+    let z10: f64 = q.iter().map(|(n, w)| w * n.z.powi(10)).sum();
+    assert!(
+        (z10 - monomial(0, 0, 10)).abs() > 1e-6,
+        "degree 10 is not exact"
+    );
+}
+
+/// The 14 harmonics are orthonormal on the sphere and orthogonal to the constant (their
+/// products are of degree <= 8, which the rule integrates exactly); the closed-form
+/// monomial integrals confirm the rule, the brute-force sum confirms both.
+#[test]
+fn harmonics_are_orthonormal() {
+    let q = sphere_rule();
+    for a in 0..14 {
+        let mean: f64 = q.iter().map(|(n, w)| w * real_harmonics(*n)[a]).sum();
+        assert!(mean.abs() < 1e-14, "harmonic {a} integrates to {mean}");
+        for b in 0..14 {
+            let g: f64 = q
+                .iter()
+                .map(|(n, w)| {
+                    let y = real_harmonics(*n);
+                    w * y[a] * y[b]
+                })
+                .sum();
+            let want = if a == b { 1.0 } else { 0.0 };
+            assert!((g - want).abs() < 1e-13, "<Y{a}, Y{b}> = {g}");
+        }
+    }
+    for a in [2, 9, 13] {
+        let g = brute_force(|n| real_harmonics(n)[a].powi(2));
+        assert!((g - 1.0).abs() < 1e-6, "|Y{a}|^2 = {g}");
+    }
+    let g = brute_force(|n| real_harmonics(n)[5] * real_harmonics(n)[13]);
+    assert!(g.abs() < 1e-6, "{g}");
+}
+
+/// The degree-2 and degree-4 harmonics each span a rotation-invariant space: the
+/// estimate from rotated normals is the rotated estimate, `psi_R(R n) = psi(n)`, to
+/// round-off (a wrong normalisation of one harmonic breaks this).
+#[test]
+fn the_estimate_rotates_with_the_normals() {
+    let mut s = 3u64;
+    let normals: Vec<DVec3> = (0..500)
+        .map(|_| {
+            let n = unit(&mut s);
+            // An anisotropic fabric: directions squeezed towards the z axis.
+            DVec3::new(n.x, n.y, 2.0 * n.z).normalize()
+        })
+        .collect();
+    let r = DMat3::from_euler(glam::EulerRot::ZYX, 0.7, -0.4, 1.9);
+    let rotated: Vec<DVec3> = normals.iter().map(|n| r * *n).collect();
+    let p = SphericalPsi::fit_unit_normals(&normals, 2, 6.0).unwrap();
+    let pr = SphericalPsi::fit_unit_normals(&rotated, 2, 6.0).unwrap();
+    assert!(p.coefficients().iter().any(|c| c.abs() > 0.1), "{p:?}");
+    for _ in 0..50 {
+        let n = unit(&mut s);
+        approx::assert_relative_eq!(pr.value_at(r * n), p.value_at(n), max_relative = 1e-12);
+    }
+}
+
+/// The estimator recovers a known density: 200,000 directions drawn from a density with
+/// degree-2 and degree-4 content (rejection sampling) give back its coefficients within
+/// five standard errors (`sqrt(4 pi / N)` per coefficient, 0.04 here), and `Z` exactly.
+#[test]
+fn the_estimator_recovers_a_known_density() {
+    let mut c = [0.0; 14];
+    c[2] = 0.8; // Y_20: more contacts along z
+    c[4] = -0.5; // Y_22
+    c[9] = 0.4; // Y_40
+    c[13] = 0.3; // Y_44
+    let psi = SphericalPsi::new(6.0, &c).unwrap();
+    let (_, min) = psi.minimum();
+    assert!(min > 0.0);
+    let max = 3.0 * psi.value_at(DVec3::Z);
+    let mut s = 11u64;
+    let mut normals = Vec::with_capacity(200_000);
+    while normals.len() < 200_000 {
+        let n = unit(&mut s);
+        if lcg(&mut s) * max < psi.value_at(n) {
+            normals.push(n);
+        }
+    }
+    let fit = SphericalPsi::fit_unit_normals(&normals, 2, 6.0).unwrap();
+    assert_eq!(fit.z(), 6.0);
+    let tol = 5.0 * (4.0 * PI / normals.len() as f64).sqrt();
+    for (k, (a, b)) in fit.coefficients().iter().zip(&c).enumerate() {
+        assert!((a - b).abs() < tol, "c[{k}] = {a} vs {b} (tolerance {tol})");
+    }
+    let order1 = SphericalPsi::fit_unit_normals(&normals, 1, 6.0).unwrap();
+    assert_eq!(order1.coefficients().len(), 5);
+    assert_eq!(order1.coefficients(), &fit.coefficients()[..5]);
+}
+
+fn state() -> PackingState {
+    PackingState {
+        gamma: 0.6,
+        a: 0.5,
+        rho: 1.0,
+        r: 1.0,
+    }
+}
+
+fn random_psi(s: &mut u64, amplitude: f64) -> SphericalPsi {
+    let c: Vec<f64> = (0..14).map(|_| amplitude * (2.0 * lcg(s) - 1.0)).collect();
+    SphericalPsi::new(6.0, &c).unwrap()
+}
+
+/// Raw eq. 4 in 3D, `gamma/(2m) integral n^4 r^2 psi eta_hat dOmega`, from the 50-node
+/// rule equals a brute-force quadrature of the same integrand (degree 8) for densities
+/// with degree-2 and degree-4 content.
+#[test]
+fn raw_eq4_matches_brute_force_quadrature() {
+    let mut s = 5u64;
+    let st = state();
+    let m = 4.0 / 3.0 * PI * st.a.powi(3) * st.rho;
+    for _ in 0..3 {
+        let psi = random_psi(&mut s, 0.15);
+        let t = eq4_analytic::<D3, _>(
+            &psi,
+            PsiPolicy::Error,
+            &st,
+            DashpotRule::Raw { eta_hat: 2.0 },
+        )
+        .unwrap();
+        for (i, j, k, l) in [
+            (0, 0, 0, 0),
+            (0, 0, 1, 1),
+            (2, 2, 2, 2),
+            (0, 1, 2, 2),
+            (0, 0, 0, 2),
+        ] {
+            let want = st.gamma / (2.0 * m)
+                * brute_force(|n| n[i] * n[j] * n[k] * n[l] * st.r * st.r * psi.value_at(n) * 2.0);
+            let scale = t[(0, 0, 0, 0)];
+            assert!(
+                (t[(i, j, k, l)] - want).abs() < 1e-6 * scale,
+                "({i}{j}{k}{l}): {} vs {want}",
+                t[(i, j, k, l)]
+            );
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Eq. 9 in 3D makes eq. 4 the isotropic eq. 8 with `nu = 1/4` (and viscosity `eta`)
+    /// for any positive density with degree-2 and degree-4 content, to round-off; the
+    /// raw tensor of the same density is anisotropic and has every symmetry of eq. 4.
+    #[test]
+    fn corrected_eq4_is_eq8_in_3d(c in proptest::collection::vec(-0.25f64..0.25, 14), eta in 0.1f64..10.0) {
+        let psi = SphericalPsi::new(6.0, &c).unwrap();
+        prop_assume!(psi.minimum().1 > 0.0);
+        let st = state();
+        let t = eq4_analytic::<D3, _>(&psi, PsiPolicy::Error, &st, DashpotRule::Eq9 { eta }).unwrap();
+        let eq8 = Tensor4::<D3>::eq8(eta, 0.25).unwrap();
+        prop_assert!(t.relative_difference(&eq8) < 1e-12, "{}", t.relative_difference(&eq8));
+        let raw = eq4_analytic::<D3, _>(&psi, PsiPolicy::Error, &st, DashpotRule::Raw { eta_hat: 1.0 }).unwrap();
+        prop_assert!(raw.major_symmetry_error() < 1e-14 * raw[(0, 0, 0, 0)]);
+        for (i, j, k, l) in Tensor4::<D3>::indices() {
+            prop_assert!((raw[(i, j, k, l)] - raw[(i, k, j, l)]).abs() < 1e-14 * raw[(0, 0, 0, 0)]);
+        }
+    }
+}
+
+/// `SphericalPsi::minimum` is the minimum over the whole sphere: never above a scan of
+/// 160,000 directions of the upper hemisphere (beyond round-off), and a local minimum to
+/// round-off (no direction within 1e-4 rad of it is lower).
+#[test]
+fn minimum_is_global() {
+    let mut s = 17u64;
+    for case in 0..20 {
+        let psi = random_psi(&mut s, 0.6);
+        let (n, v) = psi.minimum();
+        approx::assert_relative_eq!(n.length(), 1.0, max_relative = 1e-12);
+        assert_eq!(v, psi.value_at(n));
+        let (nt, np) = (200, 800);
+        let mut scan = f64::INFINITY;
+        for i in 0..=nt {
+            let t = 0.5 * PI * i as f64 / nt as f64;
+            for j in 0..np {
+                let p = 2.0 * PI * j as f64 / np as f64;
+                let d = DVec3::new(t.sin() * p.cos(), t.sin() * p.sin(), t.cos());
+                scan = scan.min(psi.value_at(d));
+            }
+        }
+        assert!(
+            v <= scan + 1e-12,
+            "case {case}: {v} above the scan's {scan}"
+        );
+        let (a, b) = (n.any_orthonormal_pair().0, n.any_orthonormal_pair().1);
+        for k in 0..16 {
+            let phi = 2.0 * PI * k as f64 / 16.0;
+            let d = (n + 1e-4 * (a * phi.cos() + b * phi.sin())).normalize();
+            assert!(psi.value_at(d) >= v - 1e-13, "case {case}: lower at {d}");
+        }
+    }
+}
+
+/// The error policy refuses a density that is positive at every quadrature node but
+/// negative between them (the integral sees `psi` everywhere); a floor lifts it to
+/// `f Z / (4 pi)` and eq. 9 then gives eq. 8 again. Found by search among random
+/// densities (deterministic).
+#[test]
+fn positivity_is_checked_between_the_nodes() {
+    let nodes = sphere_rule();
+    let mut s = 23u64;
+    let psi = (0..100_000)
+        .map(|_| random_psi(&mut s, 1.2))
+        .find(|p| nodes.iter().all(|(n, _)| p.value_at(*n) > 0.0) && p.minimum().1 < 0.0)
+        .expect("a density negative only between the nodes");
+    let st = state();
+    assert!(matches!(
+        eq4_analytic::<D3, _>(&psi, PsiPolicy::Error, &st, DashpotRule::Eq9 { eta: 1.0 }),
+        Err(Error::PsiNotPositive { .. })
+    ));
+    let floor = 0.5;
+    let iso = 6.0 / (4.0 * PI);
+    let (n, _) = psi.minimum();
+    approx::assert_relative_eq!(
+        psi.density_checked(n, PsiPolicy::Floor(floor)).unwrap(),
+        floor * iso,
+        max_relative = 1e-15
+    );
+    let t = eq4_analytic::<D3, _>(
+        &psi,
+        PsiPolicy::Floor(floor),
+        &st,
+        DashpotRule::Eq9 { eta: 1.0 },
+    )
+    .unwrap();
+    let eq8 = Tensor4::<D3>::eq8(1.0, 0.25).unwrap();
+    assert!(t.relative_difference(&eq8) < 1e-12);
+}
+
+/// Refusals: an order above 2, no normals, a non-finite normal or coefficient, a wrong
+/// coefficient count, a non-positive `Z`; order 0 is the isotropic `Z / (4 pi)`.
+#[test]
+fn refusals_and_the_isotropic_density() {
+    assert!(matches!(
+        SphericalPsi::fit_unit_normals(&[DVec3::X], 3, 6.0),
+        Err(Error::InvalidCount { value: 3, .. })
+    ));
+    assert!(matches!(
+        SphericalPsi::fit_unit_normals(&[], 2, 6.0),
+        Err(Error::Empty { .. })
+    ));
+    assert!(matches!(
+        SphericalPsi::fit_unit_normals(&[DVec3::new(f64::NAN, 0.0, 0.0)], 2, 6.0),
+        Err(Error::NonFinite { .. })
+    ));
+    assert!(SphericalPsi::fit_unit_normals(&[DVec3::X], 2, 0.0).is_err());
+    assert!(matches!(
+        SphericalPsi::new(6.0, &[0.1; 4]),
+        Err(Error::LengthMismatch { got: 4, .. })
+    ));
+    assert!(SphericalPsi::new(6.0, &[f64::INFINITY; 5]).is_err());
+    let iso = SphericalPsi::fit_unit_normals(&[DVec3::X, DVec3::Y], 0, 6.0).unwrap();
+    assert_eq!(iso.order(), 0);
+    assert!(iso.coefficients().is_empty());
+    for n in [DVec3::X, DVec3::new(0.6, 0.0, 0.8)] {
+        approx::assert_relative_eq!(iso.density(n), 6.0 / (4.0 * PI), max_relative = 1e-15);
+    }
+    assert_eq!(iso.minimum().1, iso.density(DVec3::Z));
+}
+
+/// The exact weights in 3D (`solve_isotropic_weights_3d_into`): on an anisotropic set of
+/// directions (squeezed towards the z axis) the weighted fourth moment
+/// `sum_c w_c n n n n / sum_c w_c` is the isotropic `(d d + d d + d d) / 15` to
+/// round-off, with the requested mean weight; directions missing from a cone need
+/// negative weights there, which the clip policy floors while the other weights, solved
+/// again, keep the tensor isotropic, and which the error policy refuses; directions in
+/// one plane, or too few left free by the clipping, do not span the 15 harmonics
+/// ([`Error::Singular`], the failure mode reported).
+#[test]
+fn exact_weights_in_3d() {
+    use viscodem::fabric::{harmonics_3d, solve_isotropic_weights_3d_into, WeightPolicy};
+    let mut s = 31u64;
+    let normals: Vec<DVec3> = (0..3000)
+        .map(|_| {
+            let n = unit(&mut s);
+            DVec3::new(n.x, 1.3 * n.y, 2.0 * n.z).normalize()
+        })
+        .collect();
+    let mean = 4.0 * PI / 6.0;
+    let mut w = vec![0.0; normals.len()];
+    let clip = WeightPolicy::Clip { floor: 0.1 };
+    let rep = solve_isotropic_weights_3d_into(&normals, None, mean, None, clip, &mut w).unwrap();
+    assert_eq!(rep.clipped, 0, "{rep:?}");
+    assert!(rep.residual < 1e-12, "{rep:?}");
+    approx::assert_relative_eq!(
+        w.iter().sum::<f64>() / w.len() as f64,
+        mean,
+        max_relative = 1e-12
+    );
+    let total: f64 = w.iter().sum();
+    let mut t = Tensor4::<D3>::zero();
+    for (n, wc) in normals.iter().zip(&w) {
+        t.add_n4(*n, wc / total);
+    }
+    let iso = Tensor4::<D3>::eq8(1.0, 0.25).unwrap();
+    // eq. 8 with nu = 1/4 is proportional to the isotropic fourth moment.
+    let iso = iso.scaled(t[(0, 0, 0, 0)] / iso[(0, 0, 0, 0)]);
+    assert!(
+        t.relative_difference(&iso) < 1e-12,
+        "{}",
+        t.relative_difference(&iso)
+    );
+    approx::assert_relative_eq!(t[(0, 0, 0, 0)], 3.0 / 15.0, max_relative = 1e-12);
+    // Each weight is the fitted function of its direction.
+    for (n, wc) in normals.iter().zip(&w).take(20) {
+        let v: f64 = rep
+            .coefficients
+            .iter()
+            .zip(harmonics_3d(*n))
+            .map(|(a, h)| a * h)
+            .sum();
+        approx::assert_relative_eq!(v, *wc, max_relative = 1e-12);
+    }
+    // No directions within 37 degrees of the z axis: the weights would go negative there;
+    // clipped to the floor, the others re-solved keep the tensor isotropic.
+    let capped: Vec<DVec3> = normals
+        .iter()
+        .copied()
+        .filter(|n| n.z.abs() < 0.8)
+        .collect();
+    let mut w = vec![0.0; capped.len()];
+    let rep = solve_isotropic_weights_3d_into(&capped, None, mean, None, clip, &mut w).unwrap();
+    assert!(rep.min_unconstrained < 0.1, "{rep:?}");
+    assert!(rep.clipped > 0, "{rep:?}");
+    assert!(w.iter().all(|&v| v >= 0.1 * mean * (1.0 - 1e-12)));
+    assert!(rep.residual < 1e-12, "{rep:?}");
+    assert!(matches!(
+        solve_isotropic_weights_3d_into(
+            &capped,
+            None,
+            mean,
+            None,
+            WeightPolicy::Error { floor: 0.1 },
+            &mut w
+        ),
+        Err(Error::WeightsNotPositive { .. })
+    ));
+    let planar: Vec<DVec3> = (0..50)
+        .map(|k| {
+            let a = 0.37 * k as f64;
+            DVec3::new(a.cos(), a.sin(), 0.0)
+        })
+        .collect();
+    let mut w = vec![0.0; planar.len()];
+    assert!(matches!(
+        solve_isotropic_weights_3d_into(&planar, None, mean, None, clip, &mut w),
+        Err(Error::Singular { .. })
+    ));
+}
