@@ -5,8 +5,8 @@
 //! (disks, [`DVec2`]) is what the paper treats and what every engine type defaults to, so
 //! `Simulation<Particles>` means `Simulation<Particles<D2>, D2>`. [`D3`] (spheres,
 //! [`DVec3`]) carries the 3D constants of model.md section 6, the vector and spin types,
-//! the objective dashpot kernels and an isotropic contact density; its fitted densities and
-//! exact weights are the spheres issue's.
+//! the objective dashpot kernels, the spherical-harmonic contact density and the exact
+//! weight system over 15 harmonics.
 //!
 //! What a dimension supplies:
 //!

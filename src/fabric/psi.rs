@@ -482,8 +482,9 @@ impl DensityEstimate<D2> for FourierPsi {
 /// The isotropic contact density of spheres, `psi = Z / (4 pi)` (contacts per
 /// steradian), with the 14-point Lebedev rule (exact for polynomials of degree 5 on the
 /// sphere, so for every integrand of eq. 4) as its quadrature. The order-0 estimate of
-/// a 3D packing; fits of higher order (spherical harmonics) come with the spheres issue
-/// and are refused here with a typed error.
+/// a 3D packing, kept as a fixed isotropic density (fits of any order are
+/// [`SphericalPsi`](crate::fabric::SphericalPsi), `D3`'s density); asked for a fit above
+/// order 0 it refuses with a typed error.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IsotropicSphere {
     z: f64,
@@ -539,7 +540,7 @@ impl DensityEstimate<crate::space::D3> for IsotropicSphere {
             return Err(Error::UnsupportedEffect {
                 effect: "a 3D contact density of order above 0",
                 engine: "3D (D3)",
-                hint: "spherical-harmonic fits come with the spheres issue; use order 0",
+                hint: "use fabric::SphericalPsi (D3's density) for orders 1 and 2",
             });
         }
         Self::new(z)
