@@ -8,6 +8,7 @@ use crate::contact::{CellGrid, ContactList};
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use crate::particles::{Group, ParticleStorage, Particles};
+use crate::space::{Space, Vector, D2, D3};
 use glam::DVec2;
 
 /// SplitMix64: a small, fast, deterministic generator (Steele et al. 2014), so that a
@@ -34,14 +35,15 @@ impl SplitMix64 {
     }
 }
 
-/// What a specimen is made of: its particles, box and fabric.
+/// What a specimen is made of: its particles, box and fabric (disks by default; spheres
+/// as `Specimen<D3>`, from [`sphere_packing`]).
 #[derive(Debug, Clone)]
-pub struct Specimen {
+pub struct Specimen<S: Space = D2> {
     /// The particles, top and bottom rows tagged [`Group::Top`] / [`Group::Bottom`].
-    pub particles: Particles,
-    /// Box width (m).
+    pub particles: Particles<S>,
+    /// Box width (m): along x (and y in 3D).
     pub width: f64,
-    /// Box height (m).
+    /// Box height (m): along the loading axis ([`Space::AXIS`]).
     pub height: f64,
     /// Particle radius (m) (the mean radius for polydisperse specimens).
     pub a: f64,
@@ -49,7 +51,7 @@ pub struct Specimen {
     pub rho: f64,
     /// The initial bond network (sintered contacts): every touching pair, plus for
     /// disordered packings the pairs within the bond gap ([`PackingParams::bond_gap`]).
-    pub bonds: ContactList,
+    pub bonds: ContactList<S>,
 }
 
 /// Numbers that describe a specimen.
@@ -129,6 +131,55 @@ impl Specimen {
                 });
                 c6.hypot(s6) / angles.len().max(1) as f64
             },
+        })
+    }
+}
+
+/// Numbers that describe a sphere specimen ([`Specimen::<D3>::report`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SphereReport {
+    /// Number of spheres.
+    pub n: usize,
+    /// Packing fraction `sum 4/3 pi a^3 / (W^2 H)` (nominal: overlaps counted twice).
+    pub phi: f64,
+    /// Mean coordination `2 N_c / N` over the bond network.
+    pub z: f64,
+    /// Spheres with fewer than 4 bonds (a sphere needs 4 to be held in 3D).
+    pub rattlers: usize,
+    /// Spheres in the top row.
+    pub top: usize,
+    /// Spheres in the bottom row.
+    pub bottom: usize,
+    /// Order-2 (degrees 0, 2, 4) spherical-harmonic estimate of the fabric.
+    pub psi: crate::fabric::SphericalPsi,
+    /// Steinhardt's global bond order `Q6` of the bonds
+    /// ([`bond_order`](crate::fabric::bond_order)): 0.575 for an FCC crystal, about
+    /// `1/sqrt(N_c)` for an amorphous packing.
+    pub q6: f64,
+}
+
+impl Specimen<D3> {
+    /// Measures the sphere specimen.
+    pub fn report(&self) -> Result<SphereReport> {
+        let p = &self.particles;
+        let c = &self.bonds;
+        let n = p.len();
+        let z = c.coordination(n);
+        let x = p.positions();
+        let normals: Vec<glam::DVec3> = (0..c.len())
+            .map(|k| (x[c.second()[k] as usize] - x[c.first()[k] as usize]).normalize())
+            .collect();
+        let zbar = 2.0 * c.len() as f64 / n as f64;
+        let volume: f64 = p.radii().iter().map(|&a| D3::particle_measure(a)).sum();
+        Ok(SphereReport {
+            n,
+            phi: volume / (self.width * self.width * self.height),
+            z: zbar,
+            rattlers: z.iter().filter(|&&k| k < 4).count(),
+            top: p.groups().iter().filter(|&&g| g == Group::Top).count(),
+            bottom: p.groups().iter().filter(|&&g| g == Group::Bottom).count(),
+            psi: crate::fabric::SphericalPsi::fit_unit_normals(&normals, 2, zbar)?,
+            q6: crate::fabric::bond_order(&normals, 6)?,
         })
     }
 }
@@ -263,6 +314,21 @@ impl Default for PackingParams {
 /// pair with `d <= a_i + a_j` is a contact. The disks whose centre lies within `2 a` of
 /// the top or bottom wall are tagged for loading.
 pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
+    packing_in_box::<D2>(p)
+}
+
+/// A disordered dense packing of spheres in a box, deterministic from the seed: the
+/// algorithm of [`disordered_packing`] in 3D (a box of width `W` along x and y and height
+/// `H = W / aspect` along z, shrunk from packing fraction 0.3; spheres jam near 0.64, so a
+/// target `phi` of 0.64-0.70 is what a dense sphere packing means; `n` spheres of radii
+/// uniform in `a (1 +- polydispersity)`, masses `4/3 pi a^3 rho`). The spheres whose
+/// centre lies within `2 a` of the top or bottom face (along z) are tagged for loading.
+pub fn sphere_packing(p: &PackingParams) -> Result<Specimen<D3>> {
+    packing_in_box::<D3>(p)
+}
+
+/// The walled packing generator in any dimension (the docs of [`disordered_packing`]).
+fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
     positive("particle radius a", p.a)?;
     positive("material density rho", p.rho)?;
     positive("aspect ratio", p.aspect)?;
@@ -276,41 +342,51 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     }
     check_stages(p.stages, p.sweeps)?;
     let a = p.a;
+    let d = S::DIM;
+    // The linear scale of a measure ratio: square root in 2D, cube root in 3D.
+    let root = |v: f64| if d == 2 { v.sqrt() } else { v.cbrt() };
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
         .map(|_| a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
         .collect();
-    let solid: f64 = radii.iter().map(|r| std::f64::consts::PI * r * r).sum();
-    let area_final = solid / p.phi;
-    let (w_final, h_final) = (
-        (area_final * p.aspect).sqrt(),
-        (area_final / p.aspect).sqrt(),
-    );
-    let phi0 = 0.5;
-    let mut scale = (p.phi / phi0).sqrt();
-    let mut x: Vec<DVec2> = radii
+    let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
+    let measure_final = solid / p.phi;
+    // Widths along the lateral axes (x; x and y in 3D) and the height along S::AXIS.
+    let (w_final, h_final) = if d == 2 {
+        (
+            (measure_final * p.aspect).sqrt(),
+            (measure_final / p.aspect).sqrt(),
+        )
+    } else {
+        let w = (measure_final * p.aspect).cbrt();
+        (w, w / p.aspect)
+    };
+    let extent = |k: usize| if k == S::AXIS { h_final } else { w_final };
+    let phi0 = if d == 2 { 0.5 } else { 0.3 };
+    let mut scale = root(p.phi / phi0);
+    let mut x: Vec<S::Vector> = radii
         .iter()
         .map(|&r| {
-            DVec2::new(
-                r + rng.uniform() * (w_final * scale - 2.0 * r),
-                r + rng.uniform() * (h_final * scale - 2.0 * r),
-            )
+            let mut q = S::Vector::ZERO;
+            for k in 0..d {
+                q.set(k, r + rng.uniform() * (extent(k) * scale - 2.0 * r));
+            }
+            q
         })
         .collect();
-    let mut grid = CellGrid::<crate::D2>::build(&[], 1.0);
-    let mut disp = vec![DVec2::ZERO; p.n];
-    let mut vel = vec![DVec2::ZERO; p.n];
+    let mut grid = CellGrid::<S>::build(&[], 1.0);
+    let mut disp = vec![S::Vector::ZERO; p.n];
+    let mut vel = vec![S::Vector::ZERO; p.n];
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
     for stage in 1..=p.stages {
         let (phi, sweeps) = stage_schedule(p, phi0, stage);
-        let new_scale = (p.phi / phi).sqrt();
+        let new_scale = root(p.phi / phi);
         let f = new_scale / scale;
         x.iter_mut().for_each(|q| *q *= f);
         scale = new_scale;
-        let (w, h) = (w_final * scale, h_final * scale);
-        vel.fill(DVec2::ZERO);
+        vel.fill(S::Vector::ZERO);
         for _ in 0..sweeps {
-            disp.fill(DVec2::ZERO);
+            disp.fill(S::Vector::ZERO);
             grid.rebuild(&x, 2.0 * rmax);
             grid.for_each_pair(&x, |i, j, d2| {
                 overlap_push(&mut disp, i, j, x[j] - x[i], d2, radii[i] + radii[j]);
@@ -321,19 +397,25 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
                 .zip(vel.iter_mut())
                 .zip(&radii)
             {
-                let mut d = *dq;
-                d.x += (r - q.x).max(0.0) - (q.x - (w - r)).max(0.0);
-                d.y += (r - q.y).max(0.0) - (q.y - (h - r)).max(0.0);
-                *q += heavy_ball(u, d);
+                let mut dv = *dq;
+                for k in 0..d {
+                    let (qk, wk) = (q.get(k), extent(k) * scale);
+                    dv.set(
+                        k,
+                        dv.get(k) + ((r - qk).max(0.0) - (qk - (wk - r)).max(0.0)),
+                    );
+                }
+                *q += heavy_ball(u, dv);
             }
         }
     }
+    let ax = S::AXIS;
     let groups = x
         .iter()
         .map(|q| {
-            if q.y >= h_final - ROW * a {
+            if q.get(ax) >= h_final - ROW * a {
                 Group::Top
-            } else if q.y <= ROW * a {
+            } else if q.get(ax) <= ROW * a {
                 Group::Bottom
             } else {
                 Group::Free
@@ -343,9 +425,9 @@ pub fn disordered_packing(p: &PackingParams) -> Result<Specimen> {
     let n = x.len();
     let masses = radii
         .iter()
-        .map(|r| std::f64::consts::PI * r * r * p.rho)
+        .map(|&r| S::particle_measure(r) * p.rho)
         .collect();
-    let particles = Particles::new(x, vec![DVec2::ZERO; n], radii, masses, groups)?;
+    let particles = Particles::new(x, vec![S::Vector::ZERO; n], radii, masses, groups)?;
     let bonds =
         ContactList::detect_within(particles.positions(), particles.radii(), 1.0 + p.bond_gap)?;
     Ok(Specimen {
@@ -401,7 +483,7 @@ pub(crate) fn stage_schedule(p: &PackingParams, phi0: f64, stage: usize) -> (f64
 /// branch `r` from `i` to `j` (squared length `d2`), touching distance `t`; each moves by
 /// the overlap along the branch.
 #[inline]
-pub(crate) fn overlap_push(disp: &mut [DVec2], i: usize, j: usize, r: DVec2, d2: f64, t: f64) {
+pub(crate) fn overlap_push<V: Vector>(disp: &mut [V], i: usize, j: usize, r: V, d2: f64, t: f64) {
     if d2 < t * t && d2 > 0.0 {
         let d = d2.sqrt();
         let n = r / d;
@@ -413,7 +495,7 @@ pub(crate) fn overlap_push(disp: &mut [DVec2], i: usize, j: usize, r: DVec2, d2:
 /// The heavy-ball step of the overlap relaxation: momentum 0.8, step 0.1 (stable for up
 /// to about 9 unit-stiffness overlaps per disk); returns the new velocity.
 #[inline]
-pub(crate) fn heavy_ball(v: &mut DVec2, d: DVec2) -> DVec2 {
+pub(crate) fn heavy_ball<V: Vector>(v: &mut V, d: V) -> V {
     *v = *v * 0.8 + d * 0.1;
     *v
 }

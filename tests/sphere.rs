@@ -460,3 +460,136 @@ fn exact_weights_in_3d() {
         Err(Error::Singular { .. })
     ));
 }
+
+/// Steinhardt's `Q6` (`fabric::bond_order`): the known crystal values (simple cubic
+/// `sqrt(2)/4 = 0.35355`, BCC 0.62854, FCC 0.57452), the addition-theorem form
+/// `Q_l^2 = 1/N^2 sum_kl P_l(n_k . n_l)` on random directions, and about `1/sqrt(N)` for
+/// isotropic ones; rotation invariant.
+#[test]
+fn bond_order_of_crystals_and_random_directions() {
+    use viscodem::fabric::bond_order;
+    let sc: Vec<DVec3> = [
+        DVec3::X,
+        DVec3::Y,
+        DVec3::Z,
+        -DVec3::X,
+        -DVec3::Y,
+        -DVec3::Z,
+    ]
+    .to_vec();
+    let mut bcc = vec![];
+    let mut fcc = vec![];
+    for sx in [-1.0, 1.0] {
+        for sy in [-1.0, 1.0] {
+            bcc.push(DVec3::new(sx, sy, 1.0).normalize());
+            bcc.push(DVec3::new(sx, sy, -1.0).normalize());
+            fcc.push(DVec3::new(sx, sy, 0.0).normalize());
+            fcc.push(DVec3::new(sx, 0.0, sy).normalize());
+            fcc.push(DVec3::new(0.0, sx, sy).normalize());
+        }
+    }
+    approx::assert_relative_eq!(
+        bond_order(&sc, 6).unwrap(),
+        2f64.sqrt() / 4.0,
+        max_relative = 1e-12
+    );
+    approx::assert_relative_eq!(bond_order(&bcc, 6).unwrap(), 0.628539, max_relative = 1e-5);
+    approx::assert_relative_eq!(bond_order(&fcc, 6).unwrap(), 0.574524, max_relative = 1e-5);
+    let r = DMat3::from_euler(glam::EulerRot::XYZ, 0.3, 1.1, -0.8);
+    let rotated: Vec<DVec3> = fcc.iter().map(|n| r * *n).collect();
+    approx::assert_relative_eq!(
+        bond_order(&rotated, 6).unwrap(),
+        bond_order(&fcc, 6).unwrap(),
+        max_relative = 1e-12
+    );
+    let mut s = 41u64;
+    let few: Vec<DVec3> = (0..200).map(|_| unit(&mut s)).collect();
+    for l in [2, 4, 6] {
+        let p = |x: f64| match l {
+            2 => (3.0 * x * x - 1.0) / 2.0,
+            4 => (35.0 * x.powi(4) - 30.0 * x * x + 3.0) / 8.0,
+            _ => (231.0 * x.powi(6) - 315.0 * x.powi(4) + 105.0 * x * x - 5.0) / 16.0,
+        };
+        let sum: f64 = few
+            .iter()
+            .flat_map(|a| few.iter().map(move |b| p(a.dot(*b))))
+            .sum();
+        let want = (sum / (few.len() * few.len()) as f64).sqrt();
+        approx::assert_relative_eq!(bond_order(&few, l).unwrap(), want, max_relative = 1e-10);
+    }
+    let many: Vec<DVec3> = (0..20_000).map(|_| unit(&mut s)).collect();
+    let q6 = bond_order(&many, 6).unwrap();
+    assert!(q6 < 3.0 / (many.len() as f64).sqrt(), "{q6}");
+    assert!(matches!(bond_order(&[], 6), Err(Error::Empty { .. })));
+}
+
+/// The disordered sphere packing (`scene::sphere_packing`): deterministic from its seed,
+/// at the nominal packing fraction it was asked for, jammed and bonded (`Z` above the
+/// isostatic 6 with the bond gap), amorphous (`Q6` far below FCC's 0.575), tagged rows
+/// top and bottom along z, and the exact law makes its affine tensor eq. 8 with
+/// `nu = 1/4` to round-off.
+#[test]
+fn sphere_packing_is_dense_amorphous_and_reproducible() {
+    use viscodem::contact::Exact;
+    use viscodem::fabric::{love_weber_iter, ContactSample};
+    use viscodem::integrate::Explicit;
+    use viscodem::scene::{sphere_packing, PackingParams};
+    use viscodem::{Group, ParticleStorage, Simulation};
+    let params = PackingParams {
+        n: 500,
+        phi: 0.66,
+        seed: 3,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    };
+    let s = sphere_packing(&params).unwrap();
+    let again = sphere_packing(&params).unwrap();
+    assert_eq!(s.particles.positions(), again.particles.positions());
+    let other = sphere_packing(&PackingParams { seed: 4, ..params }).unwrap();
+    assert_ne!(s.particles.positions(), other.particles.positions());
+    let rep = s.report().unwrap();
+    assert_eq!(rep.n, 500);
+    approx::assert_relative_eq!(rep.phi, 0.66, max_relative = 1e-12);
+    assert!(rep.z > 6.0 && rep.z < 10.0, "{rep:?}");
+    assert!(rep.q6 < 0.1, "{rep:?}");
+    assert!(rep.rattlers < rep.n / 5, "{rep:?}");
+    assert!(rep.top > 0 && rep.bottom > 0, "{rep:?}");
+    let x = s.particles.positions();
+    for (q, g) in x.iter().zip(s.particles.groups()) {
+        assert!(
+            q.z > 0.0 && q.z < s.height && q.x > 0.0 && q.x < s.width,
+            "{q}"
+        );
+        match g {
+            Group::Top => assert!(q.z >= s.height - 2.0 * s.a),
+            Group::Bottom => assert!(q.z <= 2.0 * s.a),
+            _ => {}
+        }
+    }
+    let mut sim = Simulation::builder(s.particles.clone())
+        .contacts(s.bonds.clone())
+        .law(Exact::new(1.0).unwrap())
+        .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+        .build()
+        .unwrap();
+    sim.step().unwrap();
+    let gamma = sim.assembly_state().gamma.unwrap();
+    let volume = s.particles.masses().iter().sum::<f64>() / gamma;
+    let c = sim.contacts();
+    let t = love_weber_iter(
+        (0..c.len()).map(|k| ContactSample {
+            normal: c.normals()[k],
+            length: c.lengths()[k],
+            eta_hat: c.eta_hat()[k],
+        }),
+        volume,
+    )
+    .unwrap();
+    let eq8 = Tensor4::<D3>::eq8(1.0, 0.25).unwrap();
+    assert!(
+        t.relative_difference(&eq8) < 1e-12,
+        "{}",
+        t.relative_difference(&eq8)
+    );
+}

@@ -20,7 +20,7 @@ pub use exact::{
     solve_isotropic_weights_into, HarmonicWeights, WeightPolicy, WeightReport, MAX_ACTIVE_SET,
 };
 pub use psi::{ContactDensity, DensityEstimate, FourierPsi, IsotropicSphere, PsiPolicy};
-pub use sphere::{real_harmonics, sphere_rule, SphericalPsi};
+pub use sphere::{bond_order, real_harmonics, sphere_rule, SphericalPsi};
 pub use viscosity::{
     dashpot_eq6, dashpot_eq9, dashpot_eq9_mass, eq4_analytic, love_weber, love_weber_iter,
     love_weber_tangential_iter, ContactSample, DashpotRule, PackingState,

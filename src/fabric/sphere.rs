@@ -310,3 +310,69 @@ impl DensityEstimate<D3> for SphericalPsi {
         self.value_at(n)
     }
 }
+
+/// Steinhardt's global bond order `Q_l = sqrt(4 pi / (2l + 1) sum_m |<Y_lm>|^2)` of the
+/// bond directions `normals` (unit vectors; `<.>` the mean over the bonds): rotation
+/// invariant, 0.575 for the 12 bonds of an FCC crystal at `l = 6`, about `1/sqrt(N)`
+/// for `N` random directions. Computed in one pass with the associated Legendre
+/// recurrences (any `l`; 6 is the usual crystallinity measure).
+///
+/// Errors: no normals, a non-finite one.
+#[allow(clippy::needless_range_loop)]
+pub fn bond_order(normals: &[DVec3], l: usize) -> Result<f64> {
+    if normals.is_empty() {
+        return Err(Error::Empty {
+            what: "bond directions (bond order)",
+        });
+    }
+    // re/im of sum_k P_l^m(z_k) e^{i m phi_k}, m = 0..=l.
+    let mut re = vec![0.0; l + 1];
+    let mut im = vec![0.0; l + 1];
+    let mut p = vec![0.0; l + 1];
+    for n in normals {
+        if !n.is_finite() {
+            return Err(Error::NonFinite {
+                what: "bond direction (bond order)",
+                value: f64::NAN,
+            });
+        }
+        let z = n.z.clamp(-1.0, 1.0);
+        let s = (1.0 - z * z).max(0.0).sqrt();
+        let phi = n.y.atan2(n.x);
+        // P_l^m(z) for every m by the recurrences in l at fixed m.
+        let mut pmm = 1.0;
+        for m in 0..=l {
+            if m > 0 {
+                pmm *= (2 * m - 1) as f64 * s;
+            }
+            let mut a = pmm;
+            if l > m {
+                let mut b = a;
+                a = z * (2 * m + 1) as f64 * pmm;
+                for k in m + 2..=l {
+                    let c = ((2 * k - 1) as f64 * z * a - (k + m - 1) as f64 * b) / (k - m) as f64;
+                    b = a;
+                    a = c;
+                }
+            }
+            p[m] = a;
+        }
+        for m in 0..=l {
+            let t = m as f64 * phi;
+            re[m] += p[m] * t.cos();
+            im[m] += p[m] * t.sin();
+        }
+    }
+    let nb = normals.len() as f64;
+    let mut sum = 0.0;
+    let mut fact = 1.0; // (l - m)! / (l + m)!
+    for m in 0..=l {
+        if m > 0 {
+            fact /= ((l + m) * (l - m + 1)) as f64;
+        }
+        let norm2 = (2 * l + 1) as f64 / (4.0 * PI) * fact;
+        let q2 = norm2 * (re[m] * re[m] + im[m] * im[m]) / (nb * nb);
+        sum += if m == 0 { q2 } else { 2.0 * q2 };
+    }
+    Ok((4.0 * PI / (2 * l + 1) as f64 * sum).sqrt())
+}
