@@ -7,14 +7,148 @@
 //! plus VTU particle snapshots every 5 % strain with one `.pvd` series per case.
 //!
 //! `cargo run --release --example uniaxial [-- explicit | backward-euler | inertia-free]`
+//!
+//! `cargo run --release --example uniaxial -- 3d [n]`: the same test on a disordered
+//! packing of spheres (`scene::sphere_packing`, default 4,000 spheres at `phi = 0.66`,
+//! loading along z), raw / corrected / exact, writing `target/uniaxial/uniaxial-3d.csv`
+//! (the 2D header plus a `dim` column) and `uniaxial-3d.svg`. In 3D eq. 8 with
+//! `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
 use std::io::Write;
 use std::time::Instant;
 use viscodem::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
 use viscodem::output::{CsvTable, PvdSeries, Series, SvgPlot};
-use viscodem::scene::paper_specimen;
+use viscodem::scene::{paper_specimen, sphere_packing, PackingParams};
 use viscodem::ParticleStorage;
 
+/// The 3D test (module docs).
+fn main_3d(n: usize) -> viscodem::Result<()> {
+    let t0 = Instant::now();
+    let params = PackingParams {
+        n,
+        phi: 0.66,
+        ..PackingParams::default()
+    };
+    let spec = sphere_packing(&params)?;
+    let rep = spec.report()?;
+    println!(
+        "specimen: {} spheres, phi = {:.3}, Z = {:.3}, rattlers (< 4 bonds) = {}, top/bottom rows {}/{}, Q6 = {:.3} ({:.1} s)",
+        rep.n, rep.phi, rep.z, rep.rattlers, rep.top, rep.bottom, rep.q6, t0.elapsed().as_secs_f64()
+    );
+    let mut runs: Vec<UniaxialRun> = vec![];
+    for law in [LawChoice::Raw, LawChoice::Corrected, LawChoice::Exact] {
+        for tension in [true, false] {
+            let case = UniaxialCase::paper(law, tension);
+            let t = Instant::now();
+            let run = run_uniaxial(&spec, &case, |_, p| {
+                eprint!(
+                    "\r{:>9} {:<11} strain {:5.3}",
+                    law.name(),
+                    case.mode(),
+                    p.strain.abs()
+                );
+                let _ = std::io::stderr().flush();
+            })?;
+            eprintln!(
+                "  {} steps in {:.2} s",
+                run.steps,
+                t.elapsed().as_secs_f64()
+            );
+            runs.push(run);
+        }
+    }
+    println!(
+        "\neta_meas / eta (eq. 10 along z), eta_affine / eta, lateral ratio, Z; reference eta (eq. 8, nu = 1/4: lateral 1/4)"
+    );
+    println!(
+        "{:<10} {:<12} {:>6} {:>9} {:>10} {:>8} {:>6}",
+        "law", "mode", "strain", "eta_meas", "eta_affine", "lateral", "Z"
+    );
+    for run in &runs {
+        for s in [0.05, 0.10, 0.20, 0.30] {
+            if let Some(p) = run.at(s) {
+                println!(
+                    "{:<10} {:<12} {:>6.2} {:>9.4} {:>10.4} {:>8.3} {:>6.3}",
+                    run.case.law.name(),
+                    run.case.mode(),
+                    p.strain,
+                    p.eta_meas,
+                    p.eta_affine,
+                    p.lateral_ratio,
+                    p.coordination
+                );
+            }
+        }
+    }
+    let mut csv = CsvTable::new(&[
+        "law",
+        "mode",
+        "strain",
+        "eta_meas",
+        "eta_affine",
+        "lateral_ratio",
+        "coordination",
+        "gamma",
+        "dim",
+    ]);
+    for run in &runs {
+        for p in &run.points {
+            csv.row([
+                run.case.law.name().to_string(),
+                run.case.mode().to_string(),
+                format!("{:.5}", p.strain),
+                format!("{:.6e}", p.eta_meas),
+                format!("{:.6e}", p.eta_affine),
+                format!("{:.5}", p.lateral_ratio),
+                format!("{:.5}", p.coordination),
+                format!("{:.6e}", p.gamma),
+                "3".to_string(),
+            ]);
+        }
+    }
+    let dir = std::path::Path::new("target/uniaxial");
+    std::fs::create_dir_all(dir)?;
+    csv.write(dir.join("uniaxial-3d.csv"))?;
+    let colors = [
+        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b",
+    ];
+    let mut series: Vec<Series> = runs
+        .iter()
+        .zip(colors)
+        .map(|(r, c)| Series {
+            label: format!("{} {}", r.case.law.name(), r.case.mode()),
+            color: c.to_string(),
+            dashed: r.case.law == LawChoice::Raw,
+            points: r.points.iter().map(|p| (p.strain, p.eta_meas)).collect(),
+        })
+        .collect();
+    series.push(Series {
+        label: "eta (eq. 8, affine)".into(),
+        color: "#777".into(),
+        dashed: true,
+        points: vec![(-0.3, 1.0), (0.3, 1.0)],
+    });
+    SvgPlot {
+        title: format!("Uniaxial test at constant stress, {n} spheres"),
+        x_label: "strain (positive: tension)".into(),
+        y_label: "eta_meas / eta".into(),
+        series,
+        ..Default::default()
+    }
+    .write(dir.join("uniaxial-3d.svg"))?;
+    println!(
+        "\nwrote target/uniaxial/uniaxial-3d.csv and uniaxial-3d.svg; total {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn main() -> viscodem::Result<()> {
+    if std::env::args().nth(1).as_deref() == Some("3d") {
+        let n = std::env::args()
+            .nth(2)
+            .map_or(4000, |s| s.parse().expect("number of spheres"));
+        return main_3d(n);
+    }
     let t0 = Instant::now();
     // `-- explicit | backward-euler | inertia-free` (default: inertia-free, the creeping
     // limit; see docs/accuracy.md for what each costs and how close they come).

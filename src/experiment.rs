@@ -1,15 +1,17 @@
 //! The paper's numerical experiment (model.md section 5) as a library function: uniaxial
 //! tension or compression at constant stress through rigid platens, recording
 //! `eta_meas` (eq. 10), the affine `eta` of the current contacts, the lateral ratio, `Z`
-//! and `gamma` at fixed strain marks.
+//! and `gamma` at fixed strain marks. Written once for disks and spheres: the specimen's
+//! dimension picks the engine's (`Specimen<D3>` runs the 3D test along z).
 
 use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw, Relaxed};
-use crate::error::{positive, Result};
+use crate::error::{positive, Error, Result};
 use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
 use crate::particles::Particles;
 use crate::scene::Specimen;
 use crate::simulation::Simulation;
+use crate::space::Space;
 
 /// Which dashpot law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -99,6 +101,29 @@ impl LawChoice {
     }
 }
 
+impl LawChoice {
+    /// The law for target viscosity `eta` in the dimension `S`: raw, corrected (eq. 9)
+    /// and exact in any dimension; the local laws and the relaxed ones (with the 2D
+    /// calibrator) in 2D only, refused in 3D with [`Error::UnsupportedEffect`].
+    pub fn build_in<S: Space>(self, eta: f64) -> Result<Box<dyn ContactLaw<S>>> {
+        Ok(match self {
+            LawChoice::Raw => Box::new(Raw::matching_eq9(eta)?),
+            LawChoice::Corrected => Box::new(Corrected::new(eta)?),
+            LawChoice::Exact => Box::new(Exact::new(eta)?),
+            _ => {
+                // The 2D-only laws: the 2D box is the requested one exactly when S = D2.
+                let law: Box<dyn std::any::Any> = Box::new(self.build(eta)?);
+                *law.downcast::<Box<dyn ContactLaw<S>>>()
+                    .map_err(|_| Error::UnsupportedEffect {
+                        effect: "the local and relaxed laws",
+                        engine: "3D (D3)",
+                        hint: "use the raw, corrected or exact law",
+                    })?
+            }
+        })
+    }
+}
+
 /// Ridge of the local exact weights in [`LawChoice::Local`].
 pub const LOCAL_RIDGE: f64 = 0.1;
 
@@ -117,6 +142,10 @@ pub enum IntegratorChoice {
 impl IntegratorChoice {
     /// The integrator.
     pub fn build(self) -> Result<Box<dyn Integrator>> {
+        self.build_in()
+    }
+    /// The integrator in the dimension `S`.
+    pub fn build_in<S: Space>(self) -> Result<Box<dyn Integrator<S>>> {
         Ok(match self {
             IntegratorChoice::Explicit(f) => Box::new(Explicit::adaptive(f, f64::INFINITY)?),
             IntegratorChoice::BackwardEuler(dt) => Box::new(BackwardEuler::new(dt)?),
@@ -232,20 +261,20 @@ impl UniaxialRun {
 /// ([`ContactRule::default`]). `on_record` is called with the simulation and the new
 /// record at each record (progress lines, snapshots); the record's whole
 /// [`crate::measure::Observation`] is `Simulation::last_observation`.
-pub fn run_uniaxial(
-    specimen: &Specimen,
+pub fn run_uniaxial<S: Space>(
+    specimen: &Specimen<S>,
     case: &UniaxialCase,
-    on_record: impl FnMut(&Simulation<Particles>, &UniaxialPoint),
+    on_record: impl FnMut(&Simulation<Particles<S>, S>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
-    run_uniaxial_with(specimen, case, case.integrator.build()?, on_record)
+    run_uniaxial_with(specimen, case, case.integrator.build_in()?, on_record)
 }
 
 /// As [`run_uniaxial`] with a given integrator.
-pub fn run_uniaxial_with(
-    specimen: &Specimen,
+pub fn run_uniaxial_with<S: Space>(
+    specimen: &Specimen<S>,
     case: &UniaxialCase,
-    integrator: Box<dyn Integrator>,
-    mut on_record: impl FnMut(&Simulation<Particles>, &UniaxialPoint),
+    integrator: Box<dyn Integrator<S>>,
+    mut on_record: impl FnMut(&Simulation<Particles<S>, S>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
     positive("stress magnitude", case.stress)?;
     positive("final strain", case.max_strain)?;
@@ -258,7 +287,7 @@ pub fn run_uniaxial_with(
     let mut sim = Simulation::builder(specimen.particles.clone())
         .rule(ContactRule::default())
         .contacts(specimen.bonds.clone())
-        .law_boxed(case.law.build(case.eta)?)
+        .law_boxed(case.law.build_in(case.eta)?)
         .integrator_boxed(integrator)
         .loading(UniaxialStress::new(s, Transmission::Platens)?)
         .build()?;

@@ -593,3 +593,55 @@ fn sphere_packing_is_dense_amorphous_and_reproducible() {
         t.relative_difference(&eq8)
     );
 }
+
+/// The paper's experiment in 3D through the one `run_uniaxial` (a 300-sphere packing to
+/// 5 % strain, inertia-free): with the exact law the affine response of the current
+/// contacts is `eta` itself at every record (eq. 8 with `nu = 1/4` read along z) to
+/// round-off, with eq. 9 of order 2 within the estimate's truncation (2 %); the measured
+/// response lies below the affine one (non-affine relaxation) and the power balance
+/// closes to round-off. The 2D-only laws are refused with a typed error.
+#[test]
+fn the_uniaxial_test_in_3d() {
+    use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase};
+    use viscodem::scene::{sphere_packing, PackingParams};
+    let spec = sphere_packing(&PackingParams {
+        n: 300,
+        phi: 0.66,
+        seed: 5,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    for (law, tol) in [(LawChoice::Exact, 1e-9), (LawChoice::Corrected, 0.02)] {
+        for tension in [true, false] {
+            let case = UniaxialCase {
+                max_strain: 0.05,
+                ..UniaxialCase::paper(law, tension)
+            };
+            let run = run_uniaxial(&spec, &case, |_, _| {}).unwrap();
+            assert_eq!(run.points.len(), 5);
+            for p in &run.points {
+                assert!((p.eta_affine - 1.0).abs() < tol, "{law:?} {p:?}");
+                assert!(
+                    p.eta_meas < p.eta_affine && p.eta_meas > 0.5,
+                    "{law:?} {p:?}"
+                );
+                assert!(p.lateral_ratio > 0.1 && p.lateral_ratio < 0.5, "{p:?}");
+                assert!(p.power_residual < 1e-9, "{p:?}");
+                assert_eq!(p.strain > 0.0, tension);
+            }
+        }
+    }
+    let case = UniaxialCase::paper(
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 10,
+        },
+        true,
+    );
+    assert!(matches!(
+        run_uniaxial(&spec, &case, |_, _| {}),
+        Err(Error::UnsupportedEffect { .. })
+    ));
+}
