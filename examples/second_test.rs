@@ -18,14 +18,12 @@
 //!
 //! `cargo run --release --example second_test [-- seed]`
 use glam::DVec2;
-use viscodem::contact::ContactList;
 use viscodem::experiment::LawChoice;
 use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::loading::GroupVelocity;
 use viscodem::measure::affine_fit;
-use viscodem::periodic::periodic_packing;
-use viscodem::scene::PackingParams;
-use viscodem::{Domain, Group, ParticleStorage, Particles, Simulation};
+use viscodem::scene::{shear_layer, PackingParams};
+use viscodem::{Domain, Group, ParticleStorage, Simulation};
 
 fn main() -> viscodem::Result<()> {
     let seed = std::env::args()
@@ -35,44 +33,10 @@ fn main() -> viscodem::Result<()> {
         seed,
         ..PackingParams::default()
     };
-    let cell = periodic_packing(&params)?;
-    let (w, hcell) = {
-        let h = cell.cell().matrix();
-        (h.x_axis.x, h.y_axis.y)
-    };
-    let x = cell.positions();
-    let r = cell.radii().to_vec();
-    let d = 2.0 * r.iter().sum::<f64>() / r.len() as f64;
-    let groups: Vec<Group> = x
-        .iter()
-        .map(|p| {
-            if p.y < 1.5 * d {
-                Group::Bottom
-            } else if p.y > hcell - 1.5 * d {
-                Group::Top
-            } else {
-                Group::Free
-            }
-        })
-        .collect();
-    let mut bonds = ContactList::default();
-    let c = cell.contacts();
-    for (k, s) in cell.shifts().iter().enumerate() {
-        if s[1] == 0 {
-            bonds.push(
-                c.first()[k] as usize,
-                c.second()[k] as usize,
-                c.touching()[k],
-            )?;
-        }
-    }
-    let particles = Particles::new(
-        x.clone(),
-        vec![DVec2::ZERO; x.len()],
-        r.clone(),
-        cell.masses().to_vec(),
-        groups,
-    )?;
+    let layer = shear_layer(&params, 1.5)?;
+    let (w, hcell) = (layer.width, layer.height);
+    let (particles, bonds) = (layer.particles, layer.bonds);
+    let x = particles.positions().to_vec();
     let eta = 1.0;
     let predicted = 0.4 * eta;
     println!(

@@ -557,3 +557,77 @@ pub fn peer_lattice(n: usize) -> Result<Specimen> {
         12345,
     )
 }
+
+/// A layer for simple shear between bonded platens, periodic along x: the second test of
+/// docs/measured-response.md ([`shear_layer`]).
+#[derive(Debug, Clone)]
+pub struct ShearLayer {
+    /// The particles: the rows within `platen` mean diameters of the bottom and the top
+    /// tagged [`Group::Bottom`] / [`Group::Top`] (the platens), the rest free.
+    pub particles: Particles,
+    /// The bonds: the periodic packing's contacts through the x images kept (with their
+    /// minimum image), those through the y images dropped.
+    pub bonds: ContactList,
+    /// The period along x (m).
+    pub width: f64,
+    /// The layer's height (m): the periodic cell's.
+    pub height: f64,
+}
+
+/// A periodic packing of `p` (a square cell) cut open along y into a layer periodic along
+/// x ([`ShearLayer`]), platens `platen` mean diameters thick.
+///
+/// Errors: those of [`crate::periodic::periodic_packing`]; a platen thickness that is not
+/// finite and positive, or that leaves no free particle.
+pub fn shear_layer(p: &PackingParams, platen: f64) -> Result<ShearLayer> {
+    positive("platen thickness (mean diameters)", platen)?;
+    let cell = crate::periodic::periodic_packing(p)?;
+    let h = cell.cell().matrix();
+    let (width, height) = (h.x_axis.x, h.y_axis.y);
+    let x = cell.positions();
+    let r = cell.radii().to_vec();
+    let d = 2.0 * r.iter().sum::<f64>() / r.len() as f64;
+    let groups: Vec<Group> = x
+        .iter()
+        .map(|q| {
+            if q.y < platen * d {
+                Group::Bottom
+            } else if q.y > height - platen * d {
+                Group::Top
+            } else {
+                Group::Free
+            }
+        })
+        .collect();
+    if !groups.contains(&Group::Free) {
+        return Err(Error::OutOfRange {
+            what: "platen thickness (mean diameters)",
+            value: platen,
+            range: "less than half the layer's height",
+        });
+    }
+    let mut bonds = ContactList::default();
+    let c = cell.contacts();
+    for (k, s) in cell.shifts().iter().enumerate() {
+        if s[1] == 0 {
+            bonds.push(
+                c.first()[k] as usize,
+                c.second()[k] as usize,
+                c.touching()[k],
+            )?;
+        }
+    }
+    let particles = Particles::new(
+        x.clone(),
+        vec![DVec2::ZERO; x.len()],
+        r,
+        cell.masses().to_vec(),
+        groups,
+    )?;
+    Ok(ShearLayer {
+        particles,
+        bonds,
+        width,
+        height,
+    })
+}

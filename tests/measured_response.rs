@@ -288,3 +288,75 @@ fn the_layer_of_a_periodic_axis_is_empty() {
         assert!(seen.iter().all(|&q| q == want), "{seen:?}");
     }
 }
+
+/// The second test (docs/measured-response.md, `examples/second_test.rs`): simple shear of
+/// a fresh layer (seed 11) periodic in x between bonded platens, predicted from eq. 8 with
+/// `nu = 1/4`: shear viscosity `2/5 eta`, with the shear rate of the free particles'
+/// affine fit. The relaxed law (layer 1, every 10: its parameters fixed on the uniaxial
+/// test) predicts it within 7 % from 5 % to 30 % shear (measured 5.0-6.5 %: the 5 % the
+/// issue asks for is not reached, docs/measured-response.md says why), and far better
+/// than eq. 9 (15-21 % low). Long: `cargo test --release --test measured_response --
+/// --ignored second_test` (about 2 minutes).
+#[test]
+#[ignore]
+fn second_test_simple_shear_is_predicted() {
+    use glam::DVec2;
+    use viscodem::experiment::LawChoice;
+    use viscodem::integrate::{InertiaFree, StepControl};
+    use viscodem::loading::GroupVelocity;
+    use viscodem::measure::affine_fit;
+    use viscodem::scene::{shear_layer, PackingParams};
+    use viscodem::{Domain, Group, Simulation};
+    let layer = shear_layer(
+        &PackingParams {
+            seed: 11,
+            ..PackingParams::default()
+        },
+        1.5,
+    )
+    .unwrap();
+    let predicted = 0.4;
+    let v = 1e-4;
+    let mut errors = vec![];
+    for law in [
+        LawChoice::Corrected,
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 10,
+        },
+    ] {
+        let mut sim = Simulation::builder(layer.particles.clone())
+            .domain(Domain::periodic_x(layer.width).unwrap())
+            .contacts(layer.bonds.clone())
+            .law_boxed(law.build(1.0).unwrap())
+            .integrator(InertiaFree::new(StepControl::Time(10.0)).unwrap())
+            .loading(GroupVelocity::new(Group::Top, DVec2::new(v, 0.0)).unwrap())
+            .loading(GroupVelocity::new(Group::Bottom, DVec2::ZERO).unwrap())
+            .build()
+            .unwrap();
+        let gamma_dot = v / sim.initial_height();
+        let free: Vec<usize> = (0..layer.particles.len())
+            .filter(|&i| layer.particles.groups()[i] == Group::Free)
+            .collect();
+        let (mut next, mut worst) = (0.05, 0.0f64);
+        while sim.time() * gamma_dot < 0.30 + 1e-9 {
+            let info = sim.step().unwrap();
+            if sim.time() * gamma_dot >= next - 1e-9 {
+                next += 0.05;
+                let tau = info.reaction_x[Group::Top.index()] / layer.width;
+                let p = sim.particles();
+                let xf: Vec<DVec2> = free.iter().map(|&i| p.positions()[i]).collect();
+                let vf: Vec<DVec2> = free.iter().map(|&i| p.velocities()[i]).collect();
+                let m = tau / affine_fit(&xf, &vf)[0][1];
+                worst = worst.max((m / predicted - 1.0).abs());
+            }
+        }
+        errors.push(worst);
+    }
+    let (eq9, relaxed) = (errors[0], errors[1]);
+    assert!(relaxed < 0.07, "relaxed law: {relaxed}");
+    assert!(
+        eq9 > 2.0 * relaxed,
+        "eq. 9 {eq9} against the relaxed law's {relaxed}"
+    );
+}
