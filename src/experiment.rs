@@ -274,6 +274,19 @@ pub fn run_uniaxial_with<S: Space>(
     specimen: &Specimen<S>,
     case: &UniaxialCase,
     integrator: Box<dyn Integrator<S>>,
+    on_record: impl FnMut(&Simulation<Particles<S>, S>, &UniaxialPoint),
+) -> Result<UniaxialRun> {
+    let law = case.law.build_in(case.eta)?;
+    run_uniaxial_custom(specimen, case, law, integrator, on_record)
+}
+
+/// As [`run_uniaxial`] with a given law (any [`ContactLaw`], a user's own included; the
+/// case's `law` then only names the run) and integrator.
+pub fn run_uniaxial_custom<S: Space>(
+    specimen: &Specimen<S>,
+    case: &UniaxialCase,
+    law: Box<dyn ContactLaw<S>>,
+    integrator: Box<dyn Integrator<S>>,
     mut on_record: impl FnMut(&Simulation<Particles<S>, S>, &UniaxialPoint),
 ) -> Result<UniaxialRun> {
     positive("stress magnitude", case.stress)?;
@@ -287,7 +300,7 @@ pub fn run_uniaxial_with<S: Space>(
     let mut sim = Simulation::builder(specimen.particles.clone())
         .rule(ContactRule::default())
         .contacts(specimen.bonds.clone())
-        .law_boxed(case.law.build_in(case.eta)?)
+        .law_boxed(law)
         .integrator_boxed(integrator)
         .loading(UniaxialStress::new(s, Transmission::Platens)?)
         .build()?;
