@@ -6,16 +6,68 @@
 //! `cargo run --release --example perf_peer -- N STEPS THREADS`
 //! (N one of 1056, 10000, 99856, 1000000). The last line is
 //! `particle_steps_per_s=<N * STEPS / loop seconds>`, set-up excluded, as the peers count.
-use glam::DVec2;
+//!
+//! `cargo run --release --example perf_peer -- 3d N STEPS THREADS`: the 3D peer scene
+//! (`scene::peer_fcc`: an FCC lattice of spheres, N = 108000 or 1000188, the same dashpot,
+//! `dt` and loads along z; `gen_fcc.py` and `in.lammps3d` of the peers), the same last line.
+use glam::{DVec2, DVec3};
 use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
 use viscodem::integrate::Explicit;
 use viscodem::loading::GroupForce;
-use viscodem::scene::peer_lattice;
+use viscodem::scene::{peer_fcc, peer_lattice};
 use viscodem::{Group, Simulation};
+
+/// The 3D mode (module docs).
+fn main_3d(args: &[String]) -> viscodem::Result<()> {
+    let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(108_000);
+    let steps: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(200);
+    let threads: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(1);
+    let t_setup = Instant::now();
+    let spec = match peer_fcc(n) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(2);
+        }
+    };
+    let mut sim = Simulation::builder(spec.particles)
+        .contacts(spec.bonds)
+        .rule(ContactRule::bonded())
+        .law(Raw::constant(1.0)?)
+        .integrator(Explicit::fixed(0.01)?)
+        .loading(GroupForce::new(Group::Top, DVec3::new(0.0, 0.0, 5e-7))?)
+        .loading(GroupForce::new(Group::Bottom, DVec3::new(0.0, 0.0, -5e-7))?)
+        .threads(threads)
+        .build()?;
+    let h0 = sim.initial_height();
+    eprintln!(
+        "set-up {:.2} s: N = {n} spheres, contacts = {}, threads = {threads}",
+        t_setup.elapsed().as_secs_f64(),
+        sim.contacts().len()
+    );
+    let t = Instant::now();
+    for _ in 0..steps {
+        sim.step()?;
+    }
+    let loop_s = t.elapsed().as_secs_f64();
+    let o = sim.observe()?;
+    eprintln!(
+        "loop {loop_s:.3} s for {steps} steps; h {h0:.6} -> {:.6}; Z = {:.3}",
+        o.height, o.coordination
+    );
+    println!(
+        "particle_steps_per_s={:.4e}",
+        n as f64 * steps as f64 / loop_s
+    );
+    Ok(())
+}
 
 fn main() -> viscodem::Result<()> {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("3d") {
+        return main_3d(&args);
+    }
     let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(99_856);
     let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
     let threads: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);

@@ -558,6 +558,141 @@ pub fn peer_lattice(n: usize) -> Result<Specimen> {
     )
 }
 
+/// A face-centred cubic lattice of `4 nx ny nz` spheres of radius `a` (`nx x ny x nz`
+/// cubic cells of edge `spacing sqrt 2`, four spheres each), nearest-neighbour centre
+/// distance `spacing` (`< 2a`: the 12 neighbours overlap and are bonded), masses
+/// `4/3 pi a^3 rho`, centres jittered uniformly by `+-jitter` (seeded). The layers of
+/// centres within `0.3 spacing` of the lowest and the highest z are tagged
+/// [`Group::Bottom`] / [`Group::Top`]. The 3D peer scene (`gen_fcc.py`) with `a = 0.5`,
+/// `spacing = 0.98`, `jitter = 0.002`, mass 1.
+///
+/// Errors: a zero cell count, a spacing not in `(0, 2a)`, a jitter that is negative or
+/// not below a quarter of the overlap.
+#[allow(clippy::too_many_arguments)]
+pub fn fcc_lattice(
+    nx: usize,
+    ny: usize,
+    nz: usize,
+    a: f64,
+    spacing: f64,
+    rho: f64,
+    jitter: f64,
+    seed: u64,
+) -> Result<Specimen<D3>> {
+    use glam::DVec3;
+    positive("sphere radius a", a)?;
+    positive("material density rho", rho)?;
+    for (what, v) in [
+        ("FCC cells along x", nx),
+        ("FCC cells along y", ny),
+        ("FCC cells along z", nz),
+    ] {
+        if v == 0 {
+            return Err(Error::InvalidCount {
+                what,
+                value: v,
+                requirement: ">= 1",
+            });
+        }
+    }
+    if !(spacing > 0.0 && spacing < 2.0 * a) {
+        return Err(Error::OutOfRange {
+            what: "FCC nearest-neighbour spacing",
+            value: spacing,
+            range: "(0, 2a): neighbours must overlap to be bonded",
+        });
+    }
+    if !(jitter >= 0.0 && jitter < 0.25 * (2.0 * a - spacing)) {
+        return Err(Error::OutOfRange {
+            what: "FCC jitter",
+            value: jitter,
+            range: "[0, (2a - spacing) / 4)",
+        });
+    }
+    let c = spacing * 2f64.sqrt();
+    let basis = [
+        (0.0, 0.0, 0.0),
+        (0.5, 0.5, 0.0),
+        (0.5, 0.0, 0.5),
+        (0.0, 0.5, 0.5),
+    ];
+    let mut rng = SplitMix64::new(seed);
+    let mut x = Vec::with_capacity(4 * nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                for (bx, by, bz) in basis {
+                    let mut q = DVec3::new(i as f64 + bx, j as f64 + by, k as f64 + bz) * c;
+                    for d in 0..3 {
+                        q[d] += jitter * (2.0 * rng.uniform() - 1.0);
+                    }
+                    x.push(q);
+                }
+            }
+        }
+    }
+    let (zlo, zhi) = x
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), q| {
+            (l.min(q.z), h.max(q.z))
+        });
+    let groups = x
+        .iter()
+        .map(|q| {
+            if q.z <= zlo + 0.3 * spacing {
+                Group::Bottom
+            } else if q.z >= zhi - 0.3 * spacing {
+                Group::Top
+            } else {
+                Group::Free
+            }
+        })
+        .collect();
+    let n = x.len();
+    let particles = Particles::<D3>::new(
+        x,
+        vec![DVec3::ZERO; n],
+        vec![a; n],
+        vec![D3::particle_measure(a) * rho; n],
+        groups,
+    )?;
+    let bonds = ContactList::detect_within(particles.positions(), particles.radii(), 1.0)?;
+    Ok(Specimen {
+        particles,
+        width: nx as f64 * c,
+        height: nz as f64 * c,
+        a,
+        rho,
+        bonds,
+    })
+}
+
+/// The 3D peer scene: `fcc_lattice` of 108,000 (`30^3` cells) or 1,000,188 (`63^3`)
+/// spheres, `a = 0.5`, mass 1, spacing 0.98, jitter 0.002, seed 12345.
+pub fn peer_fcc(n: usize) -> Result<Specimen<D3>> {
+    let k = match n {
+        108_000 => 30,
+        1_000_188 => 63,
+        _ => {
+            return Err(Error::OutOfRange {
+                what: "3D peer lattice size",
+                value: n as f64,
+                range: "{108000, 1000188}",
+            })
+        }
+    };
+    fcc_lattice(
+        k,
+        k,
+        k,
+        0.5,
+        0.98,
+        1.0 / D3::particle_measure(0.5),
+        0.002,
+        12345,
+    )
+}
+
 /// A layer for simple shear between bonded platens, periodic along x: the second test of
 /// docs/measured-response.md ([`shear_layer`]).
 #[derive(Debug, Clone)]

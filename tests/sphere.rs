@@ -645,3 +645,41 @@ fn the_uniaxial_test_in_3d() {
         Err(Error::UnsupportedEffect { .. })
     ));
 }
+
+/// The FCC lattice of the 3D peer scene (`scene::fcc_lattice`, `peer_fcc`): `4 nx ny nz`
+/// spheres, every interior sphere bonded to its 12 overlapping neighbours, the first and
+/// last layers along z tagged, `Q6` of the bonds the FCC value; bad sizes refused.
+#[test]
+fn fcc_lattice_of_the_peer_scene() {
+    use viscodem::scene::{fcc_lattice, peer_fcc};
+    use viscodem::{Group, ParticleStorage};
+    let s = fcc_lattice(4, 4, 4, 0.5, 0.98, 1.0, 0.002, 1).unwrap();
+    assert_eq!(s.particles.len(), 256);
+    let z = s.bonds.coordination(256);
+    assert_eq!(*z.iter().max().unwrap(), 12);
+    let interior = s
+        .particles
+        .positions()
+        .iter()
+        .zip(&z)
+        .filter(|(q, _)| {
+            let m = 1.0;
+            (0..3).all(|k| q[k] > m && q[k] < 4.0 * 0.98 * 2f64.sqrt() - 1.5)
+        })
+        .map(|(_, &k)| k)
+        .collect::<Vec<_>>();
+    assert!(
+        !interior.is_empty() && interior.iter().all(|&k| k == 12),
+        "{interior:?}"
+    );
+    let g = s.particles.groups();
+    let layer = 4 * 4 * 2; // a z layer of the cubic cells holds two spheres per cell
+    assert_eq!(g.iter().filter(|&&x| x == Group::Bottom).count(), layer);
+    assert_eq!(g.iter().filter(|&&x| x == Group::Top).count(), layer);
+    let rep = s.report().unwrap();
+    approx::assert_relative_eq!(rep.q6, 0.574524, max_relative = 2e-3);
+    assert!(fcc_lattice(0, 4, 4, 0.5, 0.98, 1.0, 0.0, 1).is_err());
+    assert!(fcc_lattice(4, 4, 4, 0.5, 1.0, 1.0, 0.0, 1).is_err());
+    assert!(fcc_lattice(4, 4, 4, 0.5, 0.98, 1.0, 0.01, 1).is_err());
+    assert!(peer_fcc(1000).is_err());
+}
