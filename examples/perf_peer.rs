@@ -15,77 +15,27 @@ use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
 use viscodem::integrate::Explicit;
 use viscodem::loading::GroupForce;
-use viscodem::scene::{peer_fcc, peer_lattice};
-use viscodem::{Group, Simulation};
+use viscodem::scene::{peer_fcc, peer_lattice, Specimen};
+use viscodem::{Group, ParticleStorage, Simulation, Space};
 
-/// The 3D mode (module docs).
-fn main_3d(args: &[String]) -> viscodem::Result<()> {
-    let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(108_000);
-    let steps: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(200);
-    let threads: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let t_setup = Instant::now();
-    let spec = match peer_fcc(n) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("{e}");
-            std::process::exit(2);
-        }
-    };
+/// Steps the peer scene (raw dashpots `eta_hat = 1`, persistent contacts, explicit
+/// `dt = 0.01`, `force` up on the top group and down on the bottom one) and prints the
+/// throughput line; any dimension.
+fn run<S: Space>(
+    spec: Specimen<S>,
+    force: S::Vector,
+    steps: u64,
+    threads: usize,
+    t_setup: Instant,
+) -> viscodem::Result<()> {
+    let n = spec.particles.len();
     let mut sim = Simulation::builder(spec.particles)
         .contacts(spec.bonds)
         .rule(ContactRule::bonded())
         .law(Raw::constant(1.0)?)
         .integrator(Explicit::fixed(0.01)?)
-        .loading(GroupForce::new(Group::Top, DVec3::new(0.0, 0.0, 5e-7))?)
-        .loading(GroupForce::new(Group::Bottom, DVec3::new(0.0, 0.0, -5e-7))?)
-        .threads(threads)
-        .build()?;
-    let h0 = sim.initial_height();
-    eprintln!(
-        "set-up {:.2} s: N = {n} spheres, contacts = {}, threads = {threads}",
-        t_setup.elapsed().as_secs_f64(),
-        sim.contacts().len()
-    );
-    let t = Instant::now();
-    for _ in 0..steps {
-        sim.step()?;
-    }
-    let loop_s = t.elapsed().as_secs_f64();
-    let o = sim.observe()?;
-    eprintln!(
-        "loop {loop_s:.3} s for {steps} steps; h {h0:.6} -> {:.6}; Z = {:.3}",
-        o.height, o.coordination
-    );
-    println!(
-        "particle_steps_per_s={:.4e}",
-        n as f64 * steps as f64 / loop_s
-    );
-    Ok(())
-}
-
-fn main() -> viscodem::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("3d") {
-        return main_3d(&args);
-    }
-    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(99_856);
-    let steps: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(400);
-    let threads: usize = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1);
-    let t_setup = Instant::now();
-    let spec = match peer_lattice(n) {
-        Ok(s) => s,
-        Err(e) => {
-            eprintln!("{e}");
-            std::process::exit(2);
-        }
-    };
-    let mut sim = Simulation::builder(spec.particles)
-        .contacts(spec.bonds)
-        .rule(ContactRule::bonded())
-        .law(Raw::constant(1.0)?)
-        .integrator(Explicit::fixed(0.01)?)
-        .loading(GroupForce::new(Group::Top, DVec2::new(0.0, 5e-7))?)
-        .loading(GroupForce::new(Group::Bottom, DVec2::new(0.0, -5e-7))?)
+        .loading(GroupForce::new(Group::Top, force)?)
+        .loading(GroupForce::new(Group::Bottom, -force)?)
         .threads(threads)
         .build()?;
     let h0 = sim.initial_height();
@@ -109,4 +59,29 @@ fn main() -> viscodem::Result<()> {
         n as f64 * steps as f64 / loop_s
     );
     Ok(())
+}
+
+fn main() -> viscodem::Result<()> {
+    let mut args: Vec<String> = std::env::args().collect();
+    let three = args.get(1).map(String::as_str) == Some("3d");
+    if three {
+        args.remove(1);
+    }
+    let arg = |i: usize| args.get(i).and_then(|s| s.parse::<u64>().ok());
+    let n = arg(1).unwrap_or(if three { 108_000 } else { 99_856 }) as usize;
+    let steps = arg(2).unwrap_or(if three { 200 } else { 400 });
+    let threads = arg(3).unwrap_or(1) as usize;
+    let t_setup = Instant::now();
+    let result = if three {
+        peer_fcc(n).map(|s| run(s, DVec3::new(0.0, 0.0, 5e-7), steps, threads, t_setup))
+    } else {
+        peer_lattice(n).map(|s| run(s, DVec2::new(0.0, 5e-7), steps, threads, t_setup))
+    };
+    match result {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("{e}");
+            std::process::exit(2);
+        }
+    }
 }

@@ -20,6 +20,109 @@ use viscodem::output::{CsvTable, PvdSeries, Series, SvgPlot};
 use viscodem::scene::{paper_specimen, sphere_packing, PackingParams};
 use viscodem::ParticleStorage;
 
+/// Prints the table of `eta_meas / eta`, `eta_affine / eta`, the lateral ratio and `Z` at
+/// 5, 10, 20 and 30 % strain.
+fn print_table(runs: &[UniaxialRun], eta: f64) {
+    println!(
+        "{:<10} {:<12} {:>6} {:>9} {:>10} {:>8} {:>6}",
+        "law", "mode", "strain", "eta_meas", "eta_affine", "lateral", "Z"
+    );
+    for run in runs {
+        for s in [0.05, 0.10, 0.20, 0.30] {
+            if let Some(p) = run.at(s) {
+                println!(
+                    "{:<10} {:<12} {:>6.2} {:>9.4} {:>10.4} {:>8.3} {:>6.3}",
+                    run.case.law.name(),
+                    run.case.mode(),
+                    p.strain,
+                    p.eta_meas / eta,
+                    p.eta_affine / eta,
+                    p.lateral_ratio,
+                    p.coordination
+                );
+            }
+        }
+    }
+}
+
+/// The runs' records as CSV (the 2D header; with `dim`, a last column of it).
+fn csv_of(runs: &[UniaxialRun], dim: Option<&str>) -> CsvTable {
+    let mut header = vec![
+        "law",
+        "mode",
+        "strain",
+        "eta_meas",
+        "eta_affine",
+        "lateral_ratio",
+        "coordination",
+        "gamma",
+    ];
+    if dim.is_some() {
+        header.push("dim");
+    }
+    let mut csv = CsvTable::new(&header);
+    for run in runs {
+        for p in &run.points {
+            let mut row = vec![
+                run.case.law.name().to_string(),
+                run.case.mode().to_string(),
+                format!("{:.5}", p.strain),
+                format!("{:.6e}", p.eta_meas),
+                format!("{:.6e}", p.eta_affine),
+                format!("{:.5}", p.lateral_ratio),
+                format!("{:.5}", p.coordination),
+                format!("{:.6e}", p.gamma),
+            ];
+            if let Some(d) = dim {
+                row.push(d.to_string());
+            }
+            csv.row(row);
+        }
+    }
+    csv
+}
+
+/// The SVG of `eta_meas / eta` against strain with a dashed reference line at `reference`.
+fn plot(
+    runs: &[UniaxialRun],
+    eta: f64,
+    title: String,
+    reference: (&str, f64),
+    path: std::path::PathBuf,
+) -> viscodem::Result<()> {
+    let colors = [
+        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#7f7f7f",
+    ];
+    let mut series: Vec<Series> = runs
+        .iter()
+        .zip(colors)
+        .map(|(r, c)| Series {
+            label: format!("{} {}", r.case.law.name(), r.case.mode()),
+            color: c.to_string(),
+            dashed: r.case.law == LawChoice::Raw,
+            points: r
+                .points
+                .iter()
+                .map(|p| (p.strain, p.eta_meas / eta))
+                .collect(),
+        })
+        .collect();
+    series.push(Series {
+        label: reference.0.into(),
+        color: "#777".into(),
+        dashed: true,
+        points: vec![(-0.3, reference.1), (0.3, reference.1)],
+    });
+    SvgPlot {
+        title,
+        x_label: "strain (positive: tension)".into(),
+        y_label: "eta_meas / eta".into(),
+        series,
+        ..Default::default()
+    }
+    .write(path)
+}
+
 /// The 3D test (module docs).
 fn main_3d(n: usize) -> viscodem::Result<()> {
     let t0 = Instant::now();
@@ -59,82 +162,17 @@ fn main_3d(n: usize) -> viscodem::Result<()> {
     println!(
         "\neta_meas / eta (eq. 10 along z), eta_affine / eta, lateral ratio, Z; reference eta (eq. 8, nu = 1/4: lateral 1/4)"
     );
-    println!(
-        "{:<10} {:<12} {:>6} {:>9} {:>10} {:>8} {:>6}",
-        "law", "mode", "strain", "eta_meas", "eta_affine", "lateral", "Z"
-    );
-    for run in &runs {
-        for s in [0.05, 0.10, 0.20, 0.30] {
-            if let Some(p) = run.at(s) {
-                println!(
-                    "{:<10} {:<12} {:>6.2} {:>9.4} {:>10.4} {:>8.3} {:>6.3}",
-                    run.case.law.name(),
-                    run.case.mode(),
-                    p.strain,
-                    p.eta_meas,
-                    p.eta_affine,
-                    p.lateral_ratio,
-                    p.coordination
-                );
-            }
-        }
-    }
-    let mut csv = CsvTable::new(&[
-        "law",
-        "mode",
-        "strain",
-        "eta_meas",
-        "eta_affine",
-        "lateral_ratio",
-        "coordination",
-        "gamma",
-        "dim",
-    ]);
-    for run in &runs {
-        for p in &run.points {
-            csv.row([
-                run.case.law.name().to_string(),
-                run.case.mode().to_string(),
-                format!("{:.5}", p.strain),
-                format!("{:.6e}", p.eta_meas),
-                format!("{:.6e}", p.eta_affine),
-                format!("{:.5}", p.lateral_ratio),
-                format!("{:.5}", p.coordination),
-                format!("{:.6e}", p.gamma),
-                "3".to_string(),
-            ]);
-        }
-    }
+    print_table(&runs, 1.0);
     let dir = std::path::Path::new("target/uniaxial");
     std::fs::create_dir_all(dir)?;
-    csv.write(dir.join("uniaxial-3d.csv"))?;
-    let colors = [
-        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b",
-    ];
-    let mut series: Vec<Series> = runs
-        .iter()
-        .zip(colors)
-        .map(|(r, c)| Series {
-            label: format!("{} {}", r.case.law.name(), r.case.mode()),
-            color: c.to_string(),
-            dashed: r.case.law == LawChoice::Raw,
-            points: r.points.iter().map(|p| (p.strain, p.eta_meas)).collect(),
-        })
-        .collect();
-    series.push(Series {
-        label: "eta (eq. 8, affine)".into(),
-        color: "#777".into(),
-        dashed: true,
-        points: vec![(-0.3, 1.0), (0.3, 1.0)],
-    });
-    SvgPlot {
-        title: format!("Uniaxial test at constant stress, {n} spheres"),
-        x_label: "strain (positive: tension)".into(),
-        y_label: "eta_meas / eta".into(),
-        series,
-        ..Default::default()
-    }
-    .write(dir.join("uniaxial-3d.svg"))?;
+    csv_of(&runs, Some("3")).write(dir.join("uniaxial-3d.csv"))?;
+    plot(
+        &runs,
+        1.0,
+        format!("Uniaxial test at constant stress, {n} spheres"),
+        ("eta (eq. 8, affine)", 1.0),
+        dir.join("uniaxial-3d.svg"),
+    )?;
     println!(
         "\nwrote target/uniaxial/uniaxial-3d.csv and uniaxial-3d.svg; total {:.1} s",
         t0.elapsed().as_secs_f64()
@@ -226,83 +264,16 @@ fn main() -> viscodem::Result<()> {
         "\neta_meas / eta (eq. 10), eta_affine / eta, lateral ratio, Z; reference 16/15 = {:.4}",
         16.0 / 15.0
     );
-    println!(
-        "{:<10} {:<12} {:>6} {:>9} {:>10} {:>8} {:>6}",
-        "law", "mode", "strain", "eta_meas", "eta_affine", "lateral", "Z"
-    );
-    for run in &runs {
-        for s in [0.05, 0.10, 0.20, 0.30] {
-            if let Some(p) = run.at(s) {
-                println!(
-                    "{:<10} {:<12} {:>6.2} {:>9.4} {:>10.4} {:>8.3} {:>6.3}",
-                    run.case.law.name(),
-                    run.case.mode(),
-                    p.strain,
-                    p.eta_meas / eta,
-                    p.eta_affine / eta,
-                    p.lateral_ratio,
-                    p.coordination
-                );
-            }
-        }
-    }
-    let mut csv = CsvTable::new(&[
-        "law",
-        "mode",
-        "strain",
-        "eta_meas",
-        "eta_affine",
-        "lateral_ratio",
-        "coordination",
-        "gamma",
-    ]);
-    for run in &runs {
-        for p in &run.points {
-            csv.row([
-                run.case.law.name().to_string(),
-                run.case.mode().to_string(),
-                format!("{:.5}", p.strain),
-                format!("{:.6e}", p.eta_meas),
-                format!("{:.6e}", p.eta_affine),
-                format!("{:.5}", p.lateral_ratio),
-                format!("{:.5}", p.coordination),
-                format!("{:.6e}", p.gamma),
-            ]);
-        }
-    }
+    print_table(&runs, eta);
     let dir = std::path::Path::new("target/uniaxial");
-    csv.write(dir.join("uniaxial.csv"))?;
-    let colors = [
-        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#7f7f7f",
-    ];
-    let mut series: Vec<Series> = runs
-        .iter()
-        .zip(colors)
-        .map(|(r, c)| Series {
-            label: format!("{} {}", r.case.law.name(), r.case.mode()),
-            color: c.to_string(),
-            dashed: r.case.law == LawChoice::Raw,
-            points: r
-                .points
-                .iter()
-                .map(|p| (p.strain, p.eta_meas / eta))
-                .collect(),
-        })
-        .collect();
-    series.push(Series {
-        label: "16/15 (affine)".into(),
-        color: "#777".into(),
-        dashed: true,
-        points: vec![(-0.3, 16.0 / 15.0), (0.3, 16.0 / 15.0)],
-    });
-    SvgPlot {
-        title: "Uniaxial test at constant stress, 1056 disks".into(),
-        x_label: "strain (positive: tension)".into(),
-        y_label: "eta_meas / eta".into(),
-        series,
-        ..Default::default()
-    }
-    .write(dir.join("uniaxial.svg"))?;
+    csv_of(&runs, None).write(dir.join("uniaxial.csv"))?;
+    plot(
+        &runs,
+        eta,
+        "Uniaxial test at constant stress, 1056 disks".into(),
+        ("16/15 (affine)", 16.0 / 15.0),
+        dir.join("uniaxial.svg"),
+    )?;
     println!(
         "\nwrote target/uniaxial/uniaxial.csv and uniaxial.svg; total {:.1} s",
         t0.elapsed().as_secs_f64()
