@@ -683,3 +683,40 @@ fn fcc_lattice_of_the_peer_scene() {
     assert!(fcc_lattice(4, 4, 4, 0.5, 0.98, 1.0, 0.01, 1).is_err());
     assert!(peer_fcc(1000).is_err());
 }
+
+/// The periodic sphere packing (`periodic::periodic_sphere_packing`): fractional
+/// coordinates in the unit cube, the requested packing fraction, bonded above the
+/// isostatic `Z = 6`, deterministic; its relaxed tensor (equal dashpots) lies below the
+/// affine one in bulk and shear and is positive (a rigid network), and the 2D generator
+/// is unchanged (the golden values of tests/golden.rs hold it bit for bit).
+#[test]
+fn periodic_sphere_packing_relaxes_below_affine() {
+    use viscodem::periodic::{homogenise, periodic_sphere_packing, Moduli};
+    use viscodem::scene::PackingParams;
+    let p = PackingParams {
+        n: 300,
+        phi: 0.66,
+        seed: 2,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    };
+    let asm = periodic_sphere_packing(&p).unwrap();
+    assert_eq!(asm.len(), 300);
+    assert!(asm
+        .fractional()
+        .iter()
+        .all(|s| (0..3).all(|k| (0.0..1.0).contains(&s[k]))));
+    approx::assert_relative_eq!(asm.packing_fraction(), 0.66, max_relative = 1e-12);
+    assert!(asm.coordination() > 6.0, "{}", asm.coordination());
+    let again = periodic_sphere_packing(&p).unwrap();
+    assert_eq!(asm.fractional(), again.fractional());
+    let h = homogenise(&asm, &vec![1.0; asm.contacts().len()], 0.0).unwrap();
+    let (r, a) = (
+        Moduli::of(&h.relaxed).unwrap(),
+        Moduli::of(&h.affine).unwrap(),
+    );
+    assert!(r.bulk > 0.0 && r.bulk < a.bulk, "{r:?} {a:?}");
+    assert!(r.shear > 0.0 && r.shear < a.shear, "{r:?} {a:?}");
+    assert!(r.uniaxial < a.uniaxial);
+}

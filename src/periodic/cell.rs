@@ -6,7 +6,7 @@
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
 use crate::scene::{heavy_ball, overlap_push, stage_schedule, PackingParams, SplitMix64};
-use crate::space::{LinearMap, Point, Space, Vector, D2};
+use crate::space::{LinearMap, Point, Space, Vector, D2, D3};
 use glam::{DMat2, DVec2};
 use std::collections::HashSet;
 
@@ -631,6 +631,18 @@ pub fn periodic_hex_lattice(
 /// Errors: parameters out of range, `n` too small for the cell to be 3 search distances
 /// wide.
 pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
+    periodic_packing_in::<D2>(p)
+}
+
+/// [`periodic_packing`] of spheres: the same algorithm in a periodic box (width `W` along
+/// x and y, height `W / aspect` along z), compressed from packing fraction 0.3 (spheres
+/// jam near 0.64: a dense sphere packing means `phi` 0.64-0.70).
+pub fn periodic_sphere_packing(p: &PackingParams) -> Result<PeriodicAssembly<D3>> {
+    periodic_packing_in::<D3>(p)
+}
+
+/// The periodic packing generator in any dimension.
+fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S>> {
     positive("particle radius a", p.a)?;
     positive("material density rho", p.rho)?;
     positive("aspect ratio", p.aspect)?;
@@ -643,43 +655,61 @@ pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
         });
     }
     crate::scene::check_stages(p.stages, p.sweeps)?;
+    let d = S::DIM;
     let mut rng = SplitMix64::new(p.seed);
     let radii: Vec<f64> = (0..p.n)
         .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
         .collect();
-    let solid: f64 = radii.iter().map(|r| std::f64::consts::PI * r * r).sum();
-    let shape = DVec2::new(p.aspect.sqrt(), 1.0 / p.aspect.sqrt());
-    let l_final = (solid / p.phi).sqrt() * shape;
-    let phi0 = 0.5;
-    let x0: Vec<DVec2> = (0..p.n)
-        .map(|_| DVec2::new(rng.uniform(), rng.uniform()) * l_final)
+    let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
+    // The cell's shape at unit measure (width / height = aspect) and the linear scale of
+    // a measure.
+    let mut shape = S::Vector::ZERO;
+    for k in 0..d {
+        let v = match (d, k == S::AXIS) {
+            (2, false) => p.aspect.sqrt(),
+            (2, true) => 1.0 / p.aspect.sqrt(),
+            (_, false) => p.aspect.cbrt(),
+            (_, true) => 1.0 / (p.aspect.cbrt() * p.aspect.cbrt()),
+        };
+        shape.set(k, v);
+    }
+    let root = |v: f64| if d == 2 { v.sqrt() } else { v.cbrt() };
+    let l_final = shape * root(solid / p.phi);
+    let phi0 = if d == 2 { 0.5 } else { 0.3 };
+    let x0: Vec<S::Vector> = (0..p.n)
+        .map(|_| {
+            let mut q = S::Vector::ZERO;
+            for k in 0..d {
+                q.set(k, rng.uniform() * l_final.get(k));
+            }
+            q
+        })
         .collect();
     let masses: Vec<f64> = radii
         .iter()
-        .map(|r| std::f64::consts::PI * r * r * p.rho)
+        .map(|&r| S::particle_measure(r) * p.rho)
         .collect();
-    let mut asm =
-        PeriodicAssembly::new(Cell::rectangle(l_final.x, l_final.y)?, &x0, radii, masses)?;
+    let mut asm = PeriodicAssembly::new(Cell::<S>::boxed(l_final)?, &x0, radii, masses)?;
     let rmax = asm.radii.iter().cloned().fold(0.0, f64::max);
-    let mut disp = vec![DVec2::ZERO; p.n];
-    let mut vel = vec![DVec2::ZERO; p.n];
+    let mut disp = vec![S::Vector::ZERO; p.n];
+    let mut vel = vec![S::Vector::ZERO; p.n];
     for stage in 0..=p.stages {
         let (phi, sweeps) = stage_schedule(p, phi0, stage);
-        let l = (solid / phi).sqrt() * shape;
-        asm.cell = Cell::rectangle(l.x, l.y)?;
-        vel.fill(DVec2::ZERO);
+        let l = shape * root(solid / phi);
+        asm.cell = Cell::boxed(l)?;
+        vel.fill(S::Vector::ZERO);
         for _ in 0..sweeps {
-            disp.fill(DVec2::ZERO);
+            disp.fill(S::Vector::ZERO);
             let radii = &asm.radii;
             asm.for_each_pair_within(2.0 * rmax, |i, j, _, r| {
                 overlap_push(&mut disp, i, j, r, r.length_squared(), radii[i] + radii[j]);
             })?;
-            let inv = DVec2::ONE / l;
-            for ((s, d), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
-                *s += heavy_ball(v, *d) * inv;
-            }
-            for s in asm.s.iter_mut() {
-                *s -= s.floor();
+            for ((s, dq), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
+                let step = heavy_ball(v, *dq);
+                for k in 0..d {
+                    let sk = s.get(k) + step.get(k) * (1.0 / l.get(k));
+                    s.set(k, sk - sk.floor());
+                }
             }
         }
     }

@@ -2,7 +2,7 @@
 //!
 //! | item | where |
 //! |---|---|
-//! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_hex_lattice`] |
+//! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_sphere_packing`], [`periodic_hex_lattice`] |
 //! | relaxed tensor (homogenisation: one factorisation, three solves) | [`homogenise`], [`Homogenised`], [`Moduli`] |
 //! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`], [`PeriodicBuilder`], [`MacroControl`], [`PeriodicIntegrator`] |
 //! | relaxed calibration | [`Calibrator`] |
@@ -14,7 +14,9 @@ pub(crate) mod homogenise;
 mod simulation;
 
 pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
-pub use cell::{periodic_hex_lattice, periodic_packing, Cell, PeriodicAssembly};
+pub use cell::{
+    periodic_hex_lattice, periodic_packing, periodic_sphere_packing, Cell, PeriodicAssembly,
+};
 pub use homogenise::{
     homogenise, homogenise_kinematic, homogenise_with, tensor_from_voigt, DampingSystem,
     Homogenised, Moduli, REGULARISATION,
