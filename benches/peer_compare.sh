@@ -5,7 +5,7 @@
 # PEER_DIR holds in.lammps, in.liggghts and gen_lattice.py (the peer decks). LIGGGHTS runs
 # when it is installed. Prints one TSV line per run.
 set -eu
-PEER=${1:?peer directory with in.lammps and gen_lattice.py}
+PEER=$(cd "${1:?peer directory with in.lammps and gen_lattice.py}" && pwd)
 REPEATS=${2:-3}
 WORK=$(mktemp -d)
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_btl_vader_single_copy_mechanism=none

@@ -6,7 +6,7 @@
 # PEER_DIR holds in.lammps3d and gen_fcc.py (the peer decks). Per repeat: viscodem 1 thread,
 # LAMMPS 1 rank, viscodem 2 threads, LAMMPS 2 ranks. Prints one TSV line per run.
 set -eu
-PEER=${1:?peer directory with in.lammps3d and gen_fcc.py}
+PEER=$(cd "${1:?peer directory with in.lammps3d and gen_fcc.py}" && pwd)
 REPEATS=${2:-5}
 WORK=$(mktemp -d)
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_btl_vader_single_copy_mechanism=none
