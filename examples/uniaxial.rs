@@ -123,6 +123,17 @@ fn plot(
     .write(path)
 }
 
+/// The progress line of a run (overwritten in place on stderr).
+fn progress(case: &UniaxialCase, strain: f64) {
+    eprint!(
+        "\r{:>9} {:<11} strain {:5.3}",
+        case.law.name(),
+        case.mode(),
+        strain.abs()
+    );
+    let _ = std::io::stderr().flush();
+}
+
 /// The 3D test (module docs).
 fn main_3d(n: usize) -> viscodem::Result<()> {
     let t0 = Instant::now();
@@ -143,13 +154,7 @@ fn main_3d(n: usize) -> viscodem::Result<()> {
             let case = UniaxialCase::paper(law, tension);
             let t = Instant::now();
             let run = run_uniaxial(&spec, &case, |_, p| {
-                eprint!(
-                    "\r{:>9} {:<11} strain {:5.3}",
-                    law.name(),
-                    case.mode(),
-                    p.strain.abs()
-                );
-                let _ = std::io::stderr().flush();
+                progress(&case, p.strain);
             })?;
             eprintln!(
                 "  {} steps in {:.2} s",
@@ -236,13 +241,7 @@ fn main() -> viscodem::Result<()> {
             );
             let mut written = Ok(());
             let run = run_uniaxial(&spec, &case, |sim, p| {
-                eprint!(
-                    "\r{:>9} {:<11} strain {:5.3}",
-                    law.name(),
-                    case.mode(),
-                    p.strain.abs()
-                );
-                let _ = std::io::stderr().flush();
+                progress(&case, p.strain);
                 // A particle snapshot every 5 % strain (ParaView: open the .pvd).
                 let k = (p.strain.abs() * 100.0).round() as i64;
                 if k % 5 == 0 && written.is_ok() {
