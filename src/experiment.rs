@@ -102,22 +102,41 @@ impl LawChoice {
 }
 
 impl LawChoice {
-    /// The law for target viscosity `eta` in the dimension `S`: raw, corrected (eq. 9)
-    /// and exact in any dimension; the local laws and the relaxed ones (with the 2D
-    /// calibrator) in 2D only, refused in 3D with [`Error::UnsupportedEffect`].
+    /// The law for target viscosity `eta` in the dimension `S`: raw, corrected (eq. 9),
+    /// exact and relaxed in any dimension (the relaxed law with the 2D
+    /// [`crate::periodic::Calibrator`] or the 3D [`crate::periodic::SphereCalibrator`]);
+    /// the local laws and the relaxed law with a calibrated tangential ratio in 2D only,
+    /// refused in 3D with [`Error::UnsupportedEffect`].
     pub fn build_in<S: Space>(self, eta: f64) -> Result<Box<dyn ContactLaw<S>>> {
         Ok(match self {
             LawChoice::Raw => Box::new(Raw::matching_eq9(eta)?),
             LawChoice::Corrected => Box::new(Corrected::new(eta)?),
             LawChoice::Exact => Box::new(Exact::new(eta)?),
+            LawChoice::Relaxed { layer, every } if S::DIM == 3 => {
+                // The 3D relaxed law: eq. 9 recalibrated by the spherical-harmonic
+                // calibration; the box holds the requested type exactly when S = D3.
+                let law: Box<dyn ContactLaw<crate::space::D3>> = Box::new(Relaxed::new(
+                    Corrected::new(eta)?,
+                    crate::periodic::SphereCalibrator::new(eta, every)?,
+                    layer,
+                )?);
+                let law: Box<dyn std::any::Any> = Box::new(law);
+                *law.downcast::<Box<dyn ContactLaw<S>>>()
+                    .map_err(|_| Error::UnsupportedEffect {
+                        effect: "the 3D relaxed law",
+                        engine: "a space other than D3",
+                        hint: "use D2 or D3",
+                    })?
+            }
             _ => {
                 // The 2D-only laws: the 2D box is the requested one exactly when S = D2.
                 let law: Box<dyn std::any::Any> = Box::new(self.build(eta)?);
                 *law.downcast::<Box<dyn ContactLaw<S>>>()
                     .map_err(|_| Error::UnsupportedEffect {
-                        effect: "the local and relaxed laws",
+                        effect:
+                            "the local laws and the relaxed law with a calibrated tangential ratio",
                         engine: "3D (D3)",
-                        hint: "use the raw, corrected or exact law",
+                        hint: "use the raw, corrected, exact or relaxed law",
                     })?
             }
         })

@@ -720,3 +720,133 @@ fn periodic_sphere_packing_relaxes_below_affine() {
     assert!(r.shear > 0.0 && r.shear < a.shear, "{r:?} {a:?}");
     assert!(r.uniaxial < a.uniaxial);
 }
+
+/// The 3D relaxed calibration (`periodic::SphereCalibrator`). On a simple cubic cell
+/// bonded to its 26 neighbours (the `<100>`, `<110>` and `<111>` shells) the relaxed
+/// tensor is the affine one for any even coefficients (every site is a centre of
+/// inversion), and equal coefficients give a cubic tensor (`sum n_x^4 = 44/9` against
+/// `3 sum n_x^2 n_y^2 = 17/3`): the cubic degree-4 harmonic, which takes different values
+/// on the three shells, makes it exactly isotropic, so the calibration reaches anisotropy
+/// 1e-10 with the uniaxial response `eta` and the lateral ratio 1/4 of eq. 8. (On FCC
+/// no weight can: its 12 bond directions are all equivalent under the cubic group.) On a
+/// disordered cell the 6 non-fully-symmetric components of the relaxed tensor are out of
+/// the weights' reach: the anisotropy falls and stops at a stationary point, the uniaxial
+/// response is `eta` to round-off.
+#[test]
+fn sphere_calibration_isotropises_the_relaxed_tensor() {
+    use viscodem::periodic::{
+        homogenise, periodic_sphere_packing, Cell, CellCalibration, DampingSystem, Moduli,
+        PeriodicAssembly, SphereCalibrator,
+    };
+    use viscodem::scene::PackingParams;
+    let eta = 2.0;
+    let m = 6;
+    let x: Vec<DVec3> = (0..m * m * m)
+        .map(|k| DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1)
+        .collect();
+    let n = x.len();
+    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64))).unwrap();
+    let mut sc = PeriodicAssembly::new(cell, &x, vec![0.5; n], vec![1.0; n]).unwrap();
+    sc.bond_within(1.75).unwrap();
+    assert_eq!(sc.contacts().len(), 13 * n, "26 neighbours per site");
+    let base = vec![1.0; sc.contacts().len()];
+    let before = homogenise(&sc, &base, 0.0).unwrap();
+    assert!(before.relaxed.relative_difference(&before.affine) < 1e-12);
+    assert!(
+        before.relaxed.anisotropy() > 0.02,
+        "{}",
+        before.relaxed.anisotropy()
+    );
+    let mut cal = SphereCalibrator::new(eta, 1).unwrap();
+    let mut sys = DampingSystem::default();
+    let rep = cal.calibrate(&mut sys, &sc, &base).unwrap();
+    assert!(rep.converged && rep.residual < 1e-10, "{rep:?}");
+    assert!(rep.min_factor >= 0.1);
+    approx::assert_relative_eq!(rep.relaxed.uniaxial, eta, max_relative = 1e-12);
+    approx::assert_relative_eq!(rep.relaxed.lateral_ratio, 0.25, epsilon = 1e-9);
+    // The cubic fabric needs no degree-2 weight.
+    assert!(
+        cal.weights()[..5].iter().all(|w| w.abs() < 1e-9),
+        "{:?}",
+        cal.weights()
+    );
+    // The multipliers applied: the homogenised tensor is eq. 8 with nu = 1/4.
+    let c = sc.contacts();
+    let calibrated: Vec<f64> = (0..c.len())
+        .map(|k| cal.multiplier(c.normals()[k]))
+        .collect();
+    let after = homogenise(&sc, &calibrated, 0.0).unwrap();
+    let eq8 = Tensor4::<D3>::eq8(eta, 0.25).unwrap();
+    assert!(after.relaxed.relative_difference(&eq8) < 1e-9);
+
+    let dis = periodic_sphere_packing(&PackingParams {
+        n: 300,
+        phi: 0.66,
+        seed: 2,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let base = vec![1.0; dis.contacts().len()];
+    let a0 = Moduli::of(&homogenise(&dis, &base, 0.0).unwrap().relaxed)
+        .unwrap()
+        .anisotropy;
+    let mut cal = SphereCalibrator::new(eta, 1).unwrap();
+    let rep = cal.calibrate(&mut sys, &dis, &base).unwrap();
+    eprintln!(
+        "disordered cell: anisotropy {a0:.4} -> {:.4} in {} iterations, lateral {:.3}",
+        rep.residual, rep.iterations, rep.relaxed.lateral_ratio
+    );
+    assert!(rep.residual < 0.6 * a0, "{a0} -> {rep:?}");
+    assert!(rep.converged, "{rep:?}");
+    approx::assert_relative_eq!(rep.relaxed.uniaxial, eta, max_relative = 1e-12);
+    // A second calibration of the same configuration starts at the optimum.
+    let again = cal.calibrate(&mut sys, &dis, &base).unwrap();
+    assert!(again.residual <= rep.residual * (1.0 + 1e-9));
+}
+
+/// The experiment's law choices in 3D: raw, corrected, exact and relaxed build; the local
+/// laws and the calibrated tangential ratio are refused with a typed error.
+#[test]
+fn law_choices_in_3d() {
+    use viscodem::experiment::LawChoice;
+    for law in [
+        LawChoice::Raw,
+        LawChoice::Corrected,
+        LawChoice::Exact,
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 2,
+        },
+    ] {
+        assert!(law.build_in::<D3>(1.0).is_ok(), "{law:?}");
+    }
+    for law in [
+        LawChoice::Local {
+            radius: 3.0,
+            exact: false,
+        },
+        LawChoice::RelaxedTangential {
+            layer: 1.0,
+            every: 2,
+            beta0: 0.5,
+        },
+    ] {
+        assert!(
+            matches!(
+                law.build_in::<D3>(1.0),
+                Err(Error::UnsupportedEffect { .. })
+            ),
+            "{law:?}"
+        );
+    }
+    assert!(matches!(
+        LawChoice::Relaxed {
+            layer: 1.0,
+            every: 0
+        }
+        .build_in::<D3>(1.0),
+        Err(Error::InvalidCount { .. })
+    ));
+}

@@ -145,7 +145,7 @@ pub fn harmonics_3d(n: DVec3) -> [f64; 15] {
 /// Solves a symmetric positive definite `K x K` system by Cholesky; `None` when not
 /// positive definite (the directions do not span the `K` harmonics).
 #[allow(clippy::needless_range_loop)]
-fn cholesky<const K: usize>(mut g: [[f64; K]; K], mut b: [f64; K]) -> Option<[f64; K]> {
+pub(crate) fn cholesky<const K: usize>(mut g: [[f64; K]; K], mut b: [f64; K]) -> Option<[f64; K]> {
     let scale = (0..K).map(|i| g[i][i]).fold(0.0, f64::max);
     for j in 0..K {
         let mut d = g[j][j];

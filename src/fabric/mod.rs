@@ -10,7 +10,7 @@
 //! | eq. 9 | [`dashpot_eq9`] |
 //! | eq. 7 exactly, per packing | [`solve_isotropic_weights`] |
 
-mod exact;
+pub(crate) mod exact;
 mod psi;
 mod sphere;
 mod viscosity;

@@ -463,6 +463,43 @@ impl<S: Space> DampingSystem<S> {
         Ok(s)
     }
 
+    /// After [`Self::relax`], every contact's relative normal velocity in each relaxed
+    /// Voigt mode: for unit rate `e_a` the fluctuations are `u = -X e_a`, and contact `k`
+    /// (normal `n`, branch `r`) sees `q_ka = n . (E_a r + u_j - u_i)`. Written to `out`,
+    /// `VOIGT` entries per contact.
+    ///
+    /// With normal dashpots only, the relaxed Voigt matrix (times the area) is
+    /// `S_ab = sum_k eta_k q_ka q_kb`, the dissipation of the minimising fluctuations, and
+    /// because it is a minimum over the fluctuations its derivative with respect to one
+    /// coefficient is `dS_ab / d eta_k = q_ka q_kb` (the envelope theorem: the
+    /// fluctuations' own change does not enter), up to the [`REGULARISATION`] of the
+    /// diagonal. The 3D relaxed calibration's Jacobian is built from it.
+    pub(crate) fn relaxed_normal_rates(&self, p: &Parts<'_, S>, out: &mut Vec<f64>) {
+        let (nv, nd, c) = (S::VOIGT, self.dofs.ndof, p.contacts);
+        out.clear();
+        out.resize(nv * c.len(), 0.0);
+        let mut g = [S::Vector::ZERO; 6];
+        let fluct = |i: usize, m: usize| {
+            S::Vector::from_fn(|a| match self.dofs.get(i, a) {
+                Dof::Free(d) => -self.x[m * nd + d as usize],
+                Dof::Fixed(_) => 0.0,
+            })
+        };
+        for k in 0..c.len() {
+            let (i, j) = (c.i[k] as usize, c.j[k] as usize);
+            let n = c.normal[k];
+            modes_into::<S>(p.branches[k], &mut g);
+            for (m, gm) in g.iter().take(nv).enumerate() {
+                let du = if i == j {
+                    S::Vector::ZERO
+                } else {
+                    fluct(j, m) - fluct(i, m)
+                };
+                out[k * nv + m] = n.dot(*gm + du);
+            }
+        }
+    }
+
     /// Holds the particles marked in `held` at zero fluctuation in the next assemblies
     /// (empty: none, a periodic cell).
     pub(crate) fn set_held(&mut self, held: &[bool]) {

@@ -8,12 +8,14 @@
 //! | relaxed calibration | [`Calibrator`] |
 
 pub(crate) mod calibrate;
+mod calibrate_3d;
 mod cell;
 pub(crate) mod domain;
 pub(crate) mod homogenise;
 mod simulation;
 
 pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
+pub use calibrate_3d::SphereCalibrator;
 pub use cell::{
     periodic_hex_lattice, periodic_packing, periodic_sphere_packing, Cell, PeriodicAssembly,
 };
