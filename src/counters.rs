@@ -33,4 +33,7 @@ pub struct Counters {
     pub contacts_formed: u64,
     /// Contacts broken.
     pub contacts_broken: u64,
+    /// Steps the integrator shortened so that no particle moved more than its
+    /// displacement bound ([`crate::integrate::InertiaFree::with_displacement_bound`]).
+    pub displacement_limited_steps: u64,
 }

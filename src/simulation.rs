@@ -1015,6 +1015,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         }
         self.wrap();
         self.time += info.dt;
+        self.counters.displacement_limited_steps += u64::from(info.displacement_limited);
         self.last = info;
         #[cfg(debug_assertions)]
         self.debug_after_step(before);

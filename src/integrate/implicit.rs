@@ -561,7 +561,17 @@ pub struct InertiaFree {
     parent: Vec<usize>,
     /// Largest share of the power the drag may take ([`FLOPPY_FRACTION`]).
     floppy: f64,
+    /// Largest displacement of a particle per step, in its radii ([`DISPLACEMENT_BOUND`]).
+    displacement: f64,
 }
+
+/// Default largest displacement of any particle in one strain-controlled or adaptive
+/// inertia-free step, in units of its own radius
+/// ([`InertiaFree::with_displacement_bound`]). A nearly floppy particle (a sphere near the
+/// surface held by three or four nearly coplanar bonds) can move far faster than the
+/// platens; without the bound a step chosen from the platen strain alone lets it jump
+/// through its neighbours.
+pub const DISPLACEMENT_BOUND: f64 = 0.25;
 
 /// Default largest share of the external power the inertia-free regularisation drag may
 /// carry before a step is refused with [`Error::FloppyLoad`]
@@ -604,7 +614,24 @@ impl InertiaFree {
             solver: DampingSolver::default(),
             parent: vec![],
             floppy: FLOPPY_FRACTION,
+            displacement: DISPLACEMENT_BOUND,
         })
+    }
+
+    /// Same, with no particle moving more than `radii` of its own radius in one step
+    /// under strain or adaptive control (`> 0`; default [`DISPLACEMENT_BOUND`]; infinity
+    /// turns the bound off). A step the bound shortens advances the platens by less than
+    /// the increment; a fixed time step ([`StepControl::Time`]) is never changed.
+    pub fn with_displacement_bound(mut self, radii: f64) -> Result<Self> {
+        if radii.is_nan() || radii <= 0.0 {
+            return Err(Error::OutOfRange {
+                what: "displacement bound (radii per step)",
+                value: radii,
+                range: "(0, inf]",
+            });
+        }
+        self.displacement = radii;
+        Ok(self)
     }
 
     /// Reuse the last factorisation as a preconditioner for conjugate gradients (relative
@@ -782,6 +809,7 @@ impl<S: Space> Integrator<S> for InertiaFree {
             .sum();
         // The step: from the new velocities for strain control.
         let n = sys.x.len();
+        let mut limited = false;
         let dt = match self.control {
             StepControl::Time(dt) => dt,
             StepControl::Strain(_) | StepControl::Adaptive { .. } => {
@@ -810,15 +838,30 @@ impl<S: Space> Integrator<S> for InertiaFree {
                         needed_by: "strain step control",
                     }
                 })?;
-                *self.v_prev.get::<Vec<S::Vector>>() = v;
                 if hdot.is_nan() || hdot == 0.0 {
+                    *self.v_prev.get::<Vec<S::Vector>>() = v;
                     return Err(Error::PlatensAtRest { rate: hdot });
                 }
-                self.current * h / hdot.abs()
+                let dt = self.current * h / hdot.abs();
+                // No particle moves more than `displacement` of its radius: a nearly
+                // floppy particle far faster than the platens sets the step.
+                let fastest = v
+                    .iter()
+                    .zip(sys.radii)
+                    .map(|(u, a)| u.length() / a)
+                    .fold(0.0, f64::max);
+                *self.v_prev.get::<Vec<S::Vector>>() = v;
+                if fastest * dt > self.displacement {
+                    limited = true;
+                    self.displacement / fastest
+                } else {
+                    dt
+                }
             }
         };
         let mut info = self.solver.finish(sys, dt, 0.0)?;
         info.regularisation_power = regularisation_power;
+        info.displacement_limited = limited;
         // V^T F = D + R: a loaded mechanism sends its power into the drag instead of the
         // dashpots, and its velocity grows like 1/eps per step.
         let fraction = regularisation_power / (regularisation_power + self.solver.dissipation);

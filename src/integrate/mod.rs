@@ -152,6 +152,9 @@ pub struct StepInfo {
     /// sizeable fraction of the external power here means a loaded part of the network is
     /// (nearly) floppy and the drag, not the dashpots, carries it.
     pub regularisation_power: f64,
+    /// Whether the integrator shortened this step so that no particle moved more than its
+    /// displacement bound ([`InertiaFree::with_displacement_bound`]).
+    pub displacement_limited: bool,
 }
 
 /// The exact discrete energy identity of an integration scheme (model.md section 7), with

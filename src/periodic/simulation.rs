@@ -606,6 +606,7 @@ fn implicit_cell_step<S: Space>(
         reaction_x: [0.0; 3],
         regularisation_power: 0.0,
         reaction_y: [0.0; 3],
+        displacement_limited: false,
     })
 }
 
@@ -800,6 +801,7 @@ fn explicit_cell_step<S: Space>(
         reaction_x: [0.0; 3],
         regularisation_power: 0.0,
         reaction_y: [0.0; 3],
+        displacement_limited: false,
     })
 }
 
