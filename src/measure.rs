@@ -7,7 +7,12 @@ use crate::tensor::Tensor4;
 #[cfg(test)]
 use glam::DVec2;
 
-/// Axis-aligned envelope of the particles: `min(x - a)`, `max(x + a)` per axis (m).
+/// Mean diameters by which an outermost particle's face must stand beyond the next one's
+/// to count as a stray particle, left out of the envelope ([`Extent::of`]).
+pub const STRAY_GAP: f64 = 2.0;
+
+/// Axis-aligned envelope of the particles: `min(x - a)`, `max(x + a)` per axis (m),
+/// without stray particles ([`Extent::of`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Extent<S: Space = D2> {
     /// Lower corner (m).
@@ -17,8 +22,94 @@ pub struct Extent<S: Space = D2> {
 }
 
 impl<S: Space> Extent<S> {
-    /// The envelope of particles at `x` with radii `r`.
+    /// The envelope of particles at `x` with radii `r`, without stray particles: along
+    /// each axis and side, an outermost particle whose face lies more than
+    /// [`STRAY_GAP`] mean diameters beyond the next one's is left out (up to 1 % of the
+    /// particles per side; none in an assembly of fewer than 100), so that one sphere
+    /// that has drifted away from the specimen does not set its width, area and the
+    /// stress behind `eta_meas`. Where no particle stands apart the envelope is the
+    /// bounding box ([`Self::bounding`]) exactly.
     pub fn of<V: Point<Space = S>>(x: &[V], r: &[f64]) -> Self
+    where
+        S: Space<Vector = V>,
+    {
+        let n = x.len().min(r.len());
+        let mut lo = V::splat(f64::INFINITY);
+        let mut hi = V::splat(f64::NEG_INFINITY);
+        // The second-outermost faces: a stray particle shows as a gap to them.
+        let mut lo2 = lo;
+        let mut hi2 = hi;
+        let mut sum_r = 0.0;
+        for (p, &a) in x.iter().zip(r) {
+            sum_r += a;
+            for k in 0..S::DIM {
+                let (l, h) = (p.get(k) - a, p.get(k) + a);
+                if l < lo.get(k) {
+                    lo2.set(k, lo.get(k));
+                    lo.set(k, l);
+                } else if l < lo2.get(k) {
+                    lo2.set(k, l);
+                }
+                if h > hi.get(k) {
+                    hi2.set(k, hi.get(k));
+                    hi.set(k, h);
+                } else if h > hi2.get(k) {
+                    hi2.set(k, h);
+                }
+            }
+        }
+        let cap = n / 100;
+        if cap == 0 {
+            return Self { lo, hi };
+        }
+        let gap = STRAY_GAP * 2.0 * sum_r / n as f64;
+        for k in 0..S::DIM {
+            if lo2.get(k) - lo.get(k) > gap {
+                lo.set(k, Self::trimmed(x, r, k, -1.0, gap, cap));
+            }
+            if hi.get(k) - hi2.get(k) > gap {
+                hi.set(k, Self::trimmed(x, r, k, 1.0, gap, cap));
+            }
+        }
+        Self { lo, hi }
+    }
+
+    /// The face along axis `k` on side `sign` (+1 upper, -1 lower) after leaving out up to
+    /// `cap` outermost particles that each stand more than `gap` beyond the next.
+    fn trimmed<V: Point<Space = S>>(
+        x: &[V],
+        r: &[f64],
+        k: usize,
+        sign: f64,
+        gap: f64,
+        cap: usize,
+    ) -> f64
+    where
+        S: Space<Vector = V>,
+    {
+        // Faces measured outwards, largest first.
+        let mut f: Vec<f64> = x.iter().zip(r).map(|(p, &a)| sign * p.get(k) + a).collect();
+        let m = (cap + 1).min(f.len() - 1);
+        f.select_nth_unstable_by(m, |a, b| b.total_cmp(a));
+        f[..=m].sort_unstable_by(|a, b| b.total_cmp(a));
+        // The outermost particle that does not stand apart from the one inside it.
+        let mut first = 0;
+        while first < cap && f[first] - f[first + 1] > gap {
+            first += 1;
+        }
+        // More stray particles than the cap: a part of the specimen, not a stray one; the
+        // bounding face.
+        let face = if f[first] - f[first + 1] > gap {
+            f[0]
+        } else {
+            f[first]
+        };
+        sign * face
+    }
+
+    /// The bounding box of particles at `x` with radii `r` (`min(x - a)`, `max(x + a)`
+    /// per axis), stray particles included.
+    pub fn bounding<V: Point<Space = S>>(x: &[V], r: &[f64]) -> Self
     where
         S: Space<Vector = V>,
     {
@@ -226,6 +317,46 @@ mod tests {
         // Collinear points: no fit, zero gradient.
         let line: Vec<DVec2> = (0..5).map(|k| DVec2::splat(k as f64)).collect();
         assert_eq!(affine_fit(&line, &line), [[0.0; 2]; 2]);
+    }
+
+    /// A stray particle far outside a block does not set the envelope; the bounding box
+    /// does include it; a block without strays is its bounding box exactly; more strays
+    /// than the cap (a part of the specimen) count; under 100 particles nothing is left
+    /// out.
+    #[test]
+    fn envelope_leaves_out_stray_particles() {
+        use glam::DVec3;
+        let mut x: Vec<DVec3> = (0..1000)
+            .map(|k| DVec3::new((k % 10) as f64, ((k / 10) % 10) as f64, (k / 100) as f64))
+            .collect();
+        let mut r = vec![0.5; x.len()];
+        let block = Extent::<crate::D3>::of(&x, &r);
+        assert_eq!(block, Extent::<crate::D3>::bounding(&x, &r));
+        assert_eq!(
+            (block.lo, block.hi),
+            (DVec3::splat(-0.5), DVec3::splat(9.5))
+        );
+        x[555] = DVec3::new(4.0, 30.0, 5.0);
+        let e = Extent::<crate::D3>::of(&x, &r);
+        assert_eq!((e.lo, e.hi), (block.lo, block.hi));
+        assert_eq!(Extent::<crate::D3>::bounding(&x, &r).hi.y, 30.5);
+        // Two strays one behind the other are both left out; the lower face too.
+        x[556] = DVec3::new(4.0, 20.0, 5.0);
+        x[557] = DVec3::new(-12.0, 5.0, 5.0);
+        let e = Extent::<crate::D3>::of(&x, &r);
+        assert_eq!((e.lo, e.hi), (block.lo, block.hi));
+        // Eleven particles apart from the rest: more than 1 %, they count.
+        for k in 0..11 {
+            x[600 + k] = DVec3::new(k as f64, 40.0, 5.0);
+        }
+        let e = Extent::<crate::D3>::of(&x, &r);
+        assert_eq!(e.hi.y, 40.5);
+        // A small assembly: nothing left out.
+        let (xs, rs) = (&x[550..600], &mut r[550..600]);
+        assert_eq!(
+            Extent::<crate::D3>::of(xs, rs),
+            Extent::<crate::D3>::bounding(xs, rs)
+        );
     }
 
     /// The platen height needs both groups; the mass-weighted means otherwise.
