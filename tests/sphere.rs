@@ -599,7 +599,7 @@ fn sphere_packing_is_dense_amorphous_and_reproducible() {
 /// contacts is `eta` itself at every record (eq. 8 with `nu = 1/4` read along z) to
 /// round-off, with eq. 9 of order 2 within the estimate's truncation (2 %); the measured
 /// response lies below the affine one (non-affine relaxation) and the power balance
-/// closes to round-off. The 2D-only laws are refused with a typed error.
+/// closes to round-off; the relaxed law measures nearer `eta`.
 #[test]
 fn the_uniaxial_test_in_3d() {
     use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase};
@@ -613,6 +613,7 @@ fn the_uniaxial_test_in_3d() {
         ..PackingParams::default()
     })
     .unwrap();
+    let mut corrected = vec![];
     for (law, tol) in [(LawChoice::Exact, 1e-9), (LawChoice::Corrected, 0.02)] {
         for tension in [true, false] {
             let case = UniaxialCase {
@@ -631,19 +632,34 @@ fn the_uniaxial_test_in_3d() {
                 assert!(p.power_residual < 1e-9, "{p:?}");
                 assert_eq!(p.strain > 0.0, tension);
             }
+            if law == LawChoice::Corrected {
+                corrected.push(run);
+            }
         }
     }
-    let case = UniaxialCase::paper(
-        LawChoice::Relaxed {
-            layer: 1.0,
-            every: 10,
-        },
-        true,
-    );
-    assert!(matches!(
-        run_uniaxial(&spec, &case, |_, _| {}),
-        Err(Error::UnsupportedEffect { .. })
-    ));
+    // The relaxed law (eq. 9 recalibrated on the interior's relaxed tensor every 1 %
+    // strain, `periodic::SphereCalibrator`) brings the measured response nearer `eta`
+    // than eq. 9 at every record, and its affine response above it.
+    for (k, tension) in [true, false].into_iter().enumerate() {
+        let case = UniaxialCase {
+            max_strain: 0.05,
+            ..UniaxialCase::paper(
+                LawChoice::Relaxed {
+                    layer: 1.0,
+                    every: 10,
+                },
+                tension,
+            )
+        };
+        let run = run_uniaxial(&spec, &case, |_, _| {}).unwrap();
+        for (p, c) in run.points.iter().zip(&corrected[k].points) {
+            assert!(
+                (p.eta_meas - 1.0).abs() < (c.eta_meas - 1.0).abs(),
+                "relaxed {p:?} against corrected {c:?}"
+            );
+            assert!(p.eta_affine > 1.0 && p.power_residual < 1e-9, "{p:?}");
+        }
+    }
 }
 
 /// The FCC lattice of the 3D peer scene (`scene::fcc_lattice`, `peer_fcc`): `4 nx ny nz`
