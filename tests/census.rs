@@ -1458,6 +1458,156 @@ fn census() -> Vec<Case> {
             s.step()
         }
     );
+    // --- 3D: the same validation on spheres ---
+    use glam::{DMat3, DVec3};
+    let sphere = |x: Vec<DVec3>, r: f64| {
+        let n = x.len();
+        Particles::<viscodem::D3>::new(
+            x,
+            vec![DVec3::ZERO; n],
+            vec![r; n],
+            vec![1.0; n],
+            vec![Group::Free; n],
+        )
+    };
+    case!(
+        c,
+        "3D",
+        "sphere position NaN",
+        Error::InvalidParticle { .. },
+        { sphere(vec![DVec3::new(0.0, f64::NAN, 0.0)], 0.5) }
+    );
+    case!(
+        c,
+        "3D",
+        "sphere radius -0.5",
+        Error::InvalidParticle { .. },
+        { sphere(vec![DVec3::ZERO], -0.5) }
+    );
+    case!(
+        c,
+        "3D",
+        "coincident sphere centres",
+        Error::CoincidentCentres { .. },
+        { sphere(vec![DVec3::ONE, DVec3::ONE], 0.5) }
+    );
+    case!(
+        c,
+        "3D",
+        "spherical-harmonic psi of order 3",
+        Error::InvalidCount { .. },
+        {
+            viscodem::fabric::SphericalPsi::fit_unit_normals(
+                &[DVec3::X, DVec3::Y, DVec3::Z],
+                3,
+                6.0,
+            )
+        }
+    );
+    case!(
+        c,
+        "3D",
+        "SphereCalibrator eta = 0",
+        Error::NonPositive { .. },
+        { viscodem::periodic::SphereCalibrator::new(0.0, 1) }
+    );
+    case!(
+        c,
+        "3D",
+        "SphereCalibrator every = 0",
+        Error::InvalidCount { .. },
+        { viscodem::periodic::SphereCalibrator::new(1.0, 0) }
+    );
+    case!(
+        c,
+        "3D",
+        "SphereCalibrator 0 iterations",
+        Error::InvalidCount { .. },
+        { viscodem::periodic::SphereCalibrator::new(1.0, 1)?.with_iterations(0, 1e-6) }
+    );
+    case!(
+        c,
+        "3D",
+        "SphereCalibrator tolerance NaN",
+        Error::NonFinite { .. },
+        { viscodem::periodic::SphereCalibrator::new(1.0, 1)?.with_iterations(4, f64::NAN) }
+    );
+    case!(
+        c,
+        "3D",
+        "displacement bound 0 radii",
+        Error::OutOfRange { .. },
+        { InertiaFree::new(StepControl::Strain(1e-3))?.with_displacement_bound(0.0) }
+    );
+    case!(
+        c,
+        "3D",
+        "displacement bound NaN",
+        Error::OutOfRange { .. },
+        { InertiaFree::new(StepControl::Strain(1e-3))?.with_displacement_bound(f64::NAN) }
+    );
+    case!(
+        c,
+        "3D",
+        "FCC lattice with 0 cells along y",
+        Error::InvalidCount { .. },
+        { viscodem::scene::fcc_lattice(3, 0, 3, 0.5, 0.98, 1.0, 0.0, 1) }
+    );
+    case!(
+        c,
+        "3D",
+        "FCC spacing 1.2 > 2a (no bonds)",
+        Error::OutOfRange { .. },
+        { viscodem::scene::fcc_lattice(3, 3, 3, 0.5, 1.2, 1.0, 0.0, 1) }
+    );
+    case!(
+        c,
+        "3D",
+        "sphere packing phi = 1.5",
+        Error::OutOfRange { .. },
+        { viscodem::scene::sphere_packing(&packing(|p| p.phi = 1.5)) }
+    );
+    case!(
+        c,
+        "3D",
+        "singular 3D cell matrix",
+        Error::NonPositive { .. },
+        { Cell::<viscodem::D3>::from_matrix(DMat3::from_cols(DVec3::X, DVec3::X, DVec3::Z)) }
+    );
+    case!(c, "3D", "gravity (0, 0, inf)", Error::NonFinite { .. }, {
+        Gravity::new(DVec3::new(0.0, 0.0, f64::INFINITY))
+    });
+    case!(
+        c,
+        "3D",
+        "local law in 3D",
+        Error::UnsupportedEffect { .. },
+        {
+            viscodem::experiment::LawChoice::Local {
+                radius: 3.0,
+                exact: false,
+            }
+            .build_in::<viscodem::D3>(1.0)
+        }
+    );
+    case!(
+        c,
+        "3D",
+        "sphere column under gravity with no support",
+        Error::DisconnectedLoad { .. },
+        {
+            let x: Vec<DVec3> = (0..4)
+                .map(|k| DVec3::new(0.0, 0.0, 0.9 * k as f64))
+                .collect();
+            let mut sim = Simulation::builder(sphere(x, 0.5)?)
+                .rule(ContactRule::default())
+                .law(Raw::constant(1.0)?)
+                .integrator(InertiaFree::new(StepControl::Strain(1e-3))?)
+                .loading(Gravity::new(DVec3::new(0.0, 0.0, -1.0))?)
+                .build()?;
+            sim.step()
+        }
+    );
     let _: Option<&dyn ContactLaw> = None;
     c
 }

@@ -323,3 +323,138 @@ fn golden_periodic() {
     }
     let _ = ParticleStorage::len(&specimen().particles);
 }
+
+/// The golden values in 3D: per law (raw, eq. 9, exact, relaxed with the spherical
+/// calibration) the coefficients and observed tensor after 3 inertia-free steps of a
+/// small sphere packing; per integrator the velocities and positions; a periodic sphere
+/// cell's affine and relaxed tensors (normal and tangential) and its relaxed calibration.
+#[test]
+fn golden_3d() {
+    use glam::DVec3;
+    use viscodem::contact::Relaxed;
+    use viscodem::periodic::{periodic_sphere_packing, DampingSystem, SphereCalibrator};
+    use viscodem::scene::sphere_packing;
+    use viscodem::D3;
+    let flat3 = |v: &[DVec3]| v.iter().flat_map(|p| [p.x, p.y, p.z]).collect::<Vec<f64>>();
+    let voigt3 = |t: &viscodem::Tensor4<D3>| {
+        let v = t.voigt();
+        (0..6)
+            .flat_map(|i| (0..6).map(move |j| (i, j)))
+            .map(|(i, j)| v.m[i][j])
+            .collect::<Vec<f64>>()
+    };
+    let params = PackingParams {
+        n: 80,
+        phi: 0.66,
+        seed: 11,
+        stages: 6,
+        sweeps: 80,
+        ..PackingParams::default()
+    };
+    let spec = sphere_packing(&params).unwrap();
+    let laws: Vec<(&str, Box<dyn ContactLaw<D3>>)> = vec![
+        ("raw_eq9", Box::new(Raw::matching_eq9(1.0).unwrap())),
+        ("corrected", Box::new(Corrected::new(1.0).unwrap())),
+        ("exact", Box::new(Exact::new(1.0).unwrap())),
+        (
+            "relaxed",
+            Box::new(
+                Relaxed::new(
+                    Corrected::new(1.0).unwrap(),
+                    SphereCalibrator::new(1.0, 2).unwrap(),
+                    1.0,
+                )
+                .unwrap(),
+            ),
+        ),
+    ];
+    for (name, law) in laws {
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .law_boxed(law)
+            .integrator(InertiaFree::new(StepControl::Strain(2e-3)).unwrap())
+            .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        for _ in 0..3 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        let mut r = Record::new();
+        r.insert("eta_hat_after_3".into(), sim.contacts().eta_hat().to_vec());
+        r.insert("eta_tensor_after_3".into(), voigt3(&o.eta_tensor));
+        r.insert(
+            "measures_after_3".into(),
+            vec![o.eta_meas, o.lateral_ratio, o.strain, o.dissipation],
+        );
+        check(&format!("3d_law_{name}"), r);
+    }
+    let cases: Vec<(&str, Box<dyn Integrator<D3>>, usize)> = vec![
+        (
+            "explicit",
+            Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap()),
+            100,
+        ),
+        (
+            "backward_euler",
+            Box::new(BackwardEuler::new(2.0).unwrap()),
+            4,
+        ),
+        (
+            "inertia_free",
+            Box::new(InertiaFree::new(StepControl::Strain(1e-3)).unwrap()),
+            4,
+        ),
+    ];
+    for (name, integ, steps) in cases {
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .rule(ContactRule::default())
+            .law(Corrected::new(1.0).unwrap())
+            .integrator_boxed(integ)
+            .loading(UniaxialStress::new(1e-3, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        let mut dts = vec![];
+        for _ in 0..steps {
+            dts.push(sim.step().unwrap().dt);
+        }
+        let mut r = Record::new();
+        r.insert("dt".into(), dts);
+        r.insert("velocities".into(), flat3(sim.particles().velocities()));
+        r.insert("positions".into(), flat3(sim.particles().positions()));
+        r.insert("reaction".into(), sim.last_step().reaction.to_vec());
+        check(&format!("3d_integrator_{name}"), r);
+    }
+    let cell = periodic_sphere_packing(&PackingParams {
+        n: 80,
+        seed: 5,
+        ..params
+    })
+    .unwrap();
+    let eta: Vec<f64> = (0..cell.contacts().len())
+        .map(|c| 1.0 + 0.5 * ((c * 7919) % 13) as f64 / 13.0)
+        .collect();
+    let mut r = Record::new();
+    for (key, beta) in [("normal", 0.0), ("tangential", 0.2)] {
+        let h = homogenise(&cell, &eta, beta).unwrap();
+        r.insert(format!("affine_{key}"), voigt3(&h.affine));
+        r.insert(format!("relaxed_{key}"), voigt3(&h.relaxed));
+    }
+    let mut cal = SphereCalibrator::new(1.0, 1).unwrap();
+    let rep = cal
+        .calibrate(&mut DampingSystem::default(), &cell, &eta)
+        .unwrap();
+    let mut w = cal.weights().to_vec();
+    w.push(cal.scale());
+    r.insert("calibration_weights_scale".into(), w);
+    r.insert(
+        "calibration_relaxed".into(),
+        vec![
+            rep.residual,
+            rep.relaxed.uniaxial,
+            rep.relaxed.lateral_ratio,
+        ],
+    );
+    check("3d_periodic", r);
+}

@@ -866,3 +866,55 @@ fn law_choices_in_3d() {
         Err(Error::InvalidCount { .. })
     ));
 }
+
+/// Results are bitwise identical for 1, 2 and 3 threads in 3D (explicit integrator, raw
+/// and corrected law, the platens loaded, contacts forming on touch, an observer): an FCC
+/// block of 20,808 spheres, above the serial threshold (16,384) and several parallel
+/// chunks of particles and contacts.
+#[test]
+fn bitwise_identical_across_thread_counts_3d() {
+    use viscodem::contact::{ContactRule, Corrected, Raw};
+    use viscodem::integrate::Explicit;
+    use viscodem::loading::{Transmission, UniaxialStress};
+    use viscodem::scene::fcc_lattice;
+    use viscodem::{ParticleStorage, Simulation};
+    let spec = fcc_lattice(17, 17, 18, 0.5, 0.98, 1.0, 0.002, 3).unwrap();
+    assert_eq!(spec.particles.len(), 20_808);
+    let run = |threads: usize, corrected: bool| {
+        let b = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .rule(ContactRule::default())
+            .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
+            .loading(UniaxialStress::new(-1e-2, Transmission::Platens).unwrap())
+            .threads(threads);
+        let mut sim = if corrected {
+            b.law(Corrected::new(1.0).unwrap()).build().unwrap()
+        } else {
+            b.law(Raw::constant(1.0).unwrap()).build().unwrap()
+        };
+        for _ in 0..60 {
+            sim.step().unwrap();
+        }
+        let o = sim.observe().unwrap();
+        let bits = |v: &[DVec3]| -> Vec<u64> {
+            v.iter()
+                .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+                .collect()
+        };
+        (
+            bits(sim.particles().positions()),
+            bits(sim.particles().velocities()),
+            o.eta_meas.to_bits(),
+            sim.contacts().len(),
+        )
+    };
+    for corrected in [false, true] {
+        let one = run(1, corrected);
+        for t in [2, 3] {
+            assert!(
+                one == run(t, corrected),
+                "{t} threads, corrected {corrected}"
+            );
+        }
+    }
+}
