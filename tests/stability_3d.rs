@@ -85,7 +85,7 @@ fn block_with_floppy_sphere(delta: f64) -> (Particles<D3>, ContactList<D3>, usiz
 /// the platens in an inertia-free step. With the step chosen from the platen strain alone
 /// (the bound off) it moves 32 times faster than the platens and jumps 1.5 radii in one
 /// step (measured); with the default bound
-/// ([`viscodem::integrate::DISPLACEMENT_BOUND`], a quarter radius) no particle moves
+/// ([`viscodem::integrate::DISPLACEMENT_BOUND`], half a radius) no particle moves
 /// more than that, the step is counted as limited, and the platens still advance.
 #[test]
 fn nearly_floppy_surface_sphere_is_bounded() {
@@ -128,7 +128,7 @@ fn nearly_floppy_surface_sphere_is_bounded() {
             .map(|(a, b)| (*b - *a).length() / 0.5)
             .fold(0.0, f64::max);
         assert!(
-            largest <= 0.25 * (1.0 + 1e-12),
+            largest <= 0.5 * (1.0 + 1e-12),
             "step {step}: {largest} radii"
         );
         let h1 = bounded.observe().unwrap().height;
@@ -139,7 +139,7 @@ fn nearly_floppy_surface_sphere_is_bounded() {
         );
     }
     // The first step is limited; by then the sphere has left the plane of its bonds
-    // (a quarter radius against `delta` = 0.001) and moves with the block.
+    // (half a radius against `delta` = 0.001) and moves with the block.
     assert_eq!(bounded.counters().displacement_limited_steps, 1);
     assert!(matches!(
         InertiaFree::new(StepControl::Strain(de))

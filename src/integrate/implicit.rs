@@ -570,8 +570,10 @@ pub struct InertiaFree {
 /// ([`InertiaFree::with_displacement_bound`]). A nearly floppy particle (a sphere near the
 /// surface held by three or four nearly coplanar bonds) can move far faster than the
 /// platens; without the bound a step chosen from the platen strain alone lets it jump
-/// through its neighbours.
-pub const DISPLACEMENT_BOUND: f64 = 0.25;
+/// through its neighbours. Half a radius: on the 4,000-sphere 3D experiment (steps of
+/// `5e-3` strain, the platens moving 0.15 radii a step) a quarter radius stretched the
+/// corrected tension run from 53 steps to 146; half a radius binds on one step of 54.
+pub const DISPLACEMENT_BOUND: f64 = 0.5;
 
 /// Default largest share of the external power the inertia-free regularisation drag may
 /// carry before a step is refused with [`Error::FloppyLoad`]
