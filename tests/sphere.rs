@@ -918,3 +918,75 @@ fn bitwise_identical_across_thread_counts_3d() {
         }
     }
 }
+
+/// Tangential dashpots in 3D (docs/theory.md, "Tangential dashpots"): with
+/// `eta_t = beta eta_hat` over a fabric whose `eta_hat r^2` moments are isotropic with the
+/// fourth moment of eq. 8 (`nu = 1/4`, `lambda0 = 2 eta / 5`), the affine tensor is Lame
+/// `lambda = (1 - beta) lambda0`, `mu = (1 + 3 beta / 2) lambda0`, so the uniaxial response
+/// is `2 eta (2 + 3 beta) / (4 + beta)` and the lateral ratio `(1 - beta) / (4 + beta)`
+/// (at `beta = 0`: `eta` and 1/4). Checked to round-off on a disordered periodic sphere
+/// cell with the exact law, and on the simple cubic lattice with 26 neighbours with the
+/// coefficients of its relaxed calibration (the exact law's 15 x 15 system is singular
+/// there: 13 bond directions do not span the 15 harmonics, and it says so).
+#[test]
+fn tangential_dashpots_affine_tensor_in_3d() {
+    use viscodem::contact::{Exact, Tangential};
+    use viscodem::integrate::{InertiaFree, StepControl};
+    use viscodem::periodic::{
+        homogenise, periodic_sphere_packing, Cell, CellCalibration, DampingSystem, Homogenised,
+        MacroControl, PeriodicAssembly, PeriodicSimulation, SphereCalibrator,
+    };
+    use viscodem::scene::PackingParams;
+    let (eta, l0) = (1.3, 0.4 * 1.3);
+    let check = |h: &Homogenised<D3>, beta: f64| {
+        let lame = Tensor4::<D3>::lame((1.0 - beta) * l0, (1.0 + 1.5 * beta) * l0);
+        assert!(h.affine.relative_difference(&lame) < 1e-11, "beta {beta}");
+        let a = h.affine_moduli().unwrap();
+        approx::assert_relative_eq!(
+            a.uniaxial,
+            2.0 * eta * (2.0 + 3.0 * beta) / (4.0 + beta),
+            max_relative = 1e-11
+        );
+        approx::assert_relative_eq!(a.lateral_ratio, (1.0 - beta) / (4.0 + beta), epsilon = 1e-11);
+    };
+    let disordered = periodic_sphere_packing(&PackingParams {
+        n: 300,
+        phi: 0.66,
+        seed: 4,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let m = 6;
+    let x: Vec<DVec3> = (0..m * m * m)
+        .map(|k| DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1)
+        .collect();
+    let n = x.len();
+    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64))).unwrap();
+    let mut sc = PeriodicAssembly::new(cell, &x, vec![0.5; n], vec![1.0; n]).unwrap();
+    sc.bond_within(1.75).unwrap();
+    let ones = vec![1.0; sc.contacts().len()];
+    let mut cal = SphereCalibrator::new(eta, 1).unwrap();
+    cal.calibrate(&mut DampingSystem::default(), &sc, &ones).unwrap();
+    let c = sc.contacts();
+    let coefficients: Vec<f64> = (0..c.len()).map(|k| cal.multiplier(c.normals()[k])).collect();
+    let build = |beta: f64| {
+        PeriodicSimulation::builder(disordered.clone())
+            .law(Tangential::new(Exact::new(eta).unwrap(), beta).unwrap())
+            .control(MacroControl::uniaxial_stress(1e-4))
+            .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+            .build()
+    };
+    for beta in [0.0, 0.4, 1.5] {
+        check(&build(beta).unwrap().homogenise().unwrap(), beta);
+        check(&homogenise(&sc, &coefficients, beta).unwrap(), beta);
+    }
+    let exact_on_sc = PeriodicSimulation::builder(sc.clone())
+        .law(Exact::new(eta).unwrap())
+        .control(MacroControl::uniaxial_stress(1e-4))
+        .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+        .build()
+        .and_then(|mut s| s.homogenise());
+    assert!(matches!(exact_on_sc, Err(Error::Singular { .. })), "{exact_on_sc:?}");
+}
