@@ -3,6 +3,14 @@
 //! 5 more steps with the symbolic analysis reused.
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
+//!
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative]`:
+//! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
+//! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
+//! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
+//! and solve per step) and the Jacobi-preconditioned conjugate gradients
+//! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started), each over 10 steps after
+//! a first one, with the factor's size from its symbolic analysis.
 use glam::DVec2;
 use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
@@ -11,7 +19,86 @@ use viscodem::loading::GroupForce;
 use viscodem::scene::peer_lattice;
 use viscodem::{Group, ParticleStorage, Simulation};
 
+/// The 3D mode (module docs).
+fn main_3d(args: &[String]) -> viscodem::Result<()> {
+    use viscodem::experiment::{run_uniaxial_with, LawChoice, UniaxialCase};
+    use viscodem::scene::{sphere_packing, PackingParams};
+    let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let sizes = if sizes.is_empty() {
+        vec![10_000, 100_000]
+    } else {
+        sizes
+    };
+    let only = |m: &str| args.iter().any(|a| a == m);
+    let methods: Vec<bool> = match (only("direct"), only("iterative")) {
+        (true, false) => vec![false],
+        (false, true) => vec![true],
+        _ => vec![false, true],
+    };
+    println!(
+        "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10}",
+        "N",
+        "unknowns",
+        "nonzeros",
+        "method",
+        "factor nnz",
+        "setup",
+        "first",
+        "per step",
+        "CG / step"
+    );
+    for &n in &sizes {
+        let t = Instant::now();
+        let spec = sphere_packing(&PackingParams {
+            n,
+            phi: 0.66,
+            stages: 10,
+            sweeps: 100,
+            ..PackingParams::default()
+        })?;
+        eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
+        for &iterative in &methods {
+            let mut integ = InertiaFree::new(StepControl::Strain(5e-3))?;
+            if iterative {
+                integ = integ.with_iterative_solver(1e-8, 100_000)?;
+            }
+            let case = UniaxialCase {
+                max_strain: 0.055,
+                record_every: 5e-3,
+                ..UniaxialCase::paper(LawChoice::Raw, false)
+            };
+            let mut marks: Vec<(f64, viscodem::integrate::SolverStats)> = vec![];
+            let t0 = Instant::now();
+            let run = run_uniaxial_with(&spec, &case, Box::new(integ), |sim, _| {
+                marks.push((
+                    t0.elapsed().as_secs_f64(),
+                    sim.solver_stats().expect("implicit"),
+                ));
+            })?;
+            let (first, s1) = marks[0];
+            let (last, s) = *marks.last().expect("records");
+            let steps = (run.steps - 1) as f64;
+            println!(
+                "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>10.0}",
+                s.unknowns,
+                s.nonzeros,
+                if iterative { "Jacobi-CG" } else { "Cholesky" },
+                s1.factor_entries,
+                s1.symbolic_s,
+                first,
+                (last - first) / steps,
+                (s.cg_iterations - s1.cg_iterations) as f64 / steps
+            );
+        }
+    }
+    Ok(())
+}
+
 fn main() -> viscodem::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("3d") {
+        return main_3d(&args[1..]);
+    }
     let big = std::env::args().any(|a| a == "big");
     // `reuse`: conjugate gradients preconditioned by the last factor between refactorisations.
     let reuse = std::env::args().any(|a| a == "reuse");

@@ -245,6 +245,17 @@ pub enum Error {
         /// Which stage.
         what: &'static str,
     },
+    /// An iterative solve did not reach its tolerance within its iteration budget (a
+    /// nearly floppy network converges slowly: use the direct solver, or a larger budget).
+    #[error("{what} did not converge: relative residual {tolerance:e} not reached in {iterations} iterations")]
+    NotConverged {
+        /// Which solve.
+        what: &'static str,
+        /// Iterations spent.
+        iterations: usize,
+        /// The relative residual asked for.
+        tolerance: f64,
+    },
     /// A solver method was called before the factorisation it needs (a defect of the
     /// caller's sequence of calls).
     #[error("{what} called before the system was factorised")]

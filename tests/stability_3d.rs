@@ -577,3 +577,112 @@ fn non_finite_input_3d() {
     });
     assert!(matches!(r, Err(Error::InvalidParticle { index, .. }) if index == bad));
 }
+
+/// The iterative solver (Jacobi-preconditioned conjugate gradients, no factorisation)
+/// gives the direct solution to its tolerance (`eta_meas` to 1e-8, the velocities but
+/// for the rigid-body zero modes to 1e-4), never factorises, warm-starts (later steps
+/// take fewer iterations than the first), and a budget too small to converge is a clear
+/// error, not an inexact velocity.
+#[test]
+fn iterative_solver_matches_the_direct_one() {
+    let spec = small();
+    let run = |iterative: Option<usize>| {
+        let mut integ = InertiaFree::new(StepControl::Strain(2e-3)).unwrap();
+        if let Some(budget) = iterative {
+            integ = integ.with_iterative_solver(1e-10, budget).unwrap();
+        }
+        let mut sim = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .law(Corrected::new(1.0).unwrap())
+            .integrator(integ)
+            .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+            .build()
+            .unwrap();
+        let mut iterations = vec![];
+        for _ in 0..10 {
+            sim.step()?;
+            iterations.push(sim.solver_stats().unwrap().cg_iterations);
+        }
+        Ok::<_, Error>((
+            sim.observe().unwrap().eta_meas,
+            sim.particles().velocities().to_vec(),
+            sim.solver_stats().unwrap(),
+            iterations,
+        ))
+    };
+    let (direct, vd, sd, _) = run(None).unwrap();
+    let (iter, vi, si, its) = run(Some(10_000)).unwrap();
+    assert_eq!(
+        (si.numeric, si.factor_entries, si.iterative_solves),
+        (0, 0, 10)
+    );
+    assert!(sd.numeric >= 10);
+    assert!((iter / direct - 1.0).abs() < 1e-8, "{iter} vs {direct}");
+    // Velocities: the residual bounds the error in the energy norm; a nearly floppy
+    // sphere's velocity (its stiffness near the 1e-9 regularisation) is set to a looser
+    // relative accuracy, the bulk's to the tolerance.
+    let rms = |v: &mut dyn Iterator<Item = f64>| {
+        let (s, n) = v.fold((0.0, 0.0), |(s, n), x| (s + x * x, n + 1.0));
+        (s / n).sqrt()
+    };
+    let scale = rms(&mut vd.iter().map(|v| v.length()));
+    // Less the rigid-body part of the difference: the specimen's translations across
+    // the platens and its rotation about z are zero modes held only by the 1e-9
+    // regularisation, which no load excites and the residual does not see; they drift
+    // within the tolerance and change no relative velocity.
+    let x = spec.particles.positions();
+    let d: Vec<DVec3> = vd.iter().zip(&vi).map(|(a, b)| *a - *b).collect();
+    let l = viscodem::measure::affine_fit(x, &d);
+    let w = |p: DVec3| {
+        DVec3::new(
+            0.5 * ((l[0][1] - l[1][0]) * p.y + (l[0][2] - l[2][0]) * p.z),
+            0.5 * ((l[1][0] - l[0][1]) * p.x + (l[1][2] - l[2][1]) * p.z),
+            0.5 * ((l[2][0] - l[0][2]) * p.x + (l[2][1] - l[1][2]) * p.y),
+        )
+    };
+    let rigid: Vec<DVec3> = x.iter().map(|p| w(*p)).collect();
+    let mean = d
+        .iter()
+        .zip(&rigid)
+        .fold(DVec3::ZERO, |m, (a, r)| m + (*a - *r))
+        / d.len() as f64;
+    let mut errs: Vec<f64> = d
+        .iter()
+        .zip(&rigid)
+        .map(|(a, r)| (*a - *r - mean).length())
+        .collect();
+    let e_rms = rms(&mut errs.iter().copied());
+    errs.sort_by(f64::total_cmp);
+    let median = errs[errs.len() / 2];
+    eprintln!(
+        "velocity error: rms {:.1e}, median {:.1e}, largest {:.1e} of rms {scale:.1e}",
+        e_rms,
+        median,
+        errs[errs.len() - 1]
+    );
+    // The residual 1e-10 times the network's condition number (order 1e5 for 300
+    // spheres): measured rms 4.5e-5 of the velocities, largest 3.2e-4.
+    assert!(
+        e_rms < 2e-4 * scale && errs[errs.len() - 1] < 2e-3 * scale,
+        "{e_rms} of {scale}"
+    );
+    let first = its[0];
+    let later = (its[9] - its[8]).max(its[8] - its[7]);
+    assert!(later < first, "warm start: first {first}, later {later}");
+    assert!(matches!(
+        run(Some(2)),
+        Err(Error::NotConverged { iterations: 2, .. })
+    ));
+    assert!(matches!(
+        InertiaFree::new(StepControl::Strain(1e-3))
+            .unwrap()
+            .with_iterative_solver(1.0, 10),
+        Err(Error::OutOfRange { .. })
+    ));
+    assert!(matches!(
+        InertiaFree::new(StepControl::Strain(1e-3))
+            .unwrap()
+            .with_iterative_solver(1e-8, 0),
+        Err(Error::InvalidCount { .. })
+    ));
+}

@@ -34,6 +34,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub(crate) mod ordering;
+mod pcg;
 mod system;
 
 pub use system::SolverStats;

@@ -40,8 +40,12 @@ pub struct SolverStats {
     pub solve_s: f64,
     /// Steps solved by conjugate gradients preconditioned with an earlier factor.
     pub reused_factor_solves: u64,
-    /// Their conjugate-gradient iterations in total.
+    /// Their conjugate-gradient iterations in total (with the iterative solver, all
+    /// iterations).
     pub cg_iterations: u64,
+    /// Steps solved by Jacobi-preconditioned conjugate gradients alone (the iterative
+    /// solver: no factorisation).
+    pub iterative_solves: u64,
 }
 
 /// Entry of a contact block that is not stored (upper triangle, or prescribed on both
@@ -60,6 +64,8 @@ pub(crate) enum OrderingPolicy {
     /// kept; supernodal from 500 unknowns on (measured 1.55x faster per step on the
     /// 1056-disk paper experiment, 2200 unknowns).
     BestOfNestedDissectionAndAmd,
+    /// The pattern only, no symbolic factorisation (the iterative solver).
+    PatternOnly,
 }
 
 /// A sparse symmetric positive definite damping system: lower-triangle pattern over a set
@@ -86,6 +92,11 @@ pub(crate) struct SparseSystem {
     /// `l_values` holds a factor of the current pattern.
     factor_valid: bool,
     cg: [Vec<f64>; 5],
+    /// Relative residual and iteration budget of the iterative solver (no factor).
+    pub iterative: Option<(f64, usize)>,
+    /// The last iterative solution (the next solve's starting guess).
+    warm: Vec<f64>,
+    pcg: [Vec<f64>; 4],
 }
 
 impl std::fmt::Debug for SparseSystem {
@@ -160,7 +171,19 @@ impl SparseSystem {
         let err = |_| Error::OutOfMemory {
             what: "symbolic Cholesky of the damping matrix",
         };
+        if ordering == OrderingPolicy::PatternOnly {
+            self.l_values = vec![];
+            self.stats.factor_entries = 0;
+            self.mem = None;
+            self.chol = None;
+            self.symbolic = Some(symbolic);
+            self.ndof = nd;
+            self.stats.symbolic += 1;
+            self.factor_valid = false;
+            return Ok(());
+        }
         let chol = match ordering {
+            OrderingPolicy::PatternOnly => unreachable!("returned above"),
             OrderingPolicy::Amd => factorize_symbolic_cholesky(
                 symbolic.as_ref(),
                 Side::Lower,
@@ -369,6 +392,9 @@ impl SparseSystem {
     /// factorisation.
     pub fn solve(&mut self, rhs: &mut [f64]) -> Result<()> {
         const MAX_CG: usize = 8;
+        if let Some((tol, budget)) = self.iterative {
+            return self.solve_iterative(rhs, tol, budget);
+        }
         let Some(tol) = self.reuse_tol.filter(|_| self.factor_valid) else {
             return self.factor_solve(rhs);
         };
@@ -454,6 +480,60 @@ impl SparseSystem {
             // The factor is too old for this matrix: `rhs` still holds the right-hand side.
             self.factor_solve(rhs)
         }
+    }
+}
+
+impl SparseSystem {
+    /// Solves the assembled system for one right-hand side in place by Jacobi-
+    /// preconditioned conjugate gradients from the last solution (`super::pcg`).
+    ///
+    /// Errors: [`Error::NotConverged`] when `budget` iterations do not reach the relative
+    /// residual `tol`; a missing pattern.
+    fn solve_iterative(&mut self, rhs: &mut [f64], tol: f64, budget: usize) -> Result<()> {
+        let t = std::time::Instant::now();
+        let Some(sym) = self.symbolic.as_ref() else {
+            return Err(Error::NotFactorised {
+                what: "iterative damping solve (no pattern)",
+            });
+        };
+        let nd = self.ndof;
+        if rhs.len() != nd {
+            return Err(Error::LengthMismatch {
+                what: "right-hand side",
+                got: rhs.len(),
+                expected: nd,
+            });
+        }
+        let mut x = std::mem::take(&mut self.warm);
+        if x.len() != nd || !x.iter().all(|v| v.is_finite()) {
+            x.clear();
+            x.resize(nd, 0.0);
+        }
+        let (iters, ok) = super::pcg::jacobi_cg(
+            sym.col_ptr(),
+            sym.row_idx(),
+            &self.values,
+            &self.diag,
+            rhs,
+            &mut x,
+            tol,
+            budget,
+            &mut self.pcg,
+        );
+        self.stats.solve_s += t.elapsed().as_secs_f64();
+        self.stats.cg_iterations += iters as u64;
+        if !ok || !x.iter().all(|v| v.is_finite()) {
+            // No warm start from a failed solve.
+            return Err(Error::NotConverged {
+                what: "conjugate-gradient damping solve",
+                iterations: iters,
+                tolerance: tol,
+            });
+        }
+        rhs.copy_from_slice(&x);
+        self.warm = x;
+        self.stats.iterative_solves += 1;
+        Ok(())
     }
 }
 

@@ -182,12 +182,12 @@ impl DampingSolver {
         });
         let pairs: Vec<(u32, u32)> = self.pattern_pairs.iter().copied().collect();
         self.sys.stats.symbolic_s += t.elapsed().as_secs_f64();
-        self.sys.build(
-            &self.dofs,
-            &pairs,
-            OrderingPolicy::BestOfNestedDissectionAndAmd,
-            sys.x,
-        )?;
+        let ordering = if self.sys.iterative.is_some() {
+            OrderingPolicy::PatternOnly
+        } else {
+            OrderingPolicy::BestOfNestedDissectionAndAmd
+        };
+        self.sys.build(&self.dofs, &pairs, ordering, sys.x)?;
         self.rhs.resize(self.dofs.ndof, 0.0);
         self.compute_slots(sys);
         Ok(())
@@ -430,7 +430,10 @@ impl DampingSolver {
     /// Relative tolerance of the energy identity of a step solved here: round-off of a
     /// direct solve, or the conjugate-gradient tolerance when the factor is reused.
     fn identity_tolerance(&self) -> f64 {
-        self.sys.reuse_tol.map_or(1e-9, |t| (1e3 * t).max(1e-9))
+        match self.sys.iterative {
+            Some((tol, _)) => (1e3 * tol).max(1e-9),
+            None => self.sys.reuse_tol.map_or(1e-9, |t| (1e3 * t).max(1e-9)),
+        }
     }
 }
 
@@ -642,6 +645,31 @@ impl InertiaFree {
     /// triangular solve and one product with `C`) replace a numeric factorisation.
     pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
         self.solver.sys.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        Ok(self)
+    }
+
+    /// Solve every step by Jacobi-preconditioned conjugate gradients instead of a sparse
+    /// Cholesky factorisation, to the relative residual `tol` (`0 < tol < 1`, e.g. `1e-8`)
+    /// within `budget` iterations (`>= 1`), each step starting from the last step's
+    /// velocities. Memory of order the matrix's entries (no factor, no symbolic analysis):
+    /// the solver for 3D systems whose factor does not fit (docs/performance.md). A step
+    /// that does not converge ends with [`Error::NotConverged`].
+    pub fn with_iterative_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
+        if !(tol > 0.0 && tol < 1.0) {
+            return Err(Error::OutOfRange {
+                what: "conjugate-gradient tolerance (relative residual)",
+                value: tol,
+                range: "(0, 1)",
+            });
+        }
+        if budget == 0 {
+            return Err(Error::InvalidCount {
+                what: "conjugate-gradient iteration budget",
+                value: budget,
+                requirement: ">= 1",
+            });
+        }
+        self.solver.sys.iterative = Some((tol, budget));
         Ok(self)
     }
 
