@@ -36,9 +36,81 @@ pub fn crocus_viscosity(rho: f64, temperature: f64) -> Result<f64> {
     Ok(7.62237e6 * (rho / 250.0) * (0.023 * rho + 0.1 * dt).exp())
 }
 
+/// The oedometric factor of eq. 8: the response `sigma_zz / epsdot_zz` of a laterally
+/// confined isotropic linear viscous body (`epsdot_xx = epsdot_yy = 0`) over its
+/// uniaxial response `eta`, `(1 - nu) / ((1 + nu)(1 - 2 nu))`: 1.2 for the corrected
+/// assembly's `nu = 1/4` in 3D.
+///
+/// Derivation: with Lame `lambda = eta nu / ((1 + nu)(1 - 2 nu))`, `mu = eta / (2 (1 +
+/// nu))`, confinement leaves `sigma_zz = (lambda + 2 mu) epsdot_zz`, and `lambda + 2 mu =
+/// eta (1 - nu) / ((1 + nu)(1 - 2 nu))`.
+///
+/// Errors: `nu` not in `(-1, 1/2)`.
+pub fn oedometric_factor(nu: f64) -> Result<f64> {
+    if !(nu > -1.0 && nu < 0.5) {
+        return Err(Error::OutOfRange {
+            what: "Poisson ratio nu",
+            value: nu,
+            range: "(-1, 1/2)",
+        });
+    }
+    Ok((1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu)))
+}
+
+/// The assembly's viscosity `eta` (eq. 8, the uniaxial response; Pa s) whose oedometric
+/// response is the snow's compaction viscosity `eta_compaction` (Pa s, such as
+/// [`crocus_viscosity`]: Crocus's viscosity relates the settlement rate of a laterally
+/// confined layer to its overburden): `eta = eta_compaction / 1.2` for the corrected
+/// assembly in 3D (`nu = 1/4`, [`oedometric_factor`]).
+///
+/// Errors: `eta_compaction` not finite and positive.
+pub fn assembly_viscosity_3d(eta_compaction: f64) -> Result<f64> {
+    Ok(positive("compaction viscosity (Pa s)", eta_compaction)? / oedometric_factor(0.25)?)
+}
+
+/// The particles' material density (kg/m^3) that gives an assembly of packing fraction
+/// `phi` the snow's density `rho_snow` (kg/m^3): `rho_snow / phi`. In the paper's method a
+/// particle is a piece of the viscous continuum, not an ice grain: the assembly's density
+/// `gamma` (particle mass per specimen volume) is the snow's.
+///
+/// Errors: `rho_snow` not in `(0, 917]`, `phi` not in `(0, 1)`.
+pub fn element_density(rho_snow: f64, phi: f64) -> Result<f64> {
+    positive("snow density (kg/m^3)", rho_snow)?;
+    if rho_snow > ICE_DENSITY {
+        return Err(Error::OutOfRange {
+            what: "snow density (kg/m^3)",
+            value: rho_snow,
+            range: "(0, 917]",
+        });
+    }
+    if !(phi > 0.0 && phi < 1.0) {
+        return Err(Error::OutOfRange {
+            what: "packing fraction phi",
+            value: phi,
+            range: "(0, 1)",
+        });
+    }
+    Ok(rho_snow / phi)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn oedometric_mapping() {
+        approx::assert_relative_eq!(oedometric_factor(0.25).unwrap(), 1.2, max_relative = 1e-15);
+        approx::assert_relative_eq!(oedometric_factor(0.0).unwrap(), 1.0, max_relative = 1e-15);
+        approx::assert_relative_eq!(
+            assembly_viscosity_3d(3.6e9).unwrap(),
+            3.0e9,
+            max_relative = 1e-15
+        );
+        approx::assert_relative_eq!(element_density(250.0, 0.625).unwrap(), 400.0);
+        assert!(oedometric_factor(0.5).is_err() && oedometric_factor(f64::NAN).is_err());
+        assert!(assembly_viscosity_3d(-1.0).is_err());
+        assert!(element_density(250.0, 1.0).is_err() && element_density(1e4, 0.6).is_err());
+    }
 
     #[test]
     fn crocus_values() {

@@ -947,7 +947,11 @@ fn tangential_dashpots_affine_tensor_in_3d() {
             2.0 * eta * (2.0 + 3.0 * beta) / (4.0 + beta),
             max_relative = 1e-11
         );
-        approx::assert_relative_eq!(a.lateral_ratio, (1.0 - beta) / (4.0 + beta), epsilon = 1e-11);
+        approx::assert_relative_eq!(
+            a.lateral_ratio,
+            (1.0 - beta) / (4.0 + beta),
+            epsilon = 1e-11
+        );
     };
     let disordered = periodic_sphere_packing(&PackingParams {
         n: 300,
@@ -968,9 +972,12 @@ fn tangential_dashpots_affine_tensor_in_3d() {
     sc.bond_within(1.75).unwrap();
     let ones = vec![1.0; sc.contacts().len()];
     let mut cal = SphereCalibrator::new(eta, 1).unwrap();
-    cal.calibrate(&mut DampingSystem::default(), &sc, &ones).unwrap();
+    cal.calibrate(&mut DampingSystem::default(), &sc, &ones)
+        .unwrap();
     let c = sc.contacts();
-    let coefficients: Vec<f64> = (0..c.len()).map(|k| cal.multiplier(c.normals()[k])).collect();
+    let coefficients: Vec<f64> = (0..c.len())
+        .map(|k| cal.multiplier(c.normals()[k]))
+        .collect();
     let build = |beta: f64| {
         PeriodicSimulation::builder(disordered.clone())
             .law(Tangential::new(Exact::new(eta).unwrap(), beta).unwrap())
@@ -988,5 +995,58 @@ fn tangential_dashpots_affine_tensor_in_3d() {
         .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
         .build()
         .and_then(|mut s| s.homogenise());
-    assert!(matches!(exact_on_sc, Err(Error::Singular { .. })), "{exact_on_sc:?}");
+    assert!(
+        matches!(exact_on_sc, Err(Error::Singular { .. })),
+        "{exact_on_sc:?}"
+    );
+}
+
+/// Snow in 3D: the oedometric mapping. A laterally confined assembly whose tensor is eq. 8
+/// with `nu = 1/4` (the 26-neighbour cubic cell, relaxed = affine, with the 3D relaxed
+/// calibration on every step) settles under the overburden `p` at the rate
+/// `p / (1.2 eta)`, so `eta = eta_compaction / 1.2` (`snow::assembly_viscosity_3d`) makes
+/// its compaction viscosity Crocus's, to round-off; the lateral stress is
+/// `nu / (1 - nu) = 1/3` of the vertical one (the coefficient of earth pressure at rest).
+#[test]
+fn oedometric_settlement_matches_the_closed_form() {
+    use viscodem::contact::Raw;
+    use viscodem::integrate::{InertiaFree, StepControl};
+    use viscodem::periodic::{
+        Cell, MacroControl, PeriodicAssembly, PeriodicSimulation, SphereCalibrator,
+    };
+    use viscodem::snow::{assembly_viscosity_3d, crocus_viscosity};
+    let m = 6;
+    let a = 5e-3; // 1 cm elements of the continuum
+    let x: Vec<DVec3> = (0..m * m * m)
+        .map(|k| {
+            (DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1) * 2.0 * a
+        })
+        .collect();
+    let n = x.len();
+    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64 * 2.0 * a))).unwrap();
+    let mut sc = PeriodicAssembly::new(cell, &x, vec![a; n], vec![1e-4; n]).unwrap();
+    sc.bond_within(1.75).unwrap();
+    let eta_c = crocus_viscosity(250.0, 268.15).unwrap();
+    let eta = assembly_viscosity_3d(eta_c).unwrap();
+    let p = 1.0e3;
+    let mut sim = PeriodicSimulation::builder(sc)
+        .law(Raw::constant(1.0).unwrap())
+        .calibration(SphereCalibrator::new(eta, 1).unwrap())
+        .control(MacroControl::oedometric(-p))
+        .integrator(InertiaFree::new(StepControl::Time(900.0)).unwrap())
+        .build()
+        .unwrap();
+    let s = sim.step().unwrap();
+    approx::assert_relative_eq!(s.rate[2], -p / eta_c, max_relative = 1e-9);
+    approx::assert_relative_eq!(s.stress[2], -p, max_relative = 1e-12);
+    for k in [0, 1, 3, 4, 5] {
+        assert!(
+            s.rate[k].abs() < 1e-12 * p / eta_c,
+            "rate {k}: {}",
+            s.rate[k]
+        );
+    }
+    for k in [0, 1] {
+        approx::assert_relative_eq!(s.stress[k], -p / 3.0, max_relative = 1e-9);
+    }
 }

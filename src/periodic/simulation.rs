@@ -46,6 +46,14 @@ impl<S: Space> MacroControl<S> {
         components.as_mut()[S::AXIS] = Macro::Stress(s);
         Self { components }
     }
+    /// Oedometric (laterally confined) loading: stress `sigma_aa = s` along the loading
+    /// axis, every other Voigt rate (the lateral normal rates and the shear rates) held at
+    /// zero, as in a column of snow that settles without spreading.
+    pub fn oedometric(s: f64) -> Self {
+        let mut components = S::voigt_splat(Macro::Rate(0.0));
+        components.as_mut()[S::AXIS] = Macro::Stress(s);
+        Self { components }
+    }
     /// Every component stress-free.
     pub fn stress_free() -> Self {
         Self {
