@@ -8,11 +8,13 @@
 //!
 //! `cargo run --release --example uniaxial [-- explicit | backward-euler | inertia-free]`
 //!
-//! `cargo run --release --example uniaxial -- 3d [n]`: the same test on a disordered
-//! packing of spheres (`scene::sphere_packing`, default 4,000 spheres at `phi = 0.66`,
-//! loading along z), raw / corrected / exact, writing `target/uniaxial/uniaxial-3d.csv`
-//! (the 2D header plus a `dim` column) and `uniaxial-3d.svg`. In 3D eq. 8 with
-//! `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
+//! `cargo run --release --example uniaxial -- 3d [n] [de] [laws]`: the same test on a
+//! disordered packing of spheres (`scene::sphere_packing`, default 4,000 spheres at
+//! `phi = 0.66`, loading along z), inertia-free steps of strain `de` (default `5e-3`),
+//! raw / corrected / exact / relaxed (or the comma-separated `laws`), the runs on the
+//! rayon pool, writing `target/uniaxial/uniaxial-3d.csv` (the 2D header plus a `dim`
+//! column) and `uniaxial-3d.svg` (for other `n`: `uniaxial-3d-<n>.csv` / `.svg`). In 3D
+//! eq. 8 with `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
 use std::io::Write;
 use std::time::Instant;
 use viscodem::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
@@ -134,8 +136,21 @@ fn progress(case: &UniaxialCase, strain: f64) {
     let _ = std::io::stderr().flush();
 }
 
-/// The 3D test (module docs).
-fn main_3d(n: usize) -> viscodem::Result<()> {
+/// The 3D test's default strain increment per step (docs/paper-experiment-3d.md: against
+/// `1e-3`, `eta_meas` moves by less than 1 %, and the run is five times shorter).
+const DE_3D: f64 = 5e-3;
+
+/// The 3D remedy of docs/measured-response.md: eq. 9 recalibrated on the interior's
+/// relaxed tensor (`periodic::SphereCalibrator`) every 1 % strain.
+const RELAXED_3D: LawChoice = LawChoice::Relaxed {
+    layer: 1.0,
+    every: 2,
+};
+
+/// The 3D test (module docs): `n` spheres, strain increment `de` per inertia-free step,
+/// the `laws` given; the six runs go to the rayon pool (one core each).
+fn main_3d(n: usize, de: f64, laws: &[LawChoice]) -> viscodem::Result<()> {
+    use rayon::prelude::*;
     let t0 = Instant::now();
     let params = PackingParams {
         n,
@@ -144,42 +159,60 @@ fn main_3d(n: usize) -> viscodem::Result<()> {
     };
     let spec = sphere_packing(&params)?;
     let rep = spec.report()?;
+    let t_gen = t0.elapsed().as_secs_f64();
     println!(
         "specimen: {} spheres, phi = {:.3}, Z = {:.3}, rattlers (< 4 bonds) = {}, top/bottom rows {}/{}, Q6 = {:.3} ({:.1} s)",
-        rep.n, rep.phi, rep.z, rep.rattlers, rep.top, rep.bottom, rep.q6, t0.elapsed().as_secs_f64()
+        rep.n, rep.phi, rep.z, rep.rattlers, rep.top, rep.bottom, rep.q6, t_gen
     );
-    let mut runs: Vec<UniaxialRun> = vec![];
-    for law in [LawChoice::Raw, LawChoice::Corrected, LawChoice::Exact] {
-        for tension in [true, false] {
-            let case = UniaxialCase::paper(law, tension);
+    let cases: Vec<UniaxialCase> = laws
+        .iter()
+        .flat_map(|&law| {
+            [true, false].map(|tension| UniaxialCase {
+                integrator: IntegratorChoice::InertiaFree(de),
+                ..UniaxialCase::paper(law, tension)
+            })
+        })
+        .collect();
+    let t1 = Instant::now();
+    let runs: Vec<UniaxialRun> = cases
+        .par_iter()
+        .map(|case| {
             let t = Instant::now();
-            let run = run_uniaxial(&spec, &case, |_, p| {
-                progress(&case, p.strain);
-            })?;
+            let run = run_uniaxial(&spec, case, |_, _| {})?;
             eprintln!(
-                "  {} steps in {:.2} s",
+                "  {:>9} {:<11} {} steps in {:.2} s",
+                case.law.name(),
+                case.mode(),
                 run.steps,
                 t.elapsed().as_secs_f64()
             );
-            runs.push(run);
-        }
-    }
+            Ok(run)
+        })
+        .collect::<viscodem::Result<_>>()?;
+    let t_runs = t1.elapsed().as_secs_f64();
     println!(
         "\neta_meas / eta (eq. 10 along z), eta_affine / eta, lateral ratio, Z; reference eta (eq. 8, nu = 1/4: lateral 1/4)"
     );
     print_table(&runs, 1.0);
     let dir = std::path::Path::new("target/uniaxial");
     std::fs::create_dir_all(dir)?;
-    csv_of(&runs, Some("3")).write(dir.join("uniaxial-3d.csv"))?;
+    // The default specimen writes the main 3D files; other sizes carry their size.
+    let stem = if n == 4000 {
+        "uniaxial-3d".to_string()
+    } else {
+        format!("uniaxial-3d-{n}")
+    };
+    csv_of(&runs, Some("3")).write(dir.join(format!("{stem}.csv")))?;
     plot(
         &runs,
         1.0,
         format!("Uniaxial test at constant stress, {n} spheres"),
         ("eta (eq. 8, affine)", 1.0),
-        dir.join("uniaxial-3d.svg"),
+        dir.join(format!("{stem}.svg")),
     )?;
     println!(
-        "\nwrote target/uniaxial/uniaxial-3d.csv and uniaxial-3d.svg; total {:.1} s",
+        "\nwrote target/uniaxial/{stem}.csv and {stem}.svg; specimen {t_gen:.1} s, runs {t_runs:.1} s ({} threads), total {:.1} s",
+        rayon::current_num_threads(),
         t0.elapsed().as_secs_f64()
     );
     Ok(())
@@ -187,10 +220,29 @@ fn main_3d(n: usize) -> viscodem::Result<()> {
 
 fn main() -> viscodem::Result<()> {
     if std::env::args().nth(1).as_deref() == Some("3d") {
-        let n = std::env::args()
-            .nth(2)
-            .map_or(4000, |s| s.parse().expect("number of spheres"));
-        return main_3d(n);
+        let arg = |k: usize| std::env::args().nth(k);
+        let n = arg(2).map_or(4000, |s| s.parse().expect("number of spheres"));
+        let de = arg(3).map_or(DE_3D, |s| s.parse().expect("strain increment"));
+        let laws: Vec<LawChoice> = arg(4).map_or(
+            vec![
+                LawChoice::Raw,
+                LawChoice::Corrected,
+                LawChoice::Exact,
+                RELAXED_3D,
+            ],
+            |s| {
+                s.split(',')
+                    .map(|l| match l {
+                        "raw" => LawChoice::Raw,
+                        "corrected" => LawChoice::Corrected,
+                        "exact" => LawChoice::Exact,
+                        "relaxed" => RELAXED_3D,
+                        _ => panic!("laws: raw, corrected, exact, relaxed (comma-separated)"),
+                    })
+                    .collect()
+            },
+        );
+        return main_3d(n, de, &laws);
     }
     let t0 = Instant::now();
     // `-- explicit | backward-euler | inertia-free` (default: inertia-free, the creeping
