@@ -13,7 +13,9 @@
 //! `phi = 0.66`, loading along z), inertia-free steps of strain `de` (default `5e-3`),
 //! raw / corrected / exact / relaxed (or the comma-separated `laws`), the runs on the
 //! rayon pool, writing `target/uniaxial/uniaxial-3d.csv` (the 2D header plus a `dim`
-//! column) and `uniaxial-3d.svg` (for other `n`: `uniaxial-3d-<n>.csv` / `.svg`). In 3D
+//! column) and `uniaxial-3d.svg` (for other `n`: `uniaxial-3d-<n>.csv` / `.svg`), and for
+//! the default size VTU snapshots of the spheres every 5 % strain (`3d_<law>_<mode>.pvd`).
+//! In 3D
 //! eq. 8 with `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
 use std::io::Write;
 use std::time::Instant;
@@ -178,7 +180,20 @@ fn main_3d(n: usize, de: f64, laws: &[LawChoice]) -> viscodem::Result<()> {
         .par_iter()
         .map(|case| {
             let t = Instant::now();
-            let run = run_uniaxial(&spec, case, |_, _| {})?;
+            // Sphere snapshots every 5 % strain (ParaView: open the .pvd).
+            let mut snapshots = PvdSeries::new(
+                "target/uniaxial",
+                &format!("3d_{}_{}", case.law.name(), case.mode()),
+            );
+            let mut written = Ok(());
+            let run = run_uniaxial(&spec, case, |sim, p| {
+                let k = (p.strain.abs() * 100.0).round() as i64;
+                if n == 4000 && k % 5 == 0 && written.is_ok() {
+                    let z = sim.contacts().coordination(sim.particles().len());
+                    written = snapshots.write(p.time, sim.particles(), &z).map(|_| ());
+                }
+            })?;
+            written?;
             eprintln!(
                 "  {:>9} {:<11} {} steps in {:.2} s",
                 case.law.name(),

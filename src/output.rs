@@ -3,6 +3,7 @@
 
 use crate::error::Result;
 use crate::particles::ParticleStorage;
+use crate::space::{Space, Vector};
 use std::fmt::{Display, Write as _};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -73,10 +74,22 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// VTU (VTK XML unstructured grid, ASCII) text of a particle snapshot: one vertex per
-/// particle with point data `radius`, `velocity` (3 components, z = 0), `coordination`
-/// and `group`. In ParaView, apply a Glyph filter (sphere, scale by `radius`).
-pub fn vtu_string<T: ParticleStorage + ?Sized>(p: &T, coordination: &[u32]) -> String {
+/// VTU (VTK XML unstructured grid, ASCII) text of a particle snapshot, disks or spheres:
+/// one vertex per particle with point data `radius`, `velocity` (3 components; z = 0 in
+/// 2D), `coordination` and `group`. In ParaView, apply a Glyph filter (sphere, scale by
+/// `radius`).
+pub fn vtu_string<S: Space, T: ParticleStorage<S> + ?Sized>(p: &T, coordination: &[u32]) -> String {
+    // Three components; those beyond the dimension are 0.
+    let xyz = |s: &mut String, v: S::Vector| {
+        let c = |k: usize| {
+            if k < S::DIM {
+                format!("{:e}", v.get(k))
+            } else {
+                "0".to_string()
+            }
+        };
+        let _ = writeln!(s, "{} {} {}", c(0), c(1), c(2));
+    };
     let n = p.len();
     let mut s = String::with_capacity(120 * n + 1024);
     let _ = write!(
@@ -90,7 +103,7 @@ pub fn vtu_string<T: ParticleStorage + ?Sized>(p: &T, coordination: &[u32]) -> S
     }
     s.push_str("</DataArray>\n<DataArray type=\"Float64\" Name=\"velocity\" NumberOfComponents=\"3\" format=\"ascii\">\n");
     for v in p.velocities() {
-        let _ = writeln!(s, "{:e} {:e} 0", v.x, v.y);
+        xyz(&mut s, *v);
     }
     s.push_str("</DataArray>\n<DataArray type=\"Int32\" Name=\"coordination\" format=\"ascii\">\n");
     for i in 0..n {
@@ -102,7 +115,7 @@ pub fn vtu_string<T: ParticleStorage + ?Sized>(p: &T, coordination: &[u32]) -> S
     }
     s.push_str("</DataArray>\n</PointData>\n<Points>\n<DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n");
     for x in p.positions() {
-        let _ = writeln!(s, "{:e} {:e} 0", x.x, x.y);
+        xyz(&mut s, *x);
     }
     s.push_str("</DataArray>\n</Points>\n<Cells>\n<DataArray type=\"Int32\" Name=\"connectivity\" format=\"ascii\">\n");
     for i in 0..n {
@@ -138,7 +151,7 @@ impl PvdSeries {
         }
     }
     /// Writes one snapshot at time `time` (s) and rewrites the `.pvd` index.
-    pub fn write<T: ParticleStorage + ?Sized>(
+    pub fn write<S: Space, T: ParticleStorage<S> + ?Sized>(
         &mut self,
         time: f64,
         p: &T,
