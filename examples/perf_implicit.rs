@@ -10,7 +10,9 @@
 //! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
 //! and solve per step) and the Jacobi-preconditioned conjugate gradients
 //! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started), each over 10 steps after
-//! a first one, with the factor's size from its symbolic analysis.
+//! a first one (2 for the factorisation from 50,000 spheres on), with the factor's size from its symbolic analysis; `solve` is the
+//! factorisation and solve (or the iterations) per step, the rest of the step the law,
+//! the geometry, the observer and the step's bookkeeping.
 use glam::DVec2;
 use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
@@ -36,7 +38,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         _ => vec![false, true],
     };
     println!(
-        "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10}",
+        "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10} {:>10} {:>10}",
         "N",
         "unknowns",
         "nonzeros",
@@ -45,6 +47,8 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         "setup",
         "first",
         "per step",
+        "solve",
+        "assemble",
         "CG / step"
     );
     for &n in &sizes {
@@ -62,8 +66,11 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             if iterative {
                 integ = integ.with_iterative_solver(1e-8, 100_000)?;
             }
+            // Ten steps after the first; a direct factorisation at 1e5 spheres takes
+            // minutes, so there two.
+            let steps = if n >= 50_000 && !iterative { 3.0 } else { 11.0 };
             let case = UniaxialCase {
-                max_strain: 0.055,
+                max_strain: 5e-3 * steps + 1e-3,
                 record_every: 5e-3,
                 ..UniaxialCase::paper(LawChoice::Raw, false)
             };
@@ -79,7 +86,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             let (last, s) = *marks.last().expect("records");
             let steps = (run.steps - 1) as f64;
             println!(
-                "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>10.0}",
+                "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0}",
                 s.unknowns,
                 s.nonzeros,
                 if iterative { "Jacobi-CG" } else { "Cholesky" },
@@ -87,6 +94,8 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 s1.symbolic_s,
                 first,
                 (last - first) / steps,
+                (s.solve_s + s.numeric_s - s1.solve_s - s1.numeric_s) / steps,
+                (s.assemble_s - s1.assemble_s) / steps,
                 (s.cg_iterations - s1.cg_iterations) as f64 / steps
             );
         }
