@@ -737,6 +737,25 @@ fn periodic_sphere_packing_relaxes_below_affine() {
     assert!(r.uniaxial < a.uniaxial);
 }
 
+/// The simple cubic lattice of `6^3` spheres of radius `a` (spacing `2 a`, mass `m`) in a
+/// periodic cell, each bonded to its 26 neighbours (the `<100>`, `<110>` and `<111>`
+/// shells): relaxed = affine (every site a centre of inversion), and its 13 bond directions
+/// take three values of the cubic degree-4 harmonic, so the weights can isotropise it.
+fn cubic_26_cell(a: f64, m: f64) -> viscodem::periodic::PeriodicAssembly<D3> {
+    use viscodem::periodic::{Cell, PeriodicAssembly};
+    let k = 6;
+    let x: Vec<DVec3> = (0..k * k * k)
+        .map(|i| {
+            (DVec3::new((i % k) as f64, ((i / k) % k) as f64, (i / (k * k)) as f64) + 0.1) * 2.0 * a
+        })
+        .collect();
+    let n = x.len();
+    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(k as f64 * 2.0 * a))).unwrap();
+    let mut sc = PeriodicAssembly::new(cell, &x, vec![a; n], vec![m; n]).unwrap();
+    sc.bond_within(1.75).unwrap();
+    sc
+}
+
 /// The 3D relaxed calibration (`periodic::SphereCalibrator`). On a simple cubic cell
 /// bonded to its 26 neighbours (the `<100>`, `<110>` and `<111>` shells) the relaxed
 /// tensor is the affine one for any even coefficients (every site is a centre of
@@ -751,19 +770,13 @@ fn periodic_sphere_packing_relaxes_below_affine() {
 #[test]
 fn sphere_calibration_isotropises_the_relaxed_tensor() {
     use viscodem::periodic::{
-        homogenise, periodic_sphere_packing, Cell, CellCalibration, DampingSystem, Moduli,
-        PeriodicAssembly, SphereCalibrator,
+        homogenise, periodic_sphere_packing, CellCalibration, DampingSystem, Moduli,
+        SphereCalibrator,
     };
     use viscodem::scene::PackingParams;
     let eta = 2.0;
-    let m = 6;
-    let x: Vec<DVec3> = (0..m * m * m)
-        .map(|k| DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1)
-        .collect();
-    let n = x.len();
-    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64))).unwrap();
-    let mut sc = PeriodicAssembly::new(cell, &x, vec![0.5; n], vec![1.0; n]).unwrap();
-    sc.bond_within(1.75).unwrap();
+    let sc = cubic_26_cell(0.5, 1.0);
+    let n = sc.len();
     assert_eq!(sc.contacts().len(), 13 * n, "26 neighbours per site");
     let base = vec![1.0; sc.contacts().len()];
     let before = homogenise(&sc, &base, 0.0).unwrap();
@@ -933,8 +946,8 @@ fn tangential_dashpots_affine_tensor_in_3d() {
     use viscodem::contact::{Exact, Tangential};
     use viscodem::integrate::{InertiaFree, StepControl};
     use viscodem::periodic::{
-        homogenise, periodic_sphere_packing, Cell, CellCalibration, DampingSystem, Homogenised,
-        MacroControl, PeriodicAssembly, PeriodicSimulation, SphereCalibrator,
+        homogenise, periodic_sphere_packing, CellCalibration, DampingSystem, Homogenised,
+        MacroControl, PeriodicSimulation, SphereCalibrator,
     };
     use viscodem::scene::PackingParams;
     let (eta, l0) = (1.3, 0.4 * 1.3);
@@ -962,14 +975,7 @@ fn tangential_dashpots_affine_tensor_in_3d() {
         ..PackingParams::default()
     })
     .unwrap();
-    let m = 6;
-    let x: Vec<DVec3> = (0..m * m * m)
-        .map(|k| DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1)
-        .collect();
-    let n = x.len();
-    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64))).unwrap();
-    let mut sc = PeriodicAssembly::new(cell, &x, vec![0.5; n], vec![1.0; n]).unwrap();
-    sc.bond_within(1.75).unwrap();
+    let sc = cubic_26_cell(0.5, 1.0);
     let ones = vec![1.0; sc.contacts().len()];
     let mut cal = SphereCalibrator::new(eta, 1).unwrap();
     cal.calibrate(&mut DampingSystem::default(), &sc, &ones)
@@ -1011,21 +1017,10 @@ fn tangential_dashpots_affine_tensor_in_3d() {
 fn oedometric_settlement_matches_the_closed_form() {
     use viscodem::contact::Raw;
     use viscodem::integrate::{InertiaFree, StepControl};
-    use viscodem::periodic::{
-        Cell, MacroControl, PeriodicAssembly, PeriodicSimulation, SphereCalibrator,
-    };
+    use viscodem::periodic::{MacroControl, PeriodicSimulation, SphereCalibrator};
     use viscodem::snow::{assembly_viscosity_3d, crocus_viscosity};
-    let m = 6;
-    let a = 5e-3; // 1 cm elements of the continuum
-    let x: Vec<DVec3> = (0..m * m * m)
-        .map(|k| {
-            (DVec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) + 0.1) * 2.0 * a
-        })
-        .collect();
-    let n = x.len();
-    let cell = Cell::from_matrix(DMat3::from_diagonal(DVec3::splat(m as f64 * 2.0 * a))).unwrap();
-    let mut sc = PeriodicAssembly::new(cell, &x, vec![a; n], vec![1e-4; n]).unwrap();
-    sc.bond_within(1.75).unwrap();
+    // 1 cm elements of the continuum.
+    let sc = cubic_26_cell(5e-3, 1e-4);
     let eta_c = crocus_viscosity(250.0, 268.15).unwrap();
     let eta = assembly_viscosity_3d(eta_c).unwrap();
     let p = 1.0e3;
