@@ -16,7 +16,8 @@
 //! ([`super::SolverStats::cg_iterations`]) and a solve that does not reach the tolerance
 //! within its iteration budget is an error, never a silently inexact velocity.
 
-/// `y = A v` from the lower triangle of a symmetric CSC matrix.
+/// `y = A v` from the lower triangle of a symmetric CSC matrix (also the product of the
+/// factor-reuse iteration, `super::SparseSystem::solve`).
 pub(crate) fn sym_matvec(
     col_ptr: &[usize],
     row_idx: &[usize],
@@ -26,16 +27,13 @@ pub(crate) fn sym_matvec(
 ) {
     y.iter_mut().for_each(|e| *e = 0.0);
     for j in 0..v.len() {
-        let vj = v[j];
-        let mut acc = 0.0;
         for e in col_ptr[j]..col_ptr[j + 1] {
             let (i, a) = (row_idx[e], values[e]);
-            y[i] += a * vj;
+            y[i] += a * v[j];
             if i != j {
-                acc += a * v[i];
+                y[j] += a * v[i];
             }
         }
-        y[j] += acc;
     }
 }
 

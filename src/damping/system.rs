@@ -415,19 +415,8 @@ impl SparseSystem {
             v.resize(nd, 0.0);
         }
         let values = &self.values;
-        // y = A v from the stored lower triangle.
-        let matvec = |v: &[f64], y: &mut [f64]| {
-            y.iter_mut().for_each(|e| *e = 0.0);
-            for j in 0..nd {
-                for e in col_ptr[j]..col_ptr[j + 1] {
-                    let (i, a) = (row_idx[e], values[e]);
-                    y[i] += a * v[j];
-                    if i != j {
-                        y[j] += a * v[i];
-                    }
-                }
-            }
-        };
+        let matvec =
+            |v: &[f64], y: &mut [f64]| super::pcg::sym_matvec(col_ptr, row_idx, values, v, y);
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
         r.copy_from_slice(rhs);
         let bnorm = dot(r, r).sqrt();
