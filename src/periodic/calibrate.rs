@@ -109,21 +109,28 @@ pub struct CalibrationReport {
     pub evaluations: usize,
 }
 
-/// Smallest admitted per-contact factor.
-const MIN_FACTOR: f64 = 0.1;
+/// Smallest admitted per-contact factor (both dimensions' calibrations).
+pub(super) const MIN_FACTOR: f64 = 0.1;
+
+/// The settings every relaxed calibration validates: a finite, positive target `eta` and
+/// an interval of at least one step.
+pub(super) fn check_target(eta: f64, every: usize) -> Result<()> {
+    positive("target viscosity eta", eta)?;
+    if every == 0 {
+        return Err(Error::InvalidCount {
+            what: "calibration interval (steps)",
+            value: every,
+            requirement: ">= 1",
+        });
+    }
+    Ok(())
+}
 
 impl Calibrator {
     /// Calibration to the uniaxial response `16/15 eta` (2D) every `every` steps, normal
     /// dashpots only.
     pub fn new(eta: f64, every: usize) -> Result<Self> {
-        positive("target viscosity eta", eta)?;
-        if every == 0 {
-            return Err(Error::InvalidCount {
-                what: "calibration interval (steps)",
-                value: every,
-                requirement: ">= 1",
-            });
-        }
+        check_target(eta, every)?;
         Ok(Self {
             eta,
             every,

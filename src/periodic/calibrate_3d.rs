@@ -37,7 +37,7 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
-use super::calibrate::{CalibrationReport, CellCalibration, CellParts};
+use super::calibrate::{check_target, CalibrationReport, CellCalibration, CellParts, MIN_FACTOR};
 use super::cell::PeriodicAssembly;
 use super::homogenise::{tensor_from_voigt, DampingSystem, Moduli, Parts};
 use crate::error::{positive, Error, Result};
@@ -49,8 +49,6 @@ use glam::DVec3;
 
 /// Number of weights: the real spherical harmonics of degrees 2 (5) and 4 (9).
 const W: usize = 14;
-/// Smallest admitted per-contact factor `1 + w . Y`.
-const MIN_FACTOR: f64 = 0.1;
 
 /// Settings and state of the 3D relaxed calibration (module docs): 14 spherical-harmonic
 /// weights by Gauss-Newton on the relaxed tensor's anisotropy, and a scale to the
@@ -72,14 +70,7 @@ impl SphereCalibrator {
     ///
     /// Errors: `eta` not finite and positive; `every == 0`.
     pub fn new(eta: f64, every: usize) -> Result<Self> {
-        positive("target viscosity eta", eta)?;
-        if every == 0 {
-            return Err(Error::InvalidCount {
-                what: "calibration interval (steps)",
-                value: every,
-                requirement: ">= 1",
-            });
-        }
+        check_target(eta, every)?;
         Ok(Self {
             eta,
             every,
