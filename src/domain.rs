@@ -8,6 +8,9 @@
 //!   lateral strain), or a shear layer. Positions are kept in `[0, W)`; a contact carries
 //!   an image count `k` along x (its branch is `x_j + (k W, 0) - x_i`), which only such a
 //!   domain stores and pays for.
+//! - [`Domain::PeriodicXY`] (spheres): periodic along x and y, bounded along z: the
+//!   laterally confined column of real snow (model.md section 6), with an image shift per
+//!   lateral axis (branch `x_j + (k_x W_x, k_y W_y, 0) - x_i`).
 //! - [`Domain::Periodic`]: a periodic cell along every axis, deforming as `dh/dt = L h`
 //!   under a macroscopic control ([`crate::periodic::MacroControl`]: per Voigt component a
 //!   rate or a stress; [`crate::SimulationBuilder::control`]), with Lees-Edwards images in
@@ -17,9 +20,10 @@
 //!   ([`crate::integrate::CellClosure`]). [`crate::Simulation::periodic`] builds one from
 //!   a [`crate::periodic::PeriodicAssembly`].
 
-use crate::error::{positive, Result};
+use crate::contact::Periods;
+use crate::error::{positive, Error, Result};
 use crate::periodic::Cell;
-use crate::space::{Space, D2};
+use crate::space::{Space, D2, D3};
 
 /// The region a scene's particles live in.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -32,8 +36,29 @@ pub enum Domain<S: Space = D2> {
         /// The period (m).
         width: f64,
     },
+    /// Periodic along x and y with periods `width_x` and `width_y` (m), bounded along z
+    /// (spheres only: [`Domain::periodic_xy`]).
+    PeriodicXY {
+        /// The period along x (m).
+        width_x: f64,
+        /// The period along y (m).
+        width_y: f64,
+    },
     /// A periodic, deforming cell (its matrix at the start).
     Periodic(Cell<S>),
+}
+
+impl Domain<D3> {
+    /// Periodic along x and y with periods `width_x` and `width_y` (m), bounded along z:
+    /// a laterally confined column between platens along z.
+    ///
+    /// Errors: a period that is not finite and positive.
+    pub fn periodic_xy(width_x: f64, width_y: f64) -> Result<Self> {
+        Ok(Domain::PeriodicXY {
+            width_x: positive("period along x", width_x)?,
+            width_y: positive("period along y", width_y)?,
+        })
+    }
 }
 
 impl Domain<D2> {
@@ -59,12 +84,41 @@ impl<S: Space> Domain<S> {
     pub fn periodic(cell: Cell<S>) -> Self {
         Domain::Periodic(cell)
     }
-    /// The period along x, if the domain is periodic along x only.
+    /// The period along x (m), if the domain is periodic along x ([`Domain::PeriodicX`]
+    /// or [`Domain::PeriodicXY`]; a periodic cell's periods are its cell's).
     pub fn period_x(&self) -> Option<f64> {
+        self.periods()[0]
+    }
+    /// The period (m) along each axis that is periodic with a fixed period, `None` along
+    /// a bounded axis (and along every axis of a periodic cell, whose periods are its
+    /// cell's): as [`crate::contact::AssemblyState::periods`].
+    pub fn periods(&self) -> [Option<f64>; 3] {
         match *self {
-            Domain::PeriodicX { width } => Some(width),
-            _ => None,
+            Domain::PeriodicX { width } => [Some(width), None, None],
+            Domain::PeriodicXY { width_x, width_y } => [Some(width_x), Some(width_y), None],
+            _ => [None; 3],
         }
+    }
+    /// The fixed periods of a domain periodic along x (or x and y), validated: `None`
+    /// for a bounded domain or a periodic cell.
+    ///
+    /// Errors: a period that is not finite and positive (a variant written out by hand),
+    /// [`Error::UnsupportedEffect`] for periodicity along y in 2D (y is the loading axis).
+    pub(crate) fn lateral_periods(&self) -> Result<Option<Periods>> {
+        let [x, y, _] = self.periods();
+        if y.is_some() && S::DIM < 3 {
+            return Err(Error::UnsupportedEffect {
+                effect: "periodicity along y",
+                engine: "a disk domain (y is its loading axis)",
+                hint: "use Domain::PeriodicX, or Domain::PeriodicXY with spheres",
+            });
+        }
+        for (what, w) in [("period along x", x), ("period along y", y)] {
+            if let Some(w) = w {
+                positive(what, w)?;
+            }
+        }
+        Ok(Periods::of(self.periods()))
     }
     /// The cell at the start, if the domain is a periodic cell.
     pub fn cell(&self) -> Option<Cell<S>> {

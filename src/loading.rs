@@ -61,8 +61,12 @@ pub struct LoadContext<'a, S: Space = D2> {
     pub groups: &'a [Group],
     /// Time (s).
     pub time: f64,
-    /// The period along x (m) of a domain periodic along x, `None` when bounded.
+    /// The period along x (m) of a domain periodic along x (or x and y), `None` when
+    /// bounded along x.
     pub period_x: Option<f64>,
+    /// The period along y (m) of a domain periodic along x and y (spheres), `None` when
+    /// bounded along y.
+    pub period_y: Option<f64>,
 }
 
 impl<S: Space> LoadContext<'_, S> {
@@ -75,12 +79,14 @@ impl<S: Space> LoadContext<'_, S> {
         }
     }
     /// The cross-section an axial load acts on ([`Space::cross_section`] of the envelope,
-    /// the period along x replacing its x extent in a domain periodic along x): the width
-    /// (m) in 2D, an area (m^2) in 3D.
+    /// the periods replacing its x (and y) extents in a domain periodic along those): the
+    /// width (m) in 2D, an area (m^2) in 3D.
     pub fn cross_section(&self) -> f64 {
         let mut e = crate::measure::Extent::<S>::of(self.positions, self.radii).size();
-        if let Some(w) = self.period_x {
-            e.set(0, w);
+        for (a, w) in [self.period_x, self.period_y].into_iter().enumerate() {
+            if let (Some(w), true) = (w, a < S::DIM - 1) {
+                e.set(a, w);
+            }
         }
         S::cross_section(e)
     }

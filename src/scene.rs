@@ -8,7 +8,7 @@ use crate::contact::{CellGrid, ContactList};
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use crate::particles::{Group, ParticleStorage, Particles};
-use crate::space::{Space, Vector, D2, D3};
+use crate::space::{LinearMap, Space, Vector, D2, D3};
 use glam::DVec2;
 
 /// SplitMix64: a small, fast, deterministic generator (Steele et al. 2014), so that a
@@ -693,41 +693,82 @@ pub fn peer_fcc(n: usize) -> Result<Specimen<D3>> {
     )
 }
 
-/// A layer for simple shear between bonded platens, periodic along x: the second test of
-/// docs/measured-response.md ([`shear_layer`]).
+/// A periodic packing cut open along its loading axis (y for disks, z for spheres) into
+/// a layer between bonded platens, periodic along the other axes: the disks' simple-shear
+/// layer of the second test (docs/measured-response.md, [`shear_layer`]) and the spheres'
+/// laterally confined column of real snow ([`confined_column`]).
 #[derive(Debug, Clone)]
-pub struct ShearLayer {
-    /// The particles: the rows within `platen` mean diameters of the bottom and the top
+pub struct PeriodicLayer<S: Space = D2> {
+    /// The particles: those within `platen` mean diameters of the bottom and the top
     /// tagged [`Group::Bottom`] / [`Group::Top`] (the platens), the rest free.
-    pub particles: Particles,
-    /// The bonds: the periodic packing's contacts through the x images kept (with their
-    /// minimum image), those through the y images dropped.
-    pub bonds: ContactList,
+    pub particles: Particles<S>,
+    /// The bonds: the periodic packing's contacts through the lateral images kept (with
+    /// their minimum image), those through the images along the loading axis dropped.
+    pub bonds: ContactList<S>,
+    /// The domain to run it in: [`crate::Domain::PeriodicX`] with the cell's width for
+    /// disks, [`crate::Domain::PeriodicXY`] with its widths along x and y for spheres.
+    pub domain: crate::Domain<S>,
     /// The period along x (m).
     pub width: f64,
-    /// The layer's height (m): the periodic cell's.
+    /// The layer's height (m): the periodic cell's along the loading axis.
     pub height: f64,
 }
+
+/// The disks' simple-shear layer ([`PeriodicLayer`] in 2D; its name before the
+/// spheres' column shared it).
+pub type ShearLayer = PeriodicLayer<D2>;
 
 /// A periodic packing of `p` (a square cell) cut open along y into a layer periodic along
 /// x ([`ShearLayer`]), platens `platen` mean diameters thick.
 ///
-/// Errors: those of [`crate::periodic::periodic_packing`]; a platen thickness that is not
-/// finite and positive, or that leaves no free particle.
+/// Errors: those of [`crate::periodic::periodic_packing`] and [`periodic_layer`].
 pub fn shear_layer(p: &PackingParams, platen: f64) -> Result<ShearLayer> {
     positive("platen thickness (mean diameters)", platen)?;
-    let cell = crate::periodic::periodic_packing(p)?;
+    periodic_layer(&crate::periodic::periodic_packing(p)?, platen)
+}
+
+/// A periodic sphere packing of `p` (a cell `W x W x W / aspect`) cut open along z into a
+/// column periodic along x and y between bonded platens `platen` mean diameters thick: a
+/// laterally confined layer (oedometric, the settling snowpack of model.md section 6).
+///
+/// Errors: those of [`crate::periodic::periodic_sphere_packing`] and [`periodic_layer`].
+pub fn confined_column(p: &PackingParams, platen: f64) -> Result<PeriodicLayer<D3>> {
+    positive("platen thickness (mean diameters)", platen)?;
+    periodic_layer(&crate::periodic::periodic_sphere_packing(p)?, platen)
+}
+
+/// A periodic assembly with a rectangular cell cut open along its loading axis
+/// ([`Space::AXIS`]) into a [`PeriodicLayer`], platens `platen` mean diameters thick: the
+/// bonds through an image along the loading axis are dropped, the others kept.
+///
+/// Errors: a platen thickness that is not finite and positive, or that leaves no free
+/// particle; [`Error::UnsupportedEffect`] for a cell that is not rectangular.
+pub fn periodic_layer<S: Space>(
+    cell: &crate::periodic::PeriodicAssembly<S>,
+    platen: f64,
+) -> Result<PeriodicLayer<S>> {
+    positive("platen thickness (mean diameters)", platen)?;
+    // A rectangular cell: its widths are its diagonal.
     let h = cell.cell().matrix();
-    let (width, height) = (h.x_axis.x, h.y_axis.y);
+    let sheared = (0..S::DIM).any(|i| (0..S::DIM).any(|j| i != j && h.entry(i, j) != 0.0));
+    if sheared {
+        return Err(Error::UnsupportedEffect {
+            effect: "cutting a sheared cell into a layer",
+            engine: "scene::periodic_layer",
+            hint: "cut a rectangular cell (a fresh periodic packing)",
+        });
+    }
+    let (width, height) = (h.entry(0, 0), h.entry(S::AXIS, S::AXIS));
     let x = cell.positions();
     let r = cell.radii().to_vec();
     let d = 2.0 * r.iter().sum::<f64>() / r.len() as f64;
     let groups: Vec<Group> = x
         .iter()
         .map(|q| {
-            if q.y < platen * d {
+            let z = q.get(S::AXIS);
+            if z < platen * d {
                 Group::Bottom
-            } else if q.y > height - platen * d {
+            } else if z > height - platen * d {
                 Group::Top
             } else {
                 Group::Free
@@ -741,10 +782,10 @@ pub fn shear_layer(p: &PackingParams, platen: f64) -> Result<ShearLayer> {
             range: "less than half the layer's height",
         });
     }
-    let mut bonds = ContactList::default();
+    let mut bonds = ContactList::<S>::empty();
     let c = cell.contacts();
     for (k, s) in cell.shifts().iter().enumerate() {
-        if s[1] == 0 {
+        if s.as_ref()[S::AXIS] == 0 {
             bonds.push(
                 c.first()[k] as usize,
                 c.second()[k] as usize,
@@ -752,16 +793,25 @@ pub fn shear_layer(p: &PackingParams, platen: f64) -> Result<ShearLayer> {
             )?;
         }
     }
+    let domain = match S::DIM {
+        2 => crate::Domain::PeriodicX { width },
+        _ => crate::Domain::PeriodicXY {
+            width_x: width,
+            width_y: h.entry(1, 1),
+        },
+    };
+    let n = x.len();
     let particles = Particles::new(
-        x.clone(),
-        vec![DVec2::ZERO; x.len()],
+        x,
+        vec![S::Vector::ZERO; n],
         r,
         cell.masses().to_vec(),
         groups,
     )?;
-    Ok(ShearLayer {
+    Ok(PeriodicLayer {
         particles,
         bonds,
+        domain,
         width,
         height,
     })

@@ -16,7 +16,7 @@
 
 use crate::contact::{
     break_contacts_images, AssemblyState, ContactLaw, ContactList, ContactRule, Needs,
-    NeighbourSearch,
+    NeighbourSearch, Periods,
 };
 use crate::counters::Counters;
 use crate::domain::Domain;
@@ -202,27 +202,24 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
             self.fractional.take(),
             &mut particles,
         )?;
-        let period = self.domain.period_x();
-        if let Some(w) = period {
+        let period = self.domain.lateral_periods()?;
+        if let Some(p) = period {
             let rmax = particles.radii().iter().cloned().fold(0.0, f64::max);
             let cut = 2.0 * rmax + self.rule.skin * mean_radius;
-            if w <= 2.0 * cut {
-                return Err(Error::CellTooNarrow { width: w, cut });
+            for w in p.0.into_iter().flatten() {
+                if w <= 2.0 * cut {
+                    return Err(Error::CellTooNarrow { width: w, cut });
+                }
             }
             for x in particles.split_mut().x.iter_mut() {
-                let mut x0 = x.get(0);
-                x0 -= (x0 / w).floor() * w;
-                if x0 >= w {
-                    x0 -= w;
-                }
-                x.set(0, x0);
+                wrap_into::<S>(x, p);
             }
         }
         let mut contacts = match (self.contacts, cell.as_ref()) {
             (Some(mut c), None) => {
                 c.check_indices(n)?;
-                if let Some(w) = period {
-                    c.set_period_x(particles.positions(), w);
+                if let Some(p) = period {
+                    c.set_periods(particles.positions(), p);
                 }
                 c
             }
@@ -235,7 +232,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
             }
             (None, None) => match period {
                 None => ContactList::<S>::detect(particles.positions(), particles.radii())?,
-                Some(w) => detect_periodic_x::<S>(particles.positions(), particles.radii(), w),
+                Some(p) => detect_periodic::<S>(particles.positions(), particles.radii(), p),
             },
             (None, Some(cell)) => cell.detect(particles.radii())?,
         };
@@ -253,7 +250,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         let search = (self.rule.form_on_touch && cell.is_none()).then(|| {
             let s = NeighbourSearch::new(self.rule.skin * mean_radius);
             match period {
-                Some(w) => s.with_period_x(w),
+                Some(p) => s.with_periods(p),
                 None => s,
             }
         });
@@ -296,7 +293,7 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
                 gamma: None,
                 mean_mass: total_mass / n as f64,
                 particles: n,
-                periods: [self.domain.period_x(), None, None],
+                periods: self.domain.periods(),
             },
             total_mass,
             h0: 0.0,
@@ -642,46 +639,29 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     }
 
     /// Area of the assembly (m^2 per unit thickness; volume in 3D): the envelope's, or in
-    /// a domain periodic along x the same with the period for the x extent.
+    /// a domain periodic along x (and y) the same with the periods for those extents.
     fn area(&self) -> f64 {
         if let Some(cell) = self.cell.as_ref() {
             return cell.area();
         }
-        let ext = Extent::<S>::of(self.particles.positions(), self.particles.radii());
-        match self.domain.period_x() {
-            Some(w) => {
-                let e = ext.size();
-                (1..S::DIM).fold(w, |a, k| a * e.get(k))
-            }
-            None => ext.area(),
-        }
+        let p = &self.particles;
+        crate::measure::envelope_area_in::<S>(p.positions(), p.radii(), &self.domain.periods())
     }
 
-    /// Wraps the positions back into `[0, W)` (periodic domains), keeping every branch.
+    /// Wraps the positions back into `[0, W)` along each periodic axis (domains periodic
+    /// along x or x and y), keeping every branch.
     fn wrap(&mut self) {
-        let Some(w) = self.domain.period_x() else {
+        let Ok(Some(p)) = self.domain.lateral_periods() else {
             return;
         };
         let x = self.particles.split_mut().x;
-        if x.iter().all(|p| (0.0..w).contains(&p.get(0))) {
+        let inside = |q: &S::Vector| {
+            (p.0.iter().enumerate()).all(|(a, w)| w.is_none_or(|w| (0.0..w).contains(&q.get(a))))
+        };
+        if x.iter().all(inside) {
             return;
         }
-        let wrapped: Vec<S::Image> = x
-            .iter_mut()
-            .map(|p| {
-                let mut p0 = p.get(0);
-                let k = (p0 / w).floor();
-                p0 -= k * w;
-                let img = if p0 >= w {
-                    p0 -= w;
-                    crate::contact::image_x::<S>(k as i32 + 1)
-                } else {
-                    crate::contact::image_x::<S>(k as i32)
-                };
-                p.set(0, p0);
-                img
-            })
-            .collect();
+        let wrapped: Vec<S::Image> = x.iter_mut().map(|q| wrap_into::<S>(q, p)).collect();
         self.contacts.rewrap(&wrapped);
     }
 
@@ -851,7 +831,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 let search = &mut self.search;
                 let broken = break_contacts_images(&mut self.contacts, b, |i, j, k| {
                     if let Some(s) = search.as_mut() {
-                        s.readmit_image(i, j, k.as_ref()[0]);
+                        s.readmit_image(i, j, k.as_ref());
                     }
                 })?;
                 self.counters.contacts_broken += broken as u64;
@@ -949,7 +929,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 masses: p.masses(),
                 groups: p.groups(),
                 time: self.time,
-                period_x: self.domain.period_x(),
+                period_x: self.domain.periods()[0],
+                period_y: self.domain.periods()[1],
             };
             for l in self.loadings.iter_mut() {
                 l.apply(&ctx, &mut self.f_ext, &mut self.motions)?;
@@ -1311,7 +1292,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 (w.get(0), w.get(S::AXIS), rate, cell.strain_along(S::AXIS))
             }
             None => {
-                let width = self.domain.period_x().unwrap_or(ext.width());
+                let width = self.domain.periods()[0].unwrap_or(ext.width());
                 let (h, hdot) = self.height();
                 (width, h, hdot / h, h / self.h0 - 1.0)
             }
@@ -1384,10 +1365,10 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             strain_rate,
             axial_stress,
             eta_meas: axial_stress / strain_rate,
-            // A domain periodic along x keeps its width: no lateral strain.
+            // A domain periodic along x (and y) keeps its width: no lateral strain.
             lateral_ratio: match self.domain {
                 Domain::Bounded | Domain::Periodic(_) => -l_lateral / strain_rate,
-                Domain::PeriodicX { .. } => 0.0,
+                Domain::PeriodicX { .. } | Domain::PeriodicXY { .. } => 0.0,
             },
             coordination: 2.0 * c.len() as f64 / x.len() as f64,
             rattlers: zc.iter().filter(|&&z| z < 3).count(),
@@ -1498,11 +1479,30 @@ struct DebugBefore<S: Space> {
     momentum: (S::Vector, S::Spin, f64, f64),
 }
 
-/// Every pair touching through its nearest image in a domain periodic along x.
-fn detect_periodic_x<S: Space>(x: &[S::Vector], radii: &[f64], w: f64) -> ContactList<S> {
+/// Moves `q` into `[0, W)` along each periodic axis of `p`; returns the whole periods it
+/// moved by (as an image shift).
+fn wrap_into<S: Space>(q: &mut S::Vector, p: Periods) -> S::Image {
+    let mut k = [0i32; 2];
+    for (a, w) in p.0.iter().enumerate() {
+        let Some(w) = *w else { continue };
+        let mut v = q.get(a);
+        let n = (v / w).floor();
+        v -= n * w;
+        k[a] = n as i32;
+        if v >= w {
+            v -= w;
+            k[a] += 1;
+        }
+        q.set(a, v);
+    }
+    Periods::image::<S>(k)
+}
+
+/// Every pair touching through its nearest image in a domain periodic along x (and y).
+fn detect_periodic<S: Space>(x: &[S::Vector], radii: &[f64], p: Periods) -> ContactList<S> {
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
     let mut pairs = vec![];
-    crate::contact::periodic_x_pairs::<S>(x, w, 2.0 * rmax, |i, j, k, d2| {
+    crate::contact::periodic_pairs::<S>(x, p, 2.0 * rmax, |i, j, k, d2| {
         let t = radii[i as usize] + radii[j as usize];
         if d2 <= t * t {
             pairs.push((i, j, k));
@@ -1510,12 +1510,12 @@ fn detect_periodic_x<S: Space>(x: &[S::Vector], radii: &[f64], w: f64) -> Contac
     });
     pairs.sort_unstable();
     let mut list = ContactList {
-        periodic: crate::contact::Periodicity::X(w),
+        periodic: crate::contact::Periodicity::Lateral(p),
         ..ContactList::empty()
     };
     for (i, j, k) in pairs {
         let (i, j) = (i as usize, j as usize);
-        list.push_image_unchecked(i, j, radii[i] + radii[j], crate::contact::image_x::<S>(k));
+        list.push_image_unchecked(i, j, radii[i] + radii[j], Periods::image::<S>(k));
     }
     list
 }

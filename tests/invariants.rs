@@ -132,6 +132,7 @@ fn load_balance(l: &mut dyn Loading, p: &Particles) -> viscodem::Result<(DVec2, 
         groups: p.groups(),
         time: 0.0,
         period_x: None,
+        period_y: None,
     };
     l.apply(&ctx, &mut f, &mut m)?;
     let net: DVec2 = f.iter().copied().sum();

@@ -284,6 +284,7 @@ mod one_pipeline_round {
             groups: &g,
             time: 0.0,
             period_x: None,
+            period_y: None,
         };
         assert_eq!(ctx.width(), 3.25 + 0.5);
         ctx.period_x = Some(7.0);

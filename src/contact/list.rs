@@ -93,8 +93,9 @@ pub struct ContactList<S: Space = D2> {
     /// Incremented whenever a contact is added or removed.
     pub(crate) version: u64,
     /// In a periodic domain each contact's image shift `k` (whole periods along each
-    /// axis; its branch is `x_j + (k_x W, 0) - x_i` periodic along x, `h (s_j + k - s_i)` in
-    /// a periodic cell). Empty in a bounded domain, which pays nothing for it.
+    /// axis; its branch is `x_j + (k_x W_x, k_y W_y, 0) - x_i` in a domain periodic along x
+    /// (and y), `h (s_j + k - s_i)` in a periodic cell). Empty in a bounded domain, which
+    /// pays nothing for it.
     pub(crate) image: Vec<S::Image>,
     pub(crate) periodic: Periodicity,
 }
@@ -105,10 +106,61 @@ pub(crate) enum Periodicity {
     /// Bounded: no images.
     #[default]
     None,
-    /// Periodic along x with this period (m).
-    X(f64),
+    /// Periodic along x, or along x and y, with these periods; bounded along the others.
+    Lateral(Periods),
     /// A periodic cell: the geometry comes from the cell (`periodic::PeriodicAssembly`).
     Cell,
+}
+
+/// The periods (m) of a domain periodic along x (`[Some(W), None]`) or along x and y
+/// (`[Some(W_x), Some(W_y)]`, spheres), bounded along the other axes: the one place that
+/// shifts a branch through its image and finds a pair's nearest image.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct Periods(pub(crate) [Option<f64>; 2]);
+
+impl Periods {
+    /// The periods of a domain periodic along the first axes (`periods[k]` as in
+    /// [`crate::contact::AssemblyState::periods`]); `None` when it is periodic along none.
+    pub(crate) fn of(periods: [Option<f64>; 3]) -> Option<Self> {
+        let p = Self([periods[0], periods[1]]);
+        p.0.iter().any(Option::is_some).then_some(p)
+    }
+    /// `r + (k_x W_x, k_y W_y, 0)`: a branch through image `k`.
+    #[inline]
+    pub(crate) fn shift<V: Vector>(&self, mut r: V, k: &[i32]) -> V {
+        for (a, w) in self.0.iter().enumerate() {
+            if let (Some(w), Some(&k)) = (w, k.get(a)) {
+                r.set(a, r.get(a) + k as f64 * w);
+            }
+        }
+        r
+    }
+    /// The image `k` of the nearest image of separation `r` (`k_a = -round(r_a / W_a)`
+    /// along each periodic axis, 0 along the others).
+    #[inline]
+    pub(crate) fn nearest<V: Vector>(&self, r: V) -> [i32; 2] {
+        let mut k = [0; 2];
+        for (a, w) in self.0.iter().enumerate() {
+            if let Some(w) = w {
+                k[a] = -(r.get(a) / w).round() as i32;
+            }
+        }
+        k
+    }
+    /// The image shift of `k` whole periods along x and y, in `S`'s image type.
+    #[inline]
+    pub(crate) fn image<S: Space>(k: [i32; 2]) -> S::Image {
+        let mut img = S::Image::default();
+        for (v, k) in img.as_mut().iter_mut().zip(k) {
+            *v = k;
+        }
+        img
+    }
+    /// The first two components of image `k`.
+    #[inline]
+    pub(crate) fn lateral(k: &[i32]) -> [i32; 2] {
+        [k[0], k.get(1).copied().unwrap_or(0)]
+    }
 }
 
 impl Default for ContactList {
@@ -166,28 +218,37 @@ impl<S: Space> ContactList<S> {
     pub fn lengths(&self) -> &[f64] {
         &self.length
     }
-    /// Image counts `k` along x of a domain periodic along x (branch
-    /// `x_j + (k W, 0) - x_i`); `None` in a bounded domain.
+    /// Image shifts `k` of a periodic domain (whole periods along each axis: the branch is
+    /// `x_j + (k_x W_x, k_y W_y, 0) - x_i` in a domain periodic along x or x and y); `None`
+    /// in a bounded domain.
     pub fn images(&self) -> Option<&[S::Image]> {
         (self.periodic != Periodicity::None).then_some(self.image.as_slice())
     }
-    /// The period along x (m) of a domain periodic along x; `None` otherwise.
+    /// The period along x (m) of a domain periodic along x (or along x and y); `None`
+    /// otherwise.
     pub fn period_x(&self) -> Option<f64> {
         match self.periodic {
-            Periodicity::X(w) => Some(w),
+            Periodicity::Lateral(p) => p.0[0],
+            _ => None,
+        }
+    }
+    /// The period along y (m) of a domain periodic along x and y; `None` otherwise.
+    pub fn period_y(&self) -> Option<f64> {
+        match self.periodic {
+            Periodicity::Lateral(p) => p.0[1],
             _ => None,
         }
     }
     /// Branch vector of contact `c` from the positions `x` in a bounded domain or one
-    /// periodic along x (through its image there). A periodic cell's branches go through
-    /// its cell matrix: `periodic::PeriodicAssembly::branch`.
+    /// periodic along x or x and y (through its image there). A periodic cell's branches
+    /// go through its cell matrix: `periodic::PeriodicAssembly::branch`.
     #[inline]
     pub fn branch(&self, x: &[S::Vector], c: usize) -> S::Vector {
-        let mut r = x[self.j[c] as usize] - x[self.i[c] as usize];
-        if let Periodicity::X(w) = self.periodic {
-            r.set(0, r.get(0) + self.image[c].as_ref()[0] as f64 * w);
+        let r = x[self.j[c] as usize] - x[self.i[c] as usize];
+        match self.periodic {
+            Periodicity::Lateral(p) => p.shift(r, self.image[c].as_ref()),
+            _ => r,
         }
-        r
     }
     /// A bounded contact list with the pairs, touching distances, normals and lengths of
     /// a law's view (coefficients zero).
@@ -221,15 +282,15 @@ impl<S: Space> ContactList<S> {
             })
             .collect();
     }
-    /// Makes this the contact list of a domain periodic along x with period `w` (m),
-    /// giving each contact the image count of the nearest image of its pair (minimum
+    /// Makes this the contact list of a domain periodic along x (or x and y) with periods
+    /// `p`, giving each contact the image of the nearest image of its pair (minimum
     /// image). Crate use: the simulation's domain sets it.
-    pub(crate) fn set_period_x(&mut self, x: &[S::Vector], w: f64) {
-        self.periodic = Periodicity::X(w);
+    pub(crate) fn set_periods(&mut self, x: &[S::Vector], p: Periods) {
+        self.periodic = Periodicity::Lateral(p);
         self.image = (0..self.len())
             .map(|c| {
-                let dx = x[self.j[c] as usize].get(0) - x[self.i[c] as usize].get(0);
-                image_x::<S>((-dx / w).round() as i32)
+                let r = x[self.j[c] as usize] - x[self.i[c] as usize];
+                Periods::image::<S>(p.nearest(r))
             })
             .collect();
     }
@@ -443,7 +504,10 @@ impl<S: Space> ContactList<S> {
         if self.periodic == Periodicity::Cell {
             return self.update_geometry(x);
         }
-        let period = self.period_x();
+        let period = match self.periodic {
+            Periodicity::Lateral(p) => Some(p),
+            _ => None,
+        };
         let (ii, jj, touch, image) = (&self.i, &self.j, &self.touch, &self.image);
         let bad = pool.install(|| {
             self.length
@@ -460,8 +524,8 @@ impl<S: Space> ContactList<S> {
                             continue;
                         };
                         let mut r = *xj - *xi;
-                        if let Some(w) = period {
-                            r.set(0, r.get(0) + image[c].as_ref()[0] as f64 * w);
+                        if let Some(p) = period {
+                            r = p.shift(r, image[c].as_ref());
                         }
                         let len = r.length();
                         if !(len.is_finite() && len > COINCIDENT_BRANCH * touch[c]) && bad.is_none()
@@ -496,8 +560,8 @@ impl<S: Space> ContactList<S> {
                 });
             };
             let mut r = *xb - *xa;
-            if let Periodicity::X(w) = self.periodic {
-                r.set(0, r.get(0) + self.image[c].as_ref()[0] as f64 * w);
+            if let Periodicity::Lateral(p) = self.periodic {
+                r = p.shift(r, self.image[c].as_ref());
             }
             let len = r.length();
             let tol = COINCIDENT_BRANCH * self.touch[c];
@@ -532,11 +596,11 @@ impl<S: Space> ContactList<S> {
 pub struct NeighbourSearch<S: Space = D2> {
     skin: f64,
     x_ref: Vec<S::Vector>,
-    /// Candidate pairs and their image count along x (0 in a bounded domain).
-    candidates: Vec<(u32, u32, i32)>,
+    /// Candidate pairs and their image along x and y (0 in a bounded domain).
+    candidates: Vec<(u32, u32, [i32; 2])>,
     grid: CellGrid<S>,
     rebuilds: u64,
-    period_x: Option<f64>,
+    periods: Option<Periods>,
 }
 
 impl<S: Space> NeighbourSearch<S> {
@@ -548,7 +612,7 @@ impl<S: Space> NeighbourSearch<S> {
             candidates: vec![],
             grid: CellGrid::build(&[], 1.0),
             rebuilds: 0,
-            period_x: None,
+            periods: None,
         }
     }
 
@@ -557,9 +621,9 @@ impl<S: Space> NeighbourSearch<S> {
         self.rebuilds
     }
 
-    /// The same search in a domain periodic along x with period `w` (m).
-    pub(crate) fn with_period_x(mut self, w: f64) -> Self {
-        self.period_x = Some(w);
+    /// The same search in a domain periodic along x (or x and y) with periods `p`.
+    pub(crate) fn with_periods(mut self, p: Periods) -> Self {
+        self.periods = Some(p);
         self
     }
 
@@ -568,7 +632,7 @@ impl<S: Space> NeighbourSearch<S> {
         let cut = 2.0 * rmax + self.skin;
         self.candidates.clear();
         let skin = self.skin;
-        match self.period_x {
+        match self.periods {
             None => {
                 self.grid.rebuild(x, cut);
                 let existing: HashSet<(u32, u32)> = contacts
@@ -582,16 +646,19 @@ impl<S: Space> NeighbourSearch<S> {
                     let reach = radii[i] + radii[j] + skin;
                     let key = (i.min(j) as u32, i.max(j) as u32);
                     if d2 <= reach * reach && !existing.contains(&key) {
-                        cand.push((key.0, key.1, 0));
+                        cand.push((key.0, key.1, [0; 2]));
                     }
                 });
             }
-            Some(w) => {
-                let existing: HashSet<(u32, u32, i32)> = (0..contacts.len())
-                    .map(|c| canonical(contacts.i[c], contacts.j[c], contacts.image[c].as_ref()[0]))
+            Some(p) => {
+                let existing: HashSet<(u32, u32, [i32; 2])> = (0..contacts.len())
+                    .map(|c| {
+                        let k = Periods::lateral(contacts.image[c].as_ref());
+                        canonical(contacts.i[c], contacts.j[c], k)
+                    })
                     .collect();
                 let cand = &mut self.candidates;
-                periodic_x_pairs::<S>(x, w, cut, |i, j, k, d2| {
+                periodic_pairs::<S>(x, p, cut, |i, j, k, d2| {
                     let reach = radii[i as usize] + radii[j as usize] + skin;
                     if d2 <= reach * reach && !existing.contains(&(i, j, k)) {
                         cand.push((i, j, k));
@@ -609,16 +676,15 @@ impl<S: Space> NeighbourSearch<S> {
     pub fn form(&mut self, x: &[S::Vector], radii: &[f64], contacts: &mut ContactList<S>) -> usize {
         let half = 0.25 * self.skin * self.skin;
         let moved = self.x_ref.len() != x.len()
-            || match self.period_x {
+            || match self.periods {
                 None => x
                     .iter()
                     .zip(self.x_ref.iter())
                     .any(|(a, b)| (*a - *b).length_squared() > half),
-                // Through the seam: the nearest image of the displacement (a wrap is no move).
-                Some(w) => x.iter().zip(self.x_ref.iter()).any(|(a, b)| {
-                    let mut d = *a - *b;
-                    d.set(0, d.get(0) - (d.get(0) / w).round() * w);
-                    d.length_squared() > half
+                // Through the seams: the nearest image of the displacement (a wrap is no move).
+                Some(p) => x.iter().zip(self.x_ref.iter()).any(|(a, b)| {
+                    let d = *a - *b;
+                    p.shift(d, &p.nearest(d)).length_squared() > half
                 }),
             };
         if moved {
@@ -626,22 +692,21 @@ impl<S: Space> NeighbourSearch<S> {
         }
         let mut formed = 0;
         let mut k = 0;
-        let w = self.period_x.unwrap_or(0.0);
         while k < self.candidates.len() {
             let (i, j, _) = self.candidates[k];
             let (iu, ju) = (i as usize, j as usize);
             let t = radii[iu] + radii[ju];
             let mut r = x[ju] - x[iu];
-            // Through the seam, the nearest image (unique within the search distance, as
-            // the period exceeds twice it): particles may have wrapped since the rebuild.
-            let mut img = 0;
-            if self.period_x.is_some() {
-                img = -(r.get(0) / w).round() as i32;
-                r.set(0, r.get(0) + img as f64 * w);
+            // Through the seams, the nearest image (unique within the search distance, as
+            // each period exceeds twice it): particles may have wrapped since the rebuild.
+            let mut img = [0; 2];
+            if let Some(p) = self.periods {
+                img = p.nearest(r);
+                r = p.shift(r, &img);
             }
             if r.length_squared() <= t * t {
-                if self.period_x.is_some() {
-                    contacts.push_image_unchecked(iu, ju, t, image_x::<S>(img));
+                if self.periods.is_some() {
+                    contacts.push_image_unchecked(iu, ju, t, Periods::image::<S>(img));
                 } else {
                     contacts.push_unchecked(iu, ju, t);
                 }
@@ -656,74 +721,81 @@ impl<S: Space> NeighbourSearch<S> {
 
     /// Makes a broken pair a candidate again.
     pub fn readmit(&mut self, i: u32, j: u32) {
-        self.candidates.push((i.min(j), i.max(j), 0));
+        self.candidates.push((i.min(j), i.max(j), [0; 2]));
     }
 
     /// Makes a broken pair through image `k` a candidate again (periodic domains).
-    pub(crate) fn readmit_image(&mut self, i: u32, j: u32, k: i32) {
-        self.candidates.push(canonical(i, j, k));
+    pub(crate) fn readmit_image(&mut self, i: u32, j: u32, k: &[i32]) {
+        self.candidates.push(canonical(i, j, Periods::lateral(k)));
     }
-}
-
-/// The image shift of `k` whole periods along x.
-#[inline]
-pub(crate) fn image_x<S: Space>(k: i32) -> S::Image {
-    let mut img = S::Image::default();
-    img.as_mut()[0] = k;
-    img
 }
 
 /// `(i, j, k)` with `i <= j` for the same pair and image (`(j, i, -k)` is the same contact).
 #[inline]
-fn canonical(i: u32, j: u32, k: i32) -> (u32, u32, i32) {
-    if i <= j {
+fn canonical(i: u32, j: u32, k: [i32; 2]) -> (u32, u32, [i32; 2]) {
+    if i < j || (i == j && k >= [0; 2]) {
         (i, j, k)
     } else {
-        (j, i, -k)
+        (j, i, [-k[0], -k[1]])
     }
 }
 
-/// Every pair `(i, j, k)`, `i < j` or `i == j` with `k != 0`, whose image distance
-/// `|x_j + (k w, 0) - x_i|` is at most `cut`, with its squared distance: a cell list over
-/// the particles and their ghosts one period to each side (the period must exceed
-/// `2 cut`).
-pub(crate) fn periodic_x_pairs<S: Space>(
+/// Every pair `(i, j, k)`, `i < j`, or `i == j` with `k` lexicographically positive, whose
+/// image distance `|x_j + (k_x W_x, k_y W_y, 0) - x_i|` is at most `cut`, with its squared
+/// distance: a cell list over the particles and their ghosts one period to each side
+/// along each periodic axis, corners included (each period must exceed `2 cut`).
+pub(crate) fn periodic_pairs<S: Space>(
     x: &[S::Vector],
-    w: f64,
+    p: Periods,
     cut: f64,
-    mut f: impl FnMut(u32, u32, i32, f64),
+    mut f: impl FnMut(u32, u32, [i32; 2], f64),
 ) {
     let n = x.len();
     let mut pts: Vec<S::Vector> = x.to_vec();
-    let mut owner: Vec<(u32, i32)> = (0..n as u32).map(|i| (i, 0)).collect();
-    let shifted = |p: &S::Vector, d: f64| {
-        let mut q = *p;
-        q.set(0, p.get(0) + d);
-        q
-    };
-    for (i, p) in x.iter().enumerate() {
-        if p.get(0) < cut {
-            pts.push(shifted(p, w));
-            owner.push((i as u32, 1));
+    let mut owner: Vec<(u32, [i32; 2])> = (0..n as u32).map(|i| (i, [0; 2])).collect();
+    // The shifts of particle `q` along axis `a`: itself, and one period up (down) when it
+    // lies within `cut` of the lower (upper) face.
+    let shifts = |q: &S::Vector, a: usize| -> ([i32; 3], usize) {
+        let mut s = [0, 0, 0];
+        let mut m = 1;
+        if let Some(w) = p.0[a] {
+            if q.get(a) < cut {
+                s[m] = 1;
+                m += 1;
+            }
+            if q.get(a) > w - cut {
+                s[m] = -1;
+                m += 1;
+            }
         }
-        if p.get(0) > w - cut {
-            pts.push(shifted(p, -w));
-            owner.push((i as u32, -1));
+        (s, m)
+    };
+    for (i, q) in x.iter().enumerate() {
+        let (sx, mx) = shifts(q, 0);
+        let (sy, my) = shifts(q, 1);
+        for &kx in &sx[..mx] {
+            for &ky in &sy[..my] {
+                if kx == 0 && ky == 0 {
+                    continue;
+                }
+                pts.push(p.shift(*q, &[kx, ky]));
+                owner.push((i as u32, [kx, ky]));
+            }
         }
     }
     let grid = CellGrid::<S>::build(&pts, cut);
-    let mut seen: HashSet<(u32, u32, i32)> = HashSet::new();
-    grid.for_each_pair(&pts, |p, q, d2| {
+    let mut seen: HashSet<(u32, u32, [i32; 2])> = HashSet::new();
+    grid.for_each_pair(&pts, |a, b, d2| {
         if d2 > cut * cut {
             return;
         }
-        let ((i, ki), (j, kj)) = (owner[p], owner[q]);
+        let ((i, ki), (j, kj)) = (owner[a], owner[b]);
         // At least one original: a ghost-ghost pair repeats one of those.
-        if ki != 0 && kj != 0 {
+        if ki != [0; 2] && kj != [0; 2] {
             return;
         }
-        let key = canonical(i, j, kj - ki);
-        if key.0 == key.1 && key.2 == 0 {
+        let key = canonical(i, j, [kj[0] - ki[0], kj[1] - ki[1]]);
+        if key.0 == key.1 && key.2 == [0; 2] {
             return;
         }
         if seen.insert(key) {

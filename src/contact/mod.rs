@@ -14,7 +14,7 @@ pub use law::{
 };
 pub use list::{break_contacts, ContactList, ContactRule, NeighbourSearch, COINCIDENT_BRANCH};
 pub(crate) use list::{
-    break_contacts_images, image_x, normal_and_length, periodic_x_pairs, Periodicity,
+    break_contacts_images, normal_and_length, periodic_pairs, Periodicity, Periods,
 };
 pub use local::{lucy, lucy_inside, Local, LocalVariant};
 pub use relaxed::Relaxed;
