@@ -270,6 +270,16 @@ pub enum Error {
         /// Which property.
         what: &'static str,
     },
+    /// A line of an input file (particle data, a scene) cannot be read.
+    #[error("{kind} line {line}: {message}")]
+    Parse {
+        /// The kind of file (e.g. `"CSV"`, `"LAMMPS data"`).
+        kind: &'static str,
+        /// The line, from 1.
+        line: usize,
+        /// What is wrong, naming the value or key.
+        message: String,
+    },
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),

@@ -76,6 +76,7 @@ pub mod domain;
 pub mod error;
 pub mod experiment;
 pub mod fabric;
+pub mod import;
 pub mod integrate;
 pub mod loading;
 pub mod measure;
