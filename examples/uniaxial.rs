@@ -17,10 +17,12 @@
 //! the default size VTU snapshots of the spheres every 5 % strain (`3d_<law>_<mode>.pvd`).
 //! In 3D
 //! eq. 8 with `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
-use std::io::Write;
 use std::time::Instant;
-use viscodem::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
-use viscodem::output::{CsvTable, PvdSeries, Series, SvgPlot};
+use viscodem::experiment::{
+    run_uniaxial, uniaxial_csv, uniaxial_svg, IntegratorChoice, LawChoice, UniaxialCase,
+    UniaxialRun,
+};
+use viscodem::output::PvdSeries;
 use viscodem::scene::{paper_specimen, sphere_packing, PackingParams};
 use viscodem::ParticleStorage;
 
@@ -49,93 +51,18 @@ fn print_table(runs: &[UniaxialRun], eta: f64) {
     }
 }
 
-/// The runs' records as CSV (the 2D header; with `dim`, a last column of it).
-fn csv_of(runs: &[UniaxialRun], dim: Option<&str>) -> CsvTable {
-    let mut header = vec![
-        "law",
-        "mode",
-        "strain",
-        "eta_meas",
-        "eta_affine",
-        "lateral_ratio",
-        "coordination",
-        "gamma",
-    ];
-    if dim.is_some() {
-        header.push("dim");
-    }
-    let mut csv = CsvTable::new(&header);
-    for run in runs {
-        for p in &run.points {
-            let mut row = vec![
-                run.case.law.name().to_string(),
-                run.case.mode().to_string(),
-                format!("{:.5}", p.strain),
-                format!("{:.6e}", p.eta_meas),
-                format!("{:.6e}", p.eta_affine),
-                format!("{:.5}", p.lateral_ratio),
-                format!("{:.5}", p.coordination),
-                format!("{:.6e}", p.gamma),
-            ];
-            if let Some(d) = dim {
-                row.push(d.to_string());
-            }
-            csv.row(row);
-        }
-    }
-    csv
-}
-
-/// The SVG of `eta_meas / eta` against strain with a dashed reference line at `reference`.
-fn plot(
-    runs: &[UniaxialRun],
-    eta: f64,
-    title: String,
-    reference: (&str, f64),
-    path: std::path::PathBuf,
-) -> viscodem::Result<()> {
-    let colors = [
-        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#7f7f7f",
-    ];
-    let mut series: Vec<Series> = runs
-        .iter()
-        .zip(colors)
-        .map(|(r, c)| Series {
-            label: format!("{} {}", r.case.law.name(), r.case.mode()),
-            color: c.to_string(),
-            dashed: r.case.law == LawChoice::Raw,
-            points: r
-                .points
-                .iter()
-                .map(|p| (p.strain, p.eta_meas / eta))
-                .collect(),
-        })
-        .collect();
-    series.push(Series {
-        label: reference.0.into(),
-        color: "#777".into(),
-        dashed: true,
-        points: vec![(-0.3, reference.1), (0.3, reference.1)],
-    });
-    SvgPlot {
-        title,
-        x_label: "strain (positive: tension)".into(),
-        y_label: "eta_meas / eta".into(),
-        series,
-        ..Default::default()
-    }
-    .write(path)
-}
-
-/// The progress line of a run (overwritten in place on stderr).
-fn progress(case: &UniaxialCase, strain: f64) {
-    eprint!(
-        "\r{:>9} {:<11} strain {:5.3}",
-        case.law.name(),
-        case.mode(),
-        strain.abs()
+/// The progress bar of a run on stderr (indicatif: drawn in place on a terminal, nothing
+/// when stderr is a log or a pipe), in per mille of the final strain.
+fn progress_bar(case: &UniaxialCase) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new((case.max_strain * 1000.0).round() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg:>22} strain {pos:>3}/{len} per mille {wide_bar} {elapsed}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let _ = std::io::stderr().flush();
+    bar.set_message(format!("{} {}", case.law.name(), case.mode()));
+    bar
 }
 
 /// The 3D test's default strain increment per step (docs/paper-experiment-3d.md: against
@@ -217,8 +144,8 @@ fn main_3d(n: usize, de: f64, laws: &[LawChoice]) -> viscodem::Result<()> {
     } else {
         format!("uniaxial-3d-{n}")
     };
-    csv_of(&runs, Some("3")).write(dir.join(format!("{stem}.csv")))?;
-    plot(
+    uniaxial_csv(&runs, Some("3")).write(dir.join(format!("{stem}.csv")))?;
+    uniaxial_svg(
         &runs,
         1.0,
         format!("Uniaxial test at constant stress, {n} spheres"),
@@ -307,8 +234,9 @@ fn main() -> viscodem::Result<()> {
                 &format!("{}_{}", law.name(), case.mode()),
             );
             let mut written = Ok(());
+            let bar = progress_bar(&case);
             let run = run_uniaxial(&spec, &case, |sim, p| {
-                progress(&case, p.strain);
+                bar.set_position((p.strain.abs() * 1000.0).round() as u64);
                 // A particle snapshot every 5 % strain (ParaView: open the .pvd).
                 let k = (p.strain.abs() * 100.0).round() as i64;
                 if k % 5 == 0 && written.is_ok() {
@@ -317,8 +245,11 @@ fn main() -> viscodem::Result<()> {
                 }
             })?;
             written?;
+            bar.finish_and_clear();
             eprintln!(
-                "  {} steps in {:.2} s",
+                "{:>9} {:<11} {} steps in {:.2} s",
+                law.name(),
+                case.mode(),
                 run.steps,
                 t.elapsed().as_secs_f64()
             );
@@ -332,8 +263,8 @@ fn main() -> viscodem::Result<()> {
     );
     print_table(&runs, eta);
     let dir = std::path::Path::new("target/uniaxial");
-    csv_of(&runs, None).write(dir.join("uniaxial.csv"))?;
-    plot(
+    uniaxial_csv(&runs, None).write(dir.join("uniaxial.csv"))?;
+    uniaxial_svg(
         &runs,
         eta,
         "Uniaxial test at constant stress, 1056 disks".into(),

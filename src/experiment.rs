@@ -356,3 +356,88 @@ pub fn run_uniaxial_custom<S: Space>(
         steps: sim.counters().steps,
     })
 }
+
+/// The runs' records as the main example's CSV: `law, mode, strain, eta_meas, eta_affine,
+/// lateral_ratio, coordination, gamma` (Pa s, kg/m^2 or kg/m^3), and with `dim` a last
+/// column of it (the 3D file's).
+pub fn uniaxial_csv(runs: &[UniaxialRun], dim: Option<&str>) -> crate::output::CsvTable {
+    let mut header = vec![
+        "law",
+        "mode",
+        "strain",
+        "eta_meas",
+        "eta_affine",
+        "lateral_ratio",
+        "coordination",
+        "gamma",
+    ];
+    if dim.is_some() {
+        header.push("dim");
+    }
+    let mut csv = crate::output::CsvTable::new(&header);
+    for run in runs {
+        for p in &run.points {
+            let mut row = vec![
+                run.case.law.name().to_string(),
+                run.case.mode().to_string(),
+                format!("{:.5}", p.strain),
+                format!("{:.6e}", p.eta_meas),
+                format!("{:.6e}", p.eta_affine),
+                format!("{:.5}", p.lateral_ratio),
+                format!("{:.5}", p.coordination),
+                format!("{:.6e}", p.gamma),
+            ];
+            if let Some(d) = dim {
+                row.push(d.to_string());
+            }
+            csv.row(row);
+        }
+    }
+    csv
+}
+
+/// The SVG of `eta_meas / eta` against strain (like the paper's Fig. 3), the raw law
+/// dashed, with a dashed reference line `(label, value)` (`16/15` in 2D, 1 in 3D).
+///
+/// Errors: [`Error::Io`] when the file cannot be written.
+pub fn uniaxial_svg(
+    runs: &[UniaxialRun],
+    eta: f64,
+    title: String,
+    reference: (&str, f64),
+    path: impl AsRef<std::path::Path>,
+) -> Result<()> {
+    use crate::output::{Series, SvgPlot};
+    let colors = [
+        "#d62728", "#ff7f0e", "#1f77b4", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#7f7f7f",
+        "#bcbd22", "#e377c2",
+    ];
+    let mut series: Vec<Series> = runs
+        .iter()
+        .enumerate()
+        .map(|(k, r)| Series {
+            label: format!("{} {}", r.case.law.name(), r.case.mode()),
+            color: colors[k % colors.len()].to_string(),
+            dashed: r.case.law == LawChoice::Raw,
+            points: r
+                .points
+                .iter()
+                .map(|p| (p.strain, p.eta_meas / eta))
+                .collect(),
+        })
+        .collect();
+    series.push(Series {
+        label: reference.0.into(),
+        color: "#777".into(),
+        dashed: true,
+        points: vec![(-0.3, reference.1), (0.3, reference.1)],
+    });
+    SvgPlot {
+        title,
+        x_label: "strain (positive: tension)".into(),
+        y_label: "eta_meas / eta".into(),
+        series,
+        ..Default::default()
+    }
+    .write(path)
+}

@@ -228,9 +228,15 @@ fn nice_ticks(lo: f64, hi: f64) -> Vec<f64> {
 }
 
 impl SvgPlot {
-    /// The SVG text (800 x 500 px).
+    /// The SVG text: a 530 x 400 px plot area, the legend to its right as wide as its
+    /// longest label needs (every series listed, the image as tall as the list needs).
     pub fn to_svg(&self) -> String {
-        let (w, h, ml, mr, mt, mb) = (800.0, 500.0, 80.0, 190.0, 40.0, 60.0);
+        let longest = self.series.iter().map(|s| s.label.chars().count()).max();
+        // 13 px sans-serif: at most about 7.5 px a character.
+        let mr = (56.0 + 7.5 * longest.unwrap_or(0) as f64 + 14.0).max(190.0);
+        let (ml, mt, mb) = (80.0, 40.0, 60.0);
+        let legend = mt + 30.0 + 22.0 * self.series.len() as f64;
+        let (w, h) = (ml + 530.0 + mr, (mt + 400.0 + mb).max(legend));
         let tx = |v: f64| if self.log_x { v.log10() } else { v };
         let ty = |v: f64| if self.log_y { v.log10() } else { v };
         let pts: Vec<(f64, f64)> = self
@@ -392,5 +398,40 @@ mod tests {
         };
         let s = p.to_svg();
         assert!(s.starts_with("<svg") && s.contains("polyline") && s.contains("a&lt;b"));
+    }
+
+    /// The legend fits: every label's estimated right end (7.5 px a character at 13 px)
+    /// lies inside the image, however long, and every series is listed however many.
+    #[test]
+    fn svg_legend_fits_every_label() {
+        let series: Vec<Series> = (0..30)
+            .map(|k| Series {
+                label: format!("relaxed-tangential compression {k}"),
+                color: "red".into(),
+                dashed: false,
+                points: vec![(0.0, k as f64), (1.0, 2.0)],
+            })
+            .collect();
+        let s = SvgPlot {
+            series,
+            ..Default::default()
+        }
+        .to_svg();
+        let attr = |tag: &str, name: &str| -> f64 {
+            let i = tag.find(&format!("{name}=\"")).unwrap() + name.len() + 2;
+            tag[i..].split('"').next().unwrap().parse().unwrap()
+        };
+        let head = s.lines().next().unwrap();
+        let (w, h) = (attr(head, "width"), attr(head, "height"));
+        let mut listed = 0;
+        for line in s.lines().filter(|l| l.contains("relaxed-tangential")) {
+            let text = &line[line.find("<text").unwrap()..];
+            let label = text.split('>').nth(1).unwrap().split('<').next().unwrap();
+            let right = attr(text, "x") + 7.5 * label.chars().count() as f64;
+            assert!(right <= w, "{label}: {right} > {w}");
+            assert!(attr(text, "y") <= h);
+            listed += 1;
+        }
+        assert_eq!(listed, 30);
     }
 }
