@@ -25,7 +25,7 @@
 
 use crate::contact::ContactList;
 use crate::error::{Error, Result};
-use crate::particles::{Group, Particles};
+use crate::particles::{Group, ParticleStorage, Particles};
 use crate::space::{Space, Vector, D2};
 
 /// What a reader imported (module docs).
@@ -40,6 +40,39 @@ pub struct Imported<S: Space = D2> {
     pub ids: Vec<u64>,
     /// The box of a LAMMPS file, `(lo, hi)` along x, y, z (m); `None` for CSV.
     pub bounds: Option<[(f64, f64); 3]>,
+}
+
+impl<S: Space> Imported<S> {
+    /// The imported particles as a [`crate::scene::Specimen`]: the file's bonds, or every
+    /// touching pair (`|r| <= a_i + a_j`) when it has none; the box of the particles'
+    /// envelope; the mean radius and the mean material density (mass over particle
+    /// measure). Its [`report`](crate::scene::Specimen::report) describes the data (`N`,
+    /// `phi`, `Z`, rattlers, fabric).
+    ///
+    /// Errors: those of [`ContactList::detect`].
+    pub fn specimen(&self) -> Result<crate::scene::Specimen<S>> {
+        let p = &self.particles;
+        let bonds = match &self.bonds {
+            Some(b) => b.clone(),
+            None => ContactList::detect(p.positions(), p.radii())?,
+        };
+        let e = crate::measure::Extent::<S>::bounding(p.positions(), p.radii()).size();
+        let n = p.len() as f64;
+        Ok(crate::scene::Specimen {
+            particles: p.clone(),
+            width: e.get(0),
+            height: e.get(S::AXIS),
+            a: p.radii().iter().sum::<f64>() / n,
+            rho: p
+                .masses()
+                .iter()
+                .zip(p.radii())
+                .map(|(m, &r)| m / S::particle_measure(r))
+                .sum::<f64>()
+                / n,
+            bonds,
+        })
+    }
 }
 
 /// How [`read_csv`] reads a file.

@@ -84,6 +84,8 @@ pub mod output;
 pub mod particles;
 pub mod periodic;
 pub mod scene;
+#[cfg(feature = "scene")]
+pub mod scenefile;
 pub mod simulation;
 pub mod snow;
 pub mod space;

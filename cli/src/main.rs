@@ -1,0 +1,241 @@
+//! `viscodem`: run and check TOML scene files (docs/scene-format.md), describe particle
+//! data (CSV, LAMMPS data).
+//!
+//! - `viscodem run scene.toml [--quiet] [--json]`: runs the scene, progress on stderr
+//!   (strain or time reached, steps per second, time left; only on a terminal), writes the
+//!   outputs the scene names, then a summary (one JSON object with `--json`).
+//! - `viscodem check scene.toml [--json]`: validates the scene and prints what it will
+//!   compute and the effects it declares; an invalid scene exits with status 2 and an
+//!   error naming the key and its line.
+//! - `viscodem describe particles.csv|particles.data [--dim 2|3] [--density RHO]`: `N`,
+//!   `phi`, `Z`, rattlers and the fabric of particle data.
+//!
+//! Install: `cargo install --path cli`.
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+use viscodem::import::{read_csv_file, read_lammps_data_file, CsvOptions, LammpsMass};
+use viscodem::scenefile::SceneFile;
+use viscodem::{D2, D3};
+
+#[derive(Parser)]
+#[command(
+    name = "viscodem",
+    version,
+    about = "Viscous particle assemblies (snow): run and check scene files, describe particle data"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene file and write its outputs.
+    Run {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// The summary as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Validate a scene and print what it will compute.
+    Check {
+        /// The scene (TOML).
+        scene: PathBuf,
+        /// The description as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Describe particle data: N, phi, Z, rattlers, fabric.
+    Describe {
+        /// A CSV file (x, y[, z], r[, group]) or a LAMMPS data file (.data, .lammps).
+        particles: PathBuf,
+        /// Dimension of the data (2: disks, 3: spheres).
+        #[arg(long, default_value_t = 3)]
+        dim: u8,
+        /// Material density of a CSV file's particles (kg/m^3).
+        #[arg(long, default_value_t = 917.0)]
+        density: f64,
+        /// The description as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// A JSON string literal.
+fn json_str(s: &str) -> String {
+    let mut out = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            '\n' => out.push_str("\\n"),
+            c if (c as u32) < 0x20 => out.push_str(&format!("\\u{:04x}", c as u32)),
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+fn run(scene: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
+    let s = SceneFile::read(&scene)?;
+    let base = scene.parent().map(PathBuf::from).unwrap_or_default();
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(1000)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{msg} {wide_bar} {percent:>3} % of the stop condition, {per_sec}, {eta} left",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let t = Instant::now();
+    let mut current = usize::MAX;
+    let outcome = s.run(&base, |p| {
+        if p.run.0 != current {
+            current = p.run.0;
+            bar.reset();
+            bar.set_message(format!("run {}/{}", p.run.0 + 1, p.run.1));
+        }
+        bar.set_position((p.done * 1000.0).round() as u64);
+    })?;
+    bar.finish_and_clear();
+    let wall = t.elapsed().as_secs_f64();
+    let csv = s.output.csv.clone().unwrap_or_default();
+    if json {
+        println!(
+            "{{\"scene\": {}, \"hash\": \"{:016x}\", \"runs\": {}, \"steps\": {}, \"wall_s\": {wall:.3}, \"csv\": {}}}",
+            json_str(&scene.display().to_string()),
+            s.hash(),
+            outcome.runs,
+            outcome.steps,
+            json_str(&csv)
+        );
+    } else {
+        println!(
+            "{}: {} run(s), {} steps in {wall:.1} s{}",
+            scene.display(),
+            outcome.runs,
+            outcome.steps,
+            if csv.is_empty() {
+                String::new()
+            } else {
+                format!("; wrote {csv}")
+            }
+        );
+    }
+    Ok(())
+}
+
+fn check(scene: PathBuf, json: bool) -> viscodem::Result<()> {
+    let s = SceneFile::read(&scene)?;
+    let lines = s.describe();
+    if json {
+        let items: Vec<String> = lines.iter().map(|l| json_str(l)).collect();
+        println!(
+            "{{\"scene\": {}, \"valid\": true, \"describe\": [{}]}}",
+            json_str(&scene.display().to_string()),
+            items.join(", ")
+        );
+    } else {
+        println!("{}: valid", scene.display());
+        for l in lines {
+            println!("  {l}");
+        }
+    }
+    Ok(())
+}
+
+fn describe(path: PathBuf, dim: u8, density: f64, json: bool) -> viscodem::Result<()> {
+    let lammps = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e == "data" || e == "lammps");
+    let (n, phi, z, rattlers, fabric) = match dim {
+        2 => {
+            let d = if lammps {
+                read_lammps_data_file::<D2>(&path, LammpsMass::FromDensity)?
+            } else {
+                read_csv_file::<D2>(&path, CsvOptions { density })?
+            };
+            let r = d.specimen()?.report()?;
+            let c = r.psi.cos_coefficients();
+            let s = r.psi.sin_coefficients();
+            (
+                r.n,
+                r.phi,
+                r.z,
+                r.rattlers,
+                format!(
+                    "psi Fourier cos {c:.4?} sin {s:.4?}, hexatic order {:.4}",
+                    r.hexatic
+                ),
+            )
+        }
+        3 => {
+            let d = if lammps {
+                read_lammps_data_file::<D3>(&path, LammpsMass::FromDensity)?
+            } else {
+                read_csv_file::<D3>(&path, CsvOptions { density })?
+            };
+            let r = d.specimen()?.report()?;
+            (
+                r.n,
+                r.phi,
+                r.z,
+                r.rattlers,
+                format!("psi harmonics {:.4?}, Q6 {:.4}", r.psi.coefficients(), r.q6),
+            )
+        }
+        other => {
+            return Err(viscodem::Error::OutOfRange {
+                what: "dimension",
+                value: other as f64,
+                range: "2 or 3",
+            })
+        }
+    };
+    if json {
+        println!(
+            "{{\"file\": {}, \"n\": {n}, \"phi\": {phi}, \"z\": {z}, \"rattlers\": {rattlers}, \"fabric\": {}}}",
+            json_str(&path.display().to_string()),
+            json_str(&fabric)
+        );
+    } else {
+        println!(
+            "{}: N = {n}, phi = {phi:.4} (envelope box), Z = {z:.3}, rattlers = {rattlers}, {fabric}",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run { scene, quiet, json } => run(scene, quiet, json),
+        Command::Check { scene, json } => check(scene, json),
+        Command::Describe {
+            particles,
+            dim,
+            density,
+            json,
+        } => describe(particles, dim, density, json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("viscodem: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

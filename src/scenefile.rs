@@ -1,0 +1,1177 @@
+//! Scene files: a whole run described in TOML (feature `scene`; the format's reference,
+//! every key with its unit, is docs/scene-format.md).
+//!
+//! [`SceneFile::parse`] reads and validates a scene: an unknown key, a value of the wrong
+//! type, a missing required value, a value out of its range and an inconsistent
+//! combination are each refused with [`Error::Parse`] naming the key and its line, before
+//! anything is computed. [`SceneFile::describe`] says what the scene will compute and the
+//! effects it declares; [`SceneFile::run`] runs it and writes its outputs, each CSV
+//! carrying its provenance (crate version and the FNV-1a hash of the scene text) on a
+//! first `#` line.
+//!
+//! Two kinds of scene:
+//! - a **uniaxial series** (`[experiment] kind = "uniaxial"`): the paper's test at constant
+//!   stress for each law and mode listed, on one specimen, written as the main example's
+//!   CSV ([`crate::experiment::uniaxial_csv`]) and SVG; `scenes/paper.toml` gives the same
+//!   rows as `cargo run --release --example uniaxial`;
+//! - a **single run**: a specimen, a domain, a rule, a law, an integrator, loadings and a
+//!   stop condition, with an observation row every `output.every` steps.
+
+use crate::contact::{ContactLaw, ContactRule};
+use crate::error::{Error, Result};
+use crate::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
+use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+use crate::loading::{
+    Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
+};
+use crate::output::CsvTable;
+use crate::particles::{Group, ParticleStorage};
+use crate::scene::{PackingParams, Specimen};
+use crate::space::{Space, Vector, D2, D3};
+use crate::Simulation;
+use serde::Deserialize;
+
+/// The scene format version this crate writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// A parsed, validated scene file (module docs).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// Format version (1).
+    pub format: u32,
+    /// 2 (disks) or 3 (spheres).
+    pub dimension: u8,
+    /// The specimen.
+    pub specimen: SpecimenSpec,
+    /// The domain (default bounded).
+    #[serde(default)]
+    pub domain: DomainSpec,
+    /// When contacts form and break (default: sintered bonds, forming on touch).
+    #[serde(default)]
+    pub rule: RuleSpec,
+    /// The contact law (a single run).
+    pub law: Option<LawSpec>,
+    /// The integrator and its step control.
+    pub integrator: IntegratorSpec,
+    /// Loadings (a single run).
+    #[serde(default)]
+    pub loading: Vec<LoadingSpec>,
+    /// When a single run stops.
+    pub stop: Option<StopSpec>,
+    /// A uniaxial series instead of a single run.
+    pub experiment: Option<ExperimentSpec>,
+    /// What is written.
+    #[serde(default)]
+    pub output: OutputSpec,
+    #[serde(skip)]
+    text: String,
+}
+
+/// `[specimen]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpecimenSpec {
+    /// `"paper"` (the 1056-disk specimen), `"packing"` (a disordered packing) or `"file"`.
+    pub generator: String,
+    /// Packing: number of particles.
+    pub n: Option<usize>,
+    /// Packing: nominal packing fraction.
+    pub phi: Option<f64>,
+    /// Packing: seed.
+    pub seed: Option<u64>,
+    /// Packing: mean radius (m).
+    pub a: Option<f64>,
+    /// Packing: material density (kg/m^3).
+    pub rho: Option<f64>,
+    /// Packing: radii uniform in `a (1 +- polydispersity)`.
+    pub polydispersity: Option<f64>,
+    /// Packing: bond gap (fraction of `a_i + a_j`).
+    pub bond_gap: Option<f64>,
+    /// Packing: width / height.
+    pub aspect: Option<f64>,
+    /// Packing: compression stages.
+    pub stages: Option<usize>,
+    /// Packing: relaxation sweeps per stage.
+    pub sweeps: Option<usize>,
+    /// File: its path (relative to the scene file's folder).
+    pub path: Option<String>,
+    /// File: `"csv"` or `"lammps"`.
+    pub format: Option<String>,
+    /// File: material density (kg/m^3) of a CSV file's particles.
+    pub density: Option<f64>,
+}
+
+/// `[domain]`.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct DomainSpec {
+    /// `"bounded"` (default), `"periodic-x"` or `"periodic-xy"` (spheres).
+    pub kind: Option<String>,
+    /// Period along x (m).
+    pub width: Option<f64>,
+    /// Period along y (m), `"periodic-xy"`.
+    pub width_y: Option<f64>,
+}
+
+/// `[rule]`.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RuleSpec {
+    /// New contacts when particles touch (default true).
+    pub form_on_touch: Option<bool>,
+    /// Break ratio `b` (contacts break beyond `(a_i + a_j)(1 + b)`; absent: never).
+    pub break_ratio: Option<f64>,
+    /// Verlet skin, fraction of the mean radius (default 0.3).
+    pub skin: Option<f64>,
+}
+
+/// `[law]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawSpec {
+    /// `"raw"`, `"corrected"` (eq. 9), `"exact"` or `"relaxed"`.
+    pub kind: String,
+    /// Target viscosity `eta` (Pa s).
+    pub eta: f64,
+    /// Relaxed: surface layer (mean diameters, default 1).
+    pub layer: Option<f64>,
+    /// Relaxed: law evaluations between calibrations (default 10).
+    pub every: Option<usize>,
+}
+
+/// `[integrator]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntegratorSpec {
+    /// `"explicit"`, `"backward-euler"` or `"inertia-free"`.
+    pub kind: String,
+    /// Explicit: fraction of the stability bound (default 0.5).
+    pub fraction: Option<f64>,
+    /// Inertia-free: platen strain per step.
+    pub strain_step: Option<f64>,
+    /// Backward Euler (required) and inertia-free: time step (s).
+    pub time_step: Option<f64>,
+}
+
+/// `[[loading]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadingSpec {
+    /// `"uniaxial-stress"`, `"gravity"`, `"group-velocity"`, `"group-force"`,
+    /// `"strain-rate"`.
+    pub kind: String,
+    /// Uniaxial stress (Pa in 3D, Pa m in 2D; positive in tension).
+    pub stress: Option<f64>,
+    /// Gravity (m/s^2), one component per axis.
+    pub g: Option<Vec<f64>>,
+    /// Group of a group velocity or force: `"top"`, `"bottom"`, `"free"`.
+    pub group: Option<String>,
+    /// Group velocity (m/s), one component per axis.
+    pub velocity: Option<Vec<f64>>,
+    /// Group force (N per particle, per unit thickness in 2D), one component per axis.
+    pub force: Option<Vec<f64>>,
+    /// Strain rate of the platens (1/s, positive in tension).
+    pub rate: Option<f64>,
+}
+
+/// `[stop]`: the first condition reached stops the run.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StopSpec {
+    /// Platen strain magnitude.
+    pub strain: Option<f64>,
+    /// Time (s).
+    pub time: Option<f64>,
+    /// Steps.
+    pub steps: Option<u64>,
+}
+
+/// `[experiment]`: a uniaxial series.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentSpec {
+    /// `"uniaxial"`.
+    pub kind: String,
+    /// Laws, in order (`"raw"`, `"corrected"`, `"exact"`, `"relaxed"`).
+    pub laws: Vec<String>,
+    /// Modes, in order (`"tension"`, `"compression"`; default both).
+    pub modes: Option<Vec<String>>,
+    /// Target viscosity `eta` (Pa s; default 1).
+    pub eta: Option<f64>,
+    /// Stress magnitude (default `1e-4 eta`).
+    pub stress: Option<f64>,
+    /// Final strain magnitude (default 0.30).
+    pub max_strain: Option<f64>,
+    /// Strain between records (default 0.01).
+    pub record_every: Option<f64>,
+    /// Relaxed law: surface layer (mean diameters, default 1).
+    pub layer: Option<f64>,
+    /// Relaxed law: law evaluations between calibrations (default 10).
+    pub every: Option<usize>,
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct OutputSpec {
+    /// CSV path (relative to the working directory).
+    pub csv: Option<String>,
+    /// SVG path (a uniaxial series).
+    pub svg: Option<String>,
+    /// Steps between observation rows (a single run; default 1).
+    pub every: Option<u64>,
+}
+
+/// What a run reports as it goes (for progress bars).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    /// The run within a series (from 0) and how many there are.
+    pub run: (usize, usize),
+    /// Fraction of the run's stop condition reached, 0 to 1.
+    pub done: f64,
+    /// Steps of this run so far.
+    pub steps: u64,
+}
+
+/// What [`SceneFile::run`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneOutcome {
+    /// The CSV table written (also returned when no path was given).
+    pub csv: CsvTable,
+    /// Steps over all runs.
+    pub steps: u64,
+    /// Runs.
+    pub runs: usize,
+}
+
+/// FNV-1a 64-bit hash of `text` (identifies a scene in the outputs; not cryptographic).
+pub fn fnv1a(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The line (from 1) of `key` in table `table` (`"law"`, `"loading"` with its index for an
+/// array of tables, `""` for the top level), or of the table's header, or 1.
+fn line_of(text: &str, table: &str, index: usize, key: &str) -> usize {
+    let mut current = String::new();
+    let mut seen = 0usize;
+    let mut header_line = None;
+    for (k, raw) in text.lines().enumerate() {
+        let l = raw.split('#').next().unwrap_or("").trim();
+        if let Some(name) = l.strip_prefix("[[").and_then(|r| r.strip_suffix("]]")) {
+            if name.trim() == table {
+                seen += 1;
+            }
+            current = format!("{}#{}", name.trim(), seen.saturating_sub(1));
+            if name.trim() == table && seen == index + 1 {
+                header_line = Some(k + 1);
+            }
+            continue;
+        }
+        if let Some(name) = l.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+            current = format!("{}#0", name.trim());
+            if name.trim() == table {
+                header_line = Some(k + 1);
+            }
+            continue;
+        }
+        let here = if table.is_empty() {
+            current.is_empty()
+        } else {
+            current == format!("{table}#{index}")
+        };
+        if here && l.split('=').next().map(str::trim) == Some(key) {
+            return k + 1;
+        }
+    }
+    header_line.unwrap_or(1)
+}
+
+/// A value error at `table.key`.
+struct At<'a> {
+    text: &'a str,
+    table: &'a str,
+    index: usize,
+}
+
+impl At<'_> {
+    fn err(&self, key: &str, message: impl std::fmt::Display) -> Error {
+        let name = match (self.table, key) {
+            ("", k) => k.to_string(),
+            (t, "") => t.to_string(),
+            ("loading", k) => format!("loading[{}].{k}", self.index),
+            (t, k) => format!("{t}.{k}"),
+        };
+        Error::Parse {
+            kind: "scene",
+            line: line_of(self.text, self.table, self.index, key),
+            message: format!("`{name}`: {message}"),
+        }
+    }
+    fn positive(&self, key: &str, v: Option<f64>) -> Result<()> {
+        match v {
+            Some(x) if !(x.is_finite() && x > 0.0) => Err(self.err(
+                key,
+                format!("{x} is out of range: must be finite and positive"),
+            )),
+            _ => Ok(()),
+        }
+    }
+    fn require<T: Clone>(&self, key: &str, v: &Option<T>, why: &str) -> Result<T> {
+        v.clone()
+            .ok_or_else(|| self.err(key, format!("missing: required {why}")))
+    }
+    fn forbid<T>(&self, key: &str, v: &Option<T>, why: &str) -> Result<()> {
+        match v {
+            Some(_) => Err(self.err(key, format!("inconsistent: {why}"))),
+            None => Ok(()),
+        }
+    }
+    fn one_of(&self, key: &str, v: &str, allowed: &[&str]) -> Result<()> {
+        if allowed.contains(&v) {
+            Ok(())
+        } else {
+            Err(self.err(
+                key,
+                format!("`{v}` is out of range: one of {}", allowed.join(", ")),
+            ))
+        }
+    }
+}
+
+impl SceneFile {
+    /// Parses and validates a scene (module docs).
+    ///
+    /// Errors: [`Error::Parse`] naming the key and its line (unknown key, wrong type,
+    /// missing value, value out of range, inconsistent combination).
+    pub fn parse(text: &str) -> Result<Self> {
+        let mut scene: SceneFile = toml::from_str(text).map_err(|e| {
+            let start = e.span().map_or(0, |s| s.start.min(text.len()));
+            let line = text[..start].matches('\n').count() + 1;
+            // The key of the offending line, when the message does not name it (a wrong
+            // type names only the types).
+            let key = text
+                .lines()
+                .nth(line - 1)
+                .and_then(|l| l.split_once('='))
+                .map(|(k, _)| k.trim().to_string())
+                .filter(|k| !k.is_empty() && !e.message().contains(&format!("`{k}`")));
+            Error::Parse {
+                kind: "scene",
+                line,
+                message: match key {
+                    Some(k) => format!("`{k}`: {}", e.message()),
+                    None => e.message().to_string(),
+                },
+            }
+        })?;
+        scene.text = text.to_string();
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Reads and parses a scene file.
+    ///
+    /// Errors: [`Error::Io`], and those of [`Self::parse`].
+    pub fn read(path: impl AsRef<std::path::Path>) -> Result<Self> {
+        Self::parse(&std::fs::read_to_string(path)?)
+    }
+
+    /// The FNV-1a hash of the scene's text.
+    pub fn hash(&self) -> u64 {
+        fnv1a(&self.text)
+    }
+
+    fn at<'a>(&'a self, table: &'a str, index: usize) -> At<'a> {
+        At {
+            text: &self.text,
+            table,
+            index,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let top = self.at("", 0);
+        if self.format > FORMAT_VERSION || self.format == 0 {
+            return Err(top.err(
+                "format",
+                format!(
+                    "{} is out of range: this crate reads format {FORMAT_VERSION}",
+                    self.format
+                ),
+            ));
+        }
+        if !(self.dimension == 2 || self.dimension == 3) {
+            return Err(top.err(
+                "dimension",
+                format!("{} is out of range: 2 or 3", self.dimension),
+            ));
+        }
+        let d = self.dimension as usize;
+        // Specimen.
+        let s = &self.specimen;
+        let at = self.at("specimen", 0);
+        at.one_of("generator", &s.generator, &["paper", "packing", "file"])?;
+        let packing_keys: [(&str, bool); 9] = [
+            ("n", s.n.is_some()),
+            ("phi", s.phi.is_some()),
+            ("seed", s.seed.is_some()),
+            ("a", s.a.is_some()),
+            ("rho", s.rho.is_some()),
+            ("polydispersity", s.polydispersity.is_some()),
+            ("bond_gap", s.bond_gap.is_some()),
+            ("aspect", s.aspect.is_some()),
+            ("stages", s.stages.is_some() || s.sweeps.is_some()),
+        ];
+        let file_keys = [
+            ("path", s.path.is_some()),
+            ("format", s.format.is_some()),
+            ("density", s.density.is_some()),
+        ];
+        match s.generator.as_str() {
+            "paper" => {
+                if d != 2 {
+                    return Err(at.err(
+                        "generator",
+                        "inconsistent: the paper specimen is 2D (dimension = 2)",
+                    ));
+                }
+                for (k, given) in packing_keys.iter().chain(&file_keys) {
+                    if *given {
+                        return Err(
+                            at.err(k, "inconsistent: the paper specimen takes no parameters")
+                        );
+                    }
+                }
+            }
+            "packing" => {
+                at.require("n", &s.n, "by a packing")?;
+                at.require("phi", &s.phi, "by a packing")?;
+                if s.n.is_some_and(|n| n < 16) {
+                    return Err(at.err(
+                        "n",
+                        format!("{} is out of range: at least 16", s.n.unwrap_or(0)),
+                    ));
+                }
+                let phi_max = if d == 2 { 0.95 } else { 0.74 };
+                if let Some(phi) = s.phi {
+                    if !(phi > 0.3 && phi < phi_max) {
+                        return Err(
+                            at.err("phi", format!("{phi} is out of range: (0.3, {phi_max})"))
+                        );
+                    }
+                }
+                for (k, v) in [("a", s.a), ("rho", s.rho), ("aspect", s.aspect)] {
+                    at.positive(k, v)?;
+                }
+                for (k, given) in file_keys {
+                    if given {
+                        return Err(at.err(k, "inconsistent: a packing is generated, not read"));
+                    }
+                }
+            }
+            _ => {
+                let path = at.require("path", &s.path, "by a file specimen")?;
+                let format = at.require("format", &s.format, "by a file specimen")?;
+                at.one_of("format", &format, &["csv", "lammps"])?;
+                if path.is_empty() {
+                    return Err(at.err("path", "out of range: empty"));
+                }
+                at.positive("density", s.density)?;
+                if format == "lammps" {
+                    at.forbid("density", &s.density, "a LAMMPS file carries its densities")?;
+                }
+                for (k, given) in packing_keys {
+                    if given {
+                        return Err(
+                            at.err(k, "inconsistent: a file specimen is read, not generated")
+                        );
+                    }
+                }
+            }
+        }
+        // Domain.
+        let dm = &self.domain;
+        let at = self.at("domain", 0);
+        let kind = dm.kind.as_deref().unwrap_or("bounded");
+        at.one_of("kind", kind, &["bounded", "periodic-x", "periodic-xy"])?;
+        at.positive("width", dm.width)?;
+        at.positive("width_y", dm.width_y)?;
+        match kind {
+            "bounded" => {
+                at.forbid("width", &dm.width, "a bounded domain has no period")?;
+                at.forbid("width_y", &dm.width_y, "a bounded domain has no period")?;
+            }
+            "periodic-x" => {
+                at.require("width", &dm.width, "by a periodic domain")?;
+                at.forbid("width_y", &dm.width_y, "periodic-x has one period")?;
+            }
+            _ => {
+                if d != 3 {
+                    return Err(at.err("kind", "inconsistent: periodic-xy needs dimension = 3"));
+                }
+                at.require("width", &dm.width, "by a periodic domain")?;
+                at.require("width_y", &dm.width_y, "by periodic-xy")?;
+            }
+        }
+        // Rule.
+        let at = self.at("rule", 0);
+        at.positive("skin", self.rule.skin)?;
+        if let Some(b) = self.rule.break_ratio {
+            if !(b.is_finite() && b >= 0.0) {
+                return Err(at.err("break_ratio", format!("{b} is out of range: [0, inf)")));
+            }
+        }
+        // Integrator.
+        let it = &self.integrator;
+        let at = self.at("integrator", 0);
+        at.one_of(
+            "kind",
+            &it.kind,
+            &["explicit", "backward-euler", "inertia-free"],
+        )?;
+        at.positive("fraction", it.fraction)?;
+        at.positive("strain_step", it.strain_step)?;
+        at.positive("time_step", it.time_step)?;
+        match it.kind.as_str() {
+            "inertia-free" => {
+                if it.strain_step.is_some() == it.time_step.is_some() {
+                    return Err(at.err(
+                        "strain_step",
+                        if it.strain_step.is_some() {
+                            "inconsistent: give strain_step or time_step, not both"
+                        } else {
+                            "missing: required (or time_step) by the inertia-free integrator"
+                        },
+                    ));
+                }
+                at.forbid(
+                    "fraction",
+                    &it.fraction,
+                    "only the explicit integrator takes it",
+                )?;
+            }
+            "backward-euler" => {
+                at.require("time_step", &it.time_step, "by backward Euler")?;
+                at.forbid(
+                    "fraction",
+                    &it.fraction,
+                    "only the explicit integrator takes it",
+                )?;
+                at.forbid(
+                    "strain_step",
+                    &it.strain_step,
+                    "only the inertia-free integrator takes it",
+                )?;
+            }
+            _ => {
+                at.forbid(
+                    "strain_step",
+                    &it.strain_step,
+                    "only the inertia-free integrator takes it",
+                )?;
+                at.forbid(
+                    "time_step",
+                    &it.time_step,
+                    "the explicit step is a fraction of its stability bound",
+                )?;
+                if let Some(f) = it.fraction {
+                    if f > 1.0 {
+                        return Err(at.err(
+                            "fraction",
+                            format!("{f} is out of range: (0, 1] of the stability bound"),
+                        ));
+                    }
+                }
+            }
+        }
+        // A series or a single run.
+        let laws = ["raw", "corrected", "exact", "relaxed"];
+        match &self.experiment {
+            Some(e) => {
+                let at = self.at("experiment", 0);
+                at.one_of("kind", &e.kind, &["uniaxial"])?;
+                if e.laws.is_empty() {
+                    return Err(at.err("laws", "out of range: at least one law"));
+                }
+                for l in &e.laws {
+                    at.one_of("laws", l, &laws)?;
+                    if d == 3
+                        && l == "relaxed"
+                        && self.domain.kind.as_deref().unwrap_or("bounded") != "bounded"
+                    {
+                        return Err(
+                            at.err("laws", "inconsistent: a series runs on a bounded specimen")
+                        );
+                    }
+                }
+                for m in e.modes.iter().flatten() {
+                    at.one_of("modes", m, &["tension", "compression"])?;
+                }
+                for (k, v) in [
+                    ("eta", e.eta),
+                    ("stress", e.stress),
+                    ("max_strain", e.max_strain),
+                    ("record_every", e.record_every),
+                    ("layer", e.layer),
+                ] {
+                    at.positive(k, v)?;
+                }
+                if e.max_strain.is_some_and(|s| s >= 0.9) {
+                    return Err(at.err("max_strain", "out of range: below 0.9"));
+                }
+                if kind != "bounded" {
+                    return Err(self.at("domain", 0).err(
+                        "kind",
+                        "inconsistent: a uniaxial series runs on a bounded specimen",
+                    ));
+                }
+                for (k, present) in [
+                    ("law", self.law.is_some()),
+                    ("stop", self.stop.is_some()),
+                    ("loading", !self.loading.is_empty()),
+                ] {
+                    if present {
+                        return Err(self.at(k, 0).err(
+                            "",
+                            "inconsistent: a uniaxial series sets its own law, loading and stop",
+                        ));
+                    }
+                }
+                if self.output.every.is_some() {
+                    return Err(self.at("output", 0).err(
+                        "every",
+                        "inconsistent: a series records every record_every of strain",
+                    ));
+                }
+            }
+            None => {
+                let law = self.law.as_ref().ok_or_else(|| {
+                    top.err(
+                        "law",
+                        "missing: required by a single run (or give [experiment])",
+                    )
+                })?;
+                let at = self.at("law", 0);
+                at.one_of("kind", &law.kind, &laws)?;
+                at.positive("eta", Some(law.eta))?;
+                at.positive("layer", law.layer)?;
+                if law.kind != "relaxed" {
+                    at.forbid("layer", &law.layer, "only the relaxed law takes it")?;
+                    at.forbid("every", &law.every, "only the relaxed law takes it")?;
+                }
+                if law.every == Some(0) {
+                    return Err(at.err("every", "0 is out of range: at least 1"));
+                }
+                let stop = self
+                    .stop
+                    .as_ref()
+                    .ok_or_else(|| top.err("stop", "missing: required by a single run"))?;
+                let at = self.at("stop", 0);
+                if stop.strain.is_none() && stop.time.is_none() && stop.steps.is_none() {
+                    return Err(at.err("", "missing: strain, time or steps"));
+                }
+                at.positive("strain", stop.strain)?;
+                at.positive("time", stop.time)?;
+                if stop.steps == Some(0) {
+                    return Err(at.err("steps", "0 is out of range: at least 1"));
+                }
+                for (k, l) in self.loading.iter().enumerate() {
+                    self.validate_loading(k, l, d)?;
+                }
+                if self.output.svg.is_some() {
+                    return Err(self
+                        .at("output", 0)
+                        .err("svg", "inconsistent: only a uniaxial series plots"));
+                }
+                if self.output.every == Some(0) {
+                    return Err(self
+                        .at("output", 0)
+                        .err("every", "0 is out of range: at least 1"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_loading(&self, k: usize, l: &LoadingSpec, d: usize) -> Result<()> {
+        let at = self.at("loading", k);
+        at.one_of(
+            "kind",
+            &l.kind,
+            &[
+                "uniaxial-stress",
+                "gravity",
+                "group-velocity",
+                "group-force",
+                "strain-rate",
+            ],
+        )?;
+        let keys: [(&str, bool); 6] = [
+            ("stress", l.stress.is_some()),
+            ("g", l.g.is_some()),
+            ("group", l.group.is_some()),
+            ("velocity", l.velocity.is_some()),
+            ("force", l.force.is_some()),
+            ("rate", l.rate.is_some()),
+        ];
+        let wants: &[&str] = match l.kind.as_str() {
+            "uniaxial-stress" => &["stress"],
+            "gravity" => &["g"],
+            "group-velocity" => &["group", "velocity"],
+            "group-force" => &["group", "force"],
+            _ => &["rate"],
+        };
+        for (key, given) in keys {
+            if given && !wants.contains(&key) {
+                return Err(at.err(
+                    key,
+                    format!("inconsistent: a {} loading does not take it", l.kind),
+                ));
+            }
+            if !given && wants.contains(&key) {
+                return Err(at.err(key, format!("missing: required by a {} loading", l.kind)));
+            }
+        }
+        for (key, v) in [("stress", l.stress), ("rate", l.rate)] {
+            if let Some(x) = v {
+                if !x.is_finite() {
+                    return Err(at.err(key, format!("{x} is out of range: must be finite")));
+                }
+            }
+        }
+        for (key, v) in [("g", &l.g), ("velocity", &l.velocity), ("force", &l.force)] {
+            if let Some(v) = v {
+                if v.len() != d {
+                    return Err(at.err(
+                        key,
+                        format!("{} components: inconsistent with dimension = {d}", v.len()),
+                    ));
+                }
+                if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+                    return Err(at.err(key, format!("{x} is out of range: must be finite")));
+                }
+            }
+        }
+        if let Some(g) = &l.group {
+            at.one_of("group", g, &["top", "bottom", "free"])?;
+        }
+        Ok(())
+    }
+
+    /// What the scene will compute and the effects it declares, in lines of text.
+    pub fn describe(&self) -> Vec<String> {
+        let mut out = vec![format!(
+            "scene format {}, dimension {} ({}), hash {:016x}",
+            self.format,
+            self.dimension,
+            if self.dimension == 2 {
+                "disks"
+            } else {
+                "spheres"
+            },
+            self.hash()
+        )];
+        let s = &self.specimen;
+        out.push(match s.generator.as_str() {
+            "paper" => "specimen: the paper's 1056-disk specimen".into(),
+            "packing" => format!(
+                "specimen: disordered packing of {} particles at phi = {}",
+                s.n.unwrap_or(0),
+                s.phi.unwrap_or(0.0)
+            ),
+            _ => format!(
+                "specimen: {} file {}",
+                s.format.as_deref().unwrap_or(""),
+                s.path.as_deref().unwrap_or("")
+            ),
+        });
+        out.push(format!(
+            "domain: {}",
+            self.domain.kind.as_deref().unwrap_or("bounded")
+        ));
+        out.push(format!("integrator: {}", self.integrator.kind));
+        match &self.experiment {
+            Some(e) => {
+                let modes = e
+                    .modes
+                    .clone()
+                    .unwrap_or_else(|| vec!["tension".into(), "compression".into()]);
+                out.push(format!(
+                    "computes: uniaxial series, {} runs (laws {}; modes {}) to strain {}",
+                    e.laws.len() * modes.len(),
+                    e.laws.join(", "),
+                    modes.join(", "),
+                    e.max_strain.unwrap_or(0.30)
+                ));
+                let mut effects = vec!["platens (rigid, frictionless)", "new contacts on touch"];
+                if e.laws.iter().any(|l| l == "corrected" || l == "relaxed") {
+                    effects.push("contact density psi every step (eq. 9)");
+                }
+                if e.laws.iter().any(|l| l == "relaxed") {
+                    effects.push("relaxed calibration of the interior");
+                }
+                out.push(format!("effects: {}", effects.join(", ")));
+            }
+            None => {
+                let law = self.law.as_ref().map_or("", |l| l.kind.as_str());
+                out.push(format!("computes: one run, law {law}"));
+                let mut effects: Vec<String> =
+                    self.loading.iter().map(|l| l.kind.clone()).collect();
+                if self.rule.form_on_touch.unwrap_or(true) {
+                    effects.push("new contacts on touch (neighbour search)".into());
+                }
+                if self.rule.break_ratio.is_some() {
+                    effects.push("breaking contacts".into());
+                }
+                if law == "corrected" || law == "relaxed" {
+                    effects.push("contact density psi every step (eq. 9)".into());
+                }
+                out.push(format!("effects: {}", effects.join(", ")));
+                let st = self.stop.as_ref();
+                out.push(format!(
+                    "stops at: {}",
+                    [
+                        st.and_then(|s| s.strain).map(|v| format!("strain {v}")),
+                        st.and_then(|s| s.time).map(|v| format!("time {v} s")),
+                        st.and_then(|s| s.steps).map(|v| format!("{v} steps")),
+                    ]
+                    .into_iter()
+                    .flatten()
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+                ));
+            }
+        }
+        if let Some(c) = &self.output.csv {
+            out.push(format!("writes: {c}"));
+        }
+        if let Some(c) = &self.output.svg {
+            out.push(format!("writes: {c}"));
+        }
+        out
+    }
+
+    /// Runs the scene and writes its outputs; `base` is the scene file's folder (a file
+    /// specimen's path is relative to it), `progress` is called as the runs go.
+    ///
+    /// Errors: those of the specimen, the simulation and writing the outputs.
+    pub fn run(
+        &self,
+        base: &std::path::Path,
+        mut progress: impl FnMut(Progress),
+    ) -> Result<SceneOutcome> {
+        let outcome = if self.dimension == 2 {
+            self.run_in::<D2>(base, &mut progress)?
+        } else {
+            self.run_in::<D3>(base, &mut progress)?
+        };
+        if let Some(path) = &self.output.csv {
+            let text = format!(
+                "# viscodem {}, scene fnv1a {:016x}\n{}",
+                env!("CARGO_PKG_VERSION"),
+                self.hash(),
+                outcome.csv.to_csv()
+            );
+            let path = std::path::Path::new(path);
+            if let Some(dir) = path.parent() {
+                std::fs::create_dir_all(dir)?;
+            }
+            std::fs::write(path, text)?;
+        }
+        Ok(outcome)
+    }
+
+    fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
+        let s = &self.specimen;
+        match s.generator.as_str() {
+            "paper" => {
+                let spec = crate::scene::paper_specimen()?;
+                downcast_specimen::<S>(spec)
+            }
+            "packing" => {
+                let d = PackingParams::default();
+                let p = PackingParams {
+                    n: s.n.unwrap_or(d.n),
+                    phi: s.phi.unwrap_or(d.phi),
+                    seed: s.seed.unwrap_or(d.seed),
+                    a: s.a.unwrap_or(d.a),
+                    rho: s.rho.unwrap_or(d.rho),
+                    polydispersity: s.polydispersity.unwrap_or(d.polydispersity),
+                    bond_gap: s.bond_gap.unwrap_or(d.bond_gap),
+                    aspect: s.aspect.unwrap_or(d.aspect),
+                    stages: s.stages.unwrap_or(d.stages),
+                    sweeps: s.sweeps.unwrap_or(d.sweeps),
+                };
+                if S::DIM == 2 {
+                    downcast_specimen::<S>(crate::scene::disordered_packing(&p)?)
+                } else {
+                    downcast_specimen::<S>(crate::scene::sphere_packing(&p)?)
+                }
+            }
+            _ => {
+                let path = base.join(s.path.as_deref().unwrap_or(""));
+                let imported = match s.format.as_deref() {
+                    Some("csv") => crate::import::read_csv_file::<S>(
+                        &path,
+                        crate::import::CsvOptions {
+                            density: s.density.unwrap_or(crate::snow::ICE_DENSITY),
+                        },
+                    )?,
+                    _ => crate::import::read_lammps_data_file::<S>(
+                        &path,
+                        crate::import::LammpsMass::FromDensity,
+                    )?,
+                };
+                imported.specimen()
+            }
+        }
+    }
+
+    fn run_in<S: Space>(
+        &self,
+        base: &std::path::Path,
+        progress: &mut impl FnMut(Progress),
+    ) -> Result<SceneOutcome> {
+        let spec = self.specimen::<S>(base)?;
+        match &self.experiment {
+            Some(e) => {
+                let integrator = match self.integrator.kind.as_str() {
+                    "explicit" => {
+                        IntegratorChoice::Explicit(self.integrator.fraction.unwrap_or(0.5))
+                    }
+                    "backward-euler" => {
+                        IntegratorChoice::BackwardEuler(self.integrator.time_step.unwrap_or(1.0))
+                    }
+                    _ => IntegratorChoice::InertiaFree(self.integrator.strain_step.unwrap_or(1e-3)),
+                };
+                let modes = e
+                    .modes
+                    .clone()
+                    .unwrap_or_else(|| vec!["tension".into(), "compression".into()]);
+                let total = e.laws.len() * modes.len();
+                let mut runs: Vec<UniaxialRun> = vec![];
+                let mut steps = 0;
+                for law in &e.laws {
+                    let law = law_choice(law, e.layer, e.every);
+                    for mode in &modes {
+                        let paper = UniaxialCase::paper(law, mode == "tension");
+                        let eta = e.eta.unwrap_or(paper.eta);
+                        let case = UniaxialCase {
+                            integrator,
+                            eta,
+                            stress: e.stress.unwrap_or(paper.stress * eta),
+                            max_strain: e.max_strain.unwrap_or(paper.max_strain),
+                            record_every: e.record_every.unwrap_or(paper.record_every),
+                            ..paper
+                        };
+                        let k = runs.len();
+                        let run = run_uniaxial(&spec, &case, |sim, p| {
+                            progress(Progress {
+                                run: (k, total),
+                                done: p.strain.abs() / case.max_strain,
+                                steps: sim.counters().steps,
+                            })
+                        })?;
+                        steps += run.steps;
+                        runs.push(run);
+                    }
+                }
+                if let Some(svg) = &self.output.svg {
+                    let reference = if S::DIM == 2 {
+                        ("16/15 (affine)", 16.0 / 15.0)
+                    } else {
+                        ("eta (eq. 8, affine)", 1.0)
+                    };
+                    let eta = e.eta.unwrap_or(1.0);
+                    crate::experiment::uniaxial_svg(
+                        &runs,
+                        eta,
+                        format!(
+                            "Uniaxial test at constant stress, {} particles",
+                            spec.particles.len()
+                        ),
+                        reference,
+                        svg,
+                    )?;
+                }
+                Ok(SceneOutcome {
+                    csv: crate::experiment::uniaxial_csv(&runs, (S::DIM == 3).then_some("3")),
+                    steps,
+                    runs: total,
+                })
+            }
+            None => self.single_run(spec, progress),
+        }
+    }
+
+    fn single_run<S: Space>(
+        &self,
+        spec: Specimen<S>,
+        progress: &mut impl FnMut(Progress),
+    ) -> Result<SceneOutcome> {
+        let law_spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
+        let law: Box<dyn ContactLaw<S>> =
+            law_choice(&law_spec.kind, law_spec.layer, law_spec.every)
+                .build_in::<S>(law_spec.eta)?;
+        let d = ContactRule::default();
+        let rule = ContactRule {
+            form_on_touch: self.rule.form_on_touch.unwrap_or(d.form_on_touch),
+            break_ratio: self.rule.break_ratio,
+            skin: self.rule.skin.unwrap_or(d.skin),
+        };
+        let it = &self.integrator;
+        let integrator: Box<dyn Integrator<S>> = match it.kind.as_str() {
+            "explicit" => Box::new(Explicit::adaptive(
+                it.fraction.unwrap_or(0.5),
+                f64::INFINITY,
+            )?),
+            "backward-euler" => Box::new(BackwardEuler::new(it.time_step.unwrap_or(1.0))?),
+            _ => Box::new(InertiaFree::new(match (it.strain_step, it.time_step) {
+                (Some(de), _) => StepControl::Strain(de),
+                (_, Some(dt)) => StepControl::Time(dt),
+                _ => StepControl::Strain(1e-3),
+            })?),
+        };
+        let domain = match self.domain.kind.as_deref().unwrap_or("bounded") {
+            "bounded" => crate::Domain::Bounded,
+            "periodic-x" => crate::Domain::periodic_along_x(self.domain.width.unwrap_or(0.0))?,
+            _ => crate::Domain::PeriodicXY {
+                width_x: self.domain.width.unwrap_or(0.0),
+                width_y: self.domain.width_y.unwrap_or(0.0),
+            },
+        };
+        let mut b = Simulation::builder(spec.particles.clone())
+            .domain(domain)
+            .contacts(spec.bonds.clone())
+            .rule(rule)
+            .law_boxed(law)
+            .integrator_boxed(integrator);
+        for l in &self.loading {
+            b = b.loading_boxed(loading::<S>(l)?);
+        }
+        let mut sim = b.build()?;
+        let stop = self.stop.clone().ok_or(Error::Empty {
+            what: "stop condition",
+        })?;
+        let every = self.output.every.unwrap_or(1);
+        let mut csv = CsvTable::new(&[
+            "step",
+            "time",
+            "strain",
+            "height",
+            "axial_stress",
+            "eta_meas",
+            "eta_affine",
+            "lateral_ratio",
+            "coordination",
+        ]);
+        loop {
+            sim.step()?;
+            let steps = sim.counters().steps;
+            let strain = sim.strain().abs();
+            let time = sim.time();
+            let done = [
+                stop.strain.map(|s| strain / s),
+                stop.time.map(|t| time / t),
+                stop.steps.map(|n| steps as f64 / n as f64),
+            ]
+            .into_iter()
+            .flatten()
+            .fold(0.0, f64::max);
+            let last = done >= 1.0 - 1e-12;
+            if steps.is_multiple_of(every) || last {
+                let o = sim.observe()?;
+                csv.row([
+                    steps.to_string(),
+                    format!("{:.9e}", o.time),
+                    format!("{:.9e}", o.strain),
+                    format!("{:.9e}", o.height),
+                    format!("{:.9e}", o.axial_stress),
+                    format!("{:.9e}", o.eta_meas),
+                    format!("{:.9e}", o.eta_affine),
+                    format!("{:.6}", o.lateral_ratio),
+                    format!("{:.6}", o.coordination),
+                ]);
+            }
+            progress(Progress {
+                run: (0, 1),
+                done: done.min(1.0),
+                steps,
+            });
+            if last {
+                break;
+            }
+        }
+        Ok(SceneOutcome {
+            csv,
+            steps: sim.counters().steps,
+            runs: 1,
+        })
+    }
+}
+
+fn law_choice(name: &str, layer: Option<f64>, every: Option<usize>) -> LawChoice {
+    match name {
+        "raw" => LawChoice::Raw,
+        "corrected" => LawChoice::Corrected,
+        "exact" => LawChoice::Exact,
+        _ => LawChoice::Relaxed {
+            layer: layer.unwrap_or(1.0),
+            every: every.unwrap_or(10),
+        },
+    }
+}
+
+fn vector<S: Space>(v: &[f64]) -> S::Vector {
+    let mut out = S::Vector::ZERO;
+    for (a, &x) in v.iter().enumerate().take(S::DIM) {
+        out.set(a, x);
+    }
+    out
+}
+
+fn group(name: Option<&str>) -> Group {
+    match name {
+        Some("top") => Group::Top,
+        Some("bottom") => Group::Bottom,
+        _ => Group::Free,
+    }
+}
+
+fn loading<S: Space>(l: &LoadingSpec) -> Result<Box<dyn Loading<S>>> {
+    Ok(match l.kind.as_str() {
+        "uniaxial-stress" => Box::new(UniaxialStress::new(
+            l.stress.unwrap_or(0.0),
+            Transmission::Platens,
+        )?),
+        "gravity" => Box::new(Gravity::<S>::new(vector::<S>(
+            l.g.as_deref().unwrap_or(&[]),
+        ))?),
+        "group-velocity" => Box::new(GroupVelocity::<S>::new(
+            group(l.group.as_deref()),
+            vector::<S>(l.velocity.as_deref().unwrap_or(&[])),
+        )?),
+        "group-force" => Box::new(GroupForce::<S>::new(
+            group(l.group.as_deref()),
+            vector::<S>(l.force.as_deref().unwrap_or(&[])),
+        )?),
+        _ => Box::new(StrainRate::new(l.rate.unwrap_or(0.0))?),
+    })
+}
+
+/// A specimen of a known dimension as the generic `Specimen<S>` (the generators are
+/// per dimension; the scene's `dimension` chose which).
+fn downcast_specimen<S: Space>(spec: impl std::any::Any) -> Result<Specimen<S>> {
+    let boxed: Box<dyn std::any::Any> = Box::new(spec);
+    boxed
+        .downcast::<Specimen<S>>()
+        .map(|b| *b)
+        .map_err(|_| Error::UnsupportedEffect {
+            effect: "this specimen generator",
+            engine: "the scene's dimension",
+            hint: "use dimension = 2 for the paper specimen",
+        })
+}

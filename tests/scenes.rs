@@ -1,0 +1,180 @@
+//! Scene files (feature `scene`): every scene in scenes/ parses and runs, the paper scene
+//! reproduces the published rows, and every file in tests/scenes/invalid is refused
+//! with the key it names and its line.
+#![cfg(feature = "scene")]
+
+use std::path::Path;
+use viscodem::scenefile::SceneFile;
+use viscodem::Error;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn text(rel: &str) -> String {
+    std::fs::read_to_string(root().join(rel)).unwrap()
+}
+
+/// Every scene in scenes/ parses, and describes what it computes.
+#[test]
+fn every_scene_parses_and_describes() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(root().join("scenes")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            continue;
+        }
+        let s = SceneFile::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let d = s.describe();
+        assert!(d.iter().any(|l| l.starts_with("computes:")), "{d:?}");
+        assert!(d.iter().any(|l| l.starts_with("effects:")), "{d:?}");
+        n += 1;
+    }
+    assert!(n >= 3, "{n} scenes");
+}
+
+/// scenes/paper.toml runs the main job: its raw, corrected and exact rows are the
+/// published ones (tests/data/uniaxial-2d.csv, the main example's output before the
+/// redesign), byte for byte, under the provenance line.
+#[test]
+fn paper_scene_reproduces_the_published_rows() {
+    let scene = text("scenes/paper.toml")
+        .replace(
+            r#"laws = ["raw", "corrected", "exact", "relaxed"]"#,
+            r#"laws = ["raw", "corrected", "exact"]"#,
+        )
+        .replace("target/scene/paper", "target/scene-test/paper");
+    let s = SceneFile::parse(&scene).unwrap();
+    let out = s.run(root(), |_| {}).unwrap();
+    assert_eq!(out.runs, 6);
+    let published = text("tests/data/uniaxial-2d.csv");
+    assert_eq!(out.csv.to_csv(), published);
+    let written = std::fs::read_to_string("target/scene-test/paper.csv").unwrap();
+    let (first, rest) = written.split_once('\n').unwrap();
+    assert_eq!(
+        first,
+        format!(
+            "# viscodem {}, scene fnv1a {:016x}",
+            env!("CARGO_PKG_VERSION"),
+            s.hash()
+        )
+    );
+    assert_eq!(rest, published);
+}
+
+/// scenes/snow-creep.toml runs: one day in 96 steps of 15 min under 1 kPa, compacting.
+#[test]
+fn snow_creep_scene_runs() {
+    let scene = text("scenes/snow-creep.toml").replace("target/scene/", "target/scene-test/");
+    let out = SceneFile::parse(&scene)
+        .unwrap()
+        .run(root(), |_| {})
+        .unwrap();
+    assert_eq!(out.steps, 96);
+    let csv = out.csv.to_csv();
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let (time, strain, stress): (f64, f64, f64) = (
+        last[1].parse().unwrap(),
+        last[2].parse().unwrap(),
+        last[4].parse().unwrap(),
+    );
+    assert!((time - 86_400.0).abs() < 1e-6);
+    assert!(strain < -0.01 && strain > -0.1, "{strain}");
+    assert!((stress + 1000.0).abs() < 1e-6, "{stress}");
+}
+
+/// scenes/paper-3d.toml runs (shortened here: 300 spheres to 2 %; the whole scene is
+/// `viscodem run scenes/paper-3d.toml`, about three minutes).
+#[test]
+fn paper_3d_scene_runs_shortened() {
+    let scene = text("scenes/paper-3d.toml")
+        .replace("n = 4000", "n = 300")
+        .replace(
+            "[experiment]\nkind = \"uniaxial\"",
+            "[experiment]\nkind = \"uniaxial\"\nmax_strain = 0.02",
+        )
+        .replace(
+            r#"laws = ["raw", "corrected", "exact", "relaxed"]"#,
+            r#"laws = ["corrected"]"#,
+        )
+        .replace("target/scene/", "target/scene-test/");
+    let out = SceneFile::parse(&scene)
+        .unwrap()
+        .run(root(), |_| {})
+        .unwrap();
+    assert_eq!(out.runs, 2);
+    let csv = out.csv.to_csv();
+    assert!(csv
+        .starts_with("law,mode,strain,eta_meas,eta_affine,lateral_ratio,coordination,gamma,dim\n"));
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let affine: f64 = f[4].parse().unwrap();
+        // eq. 9 in 3D: the affine response is eta within the estimate's error.
+        assert!((affine - 1.0).abs() < 0.1, "{line}");
+        assert_eq!(f[8], "3");
+    }
+}
+
+/// Every file in tests/scenes/invalid (at least 25, of the five kinds its first line
+/// names: unknown key, wrong type, missing value, out of range, inconsistent) is refused
+/// with [`Error::Parse`] naming its key; where the key is written in the file, the error's
+/// line is that key's line.
+#[test]
+fn invalid_scenes_are_refused_with_key_and_line() {
+    let mut kinds = std::collections::BTreeMap::new();
+    for entry in std::fs::read_dir(root().join("tests/scenes/invalid")).unwrap() {
+        let path = entry.unwrap().path();
+        let t = std::fs::read_to_string(&path).unwrap();
+        let first = t.lines().next().unwrap();
+        let spec = first.strip_prefix("# expect: ").unwrap();
+        let (kind, key) = spec.split_once(": ").unwrap();
+        let key = key.trim_matches('`');
+        *kinds.entry(kind.to_string()).or_insert(0) += 1;
+        let err = SceneFile::parse(&t).err();
+        let Some(Error::Parse {
+            kind: "scene",
+            line,
+            message,
+        }) = err
+        else {
+            panic!("{}: {err:?}", path.display())
+        };
+        assert!(
+            message.contains(&format!("`{key}`"))
+                || message.contains(&format!(".{key}`"))
+                || message.contains(&format!("`{key}.")),
+            "{}: {message}",
+            path.display()
+        );
+        // The table the message names (`table.key` or `loading[i].key`), then the key's
+        // line within it.
+        let named = message.split('`').nth(1).unwrap_or("");
+        let table = named
+            .rsplit_once('.')
+            .map(|(t, _)| t.split('[').next().unwrap_or(t).to_string());
+        let mut inside = table.is_none();
+        let mut written = None;
+        for (k, l) in t.lines().enumerate() {
+            let l = l.trim();
+            if l.starts_with('[') {
+                let name = l.trim_matches(|c| c == '[' || c == ']');
+                inside = table.as_deref() == Some(name);
+                if l == format!("[{key}]") || l == format!("[[{key}]]") {
+                    written.get_or_insert(k);
+                }
+                continue;
+            }
+            if inside && l.split('=').next().map(str::trim) == Some(key) {
+                written.get_or_insert(k);
+            }
+        }
+        if let Some(k) = written {
+            if kind != "missing value" {
+                assert_eq!(line, k + 1, "{}: {message}", path.display());
+            }
+        }
+    }
+    let total: usize = kinds.values().sum();
+    assert!(total >= 25, "{total}");
+    assert_eq!(kinds.len(), 5, "{kinds:?}");
+}
