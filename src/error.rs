@@ -280,6 +280,12 @@ pub enum Error {
         /// What is wrong, naming the value or key.
         message: String,
     },
+    /// A checkpoint cannot be read or does not fit the simulation it is restored into.
+    #[error("checkpoint: {what}")]
+    Checkpoint {
+        /// What is wrong (truncated, corrupted, foreign, newer, built differently).
+        what: String,
+    },
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),

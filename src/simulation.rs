@@ -665,6 +665,379 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         self.contacts.rewrap(&wrapped);
     }
 
+    /// What the builder fixed, hashed: dimension, radii, masses, groups, the rule, the
+    /// law's, the integrator's and the loadings' names, the domain. A checkpoint restores
+    /// only into a simulation with the same fingerprint.
+    fn fingerprint(&self) -> u64 {
+        use crate::checkpoint::StateWriter;
+        let mut w = StateWriter::default();
+        let p = &self.particles;
+        w.u64(S::DIM as u64);
+        w.f64s(p.radii());
+        w.f64s(p.masses());
+        w.u64s(
+            &p.groups()
+                .iter()
+                .map(|g| g.index() as u64)
+                .collect::<Vec<_>>(),
+        );
+        w.str(&format!("{:?}", self.rule));
+        w.str(self.law.name());
+        w.str(self.integrator.name());
+        for l in &self.loadings {
+            w.str(l.name());
+        }
+        w.str(&format!("{:?}", self.domain));
+        w.bool(self.rot.is_some());
+        crate::checkpoint::fnv1a(&w.into_bytes())
+    }
+
+    /// The complete state of the run as checkpoint bytes ([`crate::checkpoint`]: what is
+    /// saved, the file's layout).
+    ///
+    /// Errors: [`Error::UnsupportedEffect`] for a periodic cell or a law that keeps state
+    /// of its own ([`ContactLaw::checkpointable`]).
+    pub fn checkpoint_bytes(&mut self) -> Result<Vec<u8>> {
+        use crate::checkpoint::StateWriter;
+        if self.cell.is_some() {
+            return Err(Error::UnsupportedEffect {
+                effect: "checkpoints of a periodic cell",
+                engine: "this version's restart files",
+                hint: "bounded domains and domains periodic along x (and y) are checkpointed",
+            });
+        }
+        if !self.law.checkpointable() {
+            return Err(Error::UnsupportedEffect {
+                effect: "a checkpoint of a law with state of its own",
+                engine: self.law.name(),
+                hint: "the raw, corrected, exact and tangential laws are checkpointed",
+            });
+        }
+        let mut w = StateWriter::default();
+        w.u64(self.fingerprint());
+        let vecs = |w: &mut StateWriter, v: &[S::Vector]| {
+            w.f64s(
+                &v.iter()
+                    .flat_map(|p| (0..S::DIM).map(|k| p.get(k)))
+                    .collect::<Vec<_>>(),
+            );
+        };
+        let spins = |w: &mut StateWriter, v: &[S::Spin]| {
+            let d = <S::Spin as Vector>::DIM;
+            w.f64s(
+                &v.iter()
+                    .flat_map(|p| (0..d).map(|k| p.get(k)))
+                    .collect::<Vec<_>>(),
+            );
+        };
+        vecs(&mut w, self.particles.positions());
+        vecs(&mut w, self.particles.velocities());
+        w.f64(self.time);
+        w.f64(self.h0);
+        let l = &self.last;
+        w.f64s(&[l.dt, l.stable_dt, l.regularisation_power]);
+        w.f64s(&l.reaction);
+        w.f64s(&l.reaction_x);
+        w.f64s(&l.reaction_y);
+        w.bool(l.displacement_limited);
+        let c = &self.counters;
+        w.u64s(&[
+            c.steps,
+            c.psi_estimates,
+            c.gamma_estimates,
+            c.geometry_updates,
+            c.external_force_assemblies,
+            c.contact_formation_checks,
+            c.neighbour_searches,
+            c.break_checks,
+            c.law_evaluations,
+            c.load_evaluations,
+            c.stress_evaluations,
+            c.contacts_formed,
+            c.contacts_broken,
+            c.displacement_limited_steps,
+        ]);
+        w.bool(self.law_topology.is_some());
+        if let Some((v, n)) = self.law_topology {
+            w.u64s(&[v, n as u64]);
+        }
+        w.bool(self.power_of_last_step);
+        w.bool(self.step_power.is_some());
+        if let Some((a, b, d)) = self.step_power {
+            w.f64s(&[a, b, d]);
+        }
+        w.bool(self.rot.is_some());
+        if let Some(r) = &self.rot {
+            spins(&mut w, &r.omega);
+            spins(&mut w, &r.angle);
+            w.f64(r.beta);
+        }
+        let k = &self.contacts;
+        w.u64s(&k.i.iter().map(|&v| v as u64).collect::<Vec<_>>());
+        w.u64s(&k.j.iter().map(|&v| v as u64).collect::<Vec<_>>());
+        w.f64s(&k.touch);
+        vecs(&mut w, &k.normal);
+        w.f64s(&k.length);
+        w.f64s(&k.eta_hat);
+        w.u64(k.version);
+        w.u64s(
+            &k.image
+                .iter()
+                .flat_map(|im| {
+                    im.as_ref()
+                        .iter()
+                        .map(|&v| v as i64 as u64)
+                        .collect::<Vec<_>>()
+                })
+                .collect::<Vec<_>>(),
+        );
+        w.bool(self.search.is_some());
+        if let Some(s) = &self.search {
+            s.save_state(&mut w);
+        }
+        self.integrator.save_state(&mut w);
+        Ok(crate::checkpoint::frame(&w.into_bytes()))
+    }
+
+    /// Writes [`Self::checkpoint_bytes`] to `path` atomically (a temporary file in the
+    /// same folder, flushed to disk, renamed over `path`: a crash while writing keeps the
+    /// previous checkpoint whole).
+    ///
+    /// Errors: those of [`Self::checkpoint_bytes`], [`Error::Io`].
+    pub fn checkpoint(&mut self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        let bytes = self.checkpoint_bytes()?;
+        crate::checkpoint::write_atomic(path.as_ref(), &bytes)
+    }
+
+    /// Continues the run a checkpoint saved, in this simulation, which must be built as
+    /// the checkpointed one was (same particles' radii, masses and groups, rule, law,
+    /// integrator, loadings and domain): the steps that follow are bit-identical to those
+    /// of the uninterrupted run. On an error the simulation is unchanged.
+    ///
+    /// Errors: [`Error::Checkpoint`] for a file that is truncated, corrupted, not a
+    /// checkpoint, of a newer format, or of a simulation built otherwise.
+    pub fn restore_bytes(&mut self, bytes: &[u8]) -> Result<()>
+    where
+        T: Clone,
+    {
+        use crate::checkpoint::StateReader;
+        let payload = crate::checkpoint::unframe(bytes)?;
+        let mut r = StateReader::new(payload);
+        let bad = |what: String| Error::Checkpoint { what };
+        if r.u64()? != self.fingerprint() {
+            return Err(bad(
+                "it was taken from a simulation built otherwise (particles, rule, law, integrator, loadings or domain differ)".into(),
+            ));
+        }
+        let n = self.particles.len();
+        let vecs = |r: &mut StateReader<'_>, what: &str, count: usize| -> Result<Vec<S::Vector>> {
+            let f = r.f64s()?;
+            if f.len() != count * S::DIM {
+                return Err(bad(format!(
+                    "{what}: {} values for {count} of dimension {}",
+                    f.len(),
+                    S::DIM
+                )));
+            }
+            Ok(f.chunks(S::DIM)
+                .map(|c| {
+                    let mut v = S::Vector::ZERO;
+                    for (k, &q) in c.iter().enumerate() {
+                        v.set(k, q);
+                    }
+                    v
+                })
+                .collect())
+        };
+        let spins = |r: &mut StateReader<'_>, what: &str| -> Result<Vec<S::Spin>> {
+            let d = <S::Spin as Vector>::DIM;
+            let f = r.f64s()?;
+            if f.len() != n * d {
+                return Err(bad(format!("{what}: {} values for {n} particles", f.len())));
+            }
+            Ok(f.chunks(d)
+                .map(|c| {
+                    let mut v = S::Spin::ZERO;
+                    for (k, &q) in c.iter().enumerate() {
+                        v.set(k, q);
+                    }
+                    v
+                })
+                .collect())
+        };
+        let x = vecs(&mut r, "positions", n)?;
+        let v = vecs(&mut r, "velocities", n)?;
+        let time = r.f64()?;
+        let h0 = r.f64()?;
+        let l3 = r.f64s()?;
+        let (ra, rx, ry) = (r.f64s()?, r.f64s()?, r.f64s()?);
+        let limited = r.bool()?;
+        let arr3 = |a: &[f64]| -> Result<[f64; 3]> {
+            a.try_into()
+                .map_err(|_| bad("a reaction of other than 3 groups".into()))
+        };
+        if l3.len() != 3 {
+            return Err(bad("the last step's record".into()));
+        }
+        let last = StepInfo {
+            dt: l3[0],
+            stable_dt: l3[1],
+            regularisation_power: l3[2],
+            reaction: arr3(&ra)?,
+            reaction_x: arr3(&rx)?,
+            reaction_y: arr3(&ry)?,
+            displacement_limited: limited,
+        };
+        let cs = r.u64s()?;
+        if cs.len() != 14 {
+            return Err(bad(format!("{} counters, 14 expected", cs.len())));
+        }
+        let counters = Counters {
+            steps: cs[0],
+            psi_estimates: cs[1],
+            gamma_estimates: cs[2],
+            geometry_updates: cs[3],
+            external_force_assemblies: cs[4],
+            contact_formation_checks: cs[5],
+            neighbour_searches: cs[6],
+            break_checks: cs[7],
+            law_evaluations: cs[8],
+            load_evaluations: cs[9],
+            stress_evaluations: cs[10],
+            contacts_formed: cs[11],
+            contacts_broken: cs[12],
+            displacement_limited_steps: cs[13],
+        };
+        let law_topology = if r.bool()? {
+            let t = r.u64s()?;
+            if t.len() != 2 {
+                return Err(bad("the law's topology key".into()));
+            }
+            Some((t[0], t[1] as usize))
+        } else {
+            None
+        };
+        let power_of_last_step = r.bool()?;
+        let step_power = if r.bool()? {
+            let p = r.f64s()?;
+            if p.len() != 3 {
+                return Err(bad("the last step's power".into()));
+            }
+            Some((p[0], p[1], p[2]))
+        } else {
+            None
+        };
+        let rot = if r.bool()? {
+            let omega = spins(&mut r, "angular velocities")?;
+            let angle = spins(&mut r, "orientations")?;
+            Some((omega, angle, r.f64()?))
+        } else {
+            None
+        };
+        if rot.is_some() != self.rot.is_some() {
+            return Err(bad(
+                "spins saved where the scene has none, or the reverse".into()
+            ));
+        }
+        let idx = |w: Vec<u64>| -> Result<Vec<u32>> {
+            w.into_iter()
+                .map(|i| {
+                    u32::try_from(i)
+                        .ok()
+                        .filter(|&i| (i as usize) < n)
+                        .ok_or_else(|| bad(format!("contact names particle {i} of {n}")))
+                })
+                .collect()
+        };
+        let (ci, cj) = (idx(r.u64s()?)?, idx(r.u64s()?)?);
+        let m = ci.len();
+        let touch = r.f64s()?;
+        let normal = vecs(&mut r, "contact normals", m)?;
+        let length = r.f64s()?;
+        let eta_hat = r.f64s()?;
+        let version = r.u64()?;
+        let img = r.u64s()?;
+        let di = <S::Image as Default>::default().as_ref().len();
+        let periodic = self.contacts.periodic != crate::contact::Periodicity::None;
+        if cj.len() != m
+            || touch.len() != m
+            || length.len() != m
+            || eta_hat.len() != m
+            || img.len() != if periodic { m * di } else { 0 }
+        {
+            return Err(bad("the contact list's arrays differ in length".into()));
+        }
+        let image: Vec<S::Image> = img
+            .chunks(di.max(1))
+            .map(|c| {
+                let mut k = S::Image::default();
+                for (a, &q) in k.as_mut().iter_mut().zip(c) {
+                    *a = q as i64 as i32;
+                }
+                k
+            })
+            .collect();
+        let search = if r.bool()? {
+            let mut s = self
+                .search
+                .clone()
+                .ok_or_else(|| bad("a neighbour search saved where the scene has none".into()))?;
+            s.restore_state(&mut r, n)?;
+            Some(s)
+        } else {
+            None
+        };
+        if search.is_some() != self.search.is_some() {
+            return Err(bad(
+                "the scene has a neighbour search the checkpoint lacks".into()
+            ));
+        }
+        // The integrator last: its state is applied at the next step.
+        self.integrator.restore_state(&mut r)?;
+        r.finish()?;
+        // Everything read: commit.
+        {
+            let p = self.particles.split_mut();
+            p.x.copy_from_slice(&x);
+            p.v.copy_from_slice(&v);
+        }
+        self.time = time;
+        self.h0 = h0;
+        self.last = last;
+        self.counters = counters;
+        self.law_topology = law_topology;
+        self.power_of_last_step = power_of_last_step;
+        self.step_power = step_power;
+        if let (Some(dst), Some((omega, angle, beta))) = (self.rot.as_mut(), rot) {
+            dst.omega = omega;
+            dst.angle = angle;
+            dst.beta = beta;
+        }
+        let k = &mut self.contacts;
+        k.i = ci;
+        k.j = cj;
+        k.touch = touch;
+        k.normal = normal;
+        k.length = length;
+        k.eta_hat = eta_hat;
+        k.version = version;
+        k.image = image;
+        self.search = search;
+        self.last_observation = None;
+        Ok(())
+    }
+
+    /// [`Self::restore_bytes`] of a checkpoint file.
+    ///
+    /// Errors: [`Error::Io`], and those of [`Self::restore_bytes`].
+    pub fn restore(&mut self, path: impl AsRef<std::path::Path>) -> Result<()>
+    where
+        T: Clone,
+    {
+        let bytes = std::fs::read(path)?;
+        self.restore_bytes(&bytes)
+    }
+
     /// The particles.
     pub fn particles(&self) -> &T {
         &self.particles

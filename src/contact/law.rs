@@ -129,6 +129,13 @@ pub trait ContactLaw<S: Space = D2>: Send {
     fn tangential_ratio(&self) -> Option<f64> {
         None
     }
+    /// Whether the law's coefficients depend only on the current step's geometry and
+    /// state, so that a checkpoint of the simulation is complete without the law's own
+    /// state (default true). A law that carries state from step to step returns false,
+    /// and [`crate::Simulation::checkpoint`] refuses its scene.
+    fn checkpointable(&self) -> bool {
+        true
+    }
     /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
     fn dashpots(
         &self,
@@ -502,6 +509,9 @@ impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
     }
     fn is_constant(&self) -> bool {
         self.inner.is_constant()
+    }
+    fn checkpointable(&self) -> bool {
+        self.inner.checkpointable()
     }
     fn tangential_ratio(&self) -> Option<f64> {
         Some(self.beta)

@@ -621,6 +621,66 @@ impl<S: Space> NeighbourSearch<S> {
         self.rebuilds
     }
 
+    /// Writes the reference positions, the candidates in their order and the rebuild
+    /// count (a checkpoint).
+    pub(crate) fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f64s(
+            &self
+                .x_ref
+                .iter()
+                .flat_map(|p| (0..S::DIM).map(|k| p.get(k)))
+                .collect::<Vec<_>>(),
+        );
+        w.u64s(
+            &self
+                .candidates
+                .iter()
+                .flat_map(|&(i, j, k)| [i as u64, j as u64, k[0] as i64 as u64, k[1] as i64 as u64])
+                .collect::<Vec<_>>(),
+        );
+        w.u64(self.rebuilds);
+    }
+
+    /// Reads what [`Self::save_state`] wrote, for `n` particles.
+    pub(crate) fn restore_state(
+        &mut self,
+        r: &mut crate::checkpoint::StateReader<'_>,
+        n: usize,
+    ) -> Result<()> {
+        let bad = |what: &str| Error::Checkpoint {
+            what: format!("neighbour search: {what}"),
+        };
+        let x = r.f64s()?;
+        if !(x.is_empty() || x.len() == n * S::DIM) {
+            return Err(bad("reference positions of another particle count"));
+        }
+        let c = r.u64s()?;
+        if c.len() % 4 != 0 {
+            return Err(bad("malformed candidates"));
+        }
+        let mut candidates = Vec::with_capacity(c.len() / 4);
+        for q in c.chunks(4) {
+            let (i, j) = (q[0] as usize, q[1] as usize);
+            if i >= n || j >= n {
+                return Err(bad("a candidate names a particle beyond the count"));
+            }
+            candidates.push((i as u32, j as u32, [q[2] as i64 as i32, q[3] as i64 as i32]));
+        }
+        self.rebuilds = r.u64()?;
+        self.x_ref = x
+            .chunks(S::DIM)
+            .map(|c| {
+                let mut v = S::Vector::ZERO;
+                for (k, &q) in c.iter().enumerate() {
+                    v.set(k, q);
+                }
+                v
+            })
+            .collect();
+        self.candidates = candidates;
+        Ok(())
+    }
+
     /// The same search in a domain periodic along x (or x and y) with periods `p`.
     pub(crate) fn with_periods(mut self, p: Periods) -> Self {
         self.periods = Some(p);

@@ -93,6 +93,10 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
     fn name(&self) -> &'static str {
         "relaxed"
     }
+    // Its calibrated weights and the count to the next calibration live here.
+    fn checkpointable(&self) -> bool {
+        false
+    }
     fn needs(&self) -> Needs {
         self.base.needs()
     }

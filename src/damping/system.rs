@@ -385,6 +385,34 @@ impl SparseSystem {
         self.solve_in_place(rhs, 1)
     }
 
+    /// The reused factor and whether it is valid, when factor reuse is on (a checkpoint
+    /// saves it: the next solves are preconditioned by it).
+    pub fn factor_state(&self) -> Option<(Vec<f64>, bool)> {
+        self.reuse_tol
+            .map(|_| (self.l_values.clone(), self.factor_valid))
+    }
+    /// Puts back a factor [`Self::factor_state`] returned, after [`Self::build`] of the
+    /// same pattern.
+    ///
+    /// Errors: a factor of another size than the symbolic analysis's (`Err(())`).
+    #[allow(clippy::result_unit_err)]
+    pub fn restore_factor(&mut self, l: Vec<f64>, valid: bool) -> std::result::Result<(), ()> {
+        if l.len() != self.l_values.len() {
+            return Err(());
+        }
+        self.l_values = l;
+        self.factor_valid = valid;
+        Ok(())
+    }
+    /// The iterative solver's starting guess (the last solution).
+    pub fn warm(&self) -> &[f64] {
+        &self.warm
+    }
+    /// Sets the iterative solver's starting guess.
+    pub fn set_warm(&mut self, warm: Vec<f64>) {
+        self.warm = warm;
+    }
+
     /// Solves the assembled system for one right-hand side in place: with factor reuse
     /// enabled and a factor of the same pattern at hand, by conjugate gradients
     /// preconditioned with that (older) factor, falling back to a fresh factorisation when

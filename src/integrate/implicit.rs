@@ -38,6 +38,11 @@ struct DampingSolver {
     contact_key: Option<(u64, usize)>,
     /// Particle pairs the sparsity pattern covers (a superset of the contacts).
     pattern_pairs: HashSet<(u32, u32)>,
+    /// The positions the pattern and its ordering were built from, flattened (a
+    /// checkpoint rebuilds the same symbolic analysis from them).
+    pattern_x: Vec<f64>,
+    /// A checkpoint's solver state, applied at the next step (it needs that step's system).
+    pending: Option<PendingState>,
     dofs: DofMap,
     sys: SparseSystem,
     rhs: Vec<f64>,
@@ -65,10 +70,167 @@ fn kind<S: Space>(m: GroupMotion<S>) -> u8 {
     }
 }
 
+/// A checkpoint's damping-solver state (see [`DampingSolver::save_state`]).
+#[derive(Debug, Clone)]
+struct PendingState {
+    dof_key: (usize, [u8; 3], bool, usize),
+    contact_key: (u64, usize),
+    pairs: Vec<(u32, u32)>,
+    x: Vec<f64>,
+    factor: Option<(Vec<f64>, bool)>,
+    warm: Vec<f64>,
+}
+
 impl DampingSolver {
+    /// Writes the pattern (its pairs in order and the positions its ordering came from),
+    /// the keys that keep it, the reused factor and the iterative solver's starting guess.
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        let pending = self.pending.clone();
+        let state = pending.or_else(|| {
+            let (Some(dof_key), Some(contact_key)) = (self.dof_key, self.contact_key) else {
+                return None;
+            };
+            let mut pairs: Vec<(u32, u32)> = self.pattern_pairs.iter().copied().collect();
+            pairs.sort_unstable();
+            Some(PendingState {
+                dof_key,
+                contact_key,
+                pairs,
+                x: self.pattern_x.clone(),
+                factor: self.sys.factor_state(),
+                warm: self.sys.warm().to_vec(),
+            })
+        });
+        w.bool(state.is_some());
+        let Some(s) = state else { return };
+        let (n, k, spins, dim) = s.dof_key;
+        w.u64s(&[
+            n as u64,
+            k[0] as u64,
+            k[1] as u64,
+            k[2] as u64,
+            spins as u64,
+            dim as u64,
+        ]);
+        w.u64s(&[s.contact_key.0, s.contact_key.1 as u64]);
+        w.u64s(
+            &s.pairs
+                .iter()
+                .flat_map(|&(i, j)| [i as u64, j as u64])
+                .collect::<Vec<_>>(),
+        );
+        w.f64s(&s.x);
+        w.bool(s.factor.is_some());
+        if let Some((l, valid)) = &s.factor {
+            w.f64s(l);
+            w.bool(*valid);
+        }
+        w.f64s(&s.warm);
+    }
+
+    /// Reads what [`Self::save_state`] wrote; the next step rebuilds the same pattern.
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        let bad = |what: &str| Error::Checkpoint {
+            what: format!("damping solver state: {what}"),
+        };
+        self.dof_key = None;
+        self.contact_key = None;
+        self.pending = None;
+        if !r.bool()? {
+            return Ok(());
+        }
+        let k = r.u64s()?;
+        let c = r.u64s()?;
+        let flat = r.u64s()?;
+        if k.len() != 6 || c.len() != 2 || flat.len() % 2 != 0 {
+            return Err(bad("malformed keys"));
+        }
+        let byte = |v: u64| u8::try_from(v).map_err(|_| bad("a motion kind out of range"));
+        let pairs = flat
+            .chunks(2)
+            .map(|p| {
+                Ok((
+                    u32::try_from(p[0]).map_err(|_| bad("pair index"))?,
+                    u32::try_from(p[1]).map_err(|_| bad("pair index"))?,
+                ))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let x = r.f64s()?;
+        let factor = if r.bool()? {
+            let l = r.f64s()?;
+            Some((l, r.bool()?))
+        } else {
+            None
+        };
+        let warm = r.f64s()?;
+        self.pending = Some(PendingState {
+            dof_key: (
+                k[0] as usize,
+                [byte(k[1])?, byte(k[2])?, byte(k[3])?],
+                k[4] != 0,
+                k[5] as usize,
+            ),
+            contact_key: (c[0], c[1] as usize),
+            pairs,
+            x,
+            factor,
+            warm,
+        });
+        Ok(())
+    }
+
+    /// Rebuilds the checkpoint's pattern from its pairs and positions, then its factor and
+    /// starting guess.
+    fn apply_pending<S: Space>(&mut self, sys: &StepSystem<'_, S>, p: PendingState) -> Result<()> {
+        let bad = |what: &str| Error::Checkpoint {
+            what: format!("damping solver state: {what}"),
+        };
+        if p.x.len() != sys.x.len() * S::DIM || p.dof_key.0 != sys.x.len() || p.dof_key.3 != S::DIM
+        {
+            return Err(bad("built for another particle count or dimension"));
+        }
+        self.build_dofs(sys);
+        let x: Vec<S::Vector> =
+            p.x.chunks(S::DIM)
+                .map(|c| {
+                    let mut v = S::Vector::ZERO;
+                    for (k, &q) in c.iter().enumerate() {
+                        v.set(k, q);
+                    }
+                    v
+                })
+                .collect();
+        self.pattern_pairs = p.pairs.iter().copied().collect();
+        let ordering = if self.sys.iterative.is_some() {
+            OrderingPolicy::PatternOnly
+        } else {
+            OrderingPolicy::BestOfNestedDissectionAndAmd
+        };
+        self.sys.build(&self.dofs, &p.pairs, ordering, &x)?;
+        self.pattern_x = p.x;
+        self.rhs.resize(self.dofs.ndof, 0.0);
+        self.dof_key = Some(p.dof_key);
+        // Contacts that formed or broke after the checkpointed solve are left to `prepare`,
+        // as the uninterrupted run leaves them.
+        self.contact_key = Some(p.contact_key);
+        if (sys.contacts.topology_version(), sys.contacts.len()) == p.contact_key {
+            self.compute_slots(sys);
+        }
+        if let Some((l, valid)) = p.factor {
+            self.sys
+                .restore_factor(l, valid)
+                .map_err(|_| bad("a factor of another size"))?;
+        }
+        self.sys.set_warm(p.warm);
+        Ok(())
+    }
+
     /// Rebuilds the dof map and the symbolic analysis if the pattern changed; refreshes
     /// the prescribed velocities in any case.
     fn prepare<S: Space>(&mut self, sys: &StepSystem<'_, S>) -> Result<()> {
+        if let Some(p) = self.pending.take() {
+            self.apply_pending(sys, p)?;
+        }
         let n = sys.x.len();
         let kinds = [
             kind(sys.motions[0]),
@@ -180,7 +342,12 @@ impl DampingSolver {
                 pp.insert((i.min(j) as u32, i.max(j) as u32));
             }
         });
-        let pairs: Vec<(u32, u32)> = self.pattern_pairs.iter().copied().collect();
+        let mut pairs: Vec<(u32, u32)> = self.pattern_pairs.iter().copied().collect();
+        // In a fixed order (the set's is per process), which a checkpoint can repeat.
+        pairs.sort_unstable();
+        self.pattern_x.clear();
+        self.pattern_x
+            .extend(sys.x.iter().flat_map(|p| (0..S::DIM).map(|k| p.get(k))));
         self.sys.stats.symbolic_s += t.elapsed().as_secs_f64();
         let ordering = if self.sys.iterative.is_some() {
             OrderingPolicy::PatternOnly
@@ -492,6 +659,12 @@ impl<S: Space> Integrator<S> for BackwardEuler {
     fn name(&self) -> &'static str {
         "backward Euler"
     }
+    fn save_state(&mut self, w: &mut crate::checkpoint::StateWriter) {
+        self.solver.save_state(w);
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        self.solver.restore_state(r)
+    }
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.sys.stats)
     }
@@ -778,6 +951,14 @@ impl InertiaFree {
 impl<S: Space> Integrator<S> for InertiaFree {
     fn name(&self) -> &'static str {
         "inertia-free"
+    }
+    fn save_state(&mut self, w: &mut crate::checkpoint::StateWriter) {
+        w.f64(self.current);
+        self.solver.save_state(w);
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        self.current = r.f64()?;
+        self.solver.restore_state(r)
     }
     fn solver_stats(&self) -> Option<SolverStats> {
         Some(self.solver.sys.stats)

@@ -245,6 +245,18 @@ pub trait Integrator<S: Space = D2>: Send {
     }
     /// Advances the system by one step.
     fn step(&mut self, sys: StepSystem<'_, S>) -> Result<StepInfo>;
+    /// Writes the state the integrator carries from one step to the next (what its
+    /// settings do not fix: an adaptive increment, a damping pattern and its ordering, a
+    /// reused factor, an iterative solver's starting guess) for a checkpoint
+    /// ([`crate::checkpoint`]). Default: none (a stateless scheme).
+    fn save_state(&mut self, _w: &mut crate::checkpoint::StateWriter) {}
+    /// Reads back what [`Self::save_state`] wrote, so that the next step is bit-identical
+    /// to the uninterrupted run's.
+    ///
+    /// Errors: [`crate::Error::Checkpoint`] for a state that does not fit.
+    fn restore_state(&mut self, _r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// How the explicit step is chosen.

@@ -1,0 +1,267 @@
+//! Restart files: [`crate::Simulation::checkpoint`] writes the complete state of a run,
+//! [`crate::Simulation::restore`] continues an identically built simulation from it, and
+//! the continued run is bit-identical to the uninterrupted one (tests/checkpoint.rs).
+//!
+//! **What is saved**: positions and velocities; the contact list (pairs, touching
+//! distances, normals, lengths, coefficients, image shifts, topology version); the
+//! neighbour search (reference positions, candidate pairs in their order, rebuild count);
+//! particle spins and orientations and the tangential ratio; time, initial height, the
+//! last step's record, the counters and the power bookkeeping of the last step; and the
+//! integrator's state ([`crate::integrate::Integrator::save_state`]): the inertia-free
+//! step's adaptive increment and previous velocities, and for the implicit schemes the
+//! damping matrix's pattern and the positions its ordering was computed from, the reused
+//! factor and the iterative solver's starting guess. What the builder fixes (radii,
+//! masses, groups, the rule, the law, the integrator's settings, the loadings, the
+//! domain) is not saved but fingerprinted: restoring into a simulation built otherwise is
+//! refused ([`Error::Checkpoint`]).
+//!
+//! **The file** (format version [`VERSION`]): the magic bytes `VISCODEM-CHECKPOINT`, the
+//! format version (u32), the payload's length (u64), the payload (little-endian numbers,
+//! `f64` by their bits), and the FNV-1a 64-bit hash of the payload. It is written to a
+//! temporary file in the same folder, flushed to disk and renamed over the target, so a
+//! crash while writing leaves the previous checkpoint whole. A truncated file, a checksum
+//! that does not match, a file that is not a checkpoint and a newer format version are
+//! refused, each with [`Error::Checkpoint`] saying which. Version 1 is the first: there
+//! is no older format to read yet.
+//!
+//! Not yet checkpointable (refused with [`Error::UnsupportedEffect`]): periodic cells
+//! (`Domain::Periodic`) and laws that keep state between steps and do not declare how to
+//! save it (the relaxed law, [`crate::contact::ContactLaw::checkpointable`]).
+
+use crate::error::{Error, Result};
+
+/// The checkpoint format version this crate writes (and the newest it reads).
+pub const VERSION: u32 = 1;
+
+const MAGIC: &[u8] = b"VISCODEM-CHECKPOINT";
+
+fn bad(what: impl Into<String>) -> Error {
+    Error::Checkpoint { what: what.into() }
+}
+
+/// FNV-1a 64-bit hash (the checkpoint's checksum).
+pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// The payload being written: little-endian numbers, `f64` by their bits.
+#[derive(Debug, Default)]
+pub struct StateWriter {
+    buf: Vec<u8>,
+}
+
+impl StateWriter {
+    /// Appends a `u64`.
+    pub fn u64(&mut self, v: u64) {
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+    /// Appends an `f64` (its bits: restored exactly, NaN payloads included).
+    pub fn f64(&mut self, v: f64) {
+        self.u64(v.to_bits());
+    }
+    /// Appends a `bool`.
+    pub fn bool(&mut self, v: bool) {
+        self.u64(v as u64);
+    }
+    /// Appends a length-prefixed slice of `f64`.
+    pub fn f64s(&mut self, v: &[f64]) {
+        self.u64(v.len() as u64);
+        for &x in v {
+            self.f64(x);
+        }
+    }
+    /// Appends a length-prefixed slice of `u64`.
+    pub fn u64s(&mut self, v: &[u64]) {
+        self.u64(v.len() as u64);
+        for &x in v {
+            self.u64(x);
+        }
+    }
+    /// Appends a length-prefixed string.
+    pub fn str(&mut self, s: &str) {
+        self.u64(s.len() as u64);
+        self.buf.extend_from_slice(s.as_bytes());
+    }
+    /// The payload.
+    pub(crate) fn into_bytes(self) -> Vec<u8> {
+        self.buf
+    }
+}
+
+/// The payload being read back, every read bounds-checked.
+#[derive(Debug)]
+pub struct StateReader<'a> {
+    buf: &'a [u8],
+    at: usize,
+}
+
+impl<'a> StateReader<'a> {
+    pub(crate) fn new(buf: &'a [u8]) -> Self {
+        Self { buf, at: 0 }
+    }
+    /// Reads a `u64`.
+    ///
+    /// Errors: [`Error::Checkpoint`] past the end of the payload.
+    pub fn u64(&mut self) -> Result<u64> {
+        let end = self.at + 8;
+        let b = self.buf.get(self.at..end).ok_or_else(|| {
+            bad(format!(
+                "payload ends at byte {} inside a value",
+                self.buf.len()
+            ))
+        })?;
+        self.at = end;
+        Ok(u64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+    }
+    /// Reads an `f64`.
+    ///
+    /// Errors: as [`Self::u64`].
+    pub fn f64(&mut self) -> Result<f64> {
+        Ok(f64::from_bits(self.u64()?))
+    }
+    /// Reads a `bool`.
+    ///
+    /// Errors: as [`Self::u64`], or a value other than 0 and 1.
+    pub fn bool(&mut self) -> Result<bool> {
+        match self.u64()? {
+            0 => Ok(false),
+            1 => Ok(true),
+            v => Err(bad(format!("{v} where a flag was expected"))),
+        }
+    }
+    /// A length prefix, checked against what is left (`size` bytes per element).
+    fn len(&mut self, size: usize) -> Result<usize> {
+        let n = self.u64()? as usize;
+        if n.checked_mul(size)
+            .is_none_or(|b| b > self.buf.len() - self.at)
+        {
+            return Err(bad(format!(
+                "a length of {n} runs past the end of the payload"
+            )));
+        }
+        Ok(n)
+    }
+    /// Reads a length-prefixed `f64` slice.
+    ///
+    /// Errors: as [`Self::u64`].
+    pub fn f64s(&mut self) -> Result<Vec<f64>> {
+        let n = self.len(8)?;
+        (0..n).map(|_| self.f64()).collect()
+    }
+    /// Reads a length-prefixed `u64` slice.
+    ///
+    /// Errors: as [`Self::u64`].
+    pub fn u64s(&mut self) -> Result<Vec<u64>> {
+        let n = self.len(8)?;
+        (0..n).map(|_| self.u64()).collect()
+    }
+    /// Reads a length-prefixed string.
+    ///
+    /// Errors: as [`Self::u64`], or bytes that are not UTF-8.
+    pub fn str(&mut self) -> Result<String> {
+        let n = self.len(1)?;
+        let s = std::str::from_utf8(&self.buf[self.at..self.at + n])
+            .map_err(|_| bad("a name that is not UTF-8"))?
+            .to_string();
+        self.at += n;
+        Ok(s)
+    }
+    /// Checks that the whole payload was read.
+    pub(crate) fn finish(&self) -> Result<()> {
+        if self.at == self.buf.len() {
+            Ok(())
+        } else {
+            Err(bad(format!(
+                "{} bytes left over after the state",
+                self.buf.len() - self.at
+            )))
+        }
+    }
+}
+
+/// Frames a payload: magic, version, length, payload, checksum.
+pub(crate) fn frame(payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(payload.len() + MAGIC.len() + 20);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(payload);
+    out.extend_from_slice(&fnv1a(payload).to_le_bytes());
+    out
+}
+
+/// The payload of a framed checkpoint, after checking its magic, version, length and
+/// checksum.
+///
+/// Errors: [`Error::Checkpoint`] naming what is wrong.
+pub(crate) fn unframe(bytes: &[u8]) -> Result<&[u8]> {
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(bad(
+            "not a viscodem checkpoint (no VISCODEM-CHECKPOINT header)",
+        ));
+    }
+    let rest = &bytes[MAGIC.len()..];
+    if rest.len() < 12 {
+        return Err(bad("truncated: the header ends early"));
+    }
+    let version = u32::from_le_bytes(rest[..4].try_into().unwrap_or([0; 4]));
+    if version > VERSION {
+        return Err(bad(format!(
+            "format version {version} is newer than this crate's {VERSION}: use a newer viscodem"
+        )));
+    }
+    if version == 0 {
+        return Err(bad("format version 0 does not exist"));
+    }
+    let len = u64::from_le_bytes(rest[4..12].try_into().unwrap_or([0; 8])) as usize;
+    let body = &rest[12..];
+    if body.len() < len.saturating_add(8) {
+        return Err(bad(format!(
+            "truncated: {} bytes of payload and checksum, {} expected",
+            body.len(),
+            len.saturating_add(8)
+        )));
+    }
+    if body.len() > len + 8 {
+        return Err(bad(format!(
+            "{} bytes after the checksum",
+            body.len() - len - 8
+        )));
+    }
+    let payload = &body[..len];
+    let sum = u64::from_le_bytes(body[len..len + 8].try_into().unwrap_or([0; 8]));
+    if sum != fnv1a(payload) {
+        return Err(bad("checksum mismatch: the file is corrupted"));
+    }
+    Ok(payload)
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder, flushed to
+/// disk, renamed over `path` (and the folder flushed where the platform allows).
+///
+/// Errors: [`Error::Io`].
+pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    std::fs::create_dir_all(&dir)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "checkpoint".into());
+    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Ok(d) = std::fs::File::open(&dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}

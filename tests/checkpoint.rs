@@ -1,0 +1,351 @@
+//! Restart files (`viscodem::checkpoint`): a run stopped at step k and continued from its
+//! checkpoint is bit-identical to the uninterrupted run, for every integrator, bounded
+//! and periodic-along-x domains, 1 and 2 threads, with the checkpoint taken while
+//! contacts form, with a reused factor, with the iterative solver's warm start and after
+//! particles have wrapped through the seam; bad files are refused with what is wrong.
+
+use glam::DVec2;
+use viscodem::contact::{ContactRule, Corrected, Exact, Raw, Tangential};
+use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+use viscodem::loading::{GroupVelocity, Transmission, UniaxialStress};
+use viscodem::scene::{paper_specimen, shear_layer, PackingParams};
+use viscodem::{Domain, Error, Group, ParticleStorage, Particles, Simulation};
+
+type Sim = Simulation<Particles>;
+
+/// Implicit steps before and after the checkpoint (contacts form in between:
+/// `contacts_form_across_the_checkpoint`).
+const IMPLICIT: (usize, usize) = (8, 4);
+
+/// Platen strain per inertia-free step.
+const STRAIN_STEP: f64 = 5e-3;
+
+/// Positions, velocities, contact pairs, coefficients (bits), time (bits), steps.
+type State = (Vec<u64>, Vec<u64>, Vec<(u32, u32)>, Vec<u64>, u64, u64);
+
+/// An integrator factory, by name.
+type Factory = (&'static str, Box<dyn Fn() -> Box<dyn Integrator>>);
+
+/// Everything a step can change, by bits.
+fn state(sim: &Sim) -> State {
+    let bits = |v: &[DVec2]| {
+        v.iter()
+            .flat_map(|p| [p.x.to_bits(), p.y.to_bits()])
+            .collect()
+    };
+    let c = sim.contacts();
+    (
+        bits(sim.particles().positions()),
+        bits(sim.particles().velocities()),
+        c.first()
+            .iter()
+            .copied()
+            .zip(c.second().iter().copied())
+            .collect(),
+        c.eta_hat().iter().map(|v| v.to_bits()).collect(),
+        sim.time().to_bits(),
+        sim.counters().steps,
+    )
+}
+
+/// Runs `build` for `k + m` steps uninterrupted, and for `k` steps, a checkpoint, a fresh
+/// build restored from it and `m` more: the two end states must be identical bits, and so
+/// must the observations.
+fn restart_is_exact(name: &str, build: &dyn Fn() -> Sim, k: usize, m: usize) {
+    let mut whole = build();
+    for _ in 0..k + m {
+        whole.step().unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+    let mut first = build();
+    for _ in 0..k {
+        first.step().unwrap();
+    }
+    let bytes = first.checkpoint_bytes().unwrap();
+    // The run that took the checkpoint goes on unchanged, too.
+    let mut resumed = build();
+    resumed.restore_bytes(&bytes).unwrap();
+    assert_eq!(
+        state(&resumed).0,
+        state(&first).0,
+        "{name}: restored positions"
+    );
+    for _ in 0..m {
+        first.step().unwrap();
+        resumed.step().unwrap();
+    }
+    let (a, b, c) = (state(&whole), state(&resumed), state(&first));
+    assert!(
+        a == b,
+        "{name}: the resumed run differs from the uninterrupted one"
+    );
+    assert!(a == c, "{name}: taking a checkpoint changed the run");
+    let (oa, ob) = (whole.observe().unwrap(), resumed.observe().unwrap());
+    assert_eq!(oa.eta_meas.to_bits(), ob.eta_meas.to_bits(), "{name}");
+    assert_eq!(whole.counters(), resumed.counters(), "{name}");
+}
+
+/// A 300-disk specimen (the paper's recipe) in compression with new contacts forming on
+/// touch: the checkpoint is taken in the middle of the contact formation.
+fn paper(integ: &dyn Fn() -> Box<dyn Integrator>, threads: usize, law: &str) -> Sim {
+    static SPEC: std::sync::OnceLock<viscodem::scene::Specimen> = std::sync::OnceLock::new();
+    let spec = SPEC.get_or_init(|| {
+        viscodem::scene::disordered_packing(&PackingParams {
+            n: 300,
+            stages: 20,
+            sweeps: 150,
+            ..PackingParams::default()
+        })
+        .unwrap()
+    });
+    let b = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .rule(ContactRule::default())
+        .threads(threads)
+        .integrator_boxed(integ())
+        .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap());
+    match law {
+        "raw" => b.law(Raw::matching_eq9(1.0).unwrap()),
+        "exact" => b.law(Exact::new(1.0).unwrap()),
+        "tangential" => b.law(Tangential::new(Corrected::new(1.0).unwrap(), 0.3).unwrap()),
+        _ => b.law(Corrected::new(1.0).unwrap()),
+    }
+    .build()
+    .unwrap()
+}
+
+#[test]
+fn restart_is_bit_identical_for_every_integrator_and_thread_count() {
+    let integrators: Vec<Factory> = vec![
+        (
+            "explicit",
+            Box::new(|| Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap())),
+        ),
+        (
+            "backward Euler",
+            Box::new(|| Box::new(BackwardEuler::new(20.0).unwrap())),
+        ),
+        (
+            "inertia-free",
+            Box::new(|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap())),
+        ),
+        (
+            "inertia-free, reused factor",
+            Box::new(|| {
+                Box::new(
+                    InertiaFree::new(StepControl::Strain(STRAIN_STEP))
+                        .unwrap()
+                        .with_factor_reuse(1e-10)
+                        .unwrap(),
+                )
+            }),
+        ),
+        (
+            "inertia-free, iterative",
+            Box::new(|| {
+                Box::new(
+                    InertiaFree::new(StepControl::Strain(STRAIN_STEP))
+                        .unwrap()
+                        .with_iterative_solver(1e-10, 5000)
+                        .unwrap(),
+                )
+            }),
+        ),
+    ];
+    for (name, integ) in &integrators {
+        let steps = if name.starts_with("explicit") {
+            (200, 50)
+        } else {
+            (12, 6)
+        };
+        for threads in [1, 2] {
+            restart_is_exact(
+                &format!("{name}, {threads} thread(s)"),
+                &|| paper(integ.as_ref(), threads, "corrected"),
+                steps.0,
+                steps.1,
+            );
+        }
+    }
+    let inertia_free: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap());
+    for law in ["raw", "exact", "tangential"] {
+        restart_is_exact(law, &|| paper(inertia_free, 1, law), IMPLICIT.0, IMPLICIT.1);
+    }
+}
+
+/// The reused factor and the iterative solver are in use across the checkpoint (else the
+/// test above would not test them).
+#[test]
+fn factor_reuse_and_warm_starts_are_exercised() {
+    let reuse: &dyn Fn() -> Box<dyn Integrator> = &|| {
+        Box::new(
+            InertiaFree::new(StepControl::Strain(STRAIN_STEP))
+                .unwrap()
+                .with_factor_reuse(1e-10)
+                .unwrap(),
+        )
+    };
+    let iterative: &dyn Fn() -> Box<dyn Integrator> = &|| {
+        Box::new(
+            InertiaFree::new(StepControl::Strain(STRAIN_STEP))
+                .unwrap()
+                .with_iterative_solver(1e-10, 5000)
+                .unwrap(),
+        )
+    };
+    for (integ, reused) in [(reuse, true), (iterative, false)] {
+        let mut sim = paper(integ, 1, "corrected");
+        for _ in 0..IMPLICIT.0 + IMPLICIT.1 {
+            sim.step().unwrap();
+        }
+        let s = sim.solver_stats().unwrap();
+        if reused {
+            assert!(s.reused_factor_solves > 0, "{s:?}");
+        } else {
+            assert!(s.iterative_solves > 0, "{s:?}");
+        }
+    }
+}
+
+/// Contacts do form across the checkpoint (else the test above would not test that).
+#[test]
+fn contacts_form_across_the_checkpoint() {
+    let integ: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap());
+    let mut sim = paper(integ, 1, "corrected");
+    for _ in 0..IMPLICIT.0 {
+        sim.step().unwrap();
+    }
+    let before = sim.counters().contacts_formed;
+    for _ in 0..IMPLICIT.1 {
+        sim.step().unwrap();
+    }
+    assert!(before > 0 && sim.counters().contacts_formed > before);
+}
+
+/// A shear layer periodic along x whose top wall drifts by more than a period: the
+/// checkpoint is taken after particles have wrapped through the seam.
+#[test]
+fn restart_is_bit_identical_across_the_seam() {
+    let layer = shear_layer(
+        &PackingParams {
+            n: 300,
+            phi: 0.88,
+            stages: 20,
+            sweeps: 150,
+            ..PackingParams::default()
+        },
+        1.5,
+    )
+    .unwrap();
+    let w = layer.width;
+    let build = || {
+        Simulation::builder(layer.particles.clone())
+            .domain(Domain::periodic_x(w).unwrap())
+            .contacts(layer.bonds.clone())
+            .law(Corrected::new(1.0).unwrap())
+            .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+            .loading(GroupVelocity::new(Group::Top, DVec2::new(0.2 * w, 0.0)).unwrap())
+            .loading(GroupVelocity::new(Group::Bottom, DVec2::ZERO).unwrap())
+            .build()
+            .unwrap()
+    };
+    let mut probe = build();
+    for _ in 0..8 {
+        probe.step().unwrap();
+    }
+    let top = probe
+        .particles()
+        .groups()
+        .iter()
+        .position(|&g| g == Group::Top)
+        .unwrap();
+    assert!(
+        probe.particles().positions()[top].x < layer.particles.positions()[top].x,
+        "the top has wrapped through the seam"
+    );
+    restart_is_exact("periodic along x", &build, 8, 4);
+}
+
+/// Bad files: truncated, a flipped byte, a foreign file, a newer version, an empty file,
+/// and a checkpoint of a simulation built otherwise; each refused with what is wrong,
+/// the simulation unchanged. A file written with `checkpoint` reads back.
+#[test]
+fn bad_checkpoints_are_refused() {
+    let integ: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap());
+    let mut sim = paper(integ, 1, "corrected");
+    for _ in 0..3 {
+        sim.step().unwrap();
+    }
+    let good = sim.checkpoint_bytes().unwrap();
+    let mut target = paper(integ, 1, "corrected");
+    let before = state(&target);
+    let says = |bytes: &[u8], want: &str, target: &mut Sim| match target.restore_bytes(bytes) {
+        Err(Error::Checkpoint { what }) => assert!(what.contains(want), "{what}"),
+        other => panic!("{want}: {other:?}"),
+    };
+    says(&good[..good.len() / 2], "truncated", &mut target);
+    says(&good[..10], "not a viscodem checkpoint", &mut target);
+    let mut flipped = good.clone();
+    let k = flipped.len() / 2;
+    flipped[k] ^= 0x10;
+    says(&flipped, "checksum", &mut target);
+    says(
+        b"# viscodem scene\nformat = 1\n",
+        "not a viscodem checkpoint",
+        &mut target,
+    );
+    says(&[], "not a viscodem checkpoint", &mut target);
+    let mut newer = good.clone();
+    newer[19] = 9; // the version, after the 19 magic bytes
+    says(&newer, "newer", &mut target);
+    let mut extra = good.clone();
+    extra.push(0);
+    says(&extra, "after the checksum", &mut target);
+    let mut other = paper(integ, 1, "exact");
+    says(&good, "built otherwise", &mut other);
+    assert!(
+        state(&target) == before,
+        "a refused restore changes nothing"
+    );
+
+    let dir = std::env::temp_dir().join(format!("viscodem-ckpt-{}", std::process::id()));
+    let path = dir.join("run.ckpt");
+    sim.checkpoint(&path).unwrap();
+    sim.checkpoint(&path).unwrap(); // over the previous one
+    target.restore(&path).unwrap();
+    assert!(state(&target) == state(&sim));
+    let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+    assert_eq!(left.len(), 1, "no temporary file left behind");
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(matches!(
+        target.restore(dir.join("missing")),
+        Err(Error::Io(_))
+    ));
+}
+
+/// Scenes a checkpoint cannot hold yet are refused, not saved incomplete.
+#[test]
+fn relaxed_law_checkpoint_is_refused() {
+    use viscodem::experiment::LawChoice;
+    let spec = paper_specimen().unwrap();
+    let mut sim = Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .law_boxed(
+            LawChoice::Relaxed {
+                layer: 1.0,
+                every: 10,
+            }
+            .build(1.0)
+            .unwrap(),
+        )
+        .integrator(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap())
+        .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
+        .build()
+        .unwrap();
+    assert!(matches!(
+        sim.checkpoint_bytes(),
+        Err(Error::UnsupportedEffect { .. })
+    ));
+}
