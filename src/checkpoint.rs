@@ -79,6 +79,11 @@ impl StateWriter {
             self.u64(x);
         }
     }
+    /// Appends length-prefixed bytes.
+    pub fn bytes(&mut self, b: &[u8]) {
+        self.u64(b.len() as u64);
+        self.buf.extend_from_slice(b);
+    }
     /// Appends a length-prefixed string.
     pub fn str(&mut self, s: &str) {
         self.u64(s.len() as u64);
@@ -156,6 +161,15 @@ impl<'a> StateReader<'a> {
     pub fn u64s(&mut self) -> Result<Vec<u64>> {
         let n = self.len(8)?;
         (0..n).map(|_| self.u64()).collect()
+    }
+    /// Reads length-prefixed bytes.
+    ///
+    /// Errors: as [`Self::u64`].
+    pub fn bytes(&mut self) -> Result<&'a [u8]> {
+        let n = self.len(1)?;
+        let b = &self.buf[self.at..self.at + n];
+        self.at += n;
+        Ok(b)
     }
     /// Reads a length-prefixed string.
     ///

@@ -34,6 +34,14 @@ use serde::Deserialize;
 /// The scene format version this crate writes and reads.
 pub const FORMAT_VERSION: u32 = 1;
 
+/// The first string of a scene run's checkpoint (the scene, its folder, the CSV rows so
+/// far, then the simulation's checkpoint).
+const SCENE_RUN_TAG: &str = "viscodem scene run";
+
+/// What a scene run's checkpoint carries back: the CSV rows, the simulation's
+/// checkpoint, the scene's folder.
+type Resume = (Vec<String>, Vec<u8>, std::path::PathBuf);
+
 /// A parsed, validated scene file (module docs).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -221,6 +229,11 @@ pub struct OutputSpec {
     pub svg: Option<String>,
     /// Steps between observation rows (a single run; default 1).
     pub every: Option<u64>,
+    /// Checkpoint path of a single run (written atomically; `viscodem resume` continues
+    /// from it). Written every `checkpoint_every` steps and when the run is interrupted.
+    pub checkpoint: Option<String>,
+    /// Steps between checkpoints (needs `checkpoint`).
+    pub checkpoint_every: Option<u64>,
 }
 
 /// What a run reports as it goes (for progress bars).
@@ -243,6 +256,9 @@ pub struct SceneOutcome {
     pub steps: u64,
     /// Runs.
     pub runs: usize,
+    /// True when the run stopped on an interrupt (its checkpoint written) before its stop
+    /// condition.
+    pub interrupted: bool,
 }
 
 /// FNV-1a 64-bit hash of `text` (identifies a scene in the outputs; not cryptographic).
@@ -646,6 +662,12 @@ impl SceneFile {
                         "inconsistent: a series records every record_every of strain",
                     ));
                 }
+                if self.output.checkpoint.is_some() {
+                    return Err(self.at("output", 0).err(
+                        "checkpoint",
+                        "inconsistent: a series is not checkpointed (a single run is)",
+                    ));
+                }
             }
             None => {
                 let law = self.law.as_ref().ok_or_else(|| {
@@ -690,6 +712,19 @@ impl SceneFile {
                     return Err(self
                         .at("output", 0)
                         .err("every", "0 is out of range: at least 1"));
+                }
+                let out = self.at("output", 0);
+                if self.output.checkpoint_every == Some(0) {
+                    return Err(out.err("checkpoint_every", "0 is out of range: at least 1"));
+                }
+                if self.output.checkpoint_every.is_some() {
+                    out.require("checkpoint", &self.output.checkpoint, "by checkpoint_every")?;
+                }
+                if law.kind == "relaxed" && self.output.checkpoint.is_some() {
+                    return Err(out.err(
+                        "checkpoint",
+                        "inconsistent: the relaxed law is not checkpointed yet",
+                    ));
                 }
             }
         }
@@ -861,13 +896,72 @@ impl SceneFile {
     pub fn run(
         &self,
         base: &std::path::Path,
+        progress: impl FnMut(Progress),
+    ) -> Result<SceneOutcome> {
+        self.run_controlled(base, progress, None)
+    }
+
+    /// [`Self::run`], stopping early when `interrupt` becomes true: a single run then
+    /// writes its checkpoint (if the scene names one) and its outputs so far, and reports
+    /// `interrupted`.
+    ///
+    /// Errors: as [`Self::run`].
+    pub fn run_controlled(
+        &self,
+        base: &std::path::Path,
         mut progress: impl FnMut(Progress),
+        interrupt: Option<&std::sync::atomic::AtomicBool>,
     ) -> Result<SceneOutcome> {
         let outcome = if self.dimension == 2 {
-            self.run_in::<D2>(base, &mut progress)?
+            self.run_in::<D2>(base, &mut progress, interrupt, None)?
         } else {
-            self.run_in::<D3>(base, &mut progress)?
+            self.run_in::<D3>(base, &mut progress, interrupt, None)?
         };
+        self.write_outputs(&outcome)?;
+        Ok(outcome)
+    }
+
+    /// Continues a single run from the checkpoint its scene wrote
+    /// (`output.checkpoint`): the scene is the one saved in the file, the run goes on
+    /// bit-identically, and the CSV holds the rows before the checkpoint and after it.
+    ///
+    /// Errors: [`Error::Checkpoint`] for a file that is not a scene run's checkpoint, or
+    /// that is truncated, corrupted or newer; those of [`Self::run`].
+    pub fn resume(
+        path: impl AsRef<std::path::Path>,
+        mut progress: impl FnMut(Progress),
+        interrupt: Option<&std::sync::atomic::AtomicBool>,
+    ) -> Result<(SceneFile, SceneOutcome)> {
+        let bytes = std::fs::read(path)?;
+        let payload = crate::checkpoint::unframe(&bytes)?;
+        let mut r = crate::checkpoint::StateReader::new(payload);
+        let tag = r.str()?;
+        if tag != SCENE_RUN_TAG {
+            return Err(Error::Checkpoint {
+                what: "not a scene run's checkpoint (a simulation's: restore it with Simulation::restore)".into(),
+            });
+        }
+        let text = r.str()?;
+        let base = std::path::PathBuf::from(r.str()?);
+        let nrows = r.u64()? as usize;
+        let mut rows = Vec::with_capacity(nrows.min(1 << 20));
+        for _ in 0..nrows {
+            rows.push(r.str()?);
+        }
+        let sim = r.bytes()?.to_vec();
+        r.finish()?;
+        let scene = SceneFile::parse(&text)?;
+        let resume = Some((rows, sim, base.clone()));
+        let outcome = if scene.dimension == 2 {
+            scene.run_in::<D2>(&base, &mut progress, interrupt, resume)?
+        } else {
+            scene.run_in::<D3>(&base, &mut progress, interrupt, resume)?
+        };
+        scene.write_outputs(&outcome)?;
+        Ok((scene, outcome))
+    }
+
+    fn write_outputs(&self, outcome: &SceneOutcome) -> Result<()> {
         if let Some(path) = &self.output.csv {
             let text = format!(
                 "# viscodem {}, scene fnv1a {:016x}\n{}",
@@ -881,7 +975,7 @@ impl SceneFile {
             }
             std::fs::write(path, text)?;
         }
-        Ok(outcome)
+        Ok(())
     }
 
     fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
@@ -934,6 +1028,8 @@ impl SceneFile {
         &self,
         base: &std::path::Path,
         progress: &mut impl FnMut(Progress),
+        interrupt: Option<&std::sync::atomic::AtomicBool>,
+        resume: Option<Resume>,
     ) -> Result<SceneOutcome> {
         let spec = self.specimen::<S>(base)?;
         match &self.experiment {
@@ -1001,16 +1097,20 @@ impl SceneFile {
                     csv: crate::experiment::uniaxial_csv(&runs, (S::DIM == 3).then_some("3")),
                     steps,
                     runs: total,
+                    interrupted: false,
                 })
             }
-            None => self.single_run(spec, progress),
+            None => self.single_run(spec, base, progress, interrupt, resume),
         }
     }
 
     fn single_run<S: Space>(
         &self,
         spec: Specimen<S>,
+        base: &std::path::Path,
         progress: &mut impl FnMut(Progress),
+        interrupt: Option<&std::sync::atomic::AtomicBool>,
+        resume: Option<Resume>,
     ) -> Result<SceneOutcome> {
         let law_spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
         let law: Box<dyn ContactLaw<S>> =
@@ -1057,7 +1157,7 @@ impl SceneFile {
             what: "stop condition",
         })?;
         let every = self.output.every.unwrap_or(1);
-        let mut csv = CsvTable::new(&[
+        let header = [
             "step",
             "time",
             "strain",
@@ -1067,48 +1167,92 @@ impl SceneFile {
             "eta_affine",
             "lateral_ratio",
             "coordination",
-        ]);
-        loop {
-            sim.step()?;
-            let steps = sim.counters().steps;
-            let strain = sim.strain().abs();
-            let time = sim.time();
-            let done = [
+        ];
+        // The rows as written (joined by commas), so that a checkpoint carries them.
+        let mut rows: Vec<String> = vec![];
+        if let Some((saved, bytes, _)) = resume {
+            sim.restore_bytes(&bytes)?;
+            rows = saved;
+        }
+        let table = |rows: &[String]| {
+            let mut csv = CsvTable::new(&header);
+            for r in rows {
+                csv.row(r.split(','));
+            }
+            csv
+        };
+        let ckpt_every = self.output.checkpoint_every;
+        let mut interrupted = false;
+        let finished = |steps: u64, strain: f64, time: f64| {
+            [
                 stop.strain.map(|s| strain / s),
                 stop.time.map(|t| time / t),
                 stop.steps.map(|n| steps as f64 / n as f64),
             ]
             .into_iter()
             .flatten()
-            .fold(0.0, f64::max);
+            .fold(0.0, f64::max)
+        };
+        loop {
+            if finished(sim.counters().steps, sim.strain().abs(), sim.time()) >= 1.0 - 1e-12 {
+                break;
+            }
+            sim.step()?;
+            let steps = sim.counters().steps;
+            let done = finished(steps, sim.strain().abs(), sim.time());
             let last = done >= 1.0 - 1e-12;
             if steps.is_multiple_of(every) || last {
                 let o = sim.observe()?;
-                csv.row([
-                    steps.to_string(),
-                    format!("{:.9e}", o.time),
-                    format!("{:.9e}", o.strain),
-                    format!("{:.9e}", o.height),
-                    format!("{:.9e}", o.axial_stress),
-                    format!("{:.9e}", o.eta_meas),
-                    format!("{:.9e}", o.eta_affine),
-                    format!("{:.6}", o.lateral_ratio),
-                    format!("{:.6}", o.coordination),
-                ]);
+                rows.push(
+                    [
+                        steps.to_string(),
+                        format!("{:.9e}", o.time),
+                        format!("{:.9e}", o.strain),
+                        format!("{:.9e}", o.height),
+                        format!("{:.9e}", o.axial_stress),
+                        format!("{:.9e}", o.eta_meas),
+                        format!("{:.9e}", o.eta_affine),
+                        format!("{:.6}", o.lateral_ratio),
+                        format!("{:.6}", o.coordination),
+                    ]
+                    .join(","),
+                );
             }
             progress(Progress {
                 run: (0, 1),
                 done: done.min(1.0),
                 steps,
             });
+            let stop_now = interrupt.is_some_and(|f| f.load(std::sync::atomic::Ordering::SeqCst));
+            let due = ckpt_every.is_some_and(|n| steps.is_multiple_of(n));
+            if let (Some(path), true) = (&self.output.checkpoint, due || stop_now) {
+                let mut w = crate::checkpoint::StateWriter::default();
+                w.str(SCENE_RUN_TAG);
+                w.str(&self.text);
+                w.str(&base.to_string_lossy());
+                w.u64(rows.len() as u64);
+                for r in &rows {
+                    w.str(r);
+                }
+                w.bytes(&sim.checkpoint_bytes()?);
+                crate::checkpoint::write_atomic(
+                    std::path::Path::new(path),
+                    &crate::checkpoint::frame(&w.into_bytes()),
+                )?;
+            }
             if last {
+                break;
+            }
+            if stop_now {
+                interrupted = true;
                 break;
             }
         }
         Ok(SceneOutcome {
-            csv,
+            csv: table(&rows),
             steps: sim.counters().steps,
             runs: 1,
+            interrupted,
         })
     }
 }

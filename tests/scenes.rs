@@ -178,3 +178,104 @@ fn invalid_scenes_are_refused_with_key_and_line() {
     assert!(total >= 25, "{total}");
     assert_eq!(kinds.len(), 5, "{kinds:?}");
 }
+
+/// A single run interrupted at step 13 writes its checkpoint and its rows so far;
+/// `SceneFile::resume` continues it, and the CSV it ends with is the uninterrupted run's,
+/// byte for byte (the restart guarantee through the scene layer). A periodic checkpoint
+/// (`checkpoint_every`) resumes the same way.
+#[test]
+fn interrupted_scene_resumes_bit_identically() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let dir = "target/scene-test/resume";
+    let scene = format!(
+        r#"format = 1
+dimension = 2
+
+[specimen]
+generator = "packing"
+n = 200
+phi = 0.9
+stages = 20
+sweeps = 100
+
+[law]
+kind = "corrected"
+eta = 1.0
+
+[integrator]
+kind = "inertia-free"
+strain_step = 4e-3
+
+[[loading]]
+kind = "uniaxial-stress"
+stress = -1e-4
+
+[stop]
+steps = 30
+
+[output]
+csv = "{dir}/run.csv"
+checkpoint = "{dir}/run.ckpt"
+every = 2
+"#
+    );
+    let s = SceneFile::parse(&scene).unwrap();
+    let whole = s.run(root(), |_| {}).unwrap();
+    assert!(!whole.interrupted);
+    let expected = std::fs::read_to_string(format!("{dir}/run.csv")).unwrap();
+    let _ = std::fs::remove_file(format!("{dir}/run.ckpt"));
+
+    let stop = AtomicBool::new(false);
+    let cut = s
+        .run_controlled(
+            root(),
+            |p| {
+                if p.steps == 13 {
+                    stop.store(true, Ordering::SeqCst);
+                }
+            },
+            Some(&stop),
+        )
+        .unwrap();
+    assert!(cut.interrupted);
+    assert_eq!(cut.steps, 13);
+    let partial = std::fs::read_to_string(format!("{dir}/run.csv")).unwrap();
+    assert!(partial.lines().count() < expected.lines().count());
+    let (_, resumed) = SceneFile::resume(format!("{dir}/run.ckpt"), |_| {}, None).unwrap();
+    assert_eq!(resumed.steps, 30);
+    assert_eq!(
+        std::fs::read_to_string(format!("{dir}/run.csv")).unwrap(),
+        expected
+    );
+
+    // Every 10 steps: stopped at step 21, the file is step 21's (an interrupt writes one);
+    // resumed from it.
+    let periodic = scene.replace("every = 2", "every = 2\ncheckpoint_every = 10");
+    let s = SceneFile::parse(&periodic).unwrap();
+    let stop = AtomicBool::new(false);
+    s.run_controlled(
+        root(),
+        |p| {
+            if p.steps == 21 {
+                stop.store(true, Ordering::SeqCst);
+            }
+        },
+        Some(&stop),
+    )
+    .unwrap();
+    let (_, r) = SceneFile::resume(format!("{dir}/run.ckpt"), |_| {}, None).unwrap();
+    assert_eq!(r.steps, 30);
+    // The rows; the provenance line carries this scene's own hash.
+    let rows = |t: &str| t.split_once('\n').unwrap().1.to_string();
+    assert_eq!(
+        rows(&std::fs::read_to_string(format!("{dir}/run.csv")).unwrap()),
+        rows(&expected)
+    );
+    // A simulation's checkpoint is not a scene run's.
+    let bad = format!("{dir}/foreign.ckpt");
+    std::fs::write(&bad, b"not a checkpoint").unwrap();
+    assert!(matches!(
+        SceneFile::resume(&bad, |_| {}, None),
+        Err(Error::Checkpoint { .. })
+    ));
+}

@@ -4,6 +4,9 @@
 //! - `viscodem run scene.toml [--quiet] [--json]`: runs the scene, progress on stderr
 //!   (strain or time reached, steps per second, time left; only on a terminal), writes the
 //!   outputs the scene names, then a summary (one JSON object with `--json`).
+//! - `viscodem resume checkpoint [--quiet] [--json]`: continues a single run from the
+//!   checkpoint its scene wrote (`output.checkpoint`, every `output.checkpoint_every` steps
+//!   and on SIGINT / SIGTERM), bit-identically, its CSV holding the rows of before and after.
 //! - `viscodem check scene.toml [--json]`: validates the scene and prints what it will
 //!   compute and the effects it declares; an invalid scene exits with status 2 and an
 //!   error naming the key and its line.
@@ -15,9 +18,10 @@
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use viscodem::import::{read_csv_file, read_lammps_data_file, CsvOptions, LammpsMass};
-use viscodem::scenefile::SceneFile;
+use viscodem::scenefile::{Progress, SceneFile, SceneOutcome};
 use viscodem::{D2, D3};
 
 #[derive(Parser)]
@@ -37,6 +41,17 @@ enum Command {
     Run {
         /// The scene (TOML).
         scene: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+        /// The summary as one JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Continue a single run from the checkpoint its scene wrote (`output.checkpoint`).
+    Resume {
+        /// The checkpoint.
+        checkpoint: PathBuf,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -84,9 +99,10 @@ fn json_str(s: &str) -> String {
     out
 }
 
-fn run(scene: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
-    let s = SceneFile::read(&scene)?;
-    let base = scene.parent().map(PathBuf::from).unwrap_or_default();
+/// Set by SIGINT / SIGTERM: the run writes its checkpoint and stops.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+fn bar(quiet: bool) -> indicatif::ProgressBar {
     let bar = if quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -98,31 +114,58 @@ fn run(scene: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let t = Instant::now();
+    bar
+}
+
+/// A progress callback that draws on `bar`.
+fn draw(bar: &indicatif::ProgressBar) -> impl FnMut(Progress) + '_ {
     let mut current = usize::MAX;
-    let outcome = s.run(&base, |p| {
+    move |p: Progress| {
         if p.run.0 != current {
             current = p.run.0;
             bar.reset();
             bar.set_message(format!("run {}/{}", p.run.0 + 1, p.run.1));
         }
         bar.set_position((p.done * 1000.0).round() as u64);
-    })?;
+    }
+}
+
+fn run(scene: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
+    let s = SceneFile::read(&scene)?;
+    let base = scene.parent().map(PathBuf::from).unwrap_or_default();
+    let bar = bar(quiet);
+    let t = Instant::now();
+    let outcome = s.run_controlled(&base, draw(&bar), Some(&INTERRUPTED))?;
     bar.finish_and_clear();
-    let wall = t.elapsed().as_secs_f64();
+    summary(&scene, &s, &outcome, t.elapsed().as_secs_f64(), json);
+    Ok(())
+}
+
+fn resume(checkpoint: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
+    let bar = bar(quiet);
+    let t = Instant::now();
+    let (s, outcome) = SceneFile::resume(&checkpoint, draw(&bar), Some(&INTERRUPTED))?;
+    bar.finish_and_clear();
+    summary(&checkpoint, &s, &outcome, t.elapsed().as_secs_f64(), json);
+    Ok(())
+}
+
+fn summary(from: &std::path::Path, s: &SceneFile, outcome: &SceneOutcome, wall: f64, json: bool) {
+    let scene = from;
     let csv = s.output.csv.clone().unwrap_or_default();
     if json {
         println!(
-            "{{\"scene\": {}, \"hash\": \"{:016x}\", \"runs\": {}, \"steps\": {}, \"wall_s\": {wall:.3}, \"csv\": {}}}",
+            "{{\"scene\": {}, \"hash\": \"{:016x}\", \"runs\": {}, \"steps\": {}, \"interrupted\": {}, \"wall_s\": {wall:.3}, \"csv\": {}}}",
             json_str(&scene.display().to_string()),
             s.hash(),
             outcome.runs,
             outcome.steps,
+            outcome.interrupted,
             json_str(&csv)
         );
     } else {
         println!(
-            "{}: {} run(s), {} steps in {wall:.1} s{}",
+            "{}: {} run(s), {} steps in {wall:.1} s{}{}",
             scene.display(),
             outcome.runs,
             outcome.steps,
@@ -130,10 +173,14 @@ fn run(scene: PathBuf, quiet: bool, json: bool) -> viscodem::Result<()> {
                 String::new()
             } else {
                 format!("; wrote {csv}")
+            },
+            match (&s.output.checkpoint, outcome.interrupted) {
+                (Some(c), true) => format!("; interrupted: checkpoint {c} (viscodem resume {c})"),
+                (None, true) => "; interrupted (the scene names no checkpoint)".to_string(),
+                _ => String::new(),
             }
         );
     }
-    Ok(())
 }
 
 fn check(scene: PathBuf, json: bool) -> viscodem::Result<()> {
@@ -221,8 +268,15 @@ fn describe(path: PathBuf, dim: u8, density: f64, json: bool) -> viscodem::Resul
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // SIGINT / SIGTERM: the run in progress writes its checkpoint, then stops.
+    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
     let result = match cli.command {
         Command::Run { scene, quiet, json } => run(scene, quiet, json),
+        Command::Resume {
+            checkpoint,
+            quiet,
+            json,
+        } => resume(checkpoint, quiet, json),
         Command::Check { scene, json } => check(scene, json),
         Command::Describe {
             particles,
