@@ -1,0 +1,540 @@
+//! Python bindings of viscodem (module `viscodem`): a simulation built from numpy arrays
+//! (disks from `(N, 2)` positions, spheres from `(N, 3)`), stepped one step at a time or
+//! run to a condition with the GIL released, observed, its state read back as arrays,
+//! checkpointed and restored; scene files run from Python; the library's errors as typed
+//! Python exceptions (`viscodem.ViscodemError` and its subclasses).
+
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::create_exception;
+use pyo3::exceptions::PyException;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use viscodem::contact::{ContactLaw, ContactList, ContactRule, Corrected, Exact, Raw};
+use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
+use viscodem::loading::{
+    Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
+};
+use viscodem::{Error, Group, ParticleStorage, Particles, Simulation, Space, Vector, D2, D3};
+
+create_exception!(
+    viscodem,
+    ViscodemError,
+    PyException,
+    "Any error of viscodem."
+);
+create_exception!(
+    viscodem,
+    InvalidInput,
+    ViscodemError,
+    "A value, array or combination that viscodem refuses."
+);
+create_exception!(
+    viscodem,
+    ParseError,
+    ViscodemError,
+    "A scene or particle file that cannot be read (names the line and key)."
+);
+create_exception!(
+    viscodem,
+    CheckpointError,
+    ViscodemError,
+    "A checkpoint that is truncated, corrupted, foreign, newer or of another simulation."
+);
+create_exception!(
+    viscodem,
+    NumericalError,
+    ViscodemError,
+    "A step that cannot be taken (floppy or disconnected load, no convergence, non-finite state)."
+);
+
+/// The library's error as its Python exception.
+fn py_err(e: Error) -> PyErr {
+    let msg = e.to_string();
+    match e {
+        Error::Parse { .. } | Error::Io(_) => ParseError::new_err(msg),
+        Error::Checkpoint { .. } => CheckpointError::new_err(msg),
+        Error::FloppyLoad { .. }
+        | Error::DisconnectedLoad { .. }
+        | Error::NotConverged { .. }
+        | Error::NonFiniteState { .. }
+        | Error::NotPositiveDefinite { .. }
+        | Error::Singular { .. } => NumericalError::new_err(msg),
+        _ => InvalidInput::new_err(msg),
+    }
+}
+
+fn invalid(msg: impl Into<String>) -> PyErr {
+    InvalidInput::new_err(msg.into())
+}
+
+fn vectors<S: Space>(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Vec<S::Vector>> {
+    let v = a.as_array();
+    if v.ncols() != S::DIM {
+        return Err(invalid(format!(
+            "{what}: {} columns, expected {}",
+            v.ncols(),
+            S::DIM
+        )));
+    }
+    Ok(v.rows()
+        .into_iter()
+        .map(|r| {
+            let mut p = S::Vector::ZERO;
+            for (k, &x) in r.iter().enumerate() {
+                p.set(k, x);
+            }
+            p
+        })
+        .collect())
+}
+
+fn vector<S: Space>(v: &[f64], what: &str) -> PyResult<S::Vector> {
+    if v.len() != S::DIM {
+        return Err(invalid(format!(
+            "{what}: {} components, expected {}",
+            v.len(),
+            S::DIM
+        )));
+    }
+    let mut p = S::Vector::ZERO;
+    for (k, &x) in v.iter().enumerate() {
+        p.set(k, x);
+    }
+    Ok(p)
+}
+
+fn group(name: &str) -> PyResult<Group> {
+    match name {
+        "free" => Ok(Group::Free),
+        "bottom" => Ok(Group::Bottom),
+        "top" => Ok(Group::Top),
+        other => Err(invalid(format!("group `{other}`: free, bottom or top"))),
+    }
+}
+
+/// One loading from its Python description: `("uniaxial-stress", stress)`,
+/// `("gravity", [gx, gy(, gz)])`, `("group-velocity", group, [v...])`,
+/// `("group-force", group, [f...])`, `("strain-rate", rate)`.
+fn loading<S: Space>(spec: &Bound<'_, PyAny>) -> PyResult<Box<dyn Loading<S>>> {
+    let kind: String = spec.get_item(0)?.extract()?;
+    Ok(match kind.as_str() {
+        "uniaxial-stress" => Box::new(
+            UniaxialStress::new(spec.get_item(1)?.extract()?, Transmission::Platens)
+                .map_err(py_err)?,
+        ),
+        "strain-rate" => Box::new(StrainRate::new(spec.get_item(1)?.extract()?).map_err(py_err)?),
+        "gravity" => {
+            let g: Vec<f64> = spec.get_item(1)?.extract()?;
+            Box::new(Gravity::<S>::new(vector::<S>(&g, "gravity")?).map_err(py_err)?)
+        }
+        "group-velocity" | "group-force" => {
+            let g = group(&spec.get_item(1)?.extract::<String>()?)?;
+            let v: Vec<f64> = spec.get_item(2)?.extract()?;
+            let v = vector::<S>(&v, &kind)?;
+            if kind == "group-velocity" {
+                Box::new(GroupVelocity::<S>::new(g, v).map_err(py_err)?)
+            } else {
+                Box::new(GroupForce::<S>::new(g, v).map_err(py_err)?)
+            }
+        }
+        other => {
+            return Err(invalid(format!(
+            "loading `{other}`: uniaxial-stress, strain-rate, gravity, group-velocity, group-force"
+        )))
+        }
+    })
+}
+
+/// The parameters of a simulation, as given from Python.
+struct Spec<'a, 'py> {
+    positions: PyReadonlyArray2<'py, f64>,
+    radii: PyReadonlyArray1<'py, f64>,
+    masses: PyReadonlyArray1<'py, f64>,
+    groups: Option<Vec<String>>,
+    bonds: Option<PyReadonlyArray2<'py, i64>>,
+    law: &'a str,
+    eta: f64,
+    integrator: &'a str,
+    step: f64,
+    loadings: Vec<Bound<'py, PyAny>>,
+    form_on_touch: bool,
+    break_ratio: Option<f64>,
+    threads: usize,
+}
+
+fn build<S: Space>(s: &Spec<'_, '_>) -> PyResult<Simulation<Particles<S>, S>> {
+    let x = vectors::<S>(&s.positions, "positions")?;
+    let n = x.len();
+    let r = s.radii.as_slice()?.to_vec();
+    let m = s.masses.as_slice()?.to_vec();
+    let g = match &s.groups {
+        Some(g) => g.iter().map(|n| group(n)).collect::<PyResult<Vec<_>>>()?,
+        None => vec![Group::Free; n],
+    };
+    let p = Particles::new(x, vec![S::Vector::ZERO; n], r.clone(), m, g).map_err(py_err)?;
+    let law: Box<dyn ContactLaw<S>> = match s.law {
+        "raw" => Box::new(Raw::constant(s.eta).map_err(py_err)?),
+        "raw-eq9" => Box::new(Raw::matching_eq9(s.eta).map_err(py_err)?),
+        "corrected" => Box::new(Corrected::new(s.eta).map_err(py_err)?),
+        "exact" => Box::new(Exact::new(s.eta).map_err(py_err)?),
+        other => {
+            return Err(invalid(format!(
+                "law `{other}`: raw, raw-eq9, corrected, exact"
+            )))
+        }
+    };
+    let integrator: Box<dyn Integrator<S>> = match s.integrator {
+        "explicit" => Box::new(Explicit::adaptive(s.step, f64::INFINITY).map_err(py_err)?),
+        "backward-euler" => Box::new(BackwardEuler::new(s.step).map_err(py_err)?),
+        "inertia-free" => Box::new(InertiaFree::new(StepControl::Strain(s.step)).map_err(py_err)?),
+        "inertia-free-time" => Box::new(InertiaFree::new(StepControl::Time(s.step)).map_err(py_err)?),
+        other => {
+            return Err(invalid(format!(
+                "integrator `{other}`: explicit (step: fraction of the bound), backward-euler (step: dt), inertia-free (step: strain), inertia-free-time (step: dt)"
+            )))
+        }
+    };
+    let mut b = Simulation::builder(p)
+        .rule(ContactRule {
+            form_on_touch: s.form_on_touch,
+            break_ratio: s.break_ratio,
+            ..ContactRule::default()
+        })
+        .threads(s.threads)
+        .law_boxed(law)
+        .integrator_boxed(integrator);
+    if let Some(bonds) = &s.bonds {
+        let a = bonds.as_array();
+        if a.ncols() != 2 {
+            return Err(invalid("bonds: an (M, 2) array of particle indices"));
+        }
+        let mut c = ContactList::<S>::empty();
+        for row in a.rows() {
+            let (i, j) = (row[0], row[1]);
+            if i < 0 || j < 0 || i as usize >= n || j as usize >= n {
+                return Err(invalid(format!("bond ({i}, {j}): indices in 0..{n}")));
+            }
+            let (i, j) = (i as usize, j as usize);
+            c.push(i, j, r[i] + r[j]).map_err(py_err)?;
+        }
+        b = b.contacts(c);
+    }
+    for l in &s.loadings {
+        b = b.loading_boxed(loading::<S>(l)?);
+    }
+    b.build().map_err(py_err)
+}
+
+/// Contact pairs `(M, 2)`, lengths and coefficients `(M,)`.
+type Contacts<'py> = (
+    Bound<'py, PyArray2<i64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
+
+enum Any {
+    D2(Simulation<Particles<D2>, D2>),
+    D3(Simulation<Particles<D3>, D3>),
+}
+
+macro_rules! each {
+    ($self:expr, $s:ident => $body:expr) => {
+        match $self {
+            Any::D2($s) => $body,
+            Any::D3($s) => $body,
+        }
+    };
+}
+
+/// A simulation of disks (positions `(N, 2)`) or spheres (`(N, 3)`).
+///
+/// `Simulation(positions, radii, masses, groups=None, bonds=None, law="corrected",
+/// eta=1.0, integrator="inertia-free", step=1e-3, loadings=(), form_on_touch=True,
+/// break_ratio=None, threads=1)`: `groups` a list of "free" / "bottom" / "top", `bonds`
+/// an `(M, 2)` integer array (default: every touching pair), `loadings` tuples such as
+/// `("uniaxial-stress", -1e-4)` (Pa; Pa m per unit thickness... in 2D force per length),
+/// `("gravity", [0, -9.81])`, `("group-velocity", "top", [0, -1e-3])`,
+/// `("group-force", "top", [0, 5e-7])`, `("strain-rate", 1e-4)`.
+#[pyclass(module = "viscodem")]
+struct PySimulation {
+    // A lock makes the simulation shareable between Python threads (one steps it at a
+    // time) and lets a long run release the GIL.
+    sim: std::sync::Mutex<Any>,
+}
+
+impl PySimulation {
+    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Any>> {
+        self.sim
+            .lock()
+            .map_err(|_| NumericalError::new_err("the simulation panicked in another thread"))
+    }
+}
+
+fn observation<S: Space>(
+    py: Python<'_>,
+    o: &viscodem::measure::Observation<S>,
+) -> PyResult<Py<PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("time", o.time)?;
+    d.set_item("step", o.step)?;
+    d.set_item("height", o.height)?;
+    d.set_item("width", o.width)?;
+    d.set_item("area", o.area)?;
+    d.set_item("strain", o.strain)?;
+    d.set_item("strain_rate", o.strain_rate)?;
+    d.set_item("axial_stress", o.axial_stress)?;
+    d.set_item("eta_meas", o.eta_meas)?;
+    d.set_item("eta_affine", o.eta_affine)?;
+    d.set_item("lateral_ratio", o.lateral_ratio)?;
+    d.set_item("affine_lateral_ratio", o.affine_lateral_ratio)?;
+    d.set_item("coordination", o.coordination)?;
+    d.set_item("rattlers", o.rattlers)?;
+    d.set_item("gamma", o.gamma)?;
+    Ok(d.unbind())
+}
+
+fn array2<'py, S: Space>(py: Python<'py>, v: &[S::Vector]) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let flat: Vec<f64> = v
+        .iter()
+        .flat_map(|p| (0..S::DIM).map(|k| p.get(k)))
+        .collect();
+    PyArray1::from_vec(py, flat).reshape([v.len(), S::DIM])
+}
+
+#[pymethods]
+impl PySimulation {
+    #[new]
+    #[pyo3(signature = (positions, radii, masses, groups=None, bonds=None, law="corrected", eta=1.0, integrator="inertia-free", step=1e-3, loadings=Vec::new(), form_on_touch=true, break_ratio=None, threads=1))]
+    #[allow(clippy::too_many_arguments)]
+    fn new<'py>(
+        positions: PyReadonlyArray2<'py, f64>,
+        radii: PyReadonlyArray1<'py, f64>,
+        masses: PyReadonlyArray1<'py, f64>,
+        groups: Option<Vec<String>>,
+        bonds: Option<PyReadonlyArray2<'py, i64>>,
+        law: &str,
+        eta: f64,
+        integrator: &str,
+        step: f64,
+        loadings: Vec<Bound<'py, PyAny>>,
+        form_on_touch: bool,
+        break_ratio: Option<f64>,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let dim = positions.as_array().ncols();
+        let s = Spec {
+            positions,
+            radii,
+            masses,
+            groups,
+            bonds,
+            law,
+            eta,
+            integrator,
+            step,
+            loadings,
+            form_on_touch,
+            break_ratio,
+            threads,
+        };
+        let sim = match dim {
+            2 => Any::D2(build::<D2>(&s)?),
+            3 => Any::D3(build::<D3>(&s)?),
+            d => {
+                return Err(invalid(format!(
+                    "positions: {d} columns; 2 (disks) or 3 (spheres)"
+                )))
+            }
+        };
+        Ok(Self {
+            sim: std::sync::Mutex::new(sim),
+        })
+    }
+
+    /// The dimension (2 or 3).
+    #[getter]
+    fn dimension(&self) -> usize {
+        match self.lock().as_deref() {
+            Ok(Any::D3(_)) => 3,
+            _ => 2,
+        }
+    }
+
+    /// One step; returns its time step (s).
+    fn step(&self) -> PyResult<f64> {
+        each!(&mut *self.lock()?, s => s.step().map(|i| i.dt).map_err(py_err))
+    }
+
+    /// Steps until `steps` more steps, the platen strain magnitude `strain` or the time
+    /// `time` (s), whichever comes first, with the GIL released; returns the steps taken.
+    #[pyo3(signature = (steps=None, strain=None, time=None))]
+    fn run(
+        &self,
+        py: Python<'_>,
+        steps: Option<u64>,
+        strain: Option<f64>,
+        time: Option<f64>,
+    ) -> PyResult<u64> {
+        if steps.is_none() && strain.is_none() && time.is_none() {
+            return Err(invalid("run: give steps, strain or time"));
+        }
+        let mut guard = self.lock()?;
+        let sim = &mut *guard;
+        py.allow_threads(move || {
+            each!(sim, s => {
+                let start = s.counters().steps;
+                loop {
+                    let done = steps.is_some_and(|n| s.counters().steps - start >= n)
+                        || strain.is_some_and(|e| s.strain().abs() >= e)
+                        || time.is_some_and(|t| s.time() >= t);
+                    if done {
+                        break Ok(s.counters().steps - start);
+                    }
+                    s.step()?;
+                }
+            })
+        })
+        .map_err(py_err)
+    }
+
+    /// The observation now (eq. 10 and the tensors' responses), as a dict.
+    fn observe(&self, py: Python<'_>) -> PyResult<Py<PyDict>> {
+        each!(&mut *self.lock()?, s => {
+            let o = s.observe().map_err(py_err)?;
+            observation(py, &o)
+        })
+    }
+
+    /// Positions `(N, d)` (m).
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        match &*self.lock()? {
+            Any::D2(s) => array2::<D2>(py, s.particles().positions()),
+            Any::D3(s) => array2::<D3>(py, s.particles().positions()),
+        }
+    }
+
+    /// Velocities `(N, d)` (m/s).
+    #[getter]
+    fn velocities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        match &*self.lock()? {
+            Any::D2(s) => array2::<D2>(py, s.particles().velocities()),
+            Any::D3(s) => array2::<D3>(py, s.particles().velocities()),
+        }
+    }
+
+    /// The contacts: `(pairs (M, 2) of indices, lengths (M,) in m, eta_hat (M,))`.
+    fn contacts<'py>(&self, py: Python<'py>) -> PyResult<Contacts<'py>> {
+        each!(&*self.lock()?, s => {
+            let c = s.contacts();
+            let pairs: Vec<i64> = c.first().iter().zip(c.second()).flat_map(|(&i, &j)| [i as i64, j as i64]).collect();
+            Ok((
+                PyArray1::from_vec(py, pairs).reshape([c.len(), 2])?,
+                PyArray1::from_vec(py, c.lengths().to_vec()),
+                PyArray1::from_vec(py, c.eta_hat().to_vec()),
+            ))
+        })
+    }
+
+    /// Time (s).
+    #[getter]
+    fn time(&self) -> PyResult<f64> {
+        Ok(each!(&*self.lock()?, s => s.time()))
+    }
+
+    /// Steps taken.
+    #[getter]
+    fn steps(&self) -> PyResult<u64> {
+        Ok(each!(&*self.lock()?, s => s.counters().steps))
+    }
+
+    /// Platen strain (positive in tension).
+    #[getter]
+    fn strain(&self) -> PyResult<f64> {
+        Ok(each!(&*self.lock()?, s => s.strain()))
+    }
+
+    /// Writes a checkpoint (atomically) to `path`.
+    fn checkpoint(&self, path: &str) -> PyResult<()> {
+        each!(&mut *self.lock()?, s => s.checkpoint(path).map_err(py_err))
+    }
+
+    /// Continues the run of a checkpoint (this simulation built the same way).
+    fn restore(&self, path: &str) -> PyResult<()> {
+        each!(&mut *self.lock()?, s => s.restore(path).map_err(py_err))
+    }
+}
+
+/// The paper's 1056-disk specimen as arrays: `dict(positions, radii, masses, groups,
+/// bonds)`.
+#[pyfunction]
+fn paper_specimen(py: Python<'_>) -> PyResult<Py<PyDict>> {
+    let spec = viscodem::scene::paper_specimen().map_err(py_err)?;
+    let p = &spec.particles;
+    let d = PyDict::new(py);
+    d.set_item("positions", array2::<D2>(py, p.positions())?)?;
+    d.set_item("radii", PyArray1::from_vec(py, p.radii().to_vec()))?;
+    d.set_item("masses", PyArray1::from_vec(py, p.masses().to_vec()))?;
+    let names: Vec<&str> = p
+        .groups()
+        .iter()
+        .map(|g| match g {
+            Group::Top => "top",
+            Group::Bottom => "bottom",
+            _ => "free",
+        })
+        .collect();
+    d.set_item("groups", names)?;
+    let c = &spec.bonds;
+    let pairs: Vec<i64> = c
+        .first()
+        .iter()
+        .zip(c.second())
+        .flat_map(|(&i, &j)| [i as i64, j as i64])
+        .collect();
+    d.set_item(
+        "bonds",
+        PyArray1::from_vec(py, pairs).reshape([c.len(), 2])?,
+    )?;
+    Ok(d.unbind())
+}
+
+/// Runs a scene file (GIL released) and returns its CSV text.
+#[pyfunction]
+fn run_scene(py: Python<'_>, path: String) -> PyResult<String> {
+    py.allow_threads(move || {
+        let scene = viscodem::scenefile::SceneFile::read(&path)?;
+        let base = std::path::Path::new(&path)
+            .parent()
+            .map(|p| p.to_path_buf())
+            .unwrap_or_default();
+        scene.run(&base, |_| {}).map(|o| o.csv.to_csv())
+    })
+    .map_err(py_err)
+}
+
+/// Validates a scene file; returns what it will compute, line by line.
+#[pyfunction]
+fn check_scene(path: String) -> PyResult<Vec<String>> {
+    viscodem::scenefile::SceneFile::read(&path)
+        .map(|s| s.describe())
+        .map_err(py_err)
+}
+
+#[pymodule]
+#[pyo3(name = "viscodem")]
+fn viscodem_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add_class::<PySimulation>()?;
+    m.add("Simulation", m.getattr("PySimulation")?)?;
+    m.add_function(wrap_pyfunction!(paper_specimen, m)?)?;
+    m.add_function(wrap_pyfunction!(run_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(check_scene, m)?)?;
+    m.add("ViscodemError", py.get_type::<ViscodemError>())?;
+    m.add("InvalidInput", py.get_type::<InvalidInput>())?;
+    m.add("ParseError", py.get_type::<ParseError>())?;
+    m.add("CheckpointError", py.get_type::<CheckpointError>())?;
+    m.add("NumericalError", py.get_type::<NumericalError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
