@@ -3,6 +3,7 @@
 
 /// Number of times each stage ran since the simulation was built.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Counters {
     /// Steps taken.
     pub steps: u64,

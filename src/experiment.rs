@@ -15,6 +15,7 @@ use crate::space::Space;
 
 /// Which dashpot law.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum LawChoice {
     /// Constant `eta_hat` matching eq. 9 in the initial mean state ([`Raw::matching_eq9`]).
     Raw,
@@ -148,6 +149,7 @@ pub const LOCAL_RIDGE: f64 = 0.1;
 
 /// Which integrator runs the test.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum IntegratorChoice {
     /// Explicit, adaptive at this fraction of the stability bound. At the default stress
     /// the inertia of the disks stiffens `eta_meas` by up to 2 % (docs/accuracy.md).
@@ -185,6 +187,11 @@ impl IntegratorChoice {
 
 /// One uniaxial test.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "crate::serde_support::UniaxialCaseFields")
+)]
 pub struct UniaxialCase {
     /// Dashpot law.
     pub law: LawChoice,
@@ -217,6 +224,20 @@ impl UniaxialCase {
             integrator: IntegratorChoice::InertiaFree(1e-3),
         }
     }
+    /// Checks the case as [`run_uniaxial`] does: a positive `eta`, stress, final strain
+    /// and record interval, and a law and an integrator that build.
+    ///
+    /// Errors: those of the checks and of [`LawChoice::build`] and
+    /// [`IntegratorChoice::build`].
+    pub fn validate(&self) -> Result<()> {
+        positive("target viscosity eta", self.eta)?;
+        positive("stress magnitude", self.stress)?;
+        positive("final strain", self.max_strain)?;
+        positive("record interval", self.record_every)?;
+        self.law.build(self.eta)?;
+        self.integrator.build()?;
+        Ok(())
+    }
     /// `"tension"` or `"compression"`.
     pub fn mode(&self) -> &'static str {
         if self.tension {
@@ -229,6 +250,7 @@ impl UniaxialCase {
 
 /// The state at one strain mark.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct UniaxialPoint {
     /// Signed engineering strain (positive in tension).
     pub strain: f64,
@@ -255,6 +277,7 @@ pub struct UniaxialPoint {
 
 /// Result of one test.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct UniaxialRun {
     /// The case.
     pub case: UniaxialCase,

@@ -87,6 +87,8 @@ pub mod periodic;
 pub mod scene;
 #[cfg(feature = "scene")]
 pub mod scenefile;
+#[cfg(feature = "serde")]
+mod serde_support;
 pub mod simulation;
 pub mod snow;
 pub mod space;

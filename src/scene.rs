@@ -256,6 +256,11 @@ pub fn hex_lattice(
 
 /// Parameters of [`disordered_packing`].
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(try_from = "crate::serde_support::PackingFields")
+)]
 pub struct PackingParams {
     /// Number of disks.
     pub n: usize,
@@ -327,20 +332,32 @@ pub fn sphere_packing(p: &PackingParams) -> Result<Specimen<D3>> {
     packing_in_box::<D3>(p)
 }
 
+impl PackingParams {
+    /// Checks the parameters as the walled generators do ([`disordered_packing`],
+    /// [`sphere_packing`]; the periodic ones also need `n >= 16`).
+    ///
+    /// Errors: a radius, density or aspect ratio that is not finite and positive, a
+    /// packing fraction outside `(0.5, 1)`, a polydispersity outside `[0, 0.9)`, a bond gap
+    /// outside `[0, 0.5)`, fewer than 4 particles, no stage or no sweep.
+    pub fn validate(&self) -> Result<()> {
+        positive("particle radius a", self.a)?;
+        positive("material density rho", self.rho)?;
+        positive("aspect ratio", self.aspect)?;
+        check_packing(self.phi, self.polydispersity, self.bond_gap)?;
+        if self.n < 4 {
+            return Err(Error::InvalidCount {
+                what: "packing particles n",
+                value: self.n,
+                requirement: ">= 4",
+            });
+        }
+        check_stages(self.stages, self.sweeps)
+    }
+}
+
 /// The walled packing generator in any dimension (the docs of [`disordered_packing`]).
 fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
-    positive("particle radius a", p.a)?;
-    positive("material density rho", p.rho)?;
-    positive("aspect ratio", p.aspect)?;
-    check_packing(p.phi, p.polydispersity, p.bond_gap)?;
-    if p.n < 4 {
-        return Err(Error::InvalidCount {
-            what: "packing particles n",
-            value: p.n,
-            requirement: ">= 4",
-        });
-    }
-    check_stages(p.stages, p.sweeps)?;
+    p.validate()?;
     let a = p.a;
     let d = S::DIM;
     // The linear scale of a measure ratio: square root in 2D, cube root in 3D.

@@ -471,16 +471,24 @@ impl SceneFile {
                         format!("{} is out of range: at least 16", s.n.unwrap_or(0)),
                     ));
                 }
-                let phi_max = if d == 2 { 0.95 } else { 0.74 };
-                if let Some(phi) = s.phi {
-                    if !(phi > 0.3 && phi < phi_max) {
-                        return Err(
-                            at.err("phi", format!("{phi} is out of range: (0.3, {phi_max})"))
-                        );
-                    }
-                }
                 for (k, v) in [("a", s.a), ("rho", s.rho), ("aspect", s.aspect)] {
                     at.positive(k, v)?;
+                }
+                // The generator's own checks, reported at the key they concern.
+                if let Err(e) = self.packing_params().validate() {
+                    let key = match &e {
+                        Error::OutOfRange { what, .. } if what.contains("packing fraction") => {
+                            "phi"
+                        }
+                        Error::OutOfRange { what, .. } if what.contains("polydispersity") => {
+                            "polydispersity"
+                        }
+                        Error::OutOfRange { what, .. } if what.contains("bond gap") => "bond_gap",
+                        Error::InvalidCount { what, .. } if what.contains("sweeps") => "sweeps",
+                        Error::InvalidCount { what, .. } if what.contains("stages") => "stages",
+                        _ => "generator",
+                    };
+                    return Err(at.err(key, format!("out of range: {e}")));
                 }
                 for (k, given) in file_keys {
                     if given {
@@ -978,6 +986,24 @@ impl SceneFile {
         Ok(())
     }
 
+    /// The packing parameters of a `"packing"` specimen (defaults where not given).
+    fn packing_params(&self) -> PackingParams {
+        let s = &self.specimen;
+        let d = PackingParams::default();
+        PackingParams {
+            n: s.n.unwrap_or(d.n),
+            phi: s.phi.unwrap_or(d.phi),
+            seed: s.seed.unwrap_or(d.seed),
+            a: s.a.unwrap_or(d.a),
+            rho: s.rho.unwrap_or(d.rho),
+            polydispersity: s.polydispersity.unwrap_or(d.polydispersity),
+            bond_gap: s.bond_gap.unwrap_or(d.bond_gap),
+            aspect: s.aspect.unwrap_or(d.aspect),
+            stages: s.stages.unwrap_or(d.stages),
+            sweeps: s.sweeps.unwrap_or(d.sweeps),
+        }
+    }
+
     fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
         let s = &self.specimen;
         match s.generator.as_str() {
@@ -986,19 +1012,7 @@ impl SceneFile {
                 downcast_specimen::<S>(spec)
             }
             "packing" => {
-                let d = PackingParams::default();
-                let p = PackingParams {
-                    n: s.n.unwrap_or(d.n),
-                    phi: s.phi.unwrap_or(d.phi),
-                    seed: s.seed.unwrap_or(d.seed),
-                    a: s.a.unwrap_or(d.a),
-                    rho: s.rho.unwrap_or(d.rho),
-                    polydispersity: s.polydispersity.unwrap_or(d.polydispersity),
-                    bond_gap: s.bond_gap.unwrap_or(d.bond_gap),
-                    aspect: s.aspect.unwrap_or(d.aspect),
-                    stages: s.stages.unwrap_or(d.stages),
-                    sweeps: s.sweeps.unwrap_or(d.sweeps),
-                };
+                let p = self.packing_params();
                 if S::DIM == 2 {
                     downcast_specimen::<S>(crate::scene::disordered_packing(&p)?)
                 } else {

@@ -131,6 +131,7 @@ pub struct SpinSystem<'a, S: Space = D2> {
 
 /// What a step did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct StepInfo {
     /// Time step taken (s).
     pub dt: f64,
