@@ -18,10 +18,10 @@
 //!
 //! ## The layer
 //!
-//! - [`DofMap`]: which particle component is an unknown, which is prescribed (a platen
+//! - `DofMap`: which particle component is an unknown, which is prescribed (a platen
 //!   velocity), which unknowns several particles share (a rigid platen), and the mass
 //!   (or moment of inertia) on each unknown;
-//! - [`SparseSystem`]: the lower-triangle pattern of a set of particle pairs (a superset
+//! - `SparseSystem`: the lower-triangle pattern of a set of particle pairs (a superset
 //!   of the contacts keeps the symbolic analysis while contacts form nearby), the
 //!   fill-reducing ordering (geometric nested dissection or AMD, the sparser kept, or AMD
 //!   alone), each contact's precomputed entry positions, assembly of contact blocks,

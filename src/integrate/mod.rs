@@ -9,7 +9,7 @@
 mod implicit;
 
 pub use crate::damping::SolverStats;
-pub use implicit::{BackwardEuler, InertiaFree, StepControl, FLOPPY_FRACTION};
+pub use implicit::{BackwardEuler, InertiaFree, StepControl, DISPLACEMENT_BOUND, FLOPPY_FRACTION};
 
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
