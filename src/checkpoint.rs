@@ -29,6 +29,7 @@
 //! save it (the relaxed law, [`crate::contact::ContactLaw::checkpointable`]).
 
 use crate::error::{Error, Result};
+use crate::space::Vector;
 
 /// The checkpoint format version this crate writes (and the newest it reads).
 pub const VERSION: u32 = 1;
@@ -77,6 +78,16 @@ impl StateWriter {
         self.u64(v.len() as u64);
         for &x in v {
             self.u64(x);
+        }
+    }
+    /// Appends vectors as one length-prefixed `f64` slice of their components (`V::DIM`
+    /// each, in order).
+    pub fn vectors<V: Vector>(&mut self, v: &[V]) {
+        self.u64((v.len() * V::DIM) as u64);
+        for p in v {
+            for k in 0..V::DIM {
+                self.f64(p.get(k));
+            }
         }
     }
     /// Appends length-prefixed bytes.
@@ -162,6 +173,20 @@ impl<'a> StateReader<'a> {
         let n = self.len(8)?;
         (0..n).map(|_| self.u64()).collect()
     }
+    /// Reads what [`StateWriter::vectors`] wrote, `count` vectors of them.
+    ///
+    /// Errors: as [`Self::u64`], or another count (`what` names the array).
+    pub fn vectors<V: Vector>(&mut self, what: &str, count: usize) -> Result<Vec<V>> {
+        let f = self.f64s()?;
+        if f.len() != count * V::DIM {
+            return Err(bad(format!(
+                "{what}: {} values for {count} of {} components",
+                f.len(),
+                V::DIM
+            )));
+        }
+        Ok(unflatten(&f))
+    }
     /// Reads length-prefixed bytes.
     ///
     /// Errors: as [`Self::u64`].
@@ -193,6 +218,19 @@ impl<'a> StateReader<'a> {
             )))
         }
     }
+}
+
+/// Vectors from their components in order (`V::DIM` each; a short tail is dropped).
+pub(crate) fn unflatten<V: Vector>(f: &[f64]) -> Vec<V> {
+    f.chunks_exact(V::DIM)
+        .map(|c| {
+            let mut v = V::ZERO;
+            for (k, &q) in c.iter().enumerate() {
+                v.set(k, q);
+            }
+            v
+        })
+        .collect()
 }
 
 /// Frames a payload: magic, version, length, payload, checksum.

@@ -715,23 +715,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         }
         let mut w = StateWriter::default();
         w.u64(self.fingerprint());
-        let vecs = |w: &mut StateWriter, v: &[S::Vector]| {
-            w.f64s(
-                &v.iter()
-                    .flat_map(|p| (0..S::DIM).map(|k| p.get(k)))
-                    .collect::<Vec<_>>(),
-            );
-        };
-        let spins = |w: &mut StateWriter, v: &[S::Spin]| {
-            let d = <S::Spin as Vector>::DIM;
-            w.f64s(
-                &v.iter()
-                    .flat_map(|p| (0..d).map(|k| p.get(k)))
-                    .collect::<Vec<_>>(),
-            );
-        };
-        vecs(&mut w, self.particles.positions());
-        vecs(&mut w, self.particles.velocities());
+        w.vectors(self.particles.positions());
+        w.vectors(self.particles.velocities());
         w.f64(self.time);
         w.f64(self.h0);
         let l = &self.last;
@@ -768,15 +753,15 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         }
         w.bool(self.rot.is_some());
         if let Some(r) = &self.rot {
-            spins(&mut w, &r.omega);
-            spins(&mut w, &r.angle);
+            w.vectors(&r.omega);
+            w.vectors(&r.angle);
             w.f64(r.beta);
         }
         let k = &self.contacts;
         w.u64s(&k.i.iter().map(|&v| v as u64).collect::<Vec<_>>());
         w.u64s(&k.j.iter().map(|&v| v as u64).collect::<Vec<_>>());
         w.f64s(&k.touch);
-        vecs(&mut w, &k.normal);
+        w.vectors(&k.normal);
         w.f64s(&k.length);
         w.f64s(&k.eta_hat);
         w.u64(k.version);
@@ -830,43 +815,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             ));
         }
         let n = self.particles.len();
-        let vecs = |r: &mut StateReader<'_>, what: &str, count: usize| -> Result<Vec<S::Vector>> {
-            let f = r.f64s()?;
-            if f.len() != count * S::DIM {
-                return Err(bad(format!(
-                    "{what}: {} values for {count} of dimension {}",
-                    f.len(),
-                    S::DIM
-                )));
-            }
-            Ok(f.chunks(S::DIM)
-                .map(|c| {
-                    let mut v = S::Vector::ZERO;
-                    for (k, &q) in c.iter().enumerate() {
-                        v.set(k, q);
-                    }
-                    v
-                })
-                .collect())
-        };
-        let spins = |r: &mut StateReader<'_>, what: &str| -> Result<Vec<S::Spin>> {
-            let d = <S::Spin as Vector>::DIM;
-            let f = r.f64s()?;
-            if f.len() != n * d {
-                return Err(bad(format!("{what}: {} values for {n} particles", f.len())));
-            }
-            Ok(f.chunks(d)
-                .map(|c| {
-                    let mut v = S::Spin::ZERO;
-                    for (k, &q) in c.iter().enumerate() {
-                        v.set(k, q);
-                    }
-                    v
-                })
-                .collect())
-        };
-        let x = vecs(&mut r, "positions", n)?;
-        let v = vecs(&mut r, "velocities", n)?;
+        let x: Vec<S::Vector> = r.vectors("positions", n)?;
+        let v: Vec<S::Vector> = r.vectors("velocities", n)?;
         let time = r.f64()?;
         let h0 = r.f64()?;
         let l3 = r.f64s()?;
@@ -928,8 +878,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             None
         };
         let rot = if r.bool()? {
-            let omega = spins(&mut r, "angular velocities")?;
-            let angle = spins(&mut r, "orientations")?;
+            let omega: Vec<S::Spin> = r.vectors("angular velocities", n)?;
+            let angle: Vec<S::Spin> = r.vectors("orientations", n)?;
             Some((omega, angle, r.f64()?))
         } else {
             None
@@ -952,7 +902,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         let (ci, cj) = (idx(r.u64s()?)?, idx(r.u64s()?)?);
         let m = ci.len();
         let touch = r.f64s()?;
-        let normal = vecs(&mut r, "contact normals", m)?;
+        let normal: Vec<S::Vector> = r.vectors("contact normals", m)?;
         let length = r.f64s()?;
         let eta_hat = r.f64s()?;
         let version = r.u64()?;

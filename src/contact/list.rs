@@ -629,13 +629,7 @@ impl<S: Space> NeighbourSearch<S> {
     /// Writes the reference positions, the candidates in their order and the rebuild
     /// count (a checkpoint).
     pub(crate) fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
-        w.f64s(
-            &self
-                .x_ref
-                .iter()
-                .flat_map(|p| (0..S::DIM).map(|k| p.get(k)))
-                .collect::<Vec<_>>(),
-        );
+        w.vectors(&self.x_ref);
         w.u64s(
             &self
                 .candidates
@@ -659,6 +653,7 @@ impl<S: Space> NeighbourSearch<S> {
         if !(x.is_empty() || x.len() == n * S::DIM) {
             return Err(bad("reference positions of another particle count"));
         }
+        let x_ref = crate::checkpoint::unflatten(&x);
         let c = r.u64s()?;
         if c.len() % 4 != 0 {
             return Err(bad("malformed candidates"));
@@ -672,16 +667,7 @@ impl<S: Space> NeighbourSearch<S> {
             candidates.push((i as u32, j as u32, [q[2] as i64 as i32, q[3] as i64 as i32]));
         }
         self.rebuilds = r.u64()?;
-        self.x_ref = x
-            .chunks(S::DIM)
-            .map(|c| {
-                let mut v = S::Vector::ZERO;
-                for (k, &q) in c.iter().enumerate() {
-                    v.set(k, q);
-                }
-                v
-            })
-            .collect();
+        self.x_ref = x_ref;
         self.candidates = candidates;
         Ok(())
     }

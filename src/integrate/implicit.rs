@@ -190,16 +190,7 @@ impl DampingSolver {
             return Err(bad("built for another particle count or dimension"));
         }
         self.build_dofs(sys);
-        let x: Vec<S::Vector> =
-            p.x.chunks(S::DIM)
-                .map(|c| {
-                    let mut v = S::Vector::ZERO;
-                    for (k, &q) in c.iter().enumerate() {
-                        v.set(k, q);
-                    }
-                    v
-                })
-                .collect();
+        let x: Vec<S::Vector> = crate::checkpoint::unflatten(&p.x);
         self.pattern_pairs = p.pairs.iter().copied().collect();
         let ordering = if self.sys.iterative.is_some() {
             OrderingPolicy::PatternOnly
