@@ -124,17 +124,12 @@ fn number(kind: &'static str, line: usize, what: &str, token: &str) -> Result<f6
 }
 
 fn group_of(line: usize, token: &str) -> Result<Group> {
-    Ok(match token.to_ascii_lowercase().as_str() {
-        "free" | "0" => Group::Free,
-        "bottom" | "1" => Group::Bottom,
-        "top" | "2" => Group::Top,
-        _ => {
-            return Err(parse_err(
-                "CSV",
-                line,
-                format!("group: `{token}` is none of free, bottom, top, 0, 1, 2"),
-            ))
-        }
+    Group::from_name(token).ok_or_else(|| {
+        parse_err(
+            "CSV",
+            line,
+            format!("group: `{token}` is none of free, bottom, top, 0, 1, 2"),
+        )
     })
 }
 

@@ -30,6 +30,23 @@ impl Group {
             Group::Top => 2,
         }
     }
+
+    /// The group's name in files and scripts: `"free"`, `"bottom"` or `"top"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Group::Free => "free",
+            Group::Bottom => "bottom",
+            Group::Top => "top",
+        }
+    }
+
+    /// The group of a name ([`Self::name`], any case) or of its index (`"0"`, `"1"`,
+    /// `"2"`); `None` for anything else.
+    pub fn from_name(name: &str) -> Option<Group> {
+        Group::ALL
+            .into_iter()
+            .find(|g| name.eq_ignore_ascii_case(g.name()) || name == g.index().to_string())
+    }
 }
 
 /// Storage of a particle assembly in a [`Space`] (disks by default): positions (m),

@@ -263,9 +263,7 @@ pub struct SceneOutcome {
 
 /// FNV-1a 64-bit hash of `text` (identifies a scene in the outputs; not cryptographic).
 pub fn fnv1a(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
+    crate::checkpoint::fnv1a(text.as_bytes())
 }
 
 /// The line (from 1) of `key` in table `table` (`"law"`, `"loading"` with its index for an
@@ -1291,12 +1289,9 @@ fn vector<S: Space>(v: &[f64]) -> S::Vector {
     out
 }
 
+/// A validated group name (the validation accepts only `top`, `bottom`, `free`).
 fn group(name: Option<&str>) -> Group {
-    match name {
-        Some("top") => Group::Top,
-        Some("bottom") => Group::Bottom,
-        _ => Group::Free,
-    }
+    name.and_then(Group::from_name).unwrap_or(Group::Free)
 }
 
 fn loading<S: Space>(l: &LoadingSpec) -> Result<Box<dyn Loading<S>>> {

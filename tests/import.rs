@@ -25,6 +25,12 @@ fn csv_reads_positions_radii_groups_and_masses() {
     );
     assert_eq!(p.radii(), &[0.5, 0.25, 0.5]);
     assert_eq!(p.groups(), &[Group::Free, Group::Top, Group::Bottom]);
+    for g in Group::ALL {
+        assert_eq!(Group::from_name(g.name()), Some(g));
+        assert_eq!(Group::from_name(&g.name().to_uppercase()), Some(g));
+        assert_eq!(Group::from_name(&g.index().to_string()), Some(g));
+    }
+    assert_eq!(Group::from_name("sideways"), None);
     assert!((p.masses()[1] - 2.0 * PI * 0.0625).abs() < 1e-15);
     assert_eq!(d2.ids, vec![1, 2, 3]);
     assert!(d2.bonds.is_none() && d2.bounds.is_none());

@@ -104,12 +104,21 @@ fn vector<S: Space>(v: &[f64], what: &str) -> PyResult<S::Vector> {
 }
 
 fn group(name: &str) -> PyResult<Group> {
-    match name {
-        "free" => Ok(Group::Free),
-        "bottom" => Ok(Group::Bottom),
-        "top" => Ok(Group::Top),
-        other => Err(invalid(format!("group `{other}`: free, bottom or top"))),
-    }
+    Group::from_name(name).ok_or_else(|| invalid(format!("group `{name}`: free, bottom or top")))
+}
+
+/// A contact list's pairs as an `(M, 2)` integer array.
+fn pairs<'py, S: Space>(
+    py: Python<'py>,
+    c: &ContactList<S>,
+) -> PyResult<Bound<'py, PyArray2<i64>>> {
+    let flat: Vec<i64> = c
+        .first()
+        .iter()
+        .zip(c.second())
+        .flat_map(|(&i, &j)| [i as i64, j as i64])
+        .collect();
+    PyArray1::from_vec(py, flat).reshape([c.len(), 2])
 }
 
 /// One loading from its Python description: `("uniaxial-stress", stress)`,
@@ -427,9 +436,8 @@ impl PySimulation {
     fn contacts<'py>(&self, py: Python<'py>) -> PyResult<Contacts<'py>> {
         each!(&*self.lock()?, s => {
             let c = s.contacts();
-            let pairs: Vec<i64> = c.first().iter().zip(c.second()).flat_map(|(&i, &j)| [i as i64, j as i64]).collect();
             Ok((
-                PyArray1::from_vec(py, pairs).reshape([c.len(), 2])?,
+                pairs(py, c)?,
                 PyArray1::from_vec(py, c.lengths().to_vec()),
                 PyArray1::from_vec(py, c.eta_hat().to_vec()),
             ))
@@ -475,27 +483,9 @@ fn paper_specimen(py: Python<'_>) -> PyResult<Py<PyDict>> {
     d.set_item("positions", array2::<D2>(py, p.positions())?)?;
     d.set_item("radii", PyArray1::from_vec(py, p.radii().to_vec()))?;
     d.set_item("masses", PyArray1::from_vec(py, p.masses().to_vec()))?;
-    let names: Vec<&str> = p
-        .groups()
-        .iter()
-        .map(|g| match g {
-            Group::Top => "top",
-            Group::Bottom => "bottom",
-            _ => "free",
-        })
-        .collect();
+    let names: Vec<&str> = p.groups().iter().map(|g| g.name()).collect();
     d.set_item("groups", names)?;
-    let c = &spec.bonds;
-    let pairs: Vec<i64> = c
-        .first()
-        .iter()
-        .zip(c.second())
-        .flat_map(|(&i, &j)| [i as i64, j as i64])
-        .collect();
-    d.set_item(
-        "bonds",
-        PyArray1::from_vec(py, pairs).reshape([c.len(), 2])?,
-    )?;
+    d.set_item("bonds", pairs(py, &spec.bonds)?)?;
     Ok(d.unbind())
 }
 
