@@ -6,14 +6,20 @@
 //! distances, normals, lengths, coefficients, image shifts, topology version); the
 //! neighbour search (reference positions, candidate pairs in their order, rebuild count);
 //! particle spins and orientations and the tangential ratio; time, initial height, the
-//! last step's record, the counters and the power bookkeeping of the last step; and the
-//! integrator's state ([`crate::integrate::Integrator::save_state`]): the inertia-free
-//! step's adaptive increment and previous velocities, and for the implicit schemes the
-//! damping matrix's pattern and the positions its ordering was computed from, the reused
-//! factor and the iterative solver's starting guess. What the builder fixes (radii,
-//! masses, groups, the rule, the law, the integrator's settings, the loadings, the
-//! domain) is not saved but fingerprinted: restoring into a simulation built otherwise is
-//! refused ([`Error::Checkpoint`]).
+//! last step's record, the counters and the power bookkeeping of the last step; the last
+//! load evaluation (external forces, group motions: the observation's power balance
+//! reads them); a periodic cell's matrix (now and at the start), fractional coordinates,
+//! branches, last rate, stress, tensors and calibration report, and its calibration's
+//! weights ([`crate::periodic::CellCalibration::save_state`]); the integrator's state
+//! ([`crate::integrate::Integrator::save_state`]): the inertia-free step's adaptive
+//! increment and previous velocities, and for the implicit schemes the damping matrix's
+//! pattern and the positions its ordering was computed from, the reused factor and the
+//! iterative solver's starting guess; and the law's state
+//! ([`crate::contact::ContactLaw::save_state`]: the relaxed law's weights, its count to
+//! the next calibration and its last report). What the builder fixes (radii, masses,
+//! groups, the rule, the law, the integrator's settings, the loadings, the domain, a
+//! cell's control and calibration interval) is not saved but fingerprinted: restoring
+//! into a simulation built otherwise is refused ([`Error::Checkpoint`]).
 //!
 //! **The file** (format version [`VERSION`]): the magic bytes `VISCODEM-CHECKPOINT`, the
 //! format version (u32), the payload's length (u64), the payload (little-endian numbers,
@@ -21,18 +27,30 @@
 //! temporary file in the same folder, flushed to disk and renamed over the target, so a
 //! crash while writing leaves the previous checkpoint whole. A truncated file, a checksum
 //! that does not match, a file that is not a checkpoint and a newer format version are
-//! refused, each with [`Error::Checkpoint`] saying which. Version 1 is the first: there
-//! is no older format to read yet.
+//! refused, each with [`Error::Checkpoint`] saying which.
 //!
-//! Not yet checkpointable (refused with [`Error::UnsupportedEffect`]): periodic cells
-//! (`Domain::Periodic`) and laws that keep state between steps and do not declare how to
-//! save it (the relaxed law, [`crate::contact::ContactLaw::checkpointable`]).
+//! **Versions**: 2 (this crate's) and 1 (the first: bounded and periodic-along-x scenes
+//! with stateless laws) are read ([`OLDEST_VERSION`]). Version 2 appended the last load
+//! evaluation, the periodic cell and the law's state to version 1's payload; a version-1
+//! file restores without them (it held no cell and no law state; its first observation
+//! before a step lacks the last step's load power). tests/data/checkpoint-v1.ckpt is a
+//! version-1 file the tests restore.
+//!
+//! Refused with [`Error::UnsupportedEffect`] rather than saved incomplete: a user's own
+//! law or cell calibration that carries state and does not declare how to save it
+//! ([`crate::contact::ContactLaw::checkpointable`],
+//! [`crate::periodic::CellCalibration::checkpointable`]).
 
 use crate::error::{Error, Result};
 use crate::space::Vector;
 
 /// The checkpoint format version this crate writes (and the newest it reads).
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
+
+/// The oldest format version this crate still reads. Version 1 (viscodem 0.1.0 before
+/// periodic cells and stateful laws were saved) is version 2 without the law's and the
+/// periodic cell's sections; it held only scenes that have neither, and loads as such.
+pub const OLDEST_VERSION: u32 = 1;
 
 const MAGIC: &[u8] = b"VISCODEM-CHECKPOINT";
 
@@ -244,11 +262,11 @@ pub(crate) fn frame(payload: &[u8]) -> Vec<u8> {
     out
 }
 
-/// The payload of a framed checkpoint, after checking its magic, version, length and
-/// checksum.
+/// The format version and payload of a framed checkpoint, after checking its magic,
+/// version, length and checksum.
 ///
 /// Errors: [`Error::Checkpoint`] naming what is wrong.
-pub(crate) fn unframe(bytes: &[u8]) -> Result<&[u8]> {
+pub(crate) fn unframe(bytes: &[u8]) -> Result<(u32, &[u8])> {
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
         return Err(bad(
             "not a viscodem checkpoint (no VISCODEM-CHECKPOINT header)",
@@ -264,8 +282,8 @@ pub(crate) fn unframe(bytes: &[u8]) -> Result<&[u8]> {
             "format version {version} is newer than this crate's {VERSION}: use a newer viscodem"
         )));
     }
-    if version == 0 {
-        return Err(bad("format version 0 does not exist"));
+    if version < OLDEST_VERSION {
+        return Err(bad(format!("format version {version} does not exist")));
     }
     let len = u64::from_le_bytes(rest[4..12].try_into().unwrap_or([0; 8])) as usize;
     let body = &rest[12..];
@@ -287,7 +305,7 @@ pub(crate) fn unframe(bytes: &[u8]) -> Result<&[u8]> {
     if sum != fnv1a(payload) {
         return Err(bad("checksum mismatch: the file is corrupted"));
     }
-    Ok(payload)
+    Ok((version, payload))
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same folder, flushed to

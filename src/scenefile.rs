@@ -939,7 +939,7 @@ impl SceneFile {
         interrupt: Option<&std::sync::atomic::AtomicBool>,
     ) -> Result<(SceneFile, SceneOutcome)> {
         let bytes = std::fs::read(path)?;
-        let payload = crate::checkpoint::unframe(&bytes)?;
+        let (_, payload) = crate::checkpoint::unframe(&bytes)?;
         let mut r = crate::checkpoint::StateReader::new(payload);
         let tag = r.str()?;
         if tag != SCENE_RUN_TAG {

@@ -689,29 +689,38 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         }
         w.str(&format!("{:?}", self.domain));
         w.bool(self.rot.is_some());
+        // A cell's control and calibration interval (nothing for other domains, so the
+        // fingerprints of bounded scenes are those of format version 1).
+        if let Some(c) = &self.cell {
+            w.str(&format!("{:?}", c.control));
+            w.u64(c.calibration.as_ref().map_or(0, |k| k.every() as u64));
+        }
         crate::checkpoint::fnv1a(&w.into_bytes())
     }
 
     /// The complete state of the run as checkpoint bytes ([`crate::checkpoint`]: what is
     /// saved, the file's layout).
     ///
-    /// Errors: [`Error::UnsupportedEffect`] for a periodic cell or a law that keeps state
-    /// of its own ([`ContactLaw::checkpointable`]).
+    /// Errors: [`Error::UnsupportedEffect`] for a law or a cell calibration that keeps
+    /// state it cannot save ([`ContactLaw::checkpointable`],
+    /// [`CellCalibration::checkpointable`]: a user's own that does not declare it).
     pub fn checkpoint_bytes(&mut self) -> Result<Vec<u8>> {
         use crate::checkpoint::StateWriter;
-        if self.cell.is_some() {
-            return Err(Error::UnsupportedEffect {
-                effect: "checkpoints of a periodic cell",
-                engine: "this version's restart files",
-                hint: "bounded domains and domains periodic along x (and y) are checkpointed",
-            });
-        }
         if !self.law.checkpointable() {
             return Err(Error::UnsupportedEffect {
-                effect: "a checkpoint of a law with state of its own",
+                effect: "a checkpoint of a law with state it cannot save",
                 engine: self.law.name(),
-                hint: "the raw, corrected, exact and tangential laws are checkpointed",
+                hint: "implement ContactLaw::checkpointable, save_state and restore_state",
             });
+        }
+        if let Some(cal) = self.cell.as_ref().and_then(|c| c.calibration.as_ref()) {
+            if !cal.checkpointable() {
+                return Err(Error::UnsupportedEffect {
+                    effect: "a checkpoint of a cell calibration with state it cannot save",
+                    engine: "a periodic cell",
+                    hint: "implement CellCalibration::checkpointable, save_state and restore_state",
+                });
+            }
         }
         let mut w = StateWriter::default();
         w.u64(self.fingerprint());
@@ -780,7 +789,26 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         if let Some(s) = &self.search {
             s.save_state(&mut w);
         }
+        // Format version 2: the last load evaluation (external forces and group motions,
+        // which the observation's power balance reads), the periodic cell's state, the
+        // integrator's, the law's (version 1 had the integrator's alone).
+        w.vectors(&self.f_ext);
+        for m in &self.motions {
+            let (tag, v): (u64, Vec<f64>) = match m {
+                GroupMotion::Free => (0, vec![]),
+                GroupMotion::RigidAxial => (1, vec![]),
+                GroupMotion::PrescribedAxial(vy) => (2, vec![*vy]),
+                GroupMotion::Prescribed(u) => (3, (0..S::DIM).map(|k| u.get(k)).collect()),
+            };
+            w.u64(tag);
+            w.f64s(&v);
+        }
+        w.bool(self.cell.is_some());
+        if let Some(c) = &self.cell {
+            c.save_state(&mut w);
+        }
         self.integrator.save_state(&mut w);
+        self.law.save_state(&mut w);
         Ok(crate::checkpoint::frame(&w.into_bytes()))
     }
 
@@ -806,7 +834,7 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         T: Clone,
     {
         use crate::checkpoint::StateReader;
-        let payload = crate::checkpoint::unframe(bytes)?;
+        let (format, payload) = crate::checkpoint::unframe(bytes)?;
         let mut r = StateReader::new(payload);
         let bad = |what: String| Error::Checkpoint { what };
         if r.u64()? != self.fingerprint() {
@@ -942,8 +970,51 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 "the scene has a neighbour search the checkpoint lacks".into()
             ));
         }
-        // The integrator last: its state is applied at the next step.
+        // The last load evaluation (format version 2 on; a version-1 file restores none:
+        // the first observation before a step then lacks the last step's load power).
+        let mut f_ext = vec![S::Vector::ZERO; self.f_ext.len()];
+        let mut motions = [GroupMotion::Free; 3];
+        if format >= 2 {
+            f_ext = r.vectors("external forces", self.f_ext.len())?;
+            for m in motions.iter_mut() {
+                let tag = r.u64()?;
+                let v = r.f64s()?;
+                *m = match (tag, v.len()) {
+                    (0, 0) => GroupMotion::Free,
+                    (1, 0) => GroupMotion::RigidAxial,
+                    (2, 1) => GroupMotion::PrescribedAxial(v[0]),
+                    (3, d) if d == S::DIM => {
+                        let mut u = S::Vector::ZERO;
+                        for (k, &q) in v.iter().enumerate() {
+                            u.set(k, q);
+                        }
+                        GroupMotion::Prescribed(u)
+                    }
+                    _ => return Err(bad(format!("a group motion of kind {tag}"))),
+                };
+            }
+        }
+        // A periodic cell's state (format version 2 on; version 1 held none).
+        let cell = if format >= 2 && r.bool()? {
+            let c = self
+                .cell
+                .as_mut()
+                .ok_or_else(|| bad("a periodic cell saved where the scene has none".into()))?;
+            Some(c.read_state(&mut r, n)?)
+        } else {
+            None
+        };
+        if cell.is_some() != self.cell.is_some() {
+            return Err(bad(
+                "the scene is a periodic cell and the checkpoint holds none".into(),
+            ));
+        }
+        // The integrator, the law and the cell's calibration last (each reads its whole
+        // state before it changes anything); the integrator's is applied at the next step.
         self.integrator.restore_state(&mut r)?;
+        if format >= 2 {
+            self.law.restore_state(&mut r)?;
+        }
         r.finish()?;
         // Everything read: commit.
         {
@@ -973,6 +1044,11 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         k.version = version;
         k.image = image;
         self.search = search;
+        self.f_ext = f_ext;
+        self.motions = motions;
+        if let (Some(dst), Some(src)) = (self.cell.as_mut(), cell) {
+            dst.commit(src);
+        }
         self.last_observation = None;
         Ok(())
     }

@@ -6,9 +6,11 @@
 
 use glam::DVec2;
 use viscodem::contact::{ContactRule, Corrected, Exact, Raw, Tangential};
+use viscodem::experiment::LawChoice;
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use viscodem::loading::{GroupVelocity, Transmission, UniaxialStress};
-use viscodem::scene::{paper_specimen, shear_layer, PackingParams};
+use viscodem::scene::{shear_layer, PackingParams};
+use viscodem::space::{LinearMap, Space, Vector};
 use viscodem::{Domain, Error, Group, ParticleStorage, Particles, Simulation};
 
 type Sim = Simulation<Particles>;
@@ -20,20 +22,35 @@ const IMPLICIT: (usize, usize) = (8, 4);
 /// Platen strain per inertia-free step.
 const STRAIN_STEP: f64 = 5e-3;
 
-/// Positions, velocities, contact pairs, coefficients (bits), time (bits), steps.
-type State = (Vec<u64>, Vec<u64>, Vec<(u32, u32)>, Vec<u64>, u64, u64);
+/// Positions, velocities, contact pairs, coefficients (bits), time (bits), steps, and a
+/// periodic cell's matrix and fractional coordinates (bits).
+type State = (
+    Vec<u64>,
+    Vec<u64>,
+    Vec<(u32, u32)>,
+    Vec<u64>,
+    u64,
+    u64,
+    Vec<u64>,
+);
 
 /// An integrator factory, by name.
 type Factory = (&'static str, Box<dyn Fn() -> Box<dyn Integrator>>);
 
+/// Vector components by their bits.
+fn bits<V: Vector>(v: &[V]) -> Vec<u64> {
+    v.iter()
+        .flat_map(|p| (0..V::DIM).map(|k| p.get(k).to_bits()))
+        .collect()
+}
+
 /// Everything a step can change, by bits.
-fn state(sim: &Sim) -> State {
-    let bits = |v: &[DVec2]| {
-        v.iter()
-            .flat_map(|p| [p.x.to_bits(), p.y.to_bits()])
-            .collect()
-    };
+fn state<S: Space>(sim: &Simulation<Particles<S>, S>) -> State {
     let c = sim.contacts();
+    let mut cell = sim.fractional().map(bits).unwrap_or_default();
+    if let Some(f) = sim.deformation() {
+        cell.extend((0..S::DIM * S::DIM).map(|k| f.entry(k / S::DIM, k % S::DIM).to_bits()));
+    }
     (
         bits(sim.particles().positions()),
         bits(sim.particles().velocities()),
@@ -45,13 +62,19 @@ fn state(sim: &Sim) -> State {
         c.eta_hat().iter().map(|v| v.to_bits()).collect(),
         sim.time().to_bits(),
         sim.counters().steps,
+        cell,
     )
 }
 
 /// Runs `build` for `k + m` steps uninterrupted, and for `k` steps, a checkpoint, a fresh
 /// build restored from it and `m` more: the two end states must be identical bits, and so
 /// must the observations.
-fn restart_is_exact(name: &str, build: &dyn Fn() -> Sim, k: usize, m: usize) {
+fn restart_is_exact<S: Space>(
+    name: &str,
+    build: &dyn Fn() -> Simulation<Particles<S>, S>,
+    k: usize,
+    m: usize,
+) {
     let mut whole = build();
     for _ in 0..k + m {
         whole.step().unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -60,14 +83,40 @@ fn restart_is_exact(name: &str, build: &dyn Fn() -> Sim, k: usize, m: usize) {
     for _ in 0..k {
         first.step().unwrap();
     }
-    let bytes = first.checkpoint_bytes().unwrap();
+    let bytes = first
+        .checkpoint_bytes()
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
     // The run that took the checkpoint goes on unchanged, too.
     let mut resumed = build();
-    resumed.restore_bytes(&bytes).unwrap();
+    resumed
+        .restore_bytes(&bytes)
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert!(
+        state(&resumed) == state(&first),
+        "{name}: the restored state differs from the saved one"
+    );
+    // The observation right after a restore is that of the run it was taken from
+    // (the power balance of the last step included). Observed on copies: observing
+    // evaluates the law, which the relaxed law counts towards its next calibration.
+    let mut witness = build();
+    for _ in 0..k {
+        witness.step().unwrap();
+    }
+    let mut probe = build();
+    probe.restore_bytes(&bytes).unwrap();
+    let (o1, o2) = (witness.observe().unwrap(), probe.observe().unwrap());
     assert_eq!(
-        state(&resumed).0,
-        state(&first).0,
-        "{name}: restored positions"
+        (
+            o1.eta_meas.to_bits(),
+            o1.external_power.to_bits(),
+            o1.dissipation.to_bits()
+        ),
+        (
+            o2.eta_meas.to_bits(),
+            o2.external_power.to_bits(),
+            o2.dissipation.to_bits()
+        ),
+        "{name}: the observation right after the restore"
     );
     for _ in 0..m {
         first.step().unwrap();
@@ -82,6 +131,10 @@ fn restart_is_exact(name: &str, build: &dyn Fn() -> Sim, k: usize, m: usize) {
     let (oa, ob) = (whole.observe().unwrap(), resumed.observe().unwrap());
     assert_eq!(oa.eta_meas.to_bits(), ob.eta_meas.to_bits(), "{name}");
     assert_eq!(whole.counters(), resumed.counters(), "{name}");
+    if let (Some(x), Some(y)) = (whole.last_cell_step(), resumed.last_cell_step()) {
+        let b = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(b(x.stress.as_ref()), b(y.stress.as_ref()), "{name}");
+    }
 }
 
 /// A 300-disk specimen (the paper's recipe) in compression with new contacts forming on
@@ -107,6 +160,23 @@ fn paper(integ: &dyn Fn() -> Box<dyn Integrator>, threads: usize, law: &str) -> 
         "raw" => b.law(Raw::matching_eq9(1.0).unwrap()),
         "exact" => b.law(Exact::new(1.0).unwrap()),
         "tangential" => b.law(Tangential::new(Corrected::new(1.0).unwrap(), 0.3).unwrap()),
+        "relaxed" => b.law_boxed(
+            LawChoice::Relaxed {
+                layer: 1.0,
+                every: 3,
+            }
+            .build(1.0)
+            .unwrap(),
+        ),
+        "relaxed-tangential" => b.law_boxed(
+            LawChoice::RelaxedTangential {
+                layer: 1.0,
+                every: 3,
+                beta0: 0.2,
+            }
+            .build(1.0)
+            .unwrap(),
+        ),
         _ => b.law(Corrected::new(1.0).unwrap()),
     }
     .build()
@@ -325,27 +395,159 @@ fn bad_checkpoints_are_refused() {
     ));
 }
 
-/// Scenes a checkpoint cannot hold yet are refused, not saved incomplete.
+/// The relaxed law keeps its calibrated weights, its count to the next calibration and
+/// its last report between steps: saved, so a run resumed between two calibrations
+/// (every 3 evaluations) is bit-identical, with normal dashpots and with a calibrated
+/// tangential ratio (spins).
 #[test]
-fn relaxed_law_checkpoint_is_refused() {
-    use viscodem::experiment::LawChoice;
-    let spec = paper_specimen().unwrap();
-    let mut sim = Simulation::builder(spec.particles.clone())
-        .contacts(spec.bonds.clone())
-        .law_boxed(
-            LawChoice::Relaxed {
-                layer: 1.0,
-                every: 10,
-            }
-            .build(1.0)
-            .unwrap(),
-        )
-        .integrator(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap())
-        .loading(UniaxialStress::new(-1e-3, Transmission::Platens).unwrap())
-        .build()
-        .unwrap();
-    assert!(matches!(
-        sim.checkpoint_bytes(),
-        Err(Error::UnsupportedEffect { .. })
-    ));
+fn relaxed_law_restart_is_exact() {
+    let integ: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap());
+    for law in ["relaxed", "relaxed-tangential"] {
+        restart_is_exact(law, &|| paper(integ, 1, law), 4, 5);
+    }
+}
+
+/// A disordered periodic cell of 300 disks in simple shear through its Lees-Edwards
+/// images, contacts forming on touch: the fluctuations carry disks across the sheared
+/// boundary (their fractional `s_y` wraps and their contacts' image shifts change) after
+/// the checkpoint, and the resumed run is bit-identical for every integrator and 1 and 2
+/// threads; with a relaxed calibration of the cell (every 2 steps) too.
+#[test]
+fn periodic_cell_restart_is_exact_across_a_lees_edwards_wrap() {
+    use viscodem::periodic::{periodic_packing, Calibrator, MacroControl};
+    let asm = periodic_packing(&PackingParams {
+        n: 300,
+        phi: 0.88,
+        seed: 3,
+        stages: 20,
+        sweeps: 150,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let rate = [0.0, 0.0, 2e-2];
+    let build = |integ: &dyn Fn() -> Box<dyn Integrator>, threads: usize, calibrated: bool| {
+        let b = Simulation::periodic(asm.clone())
+            .control(MacroControl::strain_rate(rate))
+            .rule(ContactRule::default())
+            .law(Corrected::new(1.0).unwrap())
+            .integrator_boxed(integ())
+            .threads(threads);
+        let b = if calibrated {
+            b.calibration(Calibrator::new(1.0, 2).unwrap())
+        } else {
+            b
+        };
+        b.build().unwrap()
+    };
+    let implicit: Vec<Factory> = vec![
+        (
+            "backward Euler",
+            Box::new(|| Box::new(BackwardEuler::new(5.0).unwrap())),
+        ),
+        (
+            "inertia-free",
+            Box::new(|| Box::new(InertiaFree::new(StepControl::Time(1.0)).unwrap())),
+        ),
+    ];
+    let (k, m) = (6, 6);
+    // The wrap happens after the checkpoint, in the inertia-free run.
+    let mut probe = build(implicit[1].1.as_ref(), 1, false);
+    for _ in 0..k {
+        probe.step().unwrap();
+    }
+    let s0 = probe.fractional().unwrap().to_vec();
+    let images0 = probe.contacts().len();
+    let formed0 = probe.counters().contacts_formed;
+    for _ in 0..m {
+        probe.step().unwrap();
+    }
+    let wrapped = s0
+        .iter()
+        .zip(probe.fractional().unwrap())
+        .filter(|(a, b)| (a.y - b.y).abs() > 0.5)
+        .count();
+    assert!(wrapped > 0, "a disk wraps across the sheared boundary");
+    assert!(
+        probe.counters().contacts_formed > formed0 && images0 > 0,
+        "contacts form after the checkpoint"
+    );
+    let shear = probe.deformation().unwrap().x_axis.y + probe.deformation().unwrap().y_axis.x;
+    assert!(shear.abs() > 0.2, "the cell is sheared: {shear}");
+    for (name, integ) in &implicit {
+        for threads in [1, 2] {
+            restart_is_exact(
+                &format!("cell, {name}, {threads} thread(s)"),
+                &|| build(integ.as_ref(), threads, false),
+                k,
+                m,
+            );
+        }
+        restart_is_exact(
+            &format!("calibrated cell, {name}"),
+            &|| build(integ.as_ref(), 1, true),
+            k - 1,
+            m,
+        );
+    }
+    let explicit: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(Explicit::adaptive(0.5, f64::INFINITY).unwrap());
+    restart_is_exact("cell, explicit", &|| build(explicit, 2, false), 100, 50);
+}
+
+/// A 3D periodic cell of spheres under oedometric compression with the 3D relaxed
+/// calibration (every 2 steps): bit-identical restart.
+#[test]
+fn sphere_cell_restart_is_exact() {
+    use viscodem::periodic::{periodic_sphere_packing, MacroControl, SphereCalibrator};
+    use viscodem::D3;
+    let asm = periodic_sphere_packing(&PackingParams {
+        n: 250,
+        phi: 0.66,
+        seed: 5,
+        stages: 20,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let build = || -> Simulation<Particles<D3>, D3> {
+        Simulation::periodic(asm.clone())
+            .control(MacroControl::oedometric(-1e-3))
+            .rule(ContactRule::default())
+            .law(Corrected::new(1.0).unwrap())
+            .calibration(SphereCalibrator::new(1.0, 2).unwrap())
+            .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
+            .build()
+            .unwrap()
+    };
+    restart_is_exact("sphere cell, calibrated", &build, 3, 4);
+}
+
+/// A checkpoint of format version 1 (tests/data/checkpoint-v1.ckpt, written by the
+/// version-1 writer from the 300-disk compression below after 3 inertia-free steps)
+/// still loads, and the run continues as the uninterrupted one.
+#[test]
+fn previous_format_version_loads() {
+    let integ: &dyn Fn() -> Box<dyn Integrator> =
+        &|| Box::new(InertiaFree::new(StepControl::Strain(STRAIN_STEP)).unwrap());
+    let v1 = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/checkpoint-v1.ckpt"
+    ))
+    .unwrap();
+    assert_eq!(v1[19], 1, "the fixture is of format version 1");
+    let mut whole = paper(integ, 1, "corrected");
+    for _ in 0..3 {
+        whole.step().unwrap();
+    }
+    let mut resumed = paper(integ, 1, "corrected");
+    resumed.restore_bytes(&v1).unwrap();
+    assert!(state(&resumed) == state(&whole), "the version-1 state");
+    for _ in 0..4 {
+        whole.step().unwrap();
+        resumed.step().unwrap();
+    }
+    assert!(state(&resumed) == state(&whole), "the continued run");
+    // What this version writes is version 2.
+    assert_eq!(whole.checkpoint_bytes().unwrap()[19], 2);
 }

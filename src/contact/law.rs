@@ -136,6 +136,17 @@ pub trait ContactLaw<S: Space = D2>: Send {
     fn checkpointable(&self) -> bool {
         true
     }
+    /// Writes the state the law carries from one step to the next for a checkpoint
+    /// ([`crate::checkpoint`]; only for a law whose [`Self::checkpointable`] holds).
+    /// Default: nothing (the coefficients depend on the current step alone).
+    fn save_state(&self, _w: &mut crate::checkpoint::StateWriter) {}
+    /// Reads back what [`Self::save_state`] wrote, so that the next evaluation is
+    /// bit-identical to the uninterrupted run's.
+    ///
+    /// Errors: [`crate::Error::Checkpoint`] for a state that does not fit.
+    fn restore_state(&mut self, _r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        Ok(())
+    }
     /// Computes the coefficients (N s/m per unit thickness), all finite and positive.
     fn dashpots(
         &self,
@@ -512,6 +523,12 @@ impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
     }
     fn checkpointable(&self) -> bool {
         self.inner.checkpointable()
+    }
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        self.inner.save_state(w);
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        self.inner.restore_state(r)
     }
     fn tangential_ratio(&self) -> Option<f64> {
         Some(self.beta)

@@ -93,9 +93,34 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
     fn name(&self) -> &'static str {
         "relaxed"
     }
-    // Its calibrated weights and the count to the next calibration live here.
+    // Its calibrated weights and the count to the next calibration live here: saved
+    // when the calibration can save its own.
     fn checkpointable(&self) -> bool {
-        false
+        let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        st.calibration.checkpointable() && self.base.checkpointable()
+    }
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        w.u64s(&[st.evaluations, st.calibrations]);
+        crate::periodic::calibrate::save_report(w, st.last.as_ref());
+        st.calibration.save_state(w);
+        self.base.save_state(w);
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        let counts = r.u64s()?;
+        let &[evaluations, calibrations] = counts.as_slice() else {
+            return Err(Error::Checkpoint {
+                what: "the relaxed law's counts".into(),
+            });
+        };
+        let last = crate::periodic::calibrate::read_report(r)?;
+        let st = self.state.get_mut().unwrap_or_else(|e| e.into_inner());
+        st.calibration.restore_state(r)?;
+        self.base.restore_state(r)?;
+        st.evaluations = evaluations;
+        st.calibrations = calibrations;
+        st.last = last;
+        Ok(())
     }
     fn needs(&self) -> Needs {
         self.base.needs()

@@ -31,6 +31,87 @@ pub trait CellCalibration<S: Space>: std::fmt::Debug + Send {
     ) -> Result<CalibrationReport>;
     /// The calibration as [`std::any::Any`] (to recover a concrete calibrator).
     fn as_any(&self) -> &dyn std::any::Any;
+    /// Whether [`Self::save_state`] writes everything the calibration carries from one
+    /// calibration to the next (default false: a checkpoint of a scene with this
+    /// calibration is refused rather than saved incomplete). [`Calibrator`] and
+    /// [`crate::periodic::SphereCalibrator`] return true.
+    fn checkpointable(&self) -> bool {
+        false
+    }
+    /// Writes the calibrated state (weights, scale, tangential ratio) for a checkpoint
+    /// ([`crate::checkpoint`]). Default: nothing.
+    fn save_state(&self, _w: &mut crate::checkpoint::StateWriter) {}
+    /// Reads back what [`Self::save_state`] wrote.
+    ///
+    /// Errors: [`crate::Error::Checkpoint`] for a state that does not fit.
+    fn restore_state(&mut self, _r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// Writes a calibration report, if any, for a checkpoint.
+pub(crate) fn save_report(w: &mut crate::checkpoint::StateWriter, r: Option<&CalibrationReport>) {
+    w.bool(r.is_some());
+    if let Some(r) = r {
+        w.u64s(&[r.iterations as u64, r.evaluations as u64]);
+        w.bool(r.converged);
+        let m = &r.relaxed;
+        w.f64s(&[
+            r.residual,
+            r.min_factor,
+            r.beta,
+            m.bulk,
+            m.shear,
+            m.uniaxial,
+            m.lateral_ratio,
+            m.anisotropy,
+        ]);
+    }
+}
+
+/// Reads back what [`save_report`] wrote.
+pub(crate) fn read_report(
+    r: &mut crate::checkpoint::StateReader<'_>,
+) -> Result<Option<CalibrationReport>> {
+    if !r.bool()? {
+        return Ok(None);
+    }
+    let counts = r.u64s()?;
+    let converged = r.bool()?;
+    let v = r.f64s()?;
+    if counts.len() != 2 || v.len() != 8 {
+        return Err(Error::Checkpoint {
+            what: "a calibration report of the wrong size".into(),
+        });
+    }
+    Ok(Some(CalibrationReport {
+        iterations: counts[0] as usize,
+        residual: v[0],
+        converged,
+        min_factor: v[1],
+        relaxed: Moduli {
+            bulk: v[3],
+            shear: v[4],
+            uniaxial: v[5],
+            lateral_ratio: v[6],
+            anisotropy: v[7],
+        },
+        beta: v[2],
+        evaluations: counts[1] as usize,
+    }))
+}
+
+/// Reads `N` weights and a scale written as `w.f64s(weights); w.f64(scale)`.
+pub(crate) fn read_weights<const N: usize>(
+    r: &mut crate::checkpoint::StateReader<'_>,
+) -> Result<([f64; N], f64)> {
+    let w: [f64; N] = r
+        .f64s()?
+        .try_into()
+        .map_err(|v: Vec<f64>| Error::Checkpoint {
+            what: format!("{} calibration weights, {N} expected", v.len()),
+        })?;
+    Ok((w, r.f64()?))
 }
 
 /// A periodic cell's configuration as a calibration sees it.
@@ -60,6 +141,30 @@ impl CellCalibration<D2> for Calibrator {
     }
     fn as_any(&self) -> &dyn std::any::Any {
         self
+    }
+    fn checkpointable(&self) -> bool {
+        true
+    }
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f64s(&self.weights);
+        w.f64(self.scale);
+        w.bool(self.beta.is_some());
+        w.f64(self.beta.unwrap_or(0.0));
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        let (weights, scale) = read_weights::<4>(r)?;
+        let (has, beta) = (r.bool()?, r.f64()?);
+        if has != self.beta.is_some() {
+            return Err(Error::Checkpoint {
+                what:
+                    "a calibrated tangential ratio where the calibration has none, or the reverse"
+                        .into(),
+            });
+        }
+        self.weights = weights;
+        self.scale = scale;
+        self.beta = has.then_some(beta);
+        Ok(())
     }
 }
 

@@ -339,6 +339,17 @@ impl CellCalibration<D3> for SphereCalibrator {
     fn as_any(&self) -> &dyn std::any::Any {
         self
     }
+    fn checkpointable(&self) -> bool {
+        true
+    }
+    fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
+        w.f64s(&self.weights);
+        w.f64(self.scale);
+    }
+    fn restore_state(&mut self, r: &mut crate::checkpoint::StateReader<'_>) -> Result<()> {
+        (self.weights, self.scale) = super::calibrate::read_weights::<W>(r)?;
+        Ok(())
+    }
 }
 
 #[cfg(test)]

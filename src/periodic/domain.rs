@@ -20,10 +20,11 @@ use super::calibrate::{CalibrationReport, CellCalibration, CellParts};
 use super::cell::{cell_form_touching, cell_geometry_into, cell_wrap, floor_of, Cell};
 use super::homogenise::{DampingSystem, Homogenised, Parts};
 use super::simulation::{CellStepData, MacroControl};
+use crate::checkpoint::{StateReader, StateWriter};
 use crate::contact::ContactList;
 use crate::error::{positive, Result};
 use crate::integrate::CellResult;
-use crate::space::{LinearMap, Space};
+use crate::space::{voigt_at, voigt_get, voigt_zero, LinearMap, Space, Vector, VoigtMatrix};
 
 /// The state a periodic cell adds to a simulation.
 #[derive(Debug)]
@@ -52,7 +53,149 @@ pub(crate) struct CellState<S: Space> {
     pub report: Option<CalibrationReport>,
 }
 
+/// A periodic cell's state read from a checkpoint, not yet applied
+/// ([`CellState::read_state`], [`CellState::commit`]).
+pub(crate) struct SavedCell<S: Space> {
+    h: S::CellMatrix,
+    h0: S::CellMatrix,
+    s: Vec<S::Vector>,
+    branches: Vec<S::Vector>,
+    result: CellResult<S>,
+    report: Option<CalibrationReport>,
+}
+
+fn save_matrix<S: Space>(w: &mut StateWriter, m: &S::CellMatrix) {
+    let d = S::DIM;
+    w.f64s(
+        &(0..d * d)
+            .map(|k| m.entry(k / d, k % d))
+            .collect::<Vec<_>>(),
+    );
+}
+
+fn read_matrix<S: Space>(r: &mut StateReader<'_>) -> Result<S::CellMatrix> {
+    let d = S::DIM;
+    let e = r.f64s()?;
+    if e.len() != d * d {
+        return Err(crate::Error::Checkpoint {
+            what: format!("a cell matrix of {} entries, {} expected", e.len(), d * d),
+        });
+    }
+    Ok(S::CellMatrix::from_cols_fn(|c| {
+        let mut v = S::Vector::ZERO;
+        for row in 0..d {
+            v.set(row, e[row * d + c]);
+        }
+        v
+    }))
+}
+
+fn save_voigt_matrix<S: Space>(w: &mut StateWriter, m: &VoigtMatrix<S>) {
+    let n = S::VOIGT;
+    w.f64s(
+        &(0..n * n)
+            .map(|k| voigt_get::<S>(m, k / n, k % n))
+            .collect::<Vec<_>>(),
+    );
+}
+
+fn read_voigt_matrix<S: Space>(r: &mut StateReader<'_>) -> Result<VoigtMatrix<S>> {
+    let n = S::VOIGT;
+    let e = r.f64s()?;
+    if e.len() != n * n {
+        return Err(crate::Error::Checkpoint {
+            what: format!("a Voigt matrix of {} entries, {} expected", e.len(), n * n),
+        });
+    }
+    let mut m = voigt_zero::<S>();
+    for (k, v) in e.into_iter().enumerate() {
+        *voigt_at::<S>(&mut m, k / n, k % n) = v;
+    }
+    Ok(m)
+}
+
+fn read_voigt<S: Space>(r: &mut StateReader<'_>, what: &str) -> Result<S::Voigt<f64>> {
+    let e = r.f64s()?;
+    let mut v = S::voigt_splat(0.0);
+    if e.len() != S::VOIGT {
+        return Err(crate::Error::Checkpoint {
+            what: format!("{what} of {} components, {} expected", e.len(), S::VOIGT),
+        });
+    }
+    v.as_mut().copy_from_slice(&e);
+    Ok(v)
+}
+
 impl<S: Space> CellState<S> {
+    /// Writes what the cell carries from step to step for a checkpoint: `h`, `h0`, the
+    /// fractional coordinates, the last geometry stage's branches, the last step's rate,
+    /// stress, tensors and calibration report, and the calibration's own state. (The
+    /// damping systems keep only a pattern rebuilt identically from the contacts.)
+    pub fn save_state(&self, w: &mut StateWriter) {
+        save_matrix::<S>(w, &self.h);
+        save_matrix::<S>(w, &self.h0);
+        w.vectors(&self.s);
+        w.vectors(&self.branches);
+        w.f64s(self.result.rate.as_ref());
+        w.f64s(self.result.stress.as_ref());
+        w.bool(self.result.tensors.is_some());
+        if let Some(t) = &self.result.tensors {
+            save_voigt_matrix::<S>(w, &t.affine_voigt);
+            save_voigt_matrix::<S>(w, &t.relaxed_voigt);
+        }
+        super::calibrate::save_report(w, self.report.as_ref());
+        if let Some(c) = &self.calibration {
+            c.save_state(w);
+        }
+    }
+
+    /// Reads back what [`Self::save_state`] wrote for `n` particles; the calibration's
+    /// state is restored at once (it reads its whole state before it changes), the rest
+    /// when [`Self::commit`] applies it.
+    pub fn read_state(&mut self, r: &mut StateReader<'_>, n: usize) -> Result<SavedCell<S>> {
+        let h = read_matrix::<S>(r)?;
+        let h0 = read_matrix::<S>(r)?;
+        let s = r.vectors("fractional coordinates", n)?;
+        let branches = r.f64s()?;
+        let branches = crate::checkpoint::unflatten(&branches);
+        let rate = read_voigt::<S>(r, "the cell's rate")?;
+        let stress = read_voigt::<S>(r, "the cell's stress")?;
+        let tensors = if r.bool()? {
+            let a = read_voigt_matrix::<S>(r)?;
+            let b = read_voigt_matrix::<S>(r)?;
+            // Stored divided by the area already: dividing by one is exact.
+            Some(Homogenised::from_voigt(a, b, 1.0))
+        } else {
+            None
+        };
+        let report = super::calibrate::read_report(r)?;
+        if let Some(c) = self.calibration.as_mut() {
+            c.restore_state(r)?;
+        }
+        Ok(SavedCell {
+            h,
+            h0,
+            s,
+            branches,
+            result: CellResult {
+                rate,
+                stress,
+                tensors,
+            },
+            report,
+        })
+    }
+
+    /// Applies a state [`Self::read_state`] read.
+    pub fn commit(&mut self, saved: SavedCell<S>) {
+        self.h = saved.h;
+        self.h0 = saved.h0;
+        self.s = saved.s;
+        self.branches = saved.branches;
+        self.result = saved.result;
+        self.report = saved.report;
+    }
+
     /// The state of `cell` with fractional coordinates `s`.
     pub fn new(cell: Cell<S>, s: Vec<S::Vector>, control: MacroControl<S>) -> Self {
         Self {
