@@ -150,6 +150,16 @@ impl PvdSeries {
             entries: vec![],
         }
     }
+    /// The snapshots so far: time (s) and file name, in order.
+    pub fn entries(&self) -> &[(f64, String)] {
+        &self.entries
+    }
+    /// Continues a series whose snapshots so far are `entries` (as [`Self::entries`]
+    /// returned them, e.g. saved with a checkpoint): the next snapshot takes the next
+    /// number and the index lists them all.
+    pub fn resume_from(&mut self, entries: Vec<(f64, String)>) {
+        self.entries = entries;
+    }
     /// Writes one snapshot at time `time` (s) and rewrites the `.pvd` index.
     pub fn write<S: Space, T: ParticleStorage<S> + ?Sized>(
         &mut self,

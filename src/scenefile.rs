@@ -39,8 +39,8 @@ pub const FORMAT_VERSION: u32 = 1;
 const SCENE_RUN_TAG: &str = "viscodem scene run";
 
 /// What a scene run's checkpoint carries back: the CSV rows, the simulation's
-/// checkpoint, the scene's folder.
-type Resume = (Vec<String>, Vec<u8>, std::path::PathBuf);
+/// checkpoint, the VTU series' snapshots so far (time, file name).
+type Resume = (Vec<String>, Vec<u8>, Vec<(f64, String)>);
 
 /// A parsed, validated scene file (module docs).
 #[derive(Debug, Clone, Deserialize)]
@@ -62,9 +62,14 @@ pub struct SceneFile {
     pub law: Option<LawSpec>,
     /// The integrator and its step control.
     pub integrator: IntegratorSpec,
-    /// Loadings (a single run).
+    /// Loadings (a single run in a bounded or laterally periodic domain).
     #[serde(default)]
     pub loading: Vec<LoadingSpec>,
+    /// The macroscopic control of a periodic cell (required by `domain.kind =
+    /// "periodic-cell"`, refused elsewhere).
+    pub control: Option<ControlSpec>,
+    /// The relaxed calibration of a periodic cell (optional; refused elsewhere).
+    pub calibration: Option<CalibrationSpec>,
     /// When a single run stops.
     pub stop: Option<StopSpec>,
     /// A uniaxial series instead of a single run.
@@ -110,11 +115,39 @@ pub struct SpecimenSpec {
     pub density: Option<f64>,
 }
 
+/// `[control]`: what a periodic cell imposes ([`crate::periodic::MacroControl`]).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlSpec {
+    /// `"uniaxial-stress"` (stress along the loading axis, y in 2D and z in 3D, every other
+    /// component stress-free), `"oedometric"` (that stress, every other rate zero),
+    /// `"stress-free"` or `"strain-rate"` (every Voigt rate imposed).
+    pub kind: String,
+    /// Uniaxial or oedometric: the stress (Pa in 3D, Pa m in 2D; positive in tension).
+    pub stress: Option<f64>,
+    /// Strain rate: the Voigt rates (1/s; engineering shear), 3 in 2D (`xx, yy, xy`), 6 in
+    /// 3D (`xx, yy, zz, yz, xz, xy`).
+    pub rates: Option<Vec<f64>>,
+}
+
+/// `[calibration]`: the relaxed calibration of a periodic cell to the law's `eta`
+/// ([`crate::periodic::Calibrator`] in 2D, [`crate::periodic::SphereCalibrator`] in 3D).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpec {
+    /// Steps between calibrations.
+    pub every: usize,
+    /// 2D: calibrate the tangential ratio too (to the lateral ratio 1/3), from this
+    /// starting ratio.
+    pub tangential: Option<f64>,
+}
+
 /// `[domain]`.
 #[derive(Debug, Clone, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct DomainSpec {
-    /// `"bounded"` (default), `"periodic-x"` or `"periodic-xy"` (spheres).
+    /// `"bounded"` (default), `"periodic-x"`, `"periodic-xy"` (spheres) or
+    /// `"periodic-cell"` (periodic along every axis, under `[control]`).
     pub kind: Option<String>,
     /// Period along x (m).
     pub width: Option<f64>,
@@ -234,6 +267,12 @@ pub struct OutputSpec {
     pub checkpoint: Option<String>,
     /// Steps between checkpoints (needs `checkpoint`).
     pub checkpoint_every: Option<u64>,
+    /// VTU snapshots of a single run: the path stem (`target/scene/run` writes
+    /// `target/scene/run_00000.vtu`, ... and `target/scene/run.pvd`); after a resume the
+    /// series goes on.
+    pub vtu: Option<String>,
+    /// Steps between VTU snapshots (default `every`; needs `vtu`).
+    pub vtu_every: Option<u64>,
 }
 
 /// What a run reports as it goes (for progress bars).
@@ -296,7 +335,7 @@ fn line_of(text: &str, table: &str, index: usize, key: &str) -> usize {
         } else {
             current == format!("{table}#{index}")
         };
-        if here && l.split('=').next().map(str::trim) == Some(key) {
+        if here && !l.is_empty() && l.split('=').next().map(str::trim) == Some(key) {
             return k + 1;
         }
     }
@@ -518,7 +557,11 @@ impl SceneFile {
         let dm = &self.domain;
         let at = self.at("domain", 0);
         let kind = dm.kind.as_deref().unwrap_or("bounded");
-        at.one_of("kind", kind, &["bounded", "periodic-x", "periodic-xy"])?;
+        at.one_of(
+            "kind",
+            kind,
+            &["bounded", "periodic-x", "periodic-xy", "periodic-cell"],
+        )?;
         at.positive("width", dm.width)?;
         at.positive("width_y", dm.width_y)?;
         match kind {
@@ -530,6 +573,17 @@ impl SceneFile {
                 at.require("width", &dm.width, "by a periodic domain")?;
                 at.forbid("width_y", &dm.width_y, "periodic-x has one period")?;
             }
+            "periodic-cell" => {
+                let why = "a periodic cell's periods are its packing's";
+                at.forbid("width", &dm.width, why)?;
+                at.forbid("width_y", &dm.width_y, why)?;
+                if s.generator != "packing" {
+                    return Err(self.at("specimen", 0).err(
+                        "generator",
+                        "inconsistent: a periodic cell is generated as a periodic packing (generator = \"packing\")",
+                    ));
+                }
+            }
             _ => {
                 if d != 3 {
                     return Err(at.err("kind", "inconsistent: periodic-xy needs dimension = 3"));
@@ -538,6 +592,7 @@ impl SceneFile {
                 at.require("width_y", &dm.width_y, "by periodic-xy")?;
             }
         }
+        self.validate_cell(kind == "periodic-cell", d)?;
         // Rule.
         let at = self.at("rule", 0);
         at.positive("skin", self.rule.skin)?;
@@ -674,6 +729,12 @@ impl SceneFile {
                         "inconsistent: a series is not checkpointed (a single run is)",
                     ));
                 }
+                if self.output.vtu.is_some() {
+                    return Err(self.at("output", 0).err(
+                        "vtu",
+                        "inconsistent: a series writes CSV and SVG (a single run writes VTU)",
+                    ));
+                }
             }
             None => {
                 let law = self.law.as_ref().ok_or_else(|| {
@@ -726,12 +787,106 @@ impl SceneFile {
                 if self.output.checkpoint_every.is_some() {
                     out.require("checkpoint", &self.output.checkpoint, "by checkpoint_every")?;
                 }
-                if law.kind == "relaxed" && self.output.checkpoint.is_some() {
-                    return Err(out.err(
-                        "checkpoint",
-                        "inconsistent: the relaxed law is not checkpointed yet",
+                if self.output.vtu_every == Some(0) {
+                    return Err(out.err("vtu_every", "0 is out of range: at least 1"));
+                }
+                if self.output.vtu_every.is_some() {
+                    out.require("vtu", &self.output.vtu, "by vtu_every")?;
+                }
+                if self.output.vtu.as_deref() == Some("") {
+                    return Err(out.err("vtu", "out of range: empty"));
+                }
+                if kind == "periodic-cell" && law.kind == "relaxed" {
+                    return Err(self.at("law", 0).err(
+                        "kind",
+                        "inconsistent: a periodic cell has no surface to hold; give [calibration] instead",
                     ));
                 }
+            }
+        }
+        Ok(())
+    }
+
+    /// `[control]` and `[calibration]`: required / allowed in a periodic cell only, and
+    /// loadings refused there (the cell's control imposes its rates and stresses).
+    fn validate_cell(&self, cell: bool, d: usize) -> Result<()> {
+        if !cell {
+            for (t, present) in [
+                ("control", self.control.is_some()),
+                ("calibration", self.calibration.is_some()),
+            ] {
+                if present {
+                    return Err(self.at(t, 0).err(
+                        "",
+                        "inconsistent: only a periodic cell (domain.kind = \"periodic-cell\") takes it",
+                    ));
+                }
+            }
+            return Ok(());
+        }
+        if !self.loading.is_empty() {
+            return Err(self.at("loading", 0).err(
+                "",
+                "inconsistent: a periodic cell is loaded through [control], not loadings",
+            ));
+        }
+        let c = self.control.as_ref().ok_or_else(|| {
+            self.at("", 0)
+                .err("control", "missing: required by a periodic cell")
+        })?;
+        let at = self.at("control", 0);
+        at.one_of(
+            "kind",
+            &c.kind,
+            &[
+                "uniaxial-stress",
+                "oedometric",
+                "stress-free",
+                "strain-rate",
+            ],
+        )?;
+        let stressed = c.kind == "uniaxial-stress" || c.kind == "oedometric";
+        if stressed {
+            let v = at.require("stress", &c.stress, "by a stress control")?;
+            if !v.is_finite() {
+                return Err(at.err("stress", format!("{v} is out of range: must be finite")));
+            }
+        } else {
+            at.forbid(
+                "stress",
+                &c.stress,
+                "only a uniaxial or oedometric control takes it",
+            )?;
+        }
+        if c.kind == "strain-rate" {
+            let r = at.require("rates", &c.rates, "by a strain-rate control")?;
+            let voigt = d * (d + 1) / 2;
+            if r.len() != voigt {
+                return Err(at.err(
+                    "rates",
+                    format!(
+                        "{} components: inconsistent with dimension = {d} ({voigt} Voigt rates)",
+                        r.len()
+                    ),
+                ));
+            }
+            if let Some(x) = r.iter().find(|x| !x.is_finite()) {
+                return Err(at.err("rates", format!("{x} is out of range: must be finite")));
+            }
+        } else {
+            at.forbid("rates", &c.rates, "only a strain-rate control takes it")?;
+        }
+        if let Some(cal) = &self.calibration {
+            let at = self.at("calibration", 0);
+            if cal.every == 0 {
+                return Err(at.err("every", "0 is out of range: at least 1"));
+            }
+            at.positive("tangential", cal.tangential)?;
+            if d == 3 && cal.tangential.is_some() {
+                return Err(at.err(
+                    "tangential",
+                    "inconsistent: the 3D calibration has normal dashpots only",
+                ));
             }
         }
         Ok(())
@@ -870,6 +1025,23 @@ impl SceneFile {
                 if law == "corrected" || law == "relaxed" {
                     effects.push("contact density psi every step (eq. 9)".into());
                 }
+                if let Some(c) = &self.control {
+                    effects.push(format!("macroscopic control of the cell: {}", c.kind));
+                }
+                if let Some(c) = &self.calibration {
+                    effects.push(format!(
+                        "relaxed calibration of the cell every {} steps{}",
+                        c.every,
+                        if c.tangential.is_some() {
+                            " (with the tangential ratio)"
+                        } else {
+                            ""
+                        }
+                    ));
+                }
+                if self.output.vtu.is_some() {
+                    effects.push("VTU snapshots (and their .pvd index)".into());
+                }
                 out.push(format!("effects: {}", effects.join(", ")));
                 let st = self.stop.as_ref();
                 out.push(format!(
@@ -939,7 +1111,7 @@ impl SceneFile {
         interrupt: Option<&std::sync::atomic::AtomicBool>,
     ) -> Result<(SceneFile, SceneOutcome)> {
         let bytes = std::fs::read(path)?;
-        let (_, payload) = crate::checkpoint::unframe(&bytes)?;
+        let (format, payload) = crate::checkpoint::unframe(&bytes)?;
         let mut r = crate::checkpoint::StateReader::new(payload);
         let tag = r.str()?;
         if tag != SCENE_RUN_TAG {
@@ -955,9 +1127,16 @@ impl SceneFile {
             rows.push(r.str()?);
         }
         let sim = r.bytes()?.to_vec();
+        let mut snapshots = vec![];
+        if format >= 2 {
+            let n = r.u64()? as usize;
+            for _ in 0..n.min(1 << 20) {
+                snapshots.push((r.f64()?, r.str()?));
+            }
+        }
         r.finish()?;
         let scene = SceneFile::parse(&text)?;
-        let resume = Some((rows, sim, base.clone()));
+        let resume = Some((rows, sim, snapshots));
         let outcome = if scene.dimension == 2 {
             scene.run_in::<D2>(&base, &mut progress, interrupt, resume)?
         } else {
@@ -1043,9 +1222,9 @@ impl SceneFile {
         interrupt: Option<&std::sync::atomic::AtomicBool>,
         resume: Option<Resume>,
     ) -> Result<SceneOutcome> {
-        let spec = self.specimen::<S>(base)?;
         match &self.experiment {
             Some(e) => {
+                let spec = self.specimen::<S>(base)?;
                 let integrator = match self.integrator.kind.as_str() {
                     "explicit" => {
                         IntegratorChoice::Explicit(self.integrator.fraction.unwrap_or(0.5))
@@ -1112,18 +1291,15 @@ impl SceneFile {
                     interrupted: false,
                 })
             }
-            None => self.single_run(spec, base, progress, interrupt, resume),
+            None => self.single_run::<S>(base, progress, interrupt, resume),
         }
     }
 
-    fn single_run<S: Space>(
+    /// The simulation of a single run, as the scene declares it.
+    fn single_simulation<S: Space>(
         &self,
-        spec: Specimen<S>,
         base: &std::path::Path,
-        progress: &mut impl FnMut(Progress),
-        interrupt: Option<&std::sync::atomic::AtomicBool>,
-        resume: Option<Resume>,
-    ) -> Result<SceneOutcome> {
+    ) -> Result<Simulation<crate::Particles<S>, S>> {
         let law_spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
         let law: Box<dyn ContactLaw<S>> =
             law_choice(&law_spec.kind, law_spec.layer, law_spec.every)
@@ -1147,6 +1323,20 @@ impl SceneFile {
                 _ => StepControl::Strain(1e-3),
             })?),
         };
+        if let Some(control) = &self.control {
+            // A periodic cell: a periodic packing under its macroscopic control.
+            let asm = periodic_assembly::<S>(&self.packing_params())?;
+            let mut b = Simulation::periodic(asm)
+                .control(macro_control::<S>(control))
+                .rule(rule)
+                .law_boxed(law)
+                .integrator_boxed(integrator);
+            if let Some(cal) = &self.calibration {
+                b = b.calibration_boxed(cell_calibration::<S>(law_spec.eta, cal)?);
+            }
+            return b.build();
+        }
+        let spec = self.specimen::<S>(base)?;
         let domain = match self.domain.kind.as_deref().unwrap_or("bounded") {
             "bounded" => crate::Domain::Bounded,
             "periodic-x" => crate::Domain::periodic_along_x(self.domain.width.unwrap_or(0.0))?,
@@ -1164,7 +1354,17 @@ impl SceneFile {
         for l in &self.loading {
             b = b.loading_boxed(loading::<S>(l)?);
         }
-        let mut sim = b.build()?;
+        b.build()
+    }
+
+    fn single_run<S: Space>(
+        &self,
+        base: &std::path::Path,
+        progress: &mut impl FnMut(Progress),
+        interrupt: Option<&std::sync::atomic::AtomicBool>,
+        resume: Option<Resume>,
+    ) -> Result<SceneOutcome> {
+        let mut sim = self.single_simulation::<S>(base)?;
         let stop = self.stop.clone().ok_or(Error::Empty {
             what: "stop condition",
         })?;
@@ -1182,9 +1382,25 @@ impl SceneFile {
         ];
         // The rows as written (joined by commas), so that a checkpoint carries them.
         let mut rows: Vec<String> = vec![];
-        if let Some((saved, bytes, _)) = resume {
+        let mut vtu = self.output.vtu.as_deref().map(|stem| {
+            let p = std::path::Path::new(stem);
+            let dir = p.parent().map(|d| d.to_path_buf()).unwrap_or_default();
+            let name = p
+                .file_name()
+                .map_or("run".into(), |n| n.to_string_lossy().into_owned());
+            crate::output::PvdSeries::new(dir, &name)
+        });
+        let vtu_every = self.output.vtu_every.unwrap_or(every);
+        if let Some((saved, bytes, snapshots)) = resume {
             sim.restore_bytes(&bytes)?;
             rows = saved;
+            if let Some(series) = vtu.as_mut() {
+                series.resume_from(snapshots);
+            }
+        } else if let Some(series) = vtu.as_mut() {
+            // The starting state is the series' first snapshot.
+            let z = sim.contacts().coordination(sim.particles().len());
+            series.write(sim.time(), sim.particles(), &z)?;
         }
         let table = |rows: &[String]| {
             let mut csv = CsvTable::new(&header);
@@ -1213,18 +1429,32 @@ impl SceneFile {
             let steps = sim.counters().steps;
             let done = finished(steps, sim.strain().abs(), sim.time());
             let last = done >= 1.0 - 1e-12;
+            if let (Some(series), true) = (vtu.as_mut(), steps.is_multiple_of(vtu_every) || last) {
+                let z = sim.contacts().coordination(sim.particles().len());
+                series.write(sim.time(), sim.particles(), &z)?;
+            }
             if steps.is_multiple_of(every) || last {
                 let o = sim.observe()?;
+                // In a periodic cell the step's own record (its macroscopic closure, at
+                // the configuration it started from: what PeriodicStep reports) rather
+                // than the stress recomputed at the advanced configuration.
+                let (stress, eta, lateral) = match sim.last_cell_step() {
+                    Some(r) => {
+                        let (s, l) = (r.stress.as_ref(), r.rate.as_ref());
+                        (s[S::AXIS], s[S::AXIS] / l[S::AXIS], -l[0] / l[S::AXIS])
+                    }
+                    None => (o.axial_stress, o.eta_meas, o.lateral_ratio),
+                };
                 rows.push(
                     [
                         steps.to_string(),
                         format!("{:.9e}", o.time),
                         format!("{:.9e}", o.strain),
                         format!("{:.9e}", o.height),
-                        format!("{:.9e}", o.axial_stress),
-                        format!("{:.9e}", o.eta_meas),
+                        format!("{:.9e}", stress),
+                        format!("{:.9e}", eta),
                         format!("{:.9e}", o.eta_affine),
-                        format!("{:.6}", o.lateral_ratio),
+                        format!("{:.6}", lateral),
                         format!("{:.6}", o.coordination),
                     ]
                     .join(","),
@@ -1247,6 +1477,13 @@ impl SceneFile {
                     w.str(r);
                 }
                 w.bytes(&sim.checkpoint_bytes()?);
+                // Format version 2 on: the VTU series so far.
+                let entries = vtu.as_ref().map_or(&[][..], |v| v.entries());
+                w.u64(entries.len() as u64);
+                for (t, name) in entries {
+                    w.f64(*t);
+                    w.str(name);
+                }
                 crate::checkpoint::write_atomic(
                     std::path::Path::new(path),
                     &crate::checkpoint::frame(&w.into_bytes()),
@@ -1267,6 +1504,67 @@ impl SceneFile {
             interrupted,
         })
     }
+}
+
+/// A periodic packing of the scene's dimension (disks or spheres).
+fn periodic_assembly<S: Space>(p: &PackingParams) -> Result<crate::periodic::PeriodicAssembly<S>> {
+    let boxed: Box<dyn std::any::Any> = if S::DIM == 2 {
+        Box::new(crate::periodic::periodic_packing(p)?)
+    } else {
+        Box::new(crate::periodic::periodic_sphere_packing(p)?)
+    };
+    boxed
+        .downcast::<crate::periodic::PeriodicAssembly<S>>()
+        .map(|b| *b)
+        .map_err(|_| Error::UnsupportedEffect {
+            effect: "a periodic packing",
+            engine: "the scene's dimension",
+            hint: "dimension = 2 or 3",
+        })
+}
+
+/// A validated `[control]` as the cell's macroscopic control.
+fn macro_control<S: Space>(c: &ControlSpec) -> crate::periodic::MacroControl<S> {
+    use crate::periodic::MacroControl;
+    let stress = c.stress.unwrap_or(0.0);
+    match c.kind.as_str() {
+        "uniaxial-stress" => MacroControl::uniaxial_stress(stress),
+        "oedometric" => MacroControl::oedometric(stress),
+        "stress-free" => MacroControl::stress_free(),
+        _ => {
+            let mut e = S::voigt_splat(0.0);
+            for (v, r) in e.as_mut().iter_mut().zip(c.rates.iter().flatten()) {
+                *v = *r;
+            }
+            MacroControl::strain_rate(e)
+        }
+    }
+}
+
+/// A validated `[calibration]` of the scene's dimension, to the uniaxial response of
+/// `eta`.
+fn cell_calibration<S: Space>(
+    eta: f64,
+    c: &CalibrationSpec,
+) -> Result<Box<dyn crate::periodic::CellCalibration<S>>> {
+    use crate::periodic::{Calibrator, CellCalibration, SphereCalibrator};
+    let boxed: Box<dyn std::any::Any> = if S::DIM == 2 {
+        let mut k = Calibrator::new(eta, c.every)?;
+        if let Some(beta0) = c.tangential {
+            k = k.with_tangential(beta0)?;
+        }
+        Box::new(Box::new(k) as Box<dyn CellCalibration<D2>>)
+    } else {
+        Box::new(Box::new(SphereCalibrator::new(eta, c.every)?) as Box<dyn CellCalibration<D3>>)
+    };
+    boxed
+        .downcast::<Box<dyn CellCalibration<S>>>()
+        .map(|b| *b)
+        .map_err(|_| Error::UnsupportedEffect {
+            effect: "a cell calibration",
+            engine: "the scene's dimension",
+            hint: "dimension = 2 or 3",
+        })
 }
 
 fn law_choice(name: &str, layer: Option<f64>, every: Option<usize>) -> LawChoice {

@@ -279,3 +279,163 @@ every = 2
         Err(Error::Checkpoint { .. })
     ));
 }
+
+/// scenes/periodic-calibration.toml runs: a periodic cell of 400 disks under uniaxial
+/// stress with the relaxed calibration (weights, scale and tangential ratio) every 2
+/// steps. On the steps that recalibrate, the step's measured response is eq. 8 with
+/// `nu = 1/4`: `eta_meas = 16/15 eta` and lateral ratio 1/3, to 1e-6 (the calibration
+/// converges to a relative residual of 1e-8 and the step follows the relaxed tensor it
+/// calibrated; the CSV prints 10 and 6 significant digits); between them the response
+/// drifts with the packing by under 1 %. The VTU series indexes the start, every 4th step
+/// and the last.
+#[test]
+fn periodic_calibration_scene_runs() {
+    let scene =
+        text("scenes/periodic-calibration.toml").replace("target/scene/", "target/scene-test/");
+    let out = SceneFile::parse(&scene)
+        .unwrap()
+        .run(root(), |_| {})
+        .unwrap();
+    let csv = out.csv.to_csv();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert!(rows.len() >= 10, "{}", rows.len());
+    assert!(rows.last().unwrap()[2] >= 0.10);
+    for r in &rows {
+        let (step, stress, eta, lateral) = (r[0] as u64, r[4], r[5], r[7]);
+        assert!((stress / 1e-4 - 1.0).abs() < 1e-9, "step {step}: {stress}");
+        if step % 2 == 1 {
+            // This step began at steps = step - 1, a multiple of `every`.
+            assert!(
+                (eta / (16.0 / 15.0) - 1.0).abs() < 1e-6,
+                "step {step}: {eta}"
+            );
+            assert!((lateral - 1.0 / 3.0).abs() < 1e-6, "step {step}: {lateral}");
+        } else {
+            assert!(
+                (eta / (16.0 / 15.0) - 1.0).abs() < 0.01,
+                "step {step}: {eta}"
+            );
+            assert!((lateral - 1.0 / 3.0).abs() < 0.01, "step {step}: {lateral}");
+        }
+    }
+    let pvd = std::fs::read_to_string(root().join("target/scene-test/cell.pvd")).unwrap();
+    let snapshots = pvd.matches("<DataSet").count();
+    let steps = rows.len();
+    assert_eq!(
+        snapshots,
+        1 + steps / 4 + usize::from(!steps.is_multiple_of(4)),
+        "{pvd}"
+    );
+    assert!(root().join("target/scene-test/cell_00001.vtu").exists());
+}
+
+/// A periodic cell's scene run (calibrated, with VTU snapshots) interrupted at step 5 and
+/// resumed: its CSV and its whole VTU series (every snapshot and the .pvd index) are the
+/// uninterrupted run's, byte for byte.
+#[test]
+fn periodic_cell_scene_resumes_with_its_vtu_series() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let scene = |dir: &str| {
+        format!(
+            r#"format = 1
+dimension = 2
+
+[specimen]
+generator = "packing"
+n = 150
+phi = 0.88
+seed = 4
+stages = 20
+sweeps = 100
+
+[domain]
+kind = "periodic-cell"
+
+[control]
+kind = "strain-rate"
+rates = [0.0, 0.0, 2e-2]
+
+[law]
+kind = "corrected"
+eta = 1.0
+
+[calibration]
+every = 3
+
+[integrator]
+kind = "inertia-free"
+time_step = 1.0
+
+[stop]
+steps = 12
+
+[output]
+csv = "{dir}/run.csv"
+checkpoint = "{dir}/run.ckpt"
+vtu = "{dir}/snap"
+vtu_every = 2
+"#
+        )
+    };
+    let files = |dir: &str| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(root().join(dir))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|x| x == "vtu" || x == "pvd"))
+            .map(|p| {
+                (
+                    p.file_name().unwrap().to_string_lossy().into_owned(),
+                    std::fs::read(&p).unwrap(),
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let (a, b) = ("target/scene-test/cell-whole", "target/scene-test/cell-cut");
+    for d in [a, b] {
+        let _ = std::fs::remove_dir_all(root().join(d));
+    }
+    SceneFile::parse(&scene(a))
+        .unwrap()
+        .run(root(), |_| {})
+        .unwrap();
+    let s = SceneFile::parse(&scene(b)).unwrap();
+    let stop = AtomicBool::new(false);
+    let cut = s
+        .run_controlled(
+            root(),
+            |p| {
+                if p.steps == 5 {
+                    stop.store(true, Ordering::SeqCst);
+                }
+            },
+            Some(&stop),
+        )
+        .unwrap();
+    assert!(cut.interrupted);
+    let (_, r) = SceneFile::resume(root().join(b).join("run.ckpt"), |_| {}, None).unwrap();
+    assert_eq!(r.steps, 12);
+    let rows = |d: &str| {
+        let t = std::fs::read_to_string(root().join(d).join("run.csv")).unwrap();
+        t.split_once('\n').unwrap().1.to_string()
+    };
+    assert_eq!(rows(a), rows(b));
+    let (fa, fb) = (files(a), files(b));
+    assert_eq!(
+        fa.len(),
+        1 + 6 + 1,
+        "{:?}",
+        fa.iter().map(|f| &f.0).collect::<Vec<_>>()
+    );
+    let names = |f: &[(String, Vec<u8>)]| f.iter().map(|x| x.0.clone()).collect::<Vec<_>>();
+    assert_eq!(names(&fa), names(&fb));
+    for ((na, ca), (_, cb)) in fa.iter().zip(&fb) {
+        // The .pvd index names its snapshots relative to its folder: equal bytes.
+        assert!(ca == cb, "{na} differs");
+    }
+}
