@@ -4,11 +4,11 @@
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
 //!
-//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative]`:
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative] [threads=T]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
 //! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
-//! and solve per step) and the Jacobi-preconditioned conjugate gradients
+//! and solve per step) and the block-Jacobi preconditioned conjugate gradients
 //! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started), each over 10 steps after
 //! a first one (2 for the factorisation from 50,000 spheres on), with the factor's size from its symbolic analysis; `solve` is the
 //! factorisation and solve (or the iterations) per step, the rest of the step the law,
@@ -23,7 +23,8 @@ use viscodem::{Group, ParticleStorage, Simulation};
 
 /// The 3D mode (module docs).
 fn main_3d(args: &[String]) -> viscodem::Result<()> {
-    use viscodem::experiment::{run_uniaxial_with, LawChoice, UniaxialCase};
+    use viscodem::experiment::LawChoice;
+    use viscodem::loading::{Transmission, UniaxialStress};
     use viscodem::scene::{sphere_packing, PackingParams};
     let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
     let sizes = if sizes.is_empty() {
@@ -32,6 +33,10 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         sizes
     };
     let only = |m: &str| args.iter().any(|a| a == m);
+    let threads: usize = args
+        .iter()
+        .find_map(|a| a.strip_prefix("threads=").and_then(|t| t.parse().ok()))
+        .unwrap_or(1);
     let methods: Vec<bool> = match (only("direct"), only("iterative")) {
         (true, false) => vec![false],
         (false, true) => vec![true],
@@ -68,32 +73,35 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             }
             // Ten steps after the first; a direct factorisation at 1e5 spheres takes
             // minutes, so there two.
-            let steps = if n >= 50_000 && !iterative { 3.0 } else { 11.0 };
-            let case = UniaxialCase {
-                max_strain: 5e-3 * steps + 1e-3,
-                record_every: 5e-3,
-                ..UniaxialCase::paper(LawChoice::Raw, false)
-            };
-            let mut marks: Vec<(f64, viscodem::integrate::SolverStats)> = vec![];
+            let steps = if n >= 50_000 && !iterative { 2 } else { 10 };
+            let mut sim = Simulation::builder(spec.particles.clone())
+                .rule(ContactRule::default())
+                .contacts(spec.bonds.clone())
+                .law_boxed(LawChoice::Raw.build_in(1.0)?)
+                .integrator(integ)
+                .loading(UniaxialStress::new(-1e-4, Transmission::Platens)?)
+                .threads(threads)
+                .build()?;
             let t0 = Instant::now();
-            let run = run_uniaxial_with(&spec, &case, Box::new(integ), |sim, _| {
-                marks.push((
-                    t0.elapsed().as_secs_f64(),
-                    sim.solver_stats().expect("implicit"),
-                ));
-            })?;
-            let (first, s1) = marks[0];
-            let (last, s) = *marks.last().expect("records");
-            let steps = (run.steps - 1) as f64;
+            sim.step()?;
+            let first = t0.elapsed().as_secs_f64();
+            let s1 = sim.solver_stats().expect("implicit");
+            let t1 = Instant::now();
+            for _ in 0..steps {
+                sim.step()?;
+            }
+            let per_step = t1.elapsed().as_secs_f64() / steps as f64;
+            let s = sim.solver_stats().expect("implicit");
+            let steps = steps as f64;
             println!(
                 "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0}",
                 s.unknowns,
                 s.nonzeros,
-                if iterative { "Jacobi-CG" } else { "Cholesky" },
+                if iterative { "CG" } else { "Cholesky" },
                 s1.factor_entries,
                 s1.symbolic_s,
                 first,
-                (last - first) / steps,
+                per_step,
                 (s.solve_s + s.numeric_s - s1.solve_s - s1.numeric_s) / steps,
                 (s.assemble_s - s1.assemble_s) / steps,
                 (s.cg_iterations - s1.cg_iterations) as f64 / steps

@@ -128,3 +128,64 @@ impl<S: Space> Domain<S> {
         }
     }
 }
+
+/// serde (feature `serde`): `"bounded"`, `{ periodic_x = { width } }`,
+/// `{ periodic_xy = { width_x, width_y } }` (spheres) or `{ periodic = { h } }`;
+/// deserialising checks the periods (finite and positive) and the cell.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, rename_all = "snake_case")]
+    enum DomainFields<C> {
+        Bounded,
+        PeriodicX { width: f64 },
+        PeriodicXy { width_x: f64, width_y: f64 },
+        Periodic(C),
+    }
+    impl<S: Space> Serialize for Domain<S>
+    where
+        Cell<S>: Serialize,
+    {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            match *self {
+                Domain::Bounded => DomainFields::Bounded,
+                Domain::PeriodicX { width } => DomainFields::PeriodicX { width },
+                Domain::PeriodicXY { width_x, width_y } => {
+                    DomainFields::PeriodicXy { width_x, width_y }
+                }
+                Domain::Periodic(c) => DomainFields::Periodic(c),
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for Domain<S>
+    where
+        Cell<S>: Deserialize<'de>,
+    {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            match DomainFields::<Cell<S>>::deserialize(d)? {
+                DomainFields::Bounded => Ok(Domain::Bounded),
+                DomainFields::PeriodicX { width } => Domain::periodic_along_x(width),
+                DomainFields::PeriodicXy { width_x, width_y } => {
+                    if S::DIM != 3 {
+                        return Err(de(Error::UnsupportedEffect {
+                            effect: "periodicity along y",
+                            engine: "disks (y is their loading axis)",
+                            hint: "use periodic_x, or spheres",
+                        }));
+                    }
+                    positive("period along x", width_x)
+                        .and_then(|wx| Ok((wx, positive("period along y", width_y)?)))
+                        .map(|(width_x, width_y)| Domain::PeriodicXY { width_x, width_y })
+                }
+                DomainFields::Periodic(c) => Ok(Domain::Periodic(c)),
+            }
+            .map_err(de)
+        }
+    }
+}

@@ -118,6 +118,11 @@ pub trait Loading<S: Space = D2>: Send {
 
 /// How a uniaxial stress is transmitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "kebab-case")
+)]
 pub enum Transmission {
     /// Rigid frictionless platens: the top and bottom groups each move with one axial
     /// velocity (along `Space::AXIS`), free laterally; the load acts on the platen as a whole.
@@ -440,5 +445,151 @@ impl<S: Space> Loading<S> for GroupForce<S> {
             forces[i] += self.force;
         }
         Ok(())
+    }
+}
+
+/// serde (feature `serde`): each loading as its settings; deserialising runs its
+/// constructor's checks. Groups by name (`"top"`, `"bottom"`, `"free"`).
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct StressFields {
+        stress: f64,
+        transmission: Transmission,
+    }
+    impl Serialize for UniaxialStress {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            StressFields {
+                stress: self.stress,
+                transmission: self.transmission,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for UniaxialStress {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = StressFields::deserialize(d)?;
+            UniaxialStress::new(f.stress, f.transmission).map_err(de)
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct RateFields {
+        rate: f64,
+    }
+    impl Serialize for StrainRate {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            RateFields { rate: self.rate }.serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for StrainRate {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            StrainRate::new(RateFields::deserialize(d)?.rate).map_err(de)
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct GravityFields<V> {
+        g: V,
+    }
+    impl<S: Space> Serialize for Gravity<S>
+    where
+        S::Vector: Serialize,
+    {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            GravityFields { g: self.g }.serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for Gravity<S>
+    where
+        S::Vector: Deserialize<'de>,
+    {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = GravityFields::<S::Vector>::deserialize(d)?;
+            Ok(Self {
+                g: finite_vec("gravity (m/s^2)", f.g).map_err(de)?,
+            })
+        }
+    }
+
+    fn group<E: serde::de::Error>(name: &str) -> R<Group, E> {
+        Group::from_name(name).ok_or_else(|| {
+            E::custom(format!(
+                "unknown group `{name}`: one of \"free\", \"bottom\", \"top\""
+            ))
+        })
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct VelocityFields<V> {
+        group: String,
+        velocity: V,
+    }
+    impl<S: Space> Serialize for GroupVelocity<S>
+    where
+        S::Vector: Serialize,
+    {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            VelocityFields {
+                group: self.group.name().to_string(),
+                velocity: self.velocity,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for GroupVelocity<S>
+    where
+        S::Vector: Deserialize<'de>,
+    {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = VelocityFields::<S::Vector>::deserialize(d)?;
+            Ok(Self {
+                group: group(&f.group)?,
+                velocity: finite_vec("group velocity (m/s)", f.velocity).map_err(de)?,
+            })
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct ForceFields<V> {
+        group: String,
+        force: V,
+    }
+    impl<S: Space> Serialize for GroupForce<S>
+    where
+        S::Vector: Serialize,
+    {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            ForceFields {
+                group: self.group.name().to_string(),
+                force: self.force,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for GroupForce<S>
+    where
+        S::Vector: Deserialize<'de>,
+    {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = ForceFields::<S::Vector>::deserialize(d)?;
+            let group = group(&f.group)?;
+            let force = finite_vec("group force (N)", f.force).map_err(de)?;
+            Ok(Self {
+                group,
+                force,
+                members: None,
+            })
+        }
     }
 }

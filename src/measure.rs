@@ -143,6 +143,11 @@ impl<S: Space> Extent<S> {
 
 /// Everything an observer reports about the assembly at one instant.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(bound(serialize = "S::Matrix: serde::Serialize"))
+)]
 pub struct Observation<S: Space = D2> {
     /// Time (s).
     pub time: f64,

@@ -770,11 +770,6 @@ impl SceneFile {
                 for (k, l) in self.loading.iter().enumerate() {
                     self.validate_loading(k, l, d)?;
                 }
-                if self.output.svg.is_some() {
-                    return Err(self
-                        .at("output", 0)
-                        .err("svg", "inconsistent: only a uniaxial series plots"));
-                }
                 if self.output.every == Some(0) {
                     return Err(self
                         .at("output", 0)
@@ -1497,12 +1492,56 @@ impl SceneFile {
                 break;
             }
         }
+        if let Some(svg) = &self.output.svg {
+            self.single_run_svg(&rows, svg)?;
+        }
         Ok(SceneOutcome {
             csv: table(&rows),
             steps: sim.counters().steps,
             runs: 1,
             interrupted,
         })
+    }
+}
+
+impl SceneFile {
+    /// The SVG of a single run: the measured and affine responses over the law's `eta`
+    /// against the strain, from the CSV rows.
+    fn single_run_svg(&self, rows: &[String], path: &str) -> Result<()> {
+        use crate::output::{Series, SvgPlot};
+        let eta = self.law.as_ref().map_or(1.0, |l| l.eta);
+        let column = |k: usize| -> Vec<(f64, f64)> {
+            rows.iter()
+                .filter_map(|r| {
+                    let f: Vec<f64> = r.split(',').filter_map(|v| v.parse().ok()).collect();
+                    (f.len() > k && f[k].is_finite()).then(|| (f[2], f[k] / eta))
+                })
+                .collect()
+        };
+        let plot = SvgPlot {
+            title: format!(
+                "One run, law {}",
+                self.law.as_ref().map_or("", |l| l.kind.as_str())
+            ),
+            x_label: "strain".into(),
+            y_label: "response / eta".into(),
+            series: vec![
+                Series {
+                    label: "eta_meas / eta (measured)".into(),
+                    color: "#1f77b4".into(),
+                    dashed: false,
+                    points: column(5),
+                },
+                Series {
+                    label: "eta_affine / eta (eq. 4)".into(),
+                    color: "#d62728".into(),
+                    dashed: true,
+                    points: column(6),
+                },
+            ],
+            ..SvgPlot::default()
+        };
+        plot.write(path)
     }
 }
 

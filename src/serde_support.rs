@@ -1,6 +1,9 @@
 //! Deserialisation through the constructors' validation (feature `serde`): each
 //! validated parameter type deserialises into its plain fields first, then `try_from`
-//! runs the same checks as its constructor, so a file cannot build what code cannot.
+//! (or, for the laws, integrators, loadings, domains and cell controls, the
+//! `Deserialize` impl next to each type) runs the same checks as its constructor, so a
+//! file cannot build what code cannot. Types with run state (integrators, loadings)
+//! serialise their settings only.
 //! `LawChoice` and `IntegratorChoice` are validated when built (`build`, their
 //! constructor), and every `UniaxialCase` builds both.
 
@@ -9,6 +12,11 @@ use crate::error::{Error, Result};
 use crate::experiment::{IntegratorChoice, LawChoice, UniaxialCase};
 use crate::scene::PackingParams;
 use serde::Deserialize;
+
+/// A constructor's error as a deserialiser's (its message).
+pub(crate) fn de<E: serde::de::Error>(e: Error) -> E {
+    E::custom(e)
+}
 
 /// [`ContactRule`]'s fields.
 #[derive(Deserialize)]

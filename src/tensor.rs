@@ -437,6 +437,27 @@ pub(crate) fn solve_small(mut a: [[f64; 6]; 6], mut b: [f64; 6], n: usize) -> Op
     Some(x)
 }
 
+/// serde (feature `serde`): a tensor serialises as its `DIM^4` components `t_ijkl` in
+/// index order (`l` fastest).
+#[cfg(feature = "serde")]
+impl<S: Space> serde::Serialize for Tensor4<S> {
+    fn serialize<Z: serde::Serializer>(&self, s: Z) -> std::result::Result<Z::Ok, Z::Error> {
+        use serde::ser::SerializeSeq;
+        let d = S::DIM;
+        let mut seq = s.serialize_seq(Some(d * d * d * d))?;
+        for i in 0..d {
+            for j in 0..d {
+                for k in 0..d {
+                    for l in 0..d {
+                        seq.serialize_element(&self[(i, j, k, l)])?;
+                    }
+                }
+            }
+        }
+        seq.end()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -331,6 +331,12 @@ fn periodic_calibration_scene_runs() {
         "{pvd}"
     );
     assert!(root().join("target/scene-test/cell_00001.vtu").exists());
+    let svg =
+        std::fs::read_to_string(root().join("target/scene-test/periodic-calibration.svg")).unwrap();
+    assert!(
+        svg.contains("eta_meas / eta (measured)") && svg.contains("<polyline"),
+        "{svg}"
+    );
 }
 
 /// A periodic cell's scene run (calibrated, with VTU snapshots) interrupted at step 5 and

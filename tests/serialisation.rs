@@ -80,3 +80,200 @@ fn records_serialise() {
     };
     assert!(toml::to_string(&info).unwrap().contains("dt = 0.5"));
 }
+
+/// A value under one key (TOML documents are tables).
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Doc<T> {
+    v: T,
+}
+
+fn text<T: serde::Serialize>(v: T) -> String {
+    toml::to_string(&Doc { v }).unwrap()
+}
+
+/// `T` from `text`, or the error's message.
+fn parse<T: serde::de::DeserializeOwned>(text: &str) -> Result<T, String> {
+    toml::from_str::<Doc<T>>(text)
+        .map(|d| d.v)
+        .map_err(|e| e.to_string())
+}
+
+/// Serialised, read back and serialised again: the same text (the laws, integrators and
+/// loadings keep run state and have no `PartialEq`; the text is their settings).
+fn round_trips<T: serde::Serialize + serde::de::DeserializeOwned>(v: T) -> String {
+    let a = text(v);
+    let back: T = parse(&a).unwrap_or_else(|e| panic!("{a}: {e}"));
+    assert_eq!(text(back), a);
+    a
+}
+
+/// Laws, integrators with their step control, loadings, domains and cell controls round
+/// trip through their settings.
+#[test]
+fn laws_integrators_loadings_and_domains_round_trip() {
+    use glam::{DMat2, DVec2, DVec3};
+    use viscodem::contact::{Corrected, Exact, Local, Raw, Tangential};
+    use viscodem::fabric::{PsiPolicy, WeightPolicy};
+    use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, StepControl};
+    use viscodem::loading::UniaxialStress;
+    use viscodem::loading::{Gravity, GroupForce, GroupVelocity, StrainRate, Transmission};
+    use viscodem::periodic::{Cell, MacroControl};
+    use viscodem::{Domain, Group, D2, D3};
+
+    assert!(round_trips(Raw::constant(2.5).unwrap()).contains("constant = 2.5"));
+    assert!(round_trips(Raw::matching_eq9(1.0).unwrap()).contains("matching_eq9"));
+    let c = Corrected::new(2.0)
+        .unwrap()
+        .with_order(4)
+        .unwrap()
+        .with_policy(PsiPolicy::Floor(0.2))
+        .unwrap();
+    assert_eq!(parse::<Corrected>(&round_trips(c)).unwrap(), c);
+    round_trips(
+        Exact::new(1.0)
+            .unwrap()
+            .with_policy(WeightPolicy::Error { floor: 0.05 })
+            .unwrap(),
+    );
+    round_trips(Tangential::new(Corrected::new(1.0).unwrap(), 0.3).unwrap());
+    let l = Local::exact(1.0, 3.0, 0.1).unwrap();
+    assert_eq!(parse::<Local>(&round_trips(l.clone())).unwrap(), l);
+    round_trips(Explicit::adaptive(0.5, f64::INFINITY).unwrap());
+    round_trips(Explicit::fixed(1e-3).unwrap());
+    round_trips(
+        BackwardEuler::new(2.0)
+            .unwrap()
+            .with_factor_reuse(1e-10)
+            .unwrap(),
+    );
+    let i = InertiaFree::new(StepControl::Adaptive {
+        tol: 1e-3,
+        initial: 1e-3,
+        min: 1e-5,
+        max: 1e-2,
+    })
+    .unwrap()
+    .with_displacement_bound(0.25)
+    .unwrap()
+    .with_iterative_solver(1e-9, 500)
+    .unwrap();
+    let t = round_trips(i);
+    assert!(
+        t.contains("[v.iterative]")
+            && t.contains("budget = 500")
+            && t.contains("displacement_bound = 0.25"),
+        "{t}"
+    );
+    round_trips(UniaxialStress::new(-1e-4, Transmission::RowForces).unwrap());
+    round_trips(StrainRate::new(1e-3).unwrap());
+    round_trips(Gravity::new(DVec3::new(0.0, 0.0, -9.81)).unwrap());
+    assert!(
+        round_trips(GroupVelocity::new(Group::Top, DVec2::new(0.1, 0.0)).unwrap())
+            .contains("group = \"top\"")
+    );
+    round_trips(GroupForce::new(Group::Bottom, DVec3::new(0.0, 0.0, -1.0)).unwrap());
+    for d in [
+        Domain::<D2>::Bounded,
+        Domain::periodic_along_x(3.0).unwrap(),
+        Domain::periodic(Cell::from_matrix(DMat2::from_cols_array(&[2.0, 0.0, 0.5, 3.0])).unwrap()),
+    ] {
+        assert_eq!(parse::<Domain<D2>>(&round_trips(d)).unwrap(), d);
+    }
+    let d = Domain::periodic_xy(2.0, 3.0).unwrap();
+    assert_eq!(parse::<Domain<D3>>(&round_trips(d)).unwrap(), d);
+    let m = MacroControl::<D3>::oedometric(-1e3);
+    let t = round_trips(m);
+    assert!(
+        t.contains("stress = -1000.0") && t.contains("rate = 0.0"),
+        "{t}"
+    );
+}
+
+/// Each of those refuses what its constructor refuses, with the constructor's message.
+#[test]
+fn laws_integrators_loadings_and_domains_validate() {
+    use viscodem::contact::{Corrected, Raw};
+    use viscodem::integrate::{Explicit, InertiaFree};
+    use viscodem::loading::{Gravity, GroupVelocity, UniaxialStress};
+    use viscodem::periodic::{Cell, MacroControl};
+    use viscodem::{Domain, D2, D3};
+    let says = |r: Result<(), String>, want: &str| {
+        let e = r.expect_err(want);
+        assert!(e.contains(want), "{want}: {e}");
+    };
+    says(parse::<Raw>("[v]\nconstant = -1.0\n").map(drop), "eta_hat");
+    says(
+        parse::<Corrected>("[v]\neta = 1.0\norder = 99\npolicy = \"Error\"\nr_floor = 0.05\n")
+            .map(drop),
+        "order",
+    );
+    says(
+        parse::<Explicit>("[v.step.Adaptive]\nfraction = 2.0\nmax = 1.0\n").map(drop),
+        "fraction",
+    );
+    says(
+        parse::<InertiaFree>(
+            "[v]\ncontrol = { Time = 1.0 }\nregularisation = 1e-9\nfloppy_fraction = 0.01\ndisplacement_bound = -1.0\n",
+        )
+        .map(drop),
+        "displacement",
+    );
+    says(
+        parse::<UniaxialStress>("[v]\nstress = nan\ntransmission = \"platens\"\n").map(drop),
+        "uniaxial stress",
+    );
+    says(
+        parse::<Gravity<D3>>("[v]\ng = [0.0, 0.0, inf]\n").map(drop),
+        "gravity",
+    );
+    says(
+        parse::<GroupVelocity<D2>>("[v]\ngroup = \"middle\"\nvelocity = [0.0, 1.0]\n").map(drop),
+        "unknown group",
+    );
+    says(
+        parse::<Domain<D2>>("[v.periodic_x]\nwidth = 0.0\n").map(drop),
+        "period",
+    );
+    says(
+        parse::<Domain<D2>>("[v.periodic_xy]\nwidth_x = 1.0\nwidth_y = 1.0\n").map(drop),
+        "periodicity along y",
+    );
+    says(
+        parse::<Cell<D2>>("[v]\nh = [1.0, 0.0, 0.0, -1.0]\n").map(drop),
+        "det(h)",
+    );
+    says(
+        parse::<MacroControl<D2>>("[v]\ncomponents = [{ stress = 0.0 }]\n").map(drop),
+        "components",
+    );
+    // One variant: `constant` or `matching_eq9`, not both.
+    says(
+        parse::<Raw>("[v]\nconstant = 1.0\nmatching_eq9 = 1.0\n").map(drop),
+        "exactly 1",
+    );
+}
+
+/// An observation serialises with its stress matrix and its tensor (`DIM^4` components).
+#[test]
+fn observation_serialises() {
+    let spec = viscodem::scene::paper_specimen().unwrap();
+    let mut sim = viscodem::Simulation::builder(spec.particles.clone())
+        .contacts(spec.bonds.clone())
+        .law(viscodem::contact::Corrected::new(1.0).unwrap())
+        .integrator(
+            viscodem::integrate::InertiaFree::new(viscodem::integrate::StepControl::Strain(1e-3))
+                .unwrap(),
+        )
+        .loading(
+            viscodem::loading::UniaxialStress::new(1e-4, viscodem::loading::Transmission::Platens)
+                .unwrap(),
+        )
+        .build()
+        .unwrap();
+    sim.step().unwrap();
+    let o = sim.observe().unwrap();
+    let t = toml::to_string(&o).unwrap();
+    assert!(t.contains(&format!("eta_meas = {}", o.eta_meas)), "{t}");
+    let tensor = t.lines().find(|l| l.starts_with("eta_tensor")).unwrap();
+    assert_eq!(tensor.matches(',').count(), 15, "{tensor}");
+}

@@ -1045,3 +1045,68 @@ fn oedometric_settlement_matches_the_closed_form() {
         approx::assert_relative_eq!(s.stress[k], -p / 3.0, max_relative = 1e-9);
     }
 }
+
+/// The iterative solver (block-Jacobi conjugate gradients, `damping::pcg`) splits its
+/// products and reductions into fixed chunks of rows: 1, 2 and 3 threads give the same
+/// bits, on 1,600 spheres (about 4,700 unknowns: three chunks) in uniaxial compression
+/// with contacts forming, with normal dashpots and with tangential ones (spin blocks).
+#[test]
+fn iterative_solver_is_bitwise_identical_across_thread_counts() {
+    use viscodem::contact::{ContactRule, Corrected, Tangential};
+    use viscodem::integrate::{InertiaFree, StepControl};
+    use viscodem::loading::{Transmission, UniaxialStress};
+    use viscodem::scene::{sphere_packing, PackingParams};
+    use viscodem::{ParticleStorage, Simulation};
+    let spec = sphere_packing(&PackingParams {
+        n: 1600,
+        phi: 0.66,
+        stages: 8,
+        sweeps: 60,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let run = |threads: usize, tangential: bool| {
+        let b = Simulation::builder(spec.particles.clone())
+            .contacts(spec.bonds.clone())
+            .rule(ContactRule::default())
+            .integrator(
+                InertiaFree::new(StepControl::Strain(5e-3))
+                    .unwrap()
+                    .with_iterative_solver(1e-9, 20_000)
+                    .unwrap(),
+            )
+            .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+            .threads(threads);
+        let mut sim = if tangential {
+            b.law(Tangential::new(Corrected::new(1.0).unwrap(), 0.3).unwrap())
+                .build()
+                .unwrap()
+        } else {
+            b.law(Corrected::new(1.0).unwrap()).build().unwrap()
+        };
+        for _ in 0..4 {
+            sim.step().unwrap();
+        }
+        let s = sim.solver_stats().unwrap();
+        assert!(s.unknowns > 4096 && s.iterative_solves == 4, "{s:?}");
+        let bits = |v: &[DVec3]| -> Vec<u64> {
+            v.iter()
+                .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+                .collect()
+        };
+        (
+            bits(sim.particles().positions()),
+            bits(sim.particles().velocities()),
+            s.cg_iterations,
+        )
+    };
+    for tangential in [false, true] {
+        let one = run(1, tangential);
+        for t in [2, 3] {
+            assert!(
+                one == run(t, tangential),
+                "{t} threads, tangential {tangential}"
+            );
+        }
+    }
+}

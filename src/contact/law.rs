@@ -542,3 +542,117 @@ impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
         self.inner.dashpots(g, state, eta_hat)
     }
 }
+
+/// serde (feature `serde`): each law as its settings; deserialising runs its
+/// constructors' checks. `Raw` is `{ constant = eta_hat }` or `{ matching_eq9 = eta }`.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields, rename_all = "snake_case")]
+    enum RawFields {
+        Constant(f64),
+        MatchingEq9(f64),
+    }
+    impl Serialize for Raw {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            match self.match_eta {
+                Some(eta) => RawFields::MatchingEq9(eta),
+                None => RawFields::Constant(self.eta_hat),
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for Raw {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            match RawFields::deserialize(d)? {
+                RawFields::Constant(e) => Raw::constant(e),
+                RawFields::MatchingEq9(eta) => Raw::matching_eq9(eta),
+            }
+            .map_err(de)
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct CorrectedFields {
+        eta: f64,
+        order: usize,
+        policy: PsiPolicy,
+        r_floor: f64,
+    }
+    impl Serialize for Corrected {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            CorrectedFields {
+                eta: self.eta,
+                order: self.order,
+                policy: self.policy,
+                r_floor: self.r_floor,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for Corrected {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = CorrectedFields::deserialize(d)?;
+            Corrected::new(f.eta)
+                .and_then(|c| c.with_order(f.order))
+                .and_then(|c| c.with_policy(f.policy))
+                .and_then(|c| c.with_r_floor(f.r_floor))
+                .map_err(de)
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct ExactFields {
+        eta: f64,
+        policy: crate::fabric::WeightPolicy,
+        r_floor: f64,
+    }
+    impl Serialize for Exact {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            ExactFields {
+                eta: self.eta,
+                policy: self.policy,
+                r_floor: self.r_floor,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for Exact {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = ExactFields::deserialize(d)?;
+            Exact::new(f.eta)
+                .and_then(|c| c.with_policy(f.policy))
+                .and_then(|c| c.with_r_floor(f.r_floor))
+                .map_err(de)
+        }
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct TangentialFields<L> {
+        inner: L,
+        beta: f64,
+    }
+    impl<L: Serialize> Serialize for Tangential<L> {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            TangentialFields {
+                inner: &self.inner,
+                beta: self.beta,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de, L: Deserialize<'de>> Deserialize<'de> for Tangential<L> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = TangentialFields::<L>::deserialize(d)?;
+            Tangential::new(f.inner, f.beta).map_err(de)
+        }
+    }
+}

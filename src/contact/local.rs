@@ -49,6 +49,7 @@ pub fn lucy_inside(x: DVec2, h: f64, lo: DVec2, hi: DVec2) -> f64 {
 
 /// Which local quantity replaces `1/psi(theta_c)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum LocalVariant {
     /// A local Fourier estimate of order 2 around each particle: kernel-weighted
     /// harmonics 2 and 4 of the contact directions, `Z_p = 2 sum_c W_c / sum_q W_q`.
@@ -331,5 +332,43 @@ fn local_exact(g: &[[f64; 5]; 5], total: f64, mean: f64, ridge: f64) -> [f64; 5]
     match crate::tensor::solve_small(m, rhs, 5) {
         Some(x) if x.iter().all(|v| v.is_finite()) => [x[0], x[1], x[2], x[3], x[4]],
         _ => [mean, 0.0, 0.0, 0.0, 0.0],
+    }
+}
+
+/// serde (feature `serde`): the law's settings; deserialising runs its constructors'
+/// checks.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct LocalFields {
+        eta: f64,
+        radius: f64,
+        variant: LocalVariant,
+        r_floor: f64,
+    }
+    impl Serialize for Local {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            LocalFields {
+                eta: self.eta,
+                radius: self.radius,
+                variant: self.variant,
+                r_floor: self.r_floor,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for Local {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = LocalFields::deserialize(d)?;
+            Local::with_variant(f.eta, f.radius, f.variant)
+                .and_then(|l| l.with_r_floor(f.r_floor))
+                .map_err(de)
+        }
     }
 }

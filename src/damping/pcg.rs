@@ -1,14 +1,29 @@
 //! Conjugate gradients on the assembled damping system, preconditioned by its diagonal
-//! (Jacobi), warm-started from the last solution: the iterative alternative to the sparse
-//! Cholesky factorisation for systems whose factor does not fit or costs too much.
+//! blocks (block Jacobi), warm-started from the last solution: the iterative alternative to
+//! the sparse Cholesky factorisation for systems whose factor does not fit or costs too
+//! much.
 //!
 //! ## The maths
 //!
 //! `C` is symmetric positive definite (with the `eps diag(C)` regularisation of the
-//! inertia-free step), so conjugate gradients on `D^-1/2 C D^-1/2` (`D = diag C`) converge;
-//! each iteration is one product with the stored lower triangle (`y_i += a v_j`,
-//! `y_j += a v_i` per off-diagonal entry) and five vector operations, in memory of order the
-//! matrix's entries, where the factor of a 3D network grows like `N^(4/3)`. The iteration
+//! inertia-free step), so conjugate gradients preconditioned by any symmetric positive
+//! definite `M^-1` converge. `M` is the block diagonal of `C`: each particle's own
+//! `DIM x DIM` block (of its translational unknowns; a shared platen unknown, or a spin, its
+//! own 1 x 1 block), inverted once per solve by Cholesky. With normal dashpots a particle's
+//! block is `sum_c eta_c n_c n_c^T`: strongly anisotropic for a particle with few or
+//! coplanar contacts, which the scalar diagonal does not see. Each iteration is one
+//! product with `C` and four fused vector passes, in memory of order the matrix's entries,
+//! where the factor of a 3D network grows like `N^(4/3)`.
+//!
+//! ## The operator
+//!
+//! [`CgOperator`] holds `C` in full (both triangles) compressed rows with 32-bit column
+//! indices, its unknowns renumbered by the geometric nested dissection of the particles
+//! (neighbours get nearby numbers: the product reads `v` from cache), each entry a copy of
+//! one entry of the assembled lower triangle (refreshed every solve, the pattern only when
+//! the contacts change). Row products and every reduction run over fixed chunks of
+//! [`CHUNK`] rows, the partial sums added in chunk order, so a solve gives the same bits
+//! on any number of threads (and serially). The iteration
 //! stops at the relative residual `|b - C x| <= tol |b|`. In the creeping limit the
 //! velocities change little from step to step, so starting from the last solution saves
 //! the iterations the first decades of the residual would cost. Nearly floppy parts
@@ -16,7 +31,13 @@
 //! ([`super::SolverStats::cg_iterations`]) and a solve that does not reach the tolerance
 //! within its iteration budget is an error, never a silently inexact velocity.
 
-/// `y = A v` from the lower triangle of a symmetric CSC matrix (also the product of the
+use rayon::prelude::*;
+
+/// Rows per chunk of the products and reductions (fixed, so that the sums are the same on
+/// any number of threads).
+pub(crate) const CHUNK: usize = 2048;
+
+/// `y = A v` from the lower triangle of a symmetric CSC matrix (the product of the
 /// factor-reuse iteration, `super::SparseSystem::solve`).
 pub(crate) fn sym_matvec(
     col_ptr: &[usize],
@@ -37,88 +58,393 @@ pub(crate) fn sym_matvec(
     }
 }
 
+/// The damping matrix for conjugate gradients (module docs): full compressed rows in the
+/// nested-dissection numbering, with the block-Jacobi preconditioner.
+#[derive(Debug, Default)]
+pub(crate) struct CgOperator {
+    /// `fwd[new] = old` unknown.
+    fwd: Vec<u32>,
+    row_ptr: Vec<usize>,
+    col: Vec<u32>,
+    /// Per entry, its position in the assembled lower triangle's values.
+    src: Vec<u32>,
+    val: Vec<f64>,
+    /// Preconditioner blocks: start (new numbering) of each, and the inverse blocks
+    /// (row-major, `size^2` each) from `inv_at`.
+    block_start: Vec<u32>,
+    inv_at: Vec<usize>,
+    block_inv: Vec<f64>,
+    /// Chunk boundaries (rows, at block boundaries, about [`CHUNK`] rows each) and the
+    /// first block of each chunk.
+    bounds: Vec<usize>,
+    chunk_blocks: Vec<usize>,
+}
+
+impl CgOperator {
+    /// The operator of the lower-triangle pattern `(col_ptr, row_idx)` numbered by `fwd`
+    /// (`fwd[new] = old`), with preconditioner blocks given as runs of new numbers:
+    /// `block_of_old[d]` names the block of unknown `d` (unknowns of one block must be
+    /// consecutive in `fwd`).
+    pub fn new(col_ptr: &[usize], row_idx: &[usize], fwd: &[usize], block_of_old: &[u64]) -> Self {
+        let n = fwd.len();
+        let mut inv = vec![0u32; n];
+        for (k, &d) in fwd.iter().enumerate() {
+            inv[d] = k as u32;
+        }
+        let mut count = vec![0usize; n + 1];
+        for j in 0..n {
+            for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
+                count[inv[i] as usize + 1] += 1;
+                if i != j {
+                    count[inv[j] as usize + 1] += 1;
+                }
+            }
+        }
+        for r in 0..n {
+            count[r + 1] += count[r];
+        }
+        let row_ptr = count.clone();
+        let nnz = row_ptr[n];
+        let mut fill = count;
+        let (mut col, mut src) = (vec![0u32; nnz], vec![0u32; nnz]);
+        for j in 0..n {
+            for e in col_ptr[j]..col_ptr[j + 1] {
+                let i = row_idx[e];
+                let (ni, nj) = (inv[i] as usize, inv[j] as usize);
+                col[fill[ni]] = nj as u32;
+                src[fill[ni]] = e as u32;
+                fill[ni] += 1;
+                if i != j {
+                    col[fill[nj]] = ni as u32;
+                    src[fill[nj]] = e as u32;
+                    fill[nj] += 1;
+                }
+            }
+        }
+        // Columns in order within each row.
+        for r in 0..n {
+            let (a, b) = (row_ptr[r], row_ptr[r + 1]);
+            let mut row: Vec<(u32, u32)> = col[a..b]
+                .iter()
+                .copied()
+                .zip(src[a..b].iter().copied())
+                .collect();
+            row.sort_unstable();
+            for (k, (c, e)) in row.into_iter().enumerate() {
+                col[a + k] = c;
+                src[a + k] = e;
+            }
+        }
+        let mut block_start = vec![];
+        for k in 0..n {
+            if k == 0 || block_of_old[fwd[k]] != block_of_old[fwd[k - 1]] {
+                block_start.push(k as u32);
+            }
+        }
+        block_start.push(n as u32);
+        let mut inv_at = Vec::with_capacity(block_start.len());
+        let mut at = 0;
+        for w in block_start.windows(2) {
+            inv_at.push(at);
+            let m = (w[1] - w[0]) as usize;
+            at += m * m;
+        }
+        let (mut bounds, mut chunk_blocks) = (vec![0usize], vec![0usize]);
+        for (k, &st) in block_start.iter().enumerate().skip(1) {
+            let st = st as usize;
+            if st - bounds[bounds.len() - 1] >= CHUNK || st == n {
+                bounds.push(st);
+                chunk_blocks.push(k);
+            }
+        }
+        if n == 0 {
+            bounds.push(0);
+            chunk_blocks.push(0);
+        }
+        Self {
+            fwd: fwd.iter().map(|&d| d as u32).collect(),
+            row_ptr,
+            col,
+            src,
+            val: vec![0.0; nnz],
+            block_start,
+            inv_at,
+            block_inv: vec![0.0; at],
+            bounds,
+            chunk_blocks,
+        }
+    }
+
+    /// Unknowns.
+    pub fn len(&self) -> usize {
+        self.fwd.len()
+    }
+
+    /// Copies the assembled lower-triangle `values` into the operator and inverts the
+    /// preconditioner's blocks.
+    ///
+    /// Returns false when a block is not positive definite (it cannot be: the matrix is).
+    pub fn refresh(&mut self, values: &[f64]) -> bool {
+        for (v, &e) in self.val.iter_mut().zip(&self.src) {
+            *v = values[e as usize];
+        }
+        let mut ok = true;
+        for (b, w) in self.block_start.windows(2).enumerate() {
+            let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
+            let mut a = [0.0f64; 36];
+            for r in 0..m {
+                let row = s + r;
+                for e in self.row_ptr[row]..self.row_ptr[row + 1] {
+                    let c = self.col[e] as usize;
+                    if c >= s && c < s + m {
+                        a[r * m + (c - s)] = self.val[e];
+                    }
+                }
+            }
+            ok &= invert_spd(&mut a[..m * m], m);
+            let at = self.inv_at[b];
+            self.block_inv[at..at + m * m].copy_from_slice(&a[..m * m]);
+        }
+        ok
+    }
+}
+
+/// Inverts the symmetric positive definite `m x m` matrix `a` (row-major, `m <= 6`) in
+/// place by Cholesky; false if it is not positive definite.
+fn invert_spd(a: &mut [f64], m: usize) -> bool {
+    let mut l = [0.0f64; 36];
+    for j in 0..m {
+        let mut d = a[j * m + j];
+        for k in 0..j {
+            d -= l[j * m + k] * l[j * m + k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        l[j * m + j] = d;
+        for i in j + 1..m {
+            let mut s = a[i * m + j];
+            for k in 0..j {
+                s -= l[i * m + k] * l[j * m + k];
+            }
+            l[i * m + j] = s / d;
+        }
+    }
+    // L^-1, then A^-1 = L^-T L^-1.
+    let mut li = [0.0f64; 36];
+    for j in 0..m {
+        li[j * m + j] = 1.0 / l[j * m + j];
+        for i in j + 1..m {
+            let mut s = 0.0;
+            for k in j..i {
+                s -= l[i * m + k] * li[k * m + j];
+            }
+            li[i * m + j] = s / l[i * m + i];
+        }
+    }
+    for i in 0..m {
+        for j in 0..=i {
+            let mut s = 0.0;
+            for k in i..m {
+                s += li[k * m + i] * li[k * m + j];
+            }
+            a[i * m + j] = s;
+            a[j * m + i] = s;
+        }
+    }
+    true
+}
+
+/// Splits `v` at `bounds` (`bounds[0] = 0`, last = `v.len()`) into disjoint chunks.
+fn split<'a>(mut v: &'a mut [f64], bounds: &[usize]) -> Vec<&'a mut [f64]> {
+    let mut out = Vec::with_capacity(bounds.len());
+    for w in bounds.windows(2) {
+        let (head, tail) = v.split_at_mut(w[1] - w[0]);
+        out.push(head);
+        v = tail;
+    }
+    out
+}
+
+/// `f(chunk index, item)` for every item, in parallel on `pool` when given, the results
+/// in item order.
+fn each<T: Send, R: Send>(
+    pool: Option<&rayon::ThreadPool>,
+    items: Vec<T>,
+    f: impl Fn(usize, T) -> R + Sync + Send,
+) -> Vec<R> {
+    match pool {
+        Some(p) if items.len() > 1 => p.install(|| {
+            items
+                .into_par_iter()
+                .enumerate()
+                .map(|(c, t)| f(c, t))
+                .collect()
+        }),
+        _ => items
+            .into_iter()
+            .enumerate()
+            .map(|(c, t)| f(c, t))
+            .collect(),
+    }
+}
+
+impl CgOperator {
+    /// `y = A v` and `v . y`.
+    fn apply_dot(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) -> f64 {
+        let b = &self.bounds;
+        each(pool, split(y, b), |c, ys| {
+            let r0 = b[c];
+            let mut dot = 0.0;
+            for (k, y) in ys.iter_mut().enumerate() {
+                let r = r0 + k;
+                let mut s = 0.0;
+                for e in self.row_ptr[r]..self.row_ptr[r + 1] {
+                    s += self.val[e] * v[self.col[e] as usize];
+                }
+                *y = s;
+                dot += v[r] * s;
+            }
+            dot
+        })
+        .into_iter()
+        .sum()
+    }
+
+    /// `z = M^-1 r` on chunk `c` (whose rows are whole blocks), and the chunk's
+    /// `(r . r, r . z)`.
+    fn precondition(&self, c: usize, r: &[f64], z: &mut [f64]) -> (f64, f64) {
+        let r0 = self.bounds[c];
+        let (mut rr, mut rz) = (0.0, 0.0);
+        for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
+            let (s, e) = (
+                self.block_start[k] as usize,
+                self.block_start[k + 1] as usize,
+            );
+            let m = e - s;
+            let inv = &self.block_inv[self.inv_at[k]..self.inv_at[k] + m * m];
+            for i in 0..m {
+                let mut acc = 0.0;
+                for j in 0..m {
+                    acc += inv[i * m + j] * r[s - r0 + j];
+                }
+                z[s - r0 + i] = acc;
+                rr += r[s - r0 + i] * r[s - r0 + i];
+                rz += r[s - r0 + i] * acc;
+            }
+        }
+        (rr, rz)
+    }
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Jacobi-preconditioned conjugate gradients for `A x = b`, `A` the lower triangle
-/// `(col_ptr, row_idx, values)` with diagonal entries at `diag`; `x` holds the starting
-/// guess on entry and the solution on return. `work` is reused scratch. Returns the
-/// iterations and whether `|b - A x| <= tol |b|` was reached within `max_iter`.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn jacobi_cg(
-    col_ptr: &[usize],
-    row_idx: &[usize],
-    values: &[f64],
-    diag: &[usize],
-    b: &[f64],
-    x: &mut [f64],
+fn add2(v: Vec<(f64, f64)>) -> (f64, f64) {
+    v.into_iter()
+        .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
+}
+
+/// Block-Jacobi preconditioned conjugate gradients for `A x = b` on `op` (refreshed with
+/// the current values); `x_old` holds the starting guess on entry and the solution on
+/// return (both in the assembled numbering). `work` is reused scratch. Returns the
+/// iterations and whether `|b - A x| <= tol |b|` was reached within `max_iter`. The same
+/// bits on any number of threads.
+pub(crate) fn block_jacobi_cg(
+    op: &CgOperator,
+    pool: Option<&rayon::ThreadPool>,
+    b_old: &[f64],
+    x_old: &mut [f64],
     tol: f64,
     max_iter: usize,
-    work: &mut [Vec<f64>; 4],
+    work: &mut [Vec<f64>; 6],
 ) -> (usize, bool) {
-    let n = b.len();
-    let [r, z, p, q] = work;
-    for v in [&mut *r, &mut *z, &mut *p, &mut *q] {
+    let n = op.len();
+    let bd = &op.bounds;
+    let [b, x, r, z, p, q] = work;
+    for v in [&mut *b, &mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
         v.clear();
         v.resize(n, 0.0);
     }
-    let bnorm = dot(b, b).sqrt();
+    for k in 0..n {
+        b[k] = b_old[op.fwd[k] as usize];
+        x[k] = x_old[op.fwd[k] as usize];
+    }
+    let b: &[f64] = b;
+    let bnorm = each(pool, (0..bd.len() - 1).collect(), |_, c: usize| {
+        dot(&b[bd[c]..bd[c + 1]], &b[bd[c]..bd[c + 1]])
+    })
+    .into_iter()
+    .sum::<f64>()
+    .sqrt();
     if bnorm == 0.0 {
-        x.iter_mut().for_each(|e| *e = 0.0);
+        x_old.iter_mut().for_each(|e| *e = 0.0);
         return (0, true);
     }
-    sym_matvec(col_ptr, row_idx, values, x, q);
-    for k in 0..n {
-        r[k] = b[k] - q[k];
-    }
-    let inv: Vec<f64> = diag.iter().map(|&d| 1.0 / values[d]).collect();
-    let mut rnorm = dot(r, r).sqrt();
-    if rnorm <= tol * bnorm {
+    let write_back = |x: &[f64], x_old: &mut [f64]| {
+        for (k, &v) in x.iter().enumerate() {
+            x_old[op.fwd[k] as usize] = v;
+        }
+    };
+    // r = b - A x, z = M^-1 r; returns (r . r, r . z).
+    let residual = |x: &[f64], q: &mut [f64], r: &mut [f64], z: &mut [f64]| -> (f64, f64) {
+        op.apply_dot(pool, x, q);
+        let q: &[f64] = q;
+        let items: Vec<_> = split(r, bd).into_iter().zip(split(z, bd)).collect();
+        add2(each(pool, items, |c, (rs, zs)| {
+            let a = bd[c];
+            for (k, rv) in rs.iter_mut().enumerate() {
+                *rv = b[a + k] - q[a + k];
+            }
+            op.precondition(c, rs, zs)
+        }))
+    };
+    let (rr, mut rz) = residual(x, q, r, z);
+    if rr.sqrt() <= tol * bnorm {
+        write_back(x, x_old);
         return (0, true);
-    }
-    for k in 0..n {
-        z[k] = inv[k] * r[k];
     }
     p.copy_from_slice(z);
-    let mut rz = dot(r, z);
     for it in 1..=max_iter {
-        sym_matvec(col_ptr, row_idx, values, p, q);
-        let pq = dot(p, q);
+        let pq = op.apply_dot(pool, p, q);
         if pq.is_nan() || pq <= 0.0 {
             return (it, false);
         }
         let alpha = rz / pq;
-        for k in 0..n {
-            x[k] += alpha * p[k];
-            r[k] -= alpha * q[k];
-        }
-        rnorm = dot(r, r).sqrt();
-        if rnorm <= tol * bnorm {
+        let (pr, qr): (&[f64], &[f64]) = (p, q);
+        let items: Vec<_> = split(x, bd)
+            .into_iter()
+            .zip(split(r, bd))
+            .zip(split(z, bd))
+            .collect();
+        let (rr, mut rz_new) = add2(each(pool, items, |c, ((xs, rs), zs)| {
+            let a = bd[c];
+            for k in 0..xs.len() {
+                xs[k] += alpha * pr[a + k];
+                rs[k] -= alpha * qr[a + k];
+            }
+            op.precondition(c, rs, zs)
+        }));
+        if rr.sqrt() <= tol * bnorm {
             // The recursive residual drifts from the true one by round-off: confirm.
-            sym_matvec(col_ptr, row_idx, values, x, q);
-            let true_r: f64 = b
-                .iter()
-                .zip(q.iter())
-                .map(|(bb, qq)| (bb - qq) * (bb - qq))
-                .sum::<f64>()
-                .sqrt();
-            if true_r <= tol * bnorm {
+            let (true_rr, true_rz) = residual(x, q, r, z);
+            if true_rr.sqrt() <= tol * bnorm {
+                write_back(x, x_old);
                 return (it, true);
             }
-            for k in 0..n {
-                r[k] = b[k] - q[k];
-            }
+            rz_new = true_rz;
         }
-        for k in 0..n {
-            z[k] = inv[k] * r[k];
-        }
-        let rz_new = dot(r, z);
         let beta = rz_new / rz;
         rz = rz_new;
-        for k in 0..n {
-            p[k] = z[k] + beta * p[k];
-        }
+        let zr: &[f64] = z;
+        each(pool, split(p, bd), |c, ps| {
+            let a = bd[c];
+            for (k, pv) in ps.iter_mut().enumerate() {
+                *pv = zr[a + k] + beta * *pv;
+            }
+        });
     }
     (max_iter, false)
 }

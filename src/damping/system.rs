@@ -43,7 +43,7 @@ pub struct SolverStats {
     /// Their conjugate-gradient iterations in total (with the iterative solver, all
     /// iterations).
     pub cg_iterations: u64,
-    /// Steps solved by Jacobi-preconditioned conjugate gradients alone (the iterative
+    /// Steps solved by block-Jacobi preconditioned conjugate gradients alone (the iterative
     /// solver: no factorisation).
     pub iterative_solves: u64,
 }
@@ -96,7 +96,12 @@ pub(crate) struct SparseSystem {
     pub iterative: Option<(f64, usize)>,
     /// The last iterative solution (the next solve's starting guess).
     warm: Vec<f64>,
-    pcg: [Vec<f64>; 4],
+    /// The iterative solver's operator (full rows, nested-dissection numbering, block
+    /// preconditioner) and scratch.
+    cg_op: Option<super::pcg::CgOperator>,
+    pcg: [Vec<f64>; 6],
+    /// Worker threads of the iterative solver (the simulation's pool).
+    pub pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
 
 impl std::fmt::Debug for SparseSystem {
@@ -172,6 +177,28 @@ impl SparseSystem {
             what: "symbolic Cholesky of the damping matrix",
         };
         if ordering == OrderingPolicy::PatternOnly {
+            let (fwd, _) = dof_ordering(dofs, pairs, positions);
+            // Preconditioner blocks: a particle's translations, its spins, each shared
+            // (platen) unknown alone.
+            let mut block = vec![0u64; nd];
+            for p in 0..dofs.dof.len() / dofs.comps.max(1) {
+                for c in 0..dofs.comps {
+                    if let Dof::Free(d) = dofs.get(p, c) {
+                        let d = d as usize;
+                        block[d] = if dofs.share[d] == 1 {
+                            2 * p as u64 + u64::from(c >= dofs.dim)
+                        } else {
+                            u64::MAX - d as u64
+                        };
+                    }
+                }
+            }
+            self.cg_op = Some(super::pcg::CgOperator::new(
+                symbolic.col_ptr(),
+                symbolic.row_idx(),
+                &fwd,
+                &block,
+            ));
             self.l_values = vec![];
             self.stats.factor_entries = 0;
             self.mem = None;
@@ -526,11 +553,20 @@ impl SparseSystem {
             x.clear();
             x.resize(nd, 0.0);
         }
-        let (iters, ok) = super::pcg::jacobi_cg(
-            sym.col_ptr(),
-            sym.row_idx(),
-            &self.values,
-            &self.diag,
+        let _ = sym;
+        let Some(op) = self.cg_op.as_mut() else {
+            return Err(Error::NotFactorised {
+                what: "iterative damping solve (no operator)",
+            });
+        };
+        if !op.refresh(&self.values) {
+            return Err(Error::NotFactorised {
+                what: "block-Jacobi preconditioner of the damping matrix (a block is not positive definite)",
+            });
+        }
+        let (iters, ok) = super::pcg::block_jacobi_cg(
+            op,
+            self.pool.as_deref(),
             rhs,
             &mut x,
             tol,

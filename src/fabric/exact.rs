@@ -57,6 +57,7 @@ impl HarmonicWeights {
 
 /// What to do with weights below the floor.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum WeightPolicy {
     /// Refuse with [`Error::WeightsNotPositive`] when any weight of the unconstrained
     /// solution lies below `floor x mean weight`.

@@ -49,6 +49,7 @@ fn direction_angle<S: Space>(n: S::Vector) -> f64 {
 /// What to do where a `psi` estimate is not positive (model.md section 7: eq. 9 divides
 /// by `psi`, and a zero or negative value makes a dashpot infinite or negative).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum PsiPolicy {
     /// Refuse: [`Error::PsiNotPositive`] names the direction and the value.
     Error,

@@ -650,6 +650,11 @@ impl<S: Space> Integrator<S> for BackwardEuler {
     fn name(&self) -> &'static str {
         "backward Euler"
     }
+    // The iterative solver's products and reductions run on the pool (the same bits on
+    // any thread count); the direct factorisation stays serial (measured faster here).
+    fn set_thread_pool(&mut self, pool: Option<std::sync::Arc<rayon::ThreadPool>>) {
+        self.solver.sys.pool = pool;
+    }
     fn save_state(&mut self, w: &mut crate::checkpoint::StateWriter) {
         self.solver.save_state(w);
     }
@@ -682,6 +687,7 @@ impl<S: Space> Integrator<S> for BackwardEuler {
 
 /// How the inertia-free integrator chooses its step.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum StepControl {
     /// A fixed time step (s).
     Time(f64),
@@ -812,12 +818,13 @@ impl InertiaFree {
         Ok(self)
     }
 
-    /// Solve every step by Jacobi-preconditioned conjugate gradients instead of a sparse
-    /// Cholesky factorisation, to the relative residual `tol` (`0 < tol < 1`, e.g. `1e-8`)
-    /// within `budget` iterations (`>= 1`), each step starting from the last step's
-    /// velocities. Memory of order the matrix's entries (no factor, no symbolic analysis):
-    /// the solver for 3D systems whose factor does not fit (docs/performance.md). A step
-    /// that does not converge ends with [`Error::NotConverged`].
+    /// Solve every step by block-Jacobi preconditioned conjugate gradients instead of a
+    /// sparse Cholesky factorisation, to the relative residual `tol` (`0 < tol < 1`, e.g.
+    /// `1e-8`) within `budget` iterations (`>= 1`), each step starting from the last
+    /// step's velocities, on the simulation's threads (the same bits on any count). Memory
+    /// of order the matrix's entries (no factor, no symbolic analysis): the solver for 3D
+    /// systems whose factor does not fit (docs/performance.md). A step that does not
+    /// converge ends with [`Error::NotConverged`].
     pub fn with_iterative_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
         if !(tol > 0.0 && tol < 1.0) {
             return Err(Error::OutOfRange {
@@ -942,6 +949,11 @@ impl InertiaFree {
 impl<S: Space> Integrator<S> for InertiaFree {
     fn name(&self) -> &'static str {
         "inertia-free"
+    }
+    // The iterative solver's products and reductions run on the pool (the same bits on
+    // any thread count); the direct factorisation stays serial (measured faster here).
+    fn set_thread_pool(&mut self, pool: Option<std::sync::Arc<rayon::ThreadPool>>) {
+        self.solver.sys.pool = pool;
     }
     fn save_state(&mut self, w: &mut crate::checkpoint::StateWriter) {
         w.f64(self.current);
@@ -1071,5 +1083,100 @@ impl<S: Space> Integrator<S> for InertiaFree {
             return Err(Error::FloppyLoad { fraction });
         }
         Ok(info)
+    }
+}
+
+/// serde (feature `serde`): the implicit integrators as their settings (step, tolerances,
+/// solver choice; not their factorisations or counters); deserialising runs their
+/// constructors' checks.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct BackwardEulerFields {
+        dt: f64,
+        #[serde(default)]
+        factor_reuse: Option<f64>,
+    }
+    impl Serialize for BackwardEuler {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            BackwardEulerFields {
+                dt: self.dt,
+                factor_reuse: self.solver.sys.reuse_tol,
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for BackwardEuler {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = BackwardEulerFields::deserialize(d)?;
+            let mut b = BackwardEuler::new(f.dt).map_err(de)?;
+            if let Some(t) = f.factor_reuse {
+                b = b.with_factor_reuse(t).map_err(de)?;
+            }
+            Ok(b)
+        }
+    }
+
+    /// The iterative solver's settings.
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Iterative {
+        tolerance: f64,
+        budget: usize,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct InertiaFreeFields {
+        control: StepControl,
+        regularisation: f64,
+        floppy_fraction: f64,
+        displacement_bound: f64,
+        #[serde(default)]
+        factor_reuse: Option<f64>,
+        #[serde(default)]
+        iterative: Option<Iterative>,
+    }
+    impl Serialize for InertiaFree {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            InertiaFreeFields {
+                control: self.control,
+                regularisation: self.eps,
+                floppy_fraction: self.floppy,
+                displacement_bound: self.displacement,
+                factor_reuse: self.solver.sys.reuse_tol,
+                iterative: self
+                    .solver
+                    .sys
+                    .iterative
+                    .map(|(tolerance, budget)| Iterative { tolerance, budget }),
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for InertiaFree {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = InertiaFreeFields::deserialize(d)?;
+            let mut i = InertiaFree::new(f.control)
+                .and_then(|i| i.with_regularisation(f.regularisation))
+                .and_then(|i| i.with_floppy_tolerance(f.floppy_fraction))
+                .and_then(|i| i.with_displacement_bound(f.displacement_bound))
+                .map_err(de)?;
+            if let Some(t) = f.factor_reuse {
+                i = i.with_factor_reuse(t).map_err(de)?;
+            }
+            if let Some(it) = f.iterative {
+                i = i
+                    .with_iterative_solver(it.tolerance, it.budget)
+                    .map_err(de)?;
+            }
+            Ok(i)
+        }
     }
 }

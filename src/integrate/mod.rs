@@ -262,6 +262,7 @@ pub trait Integrator<S: Space = D2>: Send {
 
 /// How the explicit step is chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum StepSize {
     /// A fixed `dt` (s); a step above the stability bound is an error.
     Fixed(f64),
@@ -899,5 +900,35 @@ impl Explicit {
             }
         }
         Ok(gs.info(dt, bound))
+    }
+}
+
+/// serde (feature `serde`): the explicit integrator as its step rule; deserialising runs
+/// its constructors' checks.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct ExplicitFields {
+        step: StepSize,
+    }
+    impl Serialize for Explicit {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            ExplicitFields { step: self.step }.serialize(s)
+        }
+    }
+    impl<'de> Deserialize<'de> for Explicit {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            match ExplicitFields::deserialize(d)?.step {
+                StepSize::Fixed(dt) => Explicit::fixed(dt),
+                StepSize::Adaptive { fraction, max } => Explicit::adaptive(fraction, max),
+            }
+            .map_err(de)
+        }
     }
 }

@@ -716,3 +716,40 @@ fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S
     asm.bond_within(1.0 + p.bond_gap)?;
     Ok(asm)
 }
+
+/// serde (feature `serde`): a cell as its matrix (glam's layout: the columns, the cell
+/// vectors); deserialising runs [`Cell::from_matrix`]'s checks.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct CellFields<M> {
+        h: M,
+    }
+    impl<S: Space> Serialize for Cell<S>
+    where
+        S::CellMatrix: Serialize,
+    {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            CellFields { h: self.h }.serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for Cell<S>
+    where
+        S::CellMatrix: Deserialize<'de>,
+    {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let h = CellFields::<S::CellMatrix>::deserialize(d)?.h;
+            for k in 0..S::DIM {
+                crate::error::finite_vec("cell vector (m)", h.col(k)).map_err(de)?;
+            }
+            positive("cell area (volume in 3D) det(h)", h.determinant()).map_err(de)?;
+            Ok(Self { h })
+        }
+    }
+}

@@ -22,6 +22,11 @@ use crate::space::{
 
 /// One component of the macroscopic control.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(rename_all = "snake_case")
+)]
 pub enum Macro {
     /// Imposed Voigt rate (1/s): `L_xx`, `L_yy` or the engineering shear rate `2 L_xy`.
     Rate(f64),
@@ -823,5 +828,46 @@ impl PeriodicSimulation<D2> {
         self.sim
             .calibration()
             .and_then(|c| c.as_any().downcast_ref::<Calibrator>())
+    }
+}
+
+/// serde (feature `serde`): a control as its Voigt components (`[{ stress = 0.0 },
+/// { rate = 1e-3 }, ...]`, `VOIGT` of them); deserialising checks their count and values.
+#[cfg(feature = "serde")]
+mod serde_impl {
+    use super::*;
+    use crate::serde_support::de;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    type R<T, E> = std::result::Result<T, E>;
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct ControlFields {
+        components: Vec<Macro>,
+    }
+    impl<S: Space> Serialize for MacroControl<S> {
+        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
+            ControlFields {
+                components: self.components.as_ref().to_vec(),
+            }
+            .serialize(s)
+        }
+    }
+    impl<'de, S: Space> Deserialize<'de> for MacroControl<S> {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
+            let f = ControlFields::deserialize(d)?;
+            if f.components.len() != S::VOIGT {
+                return Err(de(Error::LengthMismatch {
+                    what: "macroscopic control components",
+                    got: f.components.len(),
+                    expected: S::VOIGT,
+                }));
+            }
+            let mut components = S::voigt_splat(Macro::Stress(0.0));
+            components.as_mut().copy_from_slice(&f.components);
+            let c = Self { components };
+            c.validate().map_err(de)?;
+            Ok(c)
+        }
     }
 }
