@@ -880,6 +880,13 @@ fn law_choices_in_3d() {
     ));
 }
 
+/// Vector components by their bits.
+fn bits(v: &[DVec3]) -> Vec<u64> {
+    v.iter()
+        .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+        .collect()
+}
+
 /// Results are bitwise identical for 1, 2 and 3 threads in 3D (explicit integrator, raw
 /// and corrected law, the platens loaded, contacts forming on touch, an observer): an FCC
 /// block of 20,808 spheres, above the serial threshold (16,384) and several parallel
@@ -909,11 +916,6 @@ fn bitwise_identical_across_thread_counts_3d() {
             sim.step().unwrap();
         }
         let o = sim.observe().unwrap();
-        let bits = |v: &[DVec3]| -> Vec<u64> {
-            v.iter()
-                .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
-                .collect()
-        };
         (
             bits(sim.particles().positions()),
             bits(sim.particles().velocities()),
@@ -1089,11 +1091,6 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         }
         let s = sim.solver_stats().unwrap();
         assert!(s.unknowns > 4096 && s.iterative_solves == 4, "{s:?}");
-        let bits = |v: &[DVec3]| -> Vec<u64> {
-            v.iter()
-                .flat_map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
-                .collect()
-        };
         (
             bits(sim.particles().positions()),
             bits(sim.particles().velocities()),
