@@ -1009,8 +1009,9 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
                 "the scene is a periodic cell and the checkpoint holds none".into(),
             ));
         }
-        // The integrator, the law and the cell's calibration last (each reads its whole
-        // state before it changes anything); the integrator's is applied at the next step.
+        // The cell's calibration (in `read_state` above), the integrator and the law put
+        // back their own state in place, each reading all of it before it changes
+        // anything; the integrator's is applied at the next step.
         self.integrator.restore_state(&mut r)?;
         if format >= 2 {
             self.law.restore_state(&mut r)?;

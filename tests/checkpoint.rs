@@ -551,3 +551,45 @@ fn previous_format_version_loads() {
     // What this version writes is version 2.
     assert_eq!(whole.checkpoint_bytes().unwrap()[19], 2);
 }
+
+/// `PeriodicSimulation` checkpoints and restores too (the cell's API): its steps after a
+/// restore report the same rates and stresses as the uninterrupted run's.
+#[test]
+fn periodic_simulation_checkpoints() {
+    use viscodem::periodic::{
+        periodic_packing, MacroControl, PeriodicIntegrator, PeriodicSimulation,
+    };
+    let asm = periodic_packing(&PackingParams {
+        n: 120,
+        phi: 0.88,
+        stages: 20,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let build = || {
+        PeriodicSimulation::new(
+            asm.clone(),
+            Box::new(Corrected::new(1.0).unwrap()),
+            MacroControl::uniaxial_stress(1e-4),
+            PeriodicIntegrator::InertiaFree { dt: 1.0 },
+        )
+        .unwrap()
+    };
+    let mut whole = build();
+    let mut first = build();
+    for _ in 0..3 {
+        whole.step().unwrap();
+        first.step().unwrap();
+    }
+    let bytes = first.checkpoint_bytes().unwrap();
+    let mut resumed = build();
+    resumed.restore_bytes(&bytes).unwrap();
+    assert_eq!(resumed.steps(), 3);
+    for _ in 0..3 {
+        let (a, b) = (whole.step().unwrap(), resumed.step().unwrap());
+        assert_eq!(a.stress, b.stress);
+        assert_eq!(a.rate, b.rate);
+    }
+    assert!(state(resumed.simulation()) == state(whole.simulation()));
+}

@@ -353,6 +353,35 @@ impl<S: Space> PeriodicSimulation<S> {
     pub fn simulation(&self) -> &Simulation<Particles<S>, S> {
         &self.sim
     }
+
+    /// The complete state as checkpoint bytes ([`Simulation::checkpoint_bytes`]: the cell,
+    /// its calibration and the integrator included).
+    ///
+    /// Errors: those of [`Simulation::checkpoint_bytes`].
+    pub fn checkpoint_bytes(&mut self) -> Result<Vec<u8>> {
+        self.sim.checkpoint_bytes()
+    }
+    /// Writes [`Self::checkpoint_bytes`] to `path` atomically ([`Simulation::checkpoint`]).
+    ///
+    /// Errors: those of [`Simulation::checkpoint`].
+    pub fn checkpoint(&mut self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        self.sim.checkpoint(path)
+    }
+    /// Continues from a checkpoint of a cell built the same way; the steps that follow
+    /// are bit-identical to the uninterrupted run's ([`Simulation::restore_bytes`]).
+    ///
+    /// Errors: those of [`Simulation::restore_bytes`].
+    pub fn restore_bytes(&mut self, bytes: &[u8]) -> Result<()> {
+        self.snapshot.take();
+        self.sim.restore_bytes(bytes)
+    }
+    /// [`Self::restore_bytes`] of a checkpoint file.
+    ///
+    /// Errors: [`Error::Io`], and those of [`Self::restore_bytes`].
+    pub fn restore(&mut self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        self.snapshot.take();
+        self.sim.restore(path)
+    }
     /// The simulation, owned (to step and observe it as any other).
     pub fn into_simulation(self) -> Simulation<Particles<S>, S> {
         self.sim
