@@ -277,3 +277,40 @@ fn observation_serialises() {
     let tensor = t.lines().find(|l| l.starts_with("eta_tensor")).unwrap();
     assert_eq!(tensor.matches(',').count(), 15, "{tensor}");
 }
+
+/// A periodic cell's step record serialises with its tensors and calibration report.
+#[test]
+fn periodic_step_serialises() {
+    use viscodem::periodic::{
+        periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
+    };
+    let asm = periodic_packing(&PackingParams {
+        n: 100,
+        phi: 0.88,
+        stages: 20,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+    .unwrap();
+    let mut s = PeriodicSimulation::new(
+        asm,
+        Box::new(viscodem::contact::Corrected::new(1.0).unwrap()),
+        MacroControl::uniaxial_stress(1e-4),
+        PeriodicIntegrator::InertiaFree { dt: 1.0 },
+    )
+    .unwrap()
+    .with_calibration(Calibrator::new(1.0, 1).unwrap());
+    let st = s.step().unwrap();
+    assert!(st.tensors.is_some() && st.calibration.is_some());
+    let t = toml::to_string(&st).unwrap();
+    for key in [
+        "dt = 1.0",
+        "rate = [",
+        "[tensors]",
+        "relaxed_voigt",
+        "[calibration]",
+        "iterations",
+    ] {
+        assert!(t.contains(key), "{key}: {t}");
+    }
+}

@@ -197,6 +197,7 @@ pub struct Calibrator {
 
 /// What one calibration did.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct CalibrationReport {
     /// Newton iterations.
     pub iterations: usize,

@@ -49,6 +49,11 @@ pub(crate) fn apply_k<V: Vector>(n: V, eta_n: f64, eta_t: f64, v: V) -> V {
 
 /// Relaxed and affine tensors of a periodic configuration.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(bound(serialize = "crate::space::VoigtMatrix<S>: serde::Serialize"))
+)]
 pub struct Homogenised<S: Space = D2> {
     /// Affine (Voigt, Love-Weber) tensor `D / A` (Pa s).
     pub affine: Tensor4<S>,
@@ -64,6 +69,7 @@ pub struct Homogenised<S: Space = D2> {
 /// Isotropic summary of a tensor: the nearest isotropic tensor's bulk and shear
 /// viscosities, and the uniaxial response along the loading axis (y in 2D, z in 3D).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Moduli {
     /// Bulk viscosity `lambda + 2 mu / DIM` (mean stress over volumetric strain rate;
     /// `lambda + mu` in 2D), Pa s.

@@ -110,6 +110,13 @@ pub enum PeriodicIntegrator {
 
 /// What one step measured (at the configuration the step started from).
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize),
+    serde(bound(
+        serialize = "VoigtVector<S>: serde::Serialize, Homogenised<S>: serde::Serialize"
+    ))
+)]
 pub struct PeriodicStep<S: Space = D2> {
     /// Time step taken (s).
     pub dt: f64,
