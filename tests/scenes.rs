@@ -445,3 +445,62 @@ vtu_every = 2
         assert!(ca == cb, "{na} differs");
     }
 }
+
+/// A periodic cell of spheres in a scene: uniaxial stress with the 3D relaxed calibration
+/// every 2 steps. On a calibrating step the relaxed tensor is isotropic with the uniaxial
+/// response `eta` (eq. 8 in 3D), so the step measures `eta_meas = eta` to the
+/// calibration's tolerance (1e-6 on the anisotropy; checked to 1e-4). Normal dashpots
+/// leave the relaxed lateral ratio to the network (near 0.3, above eq. 8's 1/4:
+/// docs/theory.md, "Real snow"), checked to lie in (1/4, 0.4).
+#[test]
+fn sphere_cell_scene_runs() {
+    let scene = r#"format = 1
+dimension = 3
+
+[specimen]
+generator = "packing"
+n = 200
+phi = 0.66
+seed = 3
+stages = 10
+sweeps = 60
+
+[domain]
+kind = "periodic-cell"
+
+[control]
+kind = "uniaxial-stress"
+stress = -1e-4
+
+[law]
+kind = "corrected"
+eta = 1.0
+
+[calibration]
+every = 2
+
+[integrator]
+kind = "inertia-free"
+time_step = 10.0
+
+[stop]
+steps = 3
+"#;
+    let s = SceneFile::parse(scene).unwrap();
+    assert!(s
+        .describe()
+        .iter()
+        .any(|l| l.contains("relaxed calibration of the cell every 2 steps")));
+    let out = s.run(root(), |_| {}).unwrap();
+    let csv = out.csv.to_csv();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 3);
+    for r in rows.iter().filter(|r| r[0] as u64 % 2 == 1) {
+        assert!((r[5] - 1.0).abs() < 1e-4, "step {}: {}", r[0], r[5]);
+        assert!(r[7] > 0.25 && r[7] < 0.4, "step {}: lateral {}", r[0], r[7]);
+    }
+}
