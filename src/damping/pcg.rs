@@ -12,7 +12,7 @@
 //! own 1 x 1 block), inverted once per solve by Cholesky. With normal dashpots a particle's
 //! block is `sum_c eta_c n_c n_c^T`: strongly anisotropic for a particle with few or
 //! coplanar contacts, which the scalar diagonal does not see. Each iteration is one
-//! product with `C` and four fused vector passes, in memory of order the matrix's entries,
+//! product with `C` and two fused vector passes, in memory of order the matrix's entries,
 //! where the factor of a 3D network grows like `N^(4/3)`.
 //!
 //! ## The operator
