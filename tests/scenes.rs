@@ -179,13 +179,28 @@ fn invalid_scenes_are_refused_with_key_and_line() {
     assert_eq!(kinds.len(), 5, "{kinds:?}");
 }
 
+/// Runs `s` and interrupts it (as SIGINT does in the tool) once `step` steps are done.
+fn interrupt_at(s: &SceneFile, step: u64) -> viscodem::scenefile::SceneOutcome {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = AtomicBool::new(false);
+    s.run_controlled(
+        root(),
+        |p| {
+            if p.steps == step {
+                stop.store(true, Ordering::SeqCst);
+            }
+        },
+        Some(&stop),
+    )
+    .unwrap()
+}
+
 /// A single run interrupted at step 13 writes its checkpoint and its rows so far;
 /// `SceneFile::resume` continues it, and the CSV it ends with is the uninterrupted run's,
 /// byte for byte (the restart guarantee through the scene layer). A periodic checkpoint
 /// (`checkpoint_every`) resumes the same way.
 #[test]
 fn interrupted_scene_resumes_bit_identically() {
-    use std::sync::atomic::{AtomicBool, Ordering};
     let dir = "target/scene-test/resume";
     let scene = format!(
         r#"format = 1
@@ -225,18 +240,7 @@ every = 2
     let expected = std::fs::read_to_string(format!("{dir}/run.csv")).unwrap();
     let _ = std::fs::remove_file(format!("{dir}/run.ckpt"));
 
-    let stop = AtomicBool::new(false);
-    let cut = s
-        .run_controlled(
-            root(),
-            |p| {
-                if p.steps == 13 {
-                    stop.store(true, Ordering::SeqCst);
-                }
-            },
-            Some(&stop),
-        )
-        .unwrap();
+    let cut = interrupt_at(&s, 13);
     assert!(cut.interrupted);
     assert_eq!(cut.steps, 13);
     let partial = std::fs::read_to_string(format!("{dir}/run.csv")).unwrap();
@@ -252,17 +256,7 @@ every = 2
     // resumed from it.
     let periodic = scene.replace("every = 2", "every = 2\ncheckpoint_every = 10");
     let s = SceneFile::parse(&periodic).unwrap();
-    let stop = AtomicBool::new(false);
-    s.run_controlled(
-        root(),
-        |p| {
-            if p.steps == 21 {
-                stop.store(true, Ordering::SeqCst);
-            }
-        },
-        Some(&stop),
-    )
-    .unwrap();
+    interrupt_at(&s, 21);
     let (_, r) = SceneFile::resume(format!("{dir}/run.ckpt"), |_| {}, None).unwrap();
     assert_eq!(r.steps, 30);
     // The rows; the provenance line carries this scene's own hash.
@@ -344,7 +338,6 @@ fn periodic_calibration_scene_runs() {
 /// uninterrupted run's, byte for byte.
 #[test]
 fn periodic_cell_scene_resumes_with_its_vtu_series() {
-    use std::sync::atomic::{AtomicBool, Ordering};
     let scene = |dir: &str| {
         format!(
             r#"format = 1
@@ -411,18 +404,7 @@ vtu_every = 2
         .run(root(), |_| {})
         .unwrap();
     let s = SceneFile::parse(&scene(b)).unwrap();
-    let stop = AtomicBool::new(false);
-    let cut = s
-        .run_controlled(
-            root(),
-            |p| {
-                if p.steps == 5 {
-                    stop.store(true, Ordering::SeqCst);
-                }
-            },
-            Some(&stop),
-        )
-        .unwrap();
+    let cut = interrupt_at(&s, 5);
     assert!(cut.interrupted);
     let (_, r) = SceneFile::resume(root().join(b).join("run.ckpt"), |_| {}, None).unwrap();
     assert_eq!(r.steps, 12);
