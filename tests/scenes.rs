@@ -179,6 +179,16 @@ fn invalid_scenes_are_refused_with_key_and_line() {
     assert_eq!(kinds.len(), 5, "{kinds:?}");
 }
 
+/// A single run's CSV rows as numbers (the header left out).
+fn numeric_rows(out: &viscodem::scenefile::SceneOutcome) -> Vec<Vec<f64>> {
+    out.csv
+        .to_csv()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect()
+}
+
 /// Runs `s` and interrupts it (as SIGINT does in the tool) once `step` steps are done.
 fn interrupt_at(s: &SceneFile, step: u64) -> viscodem::scenefile::SceneOutcome {
     use std::sync::atomic::{AtomicBool, Ordering};
@@ -290,12 +300,7 @@ fn periodic_calibration_scene_runs() {
         .unwrap()
         .run(root(), |_| {})
         .unwrap();
-    let csv = out.csv.to_csv();
-    let rows: Vec<Vec<f64>> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let rows = numeric_rows(&out);
     assert!(rows.len() >= 10, "{}", rows.len());
     assert!(rows.last().unwrap()[2] >= 0.10);
     for r in &rows {
@@ -474,12 +479,7 @@ steps = 3
         .iter()
         .any(|l| l.contains("relaxed calibration of the cell every 2 steps")));
     let out = s.run(root(), |_| {}).unwrap();
-    let csv = out.csv.to_csv();
-    let rows: Vec<Vec<f64>> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
-        .collect();
+    let rows = numeric_rows(&out);
     assert_eq!(rows.len(), 3);
     for r in rows.iter().filter(|r| r[0] as u64 % 2 == 1) {
         assert!((r[5] - 1.0).abs() < 1e-4, "step {}: {}", r[0], r[5]);
