@@ -220,6 +220,17 @@ fn restart_is_bit_identical_for_every_integrator_and_thread_count() {
                 )
             }),
         ),
+        (
+            "inertia-free, multigrid",
+            Box::new(|| {
+                Box::new(
+                    InertiaFree::new(StepControl::Strain(STRAIN_STEP))
+                        .unwrap()
+                        .with_multigrid_solver(1e-10, 5000)
+                        .unwrap(),
+                )
+            }),
+        ),
     ];
     for (name, integ) in &integrators {
         let steps = if name.starts_with("explicit") {

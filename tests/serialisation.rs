@@ -161,7 +161,18 @@ fn laws_integrators_loadings_and_domains_round_trip() {
     assert!(
         t.contains("[v.iterative]")
             && t.contains("budget = 500")
-            && t.contains("displacement_bound = 0.25"),
+            && t.contains("displacement_bound = 0.25")
+            && t.contains("multigrid = false"),
+        "{t}"
+    );
+    let t = round_trips(
+        InertiaFree::new(StepControl::Strain(1e-3))
+            .unwrap()
+            .with_multigrid_solver(1e-8, 300)
+            .unwrap(),
+    );
+    assert!(
+        t.contains("multigrid = true") && t.contains("budget = 300"),
         "{t}"
     );
     round_trips(UniaxialStress::new(-1e-4, Transmission::RowForces).unwrap());

@@ -1048,10 +1048,12 @@ fn oedometric_settlement_matches_the_closed_form() {
     }
 }
 
-/// The iterative solver (block-Jacobi conjugate gradients, `damping::pcg`) splits its
-/// products and reductions into fixed chunks of rows: 1, 2 and 3 threads give the same
-/// bits, on 1,600 spheres (about 4,700 unknowns: three chunks) in uniaxial compression
-/// with contacts forming, with normal dashpots and with tangential ones (spin blocks).
+/// The iterative solver (conjugate gradients, `damping::pcg`, preconditioned by block
+/// Jacobi or by aggregation multigrid, `damping::amg`) splits its products and reductions
+/// into fixed chunks of rows: 1, 2 and 3 threads give the same bits, on 1,600 spheres
+/// (about 4,700 unknowns: three chunks) in uniaxial compression with contacts forming,
+/// with normal dashpots and with tangential ones (spin blocks). The multigrid has coarse
+/// levels here and needs fewer iterations than block Jacobi.
 #[test]
 fn iterative_solver_is_bitwise_identical_across_thread_counts() {
     use viscodem::contact::{ContactRule, Corrected, Tangential};
@@ -1067,16 +1069,17 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         ..PackingParams::default()
     })
     .unwrap();
-    let run = |threads: usize, tangential: bool| {
+    let run = |threads: usize, tangential: bool, multigrid: bool| {
+        let integ = InertiaFree::new(StepControl::Strain(5e-3)).unwrap();
+        let integ = if multigrid {
+            integ.with_multigrid_solver(1e-9, 20_000)
+        } else {
+            integ.with_iterative_solver(1e-9, 20_000)
+        };
         let b = Simulation::builder(spec.particles.clone())
             .contacts(spec.bonds.clone())
             .rule(ContactRule::default())
-            .integrator(
-                InertiaFree::new(StepControl::Strain(5e-3))
-                    .unwrap()
-                    .with_iterative_solver(1e-9, 20_000)
-                    .unwrap(),
-            )
+            .integrator(integ.unwrap())
             .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
             .threads(threads);
         let mut sim = if tangential {
@@ -1091,6 +1094,7 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         }
         let s = sim.solver_stats().unwrap();
         assert!(s.unknowns > 4096 && s.iterative_solves == 4, "{s:?}");
+        assert_eq!(s.multigrid_levels >= 2, multigrid, "{s:?}");
         (
             bits(sim.particles().positions()),
             bits(sim.particles().velocities()),
@@ -1098,12 +1102,22 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         )
     };
     for tangential in [false, true] {
-        let one = run(1, tangential);
-        for t in [2, 3] {
-            assert!(
-                one == run(t, tangential),
-                "{t} threads, tangential {tangential}"
-            );
+        let mut iterations = vec![];
+        for multigrid in [false, true] {
+            let one = run(1, tangential, multigrid);
+            for t in [2, 3] {
+                assert!(
+                    one == run(t, tangential, multigrid),
+                    "{t} threads, tangential {tangential}, multigrid {multigrid}"
+                );
+            }
+            iterations.push(one.2);
         }
+        assert!(
+            iterations[1] < iterations[0],
+            "multigrid {} against block Jacobi {} iterations",
+            iterations[1],
+            iterations[0]
+        );
     }
 }

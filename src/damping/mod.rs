@@ -33,6 +33,7 @@
 // Small fixed-size blocks read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
+mod amg;
 pub(crate) mod ordering;
 mod pcg;
 mod system;

@@ -1,7 +1,7 @@
 //! Conjugate gradients on the assembled damping system, preconditioned by its diagonal
-//! blocks (block Jacobi), warm-started from the last solution: the iterative alternative to
-//! the sparse Cholesky factorisation for systems whose factor does not fit or costs too
-//! much.
+//! blocks (block Jacobi) or by one multigrid V-cycle (`super::amg`), warm-started from the
+//! last solution: the iterative alternative to the sparse Cholesky factorisation for
+//! systems whose factor does not fit or costs too much.
 //!
 //! ## The maths
 //!
@@ -55,6 +55,107 @@ pub(crate) fn sym_matvec(
                 y[j] += a * v[i];
             }
         }
+    }
+}
+
+/// A level's matrix (full compressed rows) and inverted diagonal blocks, with its row
+/// chunks: the operator of conjugate gradients, and each level of the multigrid
+/// preconditioner (`super::amg`).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct View<'a> {
+    pub row_ptr: &'a [usize],
+    pub col: &'a [u32],
+    pub val: &'a [f64],
+    /// Block `b` covers unknowns `block_start[b]..block_start[b + 1]`; its inverse is
+    /// `block_inv[inv_at[b]..]` (row-major).
+    pub block_start: &'a [u32],
+    pub inv_at: &'a [usize],
+    pub block_inv: &'a [f64],
+    /// Chunk boundaries (rows, at block boundaries) and the first block of each chunk.
+    pub bounds: &'a [usize],
+    pub chunk_blocks: &'a [usize],
+}
+
+impl View<'_> {
+    /// Unknowns.
+    pub fn n(&self) -> usize {
+        self.row_ptr.len() - 1
+    }
+
+    /// `y = A v`.
+    pub fn spmv(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) {
+        let b = self.bounds;
+        each(pool, split(y, b), |c, ys| {
+            let r0 = b[c];
+            for (k, y) in ys.iter_mut().enumerate() {
+                let r = r0 + k;
+                let mut s = 0.0;
+                for e in self.row_ptr[r]..self.row_ptr[r + 1] {
+                    s += self.val[e] * v[self.col[e] as usize];
+                }
+                *y = s;
+            }
+        });
+    }
+
+    /// `r = b - A x`.
+    pub fn residual(&self, pool: Option<&rayon::ThreadPool>, b: &[f64], x: &[f64], r: &mut [f64]) {
+        let bd = self.bounds;
+        each(pool, split(r, bd), |c, rs| {
+            let r0 = bd[c];
+            for (k, rv) in rs.iter_mut().enumerate() {
+                let row = r0 + k;
+                let mut s = 0.0;
+                for e in self.row_ptr[row]..self.row_ptr[row + 1] {
+                    s += self.val[e] * x[self.col[e] as usize];
+                }
+                *rv = b[row] - s;
+            }
+        });
+    }
+
+    /// `D^-1 r` into `z` on the blocks of chunk `c` (its rows), times `w`.
+    fn blocks(&self, c: usize, r: &[f64], z: &mut [f64], w: f64, add: bool) {
+        let r0 = self.bounds[c];
+        for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
+            let (s, e) = (
+                self.block_start[k] as usize,
+                self.block_start[k + 1] as usize,
+            );
+            let m = e - s;
+            let inv = &self.block_inv[self.inv_at[k]..self.inv_at[k] + m * m];
+            for i in 0..m {
+                let mut acc = 0.0;
+                for j in 0..m {
+                    acc += inv[i * m + j] * r[s + j];
+                }
+                if add {
+                    z[s - r0 + i] += w * acc;
+                } else {
+                    z[s - r0 + i] = w * acc;
+                }
+            }
+        }
+    }
+
+    /// `x = w D^-1 b` (a damped block-Jacobi sweep from zero).
+    pub fn jacobi_from_zero(
+        &self,
+        pool: Option<&rayon::ThreadPool>,
+        b: &[f64],
+        x: &mut [f64],
+        w: f64,
+    ) {
+        each(pool, split(x, self.bounds), |c, xs| {
+            self.blocks(c, b, xs, w, false)
+        });
+    }
+
+    /// `x += w D^-1 r`.
+    pub fn jacobi_add(&self, pool: Option<&rayon::ThreadPool>, r: &[f64], x: &mut [f64], w: f64) {
+        each(pool, split(x, self.bounds), |c, xs| {
+            self.blocks(c, r, xs, w, true)
+        });
     }
 }
 
@@ -180,6 +281,25 @@ impl CgOperator {
         self.fwd.len()
     }
 
+    /// `fwd[new] = old` unknown.
+    pub fn fwd(&self) -> &[u32] {
+        &self.fwd
+    }
+
+    /// The matrix and its blocks.
+    pub fn view(&self) -> View<'_> {
+        View {
+            row_ptr: &self.row_ptr,
+            col: &self.col,
+            val: &self.val,
+            block_start: &self.block_start,
+            inv_at: &self.inv_at,
+            block_inv: &self.block_inv,
+            bounds: &self.bounds,
+            chunk_blocks: &self.chunk_blocks,
+        }
+    }
+
     /// Copies the assembled lower-triangle `values` into the operator and inverts the
     /// preconditioner's blocks.
     ///
@@ -211,7 +331,7 @@ impl CgOperator {
 
 /// Inverts the symmetric positive definite `m x m` matrix `a` (row-major, `m <= 6`) in
 /// place by Cholesky; false if it is not positive definite.
-fn invert_spd(a: &mut [f64], m: usize) -> bool {
+pub(crate) fn invert_spd(a: &mut [f64], m: usize) -> bool {
     let mut l = [0.0f64; 36];
     for j in 0..m {
         let mut d = a[j * m + j];
@@ -257,7 +377,7 @@ fn invert_spd(a: &mut [f64], m: usize) -> bool {
 }
 
 /// Splits `v` at `bounds` (`bounds[0] = 0`, last = `v.len()`) into disjoint chunks.
-fn split<'a>(mut v: &'a mut [f64], bounds: &[usize]) -> Vec<&'a mut [f64]> {
+pub(crate) fn split<'a>(mut v: &'a mut [f64], bounds: &[usize]) -> Vec<&'a mut [f64]> {
     let mut out = Vec::with_capacity(bounds.len());
     for w in bounds.windows(2) {
         let (head, tail) = v.split_at_mut(w[1] - w[0]);
@@ -269,7 +389,7 @@ fn split<'a>(mut v: &'a mut [f64], bounds: &[usize]) -> Vec<&'a mut [f64]> {
 
 /// `f(chunk index, item)` for every item, in parallel on `pool` when given, the results
 /// in item order.
-fn each<T: Send, R: Send>(
+pub(crate) fn each<T: Send, R: Send>(
     pool: Option<&rayon::ThreadPool>,
     items: Vec<T>,
     f: impl Fn(usize, T) -> R + Sync + Send,
@@ -347,13 +467,16 @@ fn add2(v: Vec<(f64, f64)>) -> (f64, f64) {
         .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
 }
 
-/// Block-Jacobi preconditioned conjugate gradients for `A x = b` on `op` (refreshed with
-/// the current values); `x_old` holds the starting guess on entry and the solution on
-/// return (both in the assembled numbering). `work` is reused scratch. Returns the
-/// iterations and whether `|b - A x| <= tol |b|` was reached within `max_iter`. The same
-/// bits on any number of threads.
-pub(crate) fn block_jacobi_cg(
+/// Preconditioned conjugate gradients for `A x = b` on `op` (refreshed with the current
+/// values): block Jacobi, or one V-cycle of `mg` (set up for these values) per
+/// iteration. `x_old` holds the starting guess on entry and the solution on return (both
+/// in the assembled numbering). `work` is reused scratch. Returns the iterations and
+/// whether `|b - A x| <= tol |b|` was reached within `max_iter`. The same bits on any
+/// number of threads.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn preconditioned_cg(
     op: &CgOperator,
+    mut mg: Option<&mut super::amg::Multigrid>,
     pool: Option<&rayon::ThreadPool>,
     b_old: &[f64],
     x_old: &mut [f64],
@@ -363,6 +486,7 @@ pub(crate) fn block_jacobi_cg(
 ) -> (usize, bool) {
     let n = op.len();
     let bd = &op.bounds;
+    let view = op.view();
     let [b, x, r, z, p, q] = work;
     for v in [&mut *b, &mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
         v.clear();
@@ -373,12 +497,14 @@ pub(crate) fn block_jacobi_cg(
         x[k] = x_old[op.fwd[k] as usize];
     }
     let b: &[f64] = b;
-    let bnorm = each(pool, (0..bd.len() - 1).collect(), |_, c: usize| {
-        dot(&b[bd[c]..bd[c + 1]], &b[bd[c]..bd[c + 1]])
-    })
-    .into_iter()
-    .sum::<f64>()
-    .sqrt();
+    let chunk_dot = |u: &[f64], v: &[f64]| -> f64 {
+        each(pool, (0..bd.len() - 1).collect(), |_, c: usize| {
+            dot(&u[bd[c]..bd[c + 1]], &v[bd[c]..bd[c + 1]])
+        })
+        .into_iter()
+        .sum::<f64>()
+    };
+    let bnorm = chunk_dot(b, b).sqrt();
     if bnorm == 0.0 {
         x_old.iter_mut().for_each(|e| *e = 0.0);
         return (0, true);
@@ -388,20 +514,38 @@ pub(crate) fn block_jacobi_cg(
             x_old[op.fwd[k] as usize] = v;
         }
     };
+    let multigrid = mg.is_some();
+    // z = M^-1 r for the multigrid (block Jacobi is fused into the vector passes);
+    // returns r . z.
+    let mut vcycle = |r: &[f64], z: &mut [f64]| -> f64 {
+        if let Some(m) = mg.as_deref_mut() {
+            m.apply(pool, view, r, z);
+        }
+        chunk_dot(r, z)
+    };
     // r = b - A x, z = M^-1 r; returns (r . r, r . z).
+    // (z only for block Jacobi: the caller applies the V-cycle.)
     let residual = |x: &[f64], q: &mut [f64], r: &mut [f64], z: &mut [f64]| -> (f64, f64) {
         op.apply_dot(pool, x, q);
         let q: &[f64] = q;
         let items: Vec<_> = split(r, bd).into_iter().zip(split(z, bd)).collect();
-        add2(each(pool, items, |c, (rs, zs)| {
+        let (rr, rz) = add2(each(pool, items, |c, (rs, zs)| {
             let a = bd[c];
             for (k, rv) in rs.iter_mut().enumerate() {
                 *rv = b[a + k] - q[a + k];
             }
-            op.precondition(c, rs, zs)
-        }))
+            if multigrid {
+                (dot(rs, rs), 0.0)
+            } else {
+                op.precondition(c, rs, zs)
+            }
+        }));
+        (rr, rz)
     };
     let (rr, mut rz) = residual(x, q, r, z);
+    if multigrid {
+        rz = vcycle(r, z);
+    }
     if rr.sqrt() <= tol * bnorm {
         write_back(x, x_old);
         return (0, true);
@@ -419,22 +563,33 @@ pub(crate) fn block_jacobi_cg(
             .zip(split(r, bd))
             .zip(split(z, bd))
             .collect();
-        let (rr, mut rz_new) = add2(each(pool, items, |c, ((xs, rs), zs)| {
+        let (rr, rz_fused) = add2(each(pool, items, |c, ((xs, rs), zs)| {
             let a = bd[c];
             for k in 0..xs.len() {
                 xs[k] += alpha * pr[a + k];
                 rs[k] -= alpha * qr[a + k];
             }
-            op.precondition(c, rs, zs)
+            if multigrid {
+                (dot(rs, rs), 0.0)
+            } else {
+                op.precondition(c, rs, zs)
+            }
         }));
-        if rr.sqrt() <= tol * bnorm {
+        let converged = rr.sqrt() <= tol * bnorm;
+        let mut rz_new = rz_fused;
+        if converged {
             // The recursive residual drifts from the true one by round-off: confirm.
             let (true_rr, true_rz) = residual(x, q, r, z);
             if true_rr.sqrt() <= tol * bnorm {
                 write_back(x, x_old);
                 return (it, true);
             }
-            rz_new = true_rz;
+            rz_new = if multigrid { vcycle(r, z) } else { true_rz };
+        } else if multigrid {
+            rz_new = vcycle(r, z);
+        }
+        if !rz_new.is_finite() {
+            return (it, false);
         }
         let beta = rz_new / rz;
         rz = rz_new;

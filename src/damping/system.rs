@@ -43,9 +43,14 @@ pub struct SolverStats {
     /// Their conjugate-gradient iterations in total (with the iterative solver, all
     /// iterations).
     pub cg_iterations: u64,
-    /// Steps solved by block-Jacobi preconditioned conjugate gradients alone (the iterative
-    /// solver: no factorisation).
+    /// Steps solved by preconditioned conjugate gradients alone (the iterative solver: no
+    /// factorisation).
     pub iterative_solves: u64,
+    /// Cumulative seconds building the multigrid hierarchy (the iterative solver with the
+    /// multigrid preconditioner; included in `solve_s`).
+    pub multigrid_setup_s: f64,
+    /// Levels of the last multigrid hierarchy (0 without it).
+    pub multigrid_levels: usize,
 }
 
 /// Entry of a contact block that is not stored (upper triangle, or prescribed on both
@@ -100,6 +105,11 @@ pub(crate) struct SparseSystem {
     /// preconditioner) and scratch.
     cg_op: Option<super::pcg::CgOperator>,
     pcg: [Vec<f64>; 6],
+    /// Precondition the iterative solver by smoothed-aggregation multigrid (else block
+    /// Jacobi).
+    pub multigrid: bool,
+    /// The multigrid hierarchy's level-0 description (rebuilt with the pattern).
+    mg: Option<super::amg::Multigrid>,
     /// Worker threads of the iterative solver (the simulation's pool).
     pub pool: Option<std::sync::Arc<rayon::ThreadPool>>,
 }
@@ -193,12 +203,12 @@ impl SparseSystem {
                     }
                 }
             }
-            self.cg_op = Some(super::pcg::CgOperator::new(
-                symbolic.col_ptr(),
-                symbolic.row_idx(),
-                &fwd,
-                &block,
-            ));
+            let op =
+                super::pcg::CgOperator::new(symbolic.col_ptr(), symbolic.row_idx(), &fwd, &block);
+            self.mg = self.multigrid.then(|| {
+                super::amg::Multigrid::new(dof_kinds(dofs, positions, op.fwd()), dofs.dim)
+            });
+            self.cg_op = Some(op);
             self.l_values = vec![];
             self.stats.factor_entries = 0;
             self.mem = None;
@@ -528,8 +538,9 @@ impl SparseSystem {
 }
 
 impl SparseSystem {
-    /// Solves the assembled system for one right-hand side in place by Jacobi-
-    /// preconditioned conjugate gradients from the last solution (`super::pcg`).
+    /// Solves the assembled system for one right-hand side in place by conjugate gradients
+    /// from the last solution (`super::pcg`), preconditioned by block Jacobi or, with
+    /// `multigrid`, by a hierarchy built for the current values (`super::amg`).
     ///
     /// Errors: [`Error::NotConverged`] when `budget` iterations do not reach the relative
     /// residual `tol`; a missing pattern.
@@ -564,8 +575,24 @@ impl SparseSystem {
                 what: "block-Jacobi preconditioner of the damping matrix (a block is not positive definite)",
             });
         }
-        let (iters, ok) = super::pcg::block_jacobi_cg(
+        let mg = match self.mg.as_mut() {
+            Some(mg) if self.multigrid => {
+                let ts = std::time::Instant::now();
+                let ok = mg.setup(self.pool.as_deref(), op.view());
+                self.stats.multigrid_setup_s += ts.elapsed().as_secs_f64();
+                self.stats.multigrid_levels = mg.depth() + 1;
+                if !ok {
+                    return Err(Error::NotFactorised {
+                        what: "multigrid preconditioner of the damping matrix (a coarse level is not positive definite)",
+                    });
+                }
+                Some(mg)
+            }
+            _ => None,
+        };
+        let (iters, ok) = super::pcg::preconditioned_cg(
             op,
+            mg,
             self.pool.as_deref(),
             rhs,
             &mut x,
@@ -588,6 +615,43 @@ impl SparseSystem {
         self.stats.iterative_solves += 1;
         Ok(())
     }
+}
+
+/// The multigrid's level-0 description: per unknown of the operator's numbering (`fwd[new]
+/// = old`), a particle's translation component (with its position relative to the
+/// particles' centroid), its spin component, or a shared platen unknown.
+fn dof_kinds<V: Vector>(dofs: &DofMap, x: &[V], fwd: &[u32]) -> Vec<super::amg::DofKind> {
+    use super::amg::DofKind;
+    let n = x.len().max(1);
+    let mut centroid = [0.0; 3];
+    for p in x {
+        for (c, e) in centroid.iter_mut().enumerate().take(dofs.dim) {
+            *e += p.get(c) / n as f64;
+        }
+    }
+    let mut kind = vec![DofKind::Shared; dofs.ndof];
+    for (p, xp) in x.iter().enumerate() {
+        for c in 0..dofs.comps {
+            if let Dof::Free(d) = dofs.get(p, c) {
+                let d = d as usize;
+                if dofs.share[d] != 1 {
+                    continue;
+                }
+                kind[d] = if c < dofs.dim {
+                    let mut rel = [0.0; 3];
+                    for (k, e) in rel.iter_mut().enumerate().take(dofs.dim) {
+                        *e = xp.get(k) - centroid[k];
+                    }
+                    DofKind::Translation { c: c as u8, x: rel }
+                } else {
+                    DofKind::Spin {
+                        c: (c - dofs.dim) as u8,
+                    }
+                };
+            }
+        }
+    }
+    fwd.iter().map(|&d| kind[d as usize]).collect()
 }
 
 /// Dof elimination order from the geometric nested dissection of the particles: each

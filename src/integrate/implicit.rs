@@ -844,6 +844,21 @@ impl InertiaFree {
         Ok(self)
     }
 
+    /// Solve every step by conjugate gradients preconditioned with smoothed-aggregation
+    /// algebraic multigrid (the rigid motions as its near-null space; `damping::amg`'s
+    /// docs give the construction), to the relative residual `tol` (`0 < tol < 1`) within
+    /// `budget` iterations (`>= 1`), from the last step's velocities, on the simulation's
+    /// threads (the same bits on any count). The hierarchy is built anew every step from
+    /// the current matrix, so a restart continues with the same bits. Its iteration count
+    /// stays nearly flat as the specimen grows where block Jacobi's
+    /// ([`Self::with_iterative_solver`]) grows like its size (docs/performance.md). A
+    /// step that does not converge ends with [`Error::NotConverged`].
+    pub fn with_multigrid_solver(self, tol: f64, budget: usize) -> Result<Self> {
+        let mut s = self.with_iterative_solver(tol, budget)?;
+        s.solver.sys.multigrid = true;
+        Ok(s)
+    }
+
     /// Same, refusing a step when the regularisation drag takes more than `fraction` of
     /// the external power (`0 < fraction <= 1`; default [`FLOPPY_FRACTION`]; 1 never
     /// refuses, for timing a scene whose loads drive a mechanism).
@@ -1129,6 +1144,9 @@ mod serde_impl {
     struct Iterative {
         tolerance: f64,
         budget: usize,
+        /// Smoothed-aggregation multigrid instead of block Jacobi.
+        #[serde(default)]
+        multigrid: bool,
     }
 
     #[derive(Serialize, Deserialize)]
@@ -1155,7 +1173,11 @@ mod serde_impl {
                     .solver
                     .sys
                     .iterative
-                    .map(|(tolerance, budget)| Iterative { tolerance, budget }),
+                    .map(|(tolerance, budget)| Iterative {
+                        tolerance,
+                        budget,
+                        multigrid: self.solver.sys.multigrid,
+                    }),
             }
             .serialize(s)
         }
@@ -1172,9 +1194,12 @@ mod serde_impl {
                 i = i.with_factor_reuse(t).map_err(de)?;
             }
             if let Some(it) = f.iterative {
-                i = i
-                    .with_iterative_solver(it.tolerance, it.budget)
-                    .map_err(de)?;
+                i = if it.multigrid {
+                    i.with_multigrid_solver(it.tolerance, it.budget)
+                } else {
+                    i.with_iterative_solver(it.tolerance, it.budget)
+                }
+                .map_err(de)?;
             }
             Ok(i)
         }

@@ -1,0 +1,959 @@
+//! Aggregation algebraic multigrid with the rigid motions as its near-null space: the
+//! preconditioner of conjugate gradients whose iteration count grows far more slowly with
+//! the specimen than block Jacobi's (which grows like its size, `super::pcg`).
+//!
+//! ## The maths
+//!
+//! A damping matrix `C` of dashpots between particles is, like a stiffness matrix of
+//! springs, nearly singular on the rigid motions: a translation or a rotation
+//! (`v = Omega x (x - x0)`, spins `omega = Omega`) stretches no dashpot, so only the
+//! `eps diag(C)` regularisation and the platens resist it. Block Jacobi damps the errors
+//! that vary from particle to particle and leaves the smooth ones, which look locally like
+//! rigid motions; multigrid removes those on coarser levels.
+//!
+//! Each level `l` (level 0 is `C` in the operator's numbering) is built anew for every
+//! solve from the current values, so the preconditioner holds no state between solves
+//! (a restart continues with the same bits):
+//!
+//! 1. **Strength and aggregation.** Nodes are the preconditioner blocks (a particle's
+//!    translations, its spins, a platen unknown). Nodes `i, j` are strongly coupled when
+//!    `|C_ij|_F >= theta sqrt(|C_ii|_F |C_jj|_F)`, `theta =` [`THETA`]. Aggregates are
+//!    grown greedily in the operator's nested-dissection order (Vanek, Mandel and Brezina
+//!    1996): a node whose strong neighbours are all free starts an aggregate with them;
+//!    the nodes left join the aggregate of a strong neighbour; what remains forms
+//!    aggregates with its free neighbours. A node without strong neighbours is left to
+//!    the smoother (block Jacobi solves its own block exactly); a platen unknown, coupled
+//!    to a whole face of particles, is an aggregate of its own on every level.
+//! 2. **Prolongator.** The near-null space `B` on level 0 holds, per dof, the `DIM`
+//!    translations and the rotations (3 in 3D, 1 in 2D) about the particles' centroid. On
+//!    each aggregate `B_a = Q_a R_a` (modified Gram-Schmidt, twice, dropping a column whose
+//!    remainder is below `1e-8` of its norm: a single particle carries no rotation, two
+//!    carry none about their common axis); the prolongator `P` has the blocks `Q_a`, the
+//!    next level's `B` is `R_a`, so that `P B_(l+1) = B_l` exactly: every level
+//!    represents the rigid motions of every aggregate.
+//! 3. **Coarse operator** `C_(l+1) = P^T C_l P` (symmetric positive definite). This is
+//!    plain aggregation: smoothing `P` by a Jacobi step (`(I - omega D^-1 C) P`, smoothed
+//!    aggregation) halved the iterations on an FCC lattice (36 to 19 at 94,000 unknowns)
+//!    but widened the 3D coarse stencils until the coarse operators held 1.7 times the
+//!    entries of `C`, and the setup took 19 times longer: it lost (docs/performance.md).
+//! 4. Coarsening stops at [`COARSE_MAX`] unknowns (or when a level keeps more than 80 % of
+//!    the unknowns): the last level is solved by a dense Cholesky factorisation.
+//!
+//! The V-cycle smooths with one damped block-Jacobi sweep (`omega = 4 / (3 rho)`, `rho`
+//! the largest eigenvalue of `D^-1 C_l` by [`POWER_STEPS`] power steps, times 1.1)
+//! before and after the coarse correction; the same sweep on both sides makes the cycle a
+//! symmetric positive definite operator, so it preconditions conjugate gradients. (Its
+//! matrices stay in double precision: rounded to single precision, `C` loses the
+//! `1e-9` regularisation of its nearly rigid modes and is no longer positive definite.)
+//! Every product runs over row chunks on the
+//! simulation's threads, each row summed in one order, and the aggregation is serial: the
+//! same bits on any number of threads.
+
+use super::pcg::{each, invert_spd, split, View, CHUNK};
+
+/// Strength-of-connection threshold of the aggregation (Vanek et al.'s 0.08 for
+/// elasticity).
+pub(crate) const THETA: f64 = 0.08;
+/// Unknowns of the coarsest level, solved by a dense factorisation.
+pub(crate) const COARSE_MAX: usize = 600;
+/// Power-iteration steps of the spectral-radius estimate.
+pub(crate) const POWER_STEPS: usize = 8;
+/// Unknowns of the last level beyond which it is smoothed rather than factorised (the
+/// coarsening stalled).
+const DENSE_MAX: usize = 3000;
+/// Levels at most.
+const MAX_LEVELS: usize = 12;
+
+/// Per dof of level 0 (in the operator's numbering): what it is in the near-null space.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum DofKind {
+    /// Translation component `c` of a particle at `x` (m, relative to the centroid).
+    Translation { c: u8, x: [f64; 3] },
+    /// Spin component `c` (one in 2D, about z).
+    Spin { c: u8 },
+    /// A platen unknown (an aggregate of its own).
+    Shared,
+}
+
+/// A level's matrix and block preconditioner, owned.
+#[derive(Debug, Default, Clone)]
+struct Owned {
+    row_ptr: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+    block_start: Vec<u32>,
+    inv_at: Vec<usize>,
+    block_inv: Vec<f64>,
+    bounds: Vec<usize>,
+    chunk_blocks: Vec<usize>,
+}
+
+impl Owned {
+    fn view(&self) -> View<'_> {
+        View {
+            row_ptr: &self.row_ptr,
+            col: &self.col,
+            val: &self.val,
+            block_start: &self.block_start,
+            inv_at: &self.inv_at,
+            block_inv: &self.block_inv,
+            bounds: &self.bounds,
+            chunk_blocks: &self.chunk_blocks,
+        }
+    }
+}
+
+/// Compressed rows.
+#[derive(Debug, Default, Clone)]
+struct Csr {
+    ptr: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+}
+
+/// One coarse level: the transfer from the level above and this level's operator.
+#[derive(Debug, Clone)]
+struct Coarse {
+    /// Prolongator (rows: the finer level's unknowns) and its transpose.
+    p: Csr,
+    pt: Csr,
+    op: Owned,
+    /// Smoother weight of the finer level.
+    omega_fine: f64,
+}
+
+/// The hierarchy (module docs): built by [`Multigrid::setup`] for the current values.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Multigrid {
+    /// Level 0's dofs.
+    kinds: Vec<DofKind>,
+    levels: Vec<Coarse>,
+    /// Dense Cholesky factor of the last level (row-major lower triangle, n x n), with
+    /// the pivots dropped as null (0 on the diagonal).
+    chol: Vec<f64>,
+    chol_n: usize,
+    /// Smoother weight of the last level when it is too large for the dense solve.
+    last_omega: f64,
+    /// Near-null vectors per dof (3 in 2D, 6 in 3D).
+    k: usize,
+    /// Scratch per level: `b`, `x`, `r`.
+    scratch: Vec<[Vec<f64>; 3]>,
+}
+
+/// Rigid modes per dof of level 0 in dimension `dim`.
+fn rigid_rows(kind: DofKind, dim: usize, out: &mut [f64]) {
+    out.iter_mut().for_each(|e| *e = 0.0);
+    match kind {
+        DofKind::Translation { c, x } => {
+            let c = c as usize;
+            out[c] = 1.0;
+            if dim == 2 {
+                // Rotation about z: v = (-y, x).
+                out[2] = [-x[1], x[0]][c];
+            } else {
+                // Rotation about axis m: v = e_m x x.
+                let rot = [[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]];
+                for m in 0..3 {
+                    out[3 + m] = rot[m][c];
+                }
+            }
+        }
+        DofKind::Spin { c } => {
+            out[dim + c as usize] = 1.0;
+        }
+        DofKind::Shared => {}
+    }
+}
+
+impl Multigrid {
+    /// The level-0 description: per dof of the operator (its numbering), its kind, in
+    /// dimension `dim`.
+    pub fn new(kinds: Vec<DofKind>, dim: usize) -> Self {
+        Self {
+            kinds,
+            k: if dim == 2 { 3 } else { 6 },
+            ..Default::default()
+        }
+    }
+
+    /// Levels below level 0.
+    pub fn depth(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// Unknowns of each level, level 0 (`fine` unknowns) first.
+    #[cfg(test)]
+    pub fn sizes(&self, fine: usize) -> Vec<usize> {
+        let mut v = vec![fine];
+        v.extend(
+            self.levels
+                .iter()
+                .map(|l| l.op.block_start.last().copied().unwrap_or(0) as usize),
+        );
+        v
+    }
+
+    /// Builds the hierarchy for `fine` (level 0 with current values and inverted blocks).
+    /// False when a coarse block or the coarsest level is not positive definite or finite.
+    pub fn setup(&mut self, pool: Option<&rayon::ThreadPool>, fine: View<'_>) -> bool {
+        let n0 = fine.n();
+        let k = self.k;
+        let dim = if k == 3 { 2 } else { 3 };
+        self.levels.clear();
+        let mut b = vec![0.0; n0 * k];
+        for d in 0..n0 {
+            rigid_rows(self.kinds[d], dim, &mut b[d * k..(d + 1) * k]);
+        }
+        let mut special: Vec<bool> = fine
+            .block_start
+            .windows(2)
+            .map(|w| matches!(self.kinds[w[0] as usize], DofKind::Shared))
+            .collect();
+        let mut ok = true;
+        for _ in 0..MAX_LEVELS {
+            let view = match self.levels.last() {
+                Some(l) => l.op.view(),
+                None => fine,
+            };
+            let n = view.n();
+            if n <= COARSE_MAX {
+                break;
+            }
+            let omega_fine = 4.0 / (3.0 * spectral_radius(pool, view));
+            let agg = aggregate(view, &special);
+            let (p, b_next, special_next, coarse_blocks) = tentative(view, &agg, &b, k, &special);
+            let nc = coarse_blocks.last().copied().unwrap_or(0) as usize;
+            if nc == 0 || nc as f64 > 0.8 * n as f64 {
+                break;
+            }
+            let pt = transpose(&p, nc);
+            let ap = spgemm(pool, (view.row_ptr, view.col, view.val), &p, nc);
+            let ac = spgemm(pool, (&pt.ptr, &pt.col, &pt.val), &ap, nc);
+            ok &= ac.val.iter().all(|v| v.is_finite());
+            let mut op = Owned {
+                row_ptr: ac.ptr,
+                col: ac.col,
+                val: ac.val,
+                block_start: coarse_blocks,
+                ..Default::default()
+            };
+            ok &= invert_blocks(&mut op);
+            chunk(&mut op);
+            self.levels.push(Coarse {
+                p,
+                pt,
+                op,
+                omega_fine,
+            });
+            b = b_next;
+            special = special_next;
+        }
+        let last = match self.levels.last() {
+            Some(l) => l.op.view(),
+            None => fine,
+        };
+        let n = last.n();
+        self.scratch = (0..=self.levels.len())
+            .map(|_| [vec![], vec![], vec![]])
+            .collect();
+        if n > DENSE_MAX {
+            // Coarsening stalled: the last level is smoothed, not solved.
+            self.last_omega = 4.0 / (3.0 * spectral_radius(pool, last));
+            self.chol_n = 0;
+            self.chol.clear();
+        } else {
+            // The coarsest level: dense Cholesky.
+            self.chol_n = n;
+            self.chol.clear();
+            self.chol.resize(n * n, 0.0);
+            for r in 0..n {
+                for e in last.row_ptr[r]..last.row_ptr[r + 1] {
+                    let c = last.col[e] as usize;
+                    if c <= r {
+                        self.chol[r * n + c] = last.val[e];
+                    }
+                }
+            }
+            ok &= dense_cholesky(&mut self.chol, n);
+        }
+        ok
+    }
+
+    /// `z = M^-1 r`: one V-cycle from zero on level 0 (`fine`: the operator `setup` saw).
+    pub fn apply(
+        &mut self,
+        pool: Option<&rayon::ThreadPool>,
+        fine: View<'_>,
+        r: &[f64],
+        z: &mut [f64],
+    ) {
+        let mut scratch = std::mem::take(&mut self.scratch);
+        self.cycle(pool, 0, fine, r, z, &mut scratch);
+        self.scratch = scratch;
+    }
+
+    fn cycle(
+        &self,
+        pool: Option<&rayon::ThreadPool>,
+        l: usize,
+        a: View<'_>,
+        b: &[f64],
+        x: &mut [f64],
+        scratch: &mut [[Vec<f64>; 3]],
+    ) {
+        if l == self.levels.len() {
+            if self.chol_n == a.n() {
+                x.copy_from_slice(b);
+                dense_solve(&self.chol, self.chol_n, x);
+            } else {
+                a.jacobi_from_zero(pool, b, x, self.last_omega);
+            }
+            return;
+        }
+        let lev = &self.levels[l];
+        let w = lev.omega_fine;
+        let n = a.n();
+        let (head, tail) = scratch.split_at_mut(1);
+        let [rb, xc, r] = &mut head[0];
+        r.clear();
+        r.resize(n, 0.0);
+        // Pre-smoothing from x = 0: x = w D^-1 b; then r = b - A x, restricted.
+        a.jacobi_from_zero(pool, b, x, w);
+        a.residual(pool, b, x, r);
+        let coarse = lev.op.view();
+        let nc = coarse.n();
+        rb.clear();
+        rb.resize(nc, 0.0);
+        csr_apply(pool, &lev.pt, &lev.op.bounds, r, rb, false);
+        xc.clear();
+        xc.resize(nc, 0.0);
+        self.cycle(pool, l + 1, coarse, rb, xc, tail);
+        // x += P xc, then post-smoothing.
+        csr_apply(pool, &lev.p, a.bounds, xc, x, true);
+        a.residual(pool, b, x, r);
+        a.jacobi_add(pool, r, x, w);
+    }
+}
+
+/// `y = M v` (or `y += M v`) for compressed rows `m`, over the row chunks `bounds`.
+fn csr_apply(
+    pool: Option<&rayon::ThreadPool>,
+    m: &Csr,
+    bounds: &[usize],
+    v: &[f64],
+    y: &mut [f64],
+    add: bool,
+) {
+    each(pool, split(y, bounds), |c, ys| {
+        let r0 = bounds[c];
+        for (k, y) in ys.iter_mut().enumerate() {
+            let r = r0 + k;
+            let mut s = 0.0;
+            for e in m.ptr[r]..m.ptr[r + 1] {
+                s += m.val[e] * v[m.col[e] as usize];
+            }
+            if add {
+                *y += s;
+            } else {
+                *y = s;
+            }
+        }
+    });
+}
+
+/// Largest eigenvalue of `D^-1 A` (power iteration from a fixed vector: the growth of the
+/// unit iterate at the last step), times 1.1.
+fn spectral_radius(pool: Option<&rayon::ThreadPool>, a: View<'_>) -> f64 {
+    let n = a.n();
+    let mut v: Vec<f64> = (0..n)
+        .map(|i| 1.0 + ((i * 7919) % 13) as f64 / 13.0)
+        .collect();
+    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    v.iter_mut().for_each(|x| *x /= norm);
+    let (mut av, mut w) = (vec![0.0; n], vec![0.0; n]);
+    let mut lambda = 1.0;
+    for _ in 0..POWER_STEPS {
+        a.spmv(pool, &v, &mut av);
+        a.jacobi_from_zero(pool, &av, &mut w, 1.0);
+        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if !(norm > 0.0 && norm.is_finite()) {
+            break;
+        }
+        lambda = norm;
+        for (vi, wi) in v.iter_mut().zip(&w) {
+            *vi = wi / norm;
+        }
+    }
+    1.1 * lambda
+}
+
+/// Node of each unknown, for the block structure `block_start`.
+fn node_of(block_start: &[u32]) -> Vec<u32> {
+    let n = block_start.last().copied().unwrap_or(0) as usize;
+    let mut out = vec![0u32; n];
+    for (b, w) in block_start.windows(2).enumerate() {
+        for d in w[0]..w[1] {
+            out[d as usize] = b as u32;
+        }
+    }
+    out
+}
+
+const NONE: u32 = u32::MAX;
+
+/// Aggregate of each node (or [`NONE`]: left to the smoother). Module docs, step 1.
+fn aggregate(a: View<'_>, special: &[bool]) -> Vec<u32> {
+    let nodes = a.block_start.len() - 1;
+    let of = node_of(a.block_start);
+    // Frobenius norms of the node blocks: the diagonal ones, then per node its strong
+    // neighbours.
+    let mut diag = vec![0.0f64; nodes];
+    let mut sq = vec![0.0f64; nodes];
+    let mut touched: Vec<u32> = vec![];
+    let mut strong_ptr = vec![0usize; nodes + 1];
+    let mut strong: Vec<u32> = vec![];
+    for i in 0..nodes {
+        let (s, e) = (a.block_start[i] as usize, a.block_start[i + 1] as usize);
+        for r in s..e {
+            for t in a.row_ptr[r]..a.row_ptr[r + 1] {
+                if of[a.col[t] as usize] as usize == i {
+                    diag[i] += a.val[t] * a.val[t];
+                }
+            }
+        }
+        diag[i] = diag[i].sqrt();
+    }
+    for i in 0..nodes {
+        let (s, e) = (a.block_start[i] as usize, a.block_start[i + 1] as usize);
+        if !special[i] {
+            for r in s..e {
+                for t in a.row_ptr[r]..a.row_ptr[r + 1] {
+                    let j = of[a.col[t] as usize] as usize;
+                    if j != i && !special[j] {
+                        if sq[j] == 0.0 {
+                            touched.push(j as u32);
+                        }
+                        sq[j] += a.val[t] * a.val[t];
+                    }
+                }
+            }
+            touched.sort_unstable();
+            for &j in &touched {
+                let j = j as usize;
+                if sq[j] > 0.0 && sq[j] >= THETA * THETA * diag[i] * diag[j] {
+                    strong.push(j as u32);
+                }
+            }
+        }
+        for &j in &touched {
+            sq[j as usize] = 0.0;
+        }
+        touched.clear();
+        strong_ptr[i + 1] = strong.len();
+    }
+    let nbrs = |i: usize| &strong[strong_ptr[i]..strong_ptr[i + 1]];
+    let mut agg = vec![NONE; nodes];
+    let mut count = 0u32;
+    // Platen unknowns: aggregates of their own.
+    for i in 0..nodes {
+        if special[i] {
+            agg[i] = count;
+            count += 1;
+        }
+    }
+    // Phase 1: a node whose strong neighbours are all free, with them.
+    for i in 0..nodes {
+        if agg[i] != NONE || nbrs(i).is_empty() {
+            continue;
+        }
+        if nbrs(i).iter().all(|&j| agg[j as usize] == NONE) {
+            agg[i] = count;
+            for &j in nbrs(i) {
+                agg[j as usize] = count;
+            }
+            count += 1;
+        }
+    }
+    // Phase 2: join the aggregate of a strong neighbour from phase 1.
+    let phase1 = agg.clone();
+    for i in 0..nodes {
+        if agg[i] != NONE {
+            continue;
+        }
+        if let Some(&j) = nbrs(i)
+            .iter()
+            .find(|&&j| phase1[j as usize] != NONE && !special[j as usize])
+        {
+            agg[i] = phase1[j as usize];
+        }
+    }
+    // Phase 3: the rest, with their free neighbours.
+    for i in 0..nodes {
+        if agg[i] != NONE || nbrs(i).is_empty() {
+            continue;
+        }
+        agg[i] = count;
+        for &j in nbrs(i) {
+            if agg[j as usize] == NONE {
+                agg[j as usize] = count;
+            }
+        }
+        count += 1;
+    }
+    agg
+}
+
+/// The prolongator `P` (module docs, step 2) for the aggregates `agg` of the nodes
+/// of `a`, near-null space `b` (`k` per unknown): `(P0, next b, next specials, next
+/// block starts)`. Coarse unknowns are numbered by aggregate.
+fn tentative(
+    a: View<'_>,
+    agg: &[u32],
+    b: &[f64],
+    k: usize,
+    special: &[bool],
+) -> (Csr, Vec<f64>, Vec<bool>, Vec<u32>) {
+    let n = a.n();
+    let naggs = agg
+        .iter()
+        .filter(|&&g| g != NONE)
+        .map(|&g| g as usize + 1)
+        .max()
+        .unwrap_or(0);
+    // Nodes of each aggregate, in node order.
+    let mut members: Vec<Vec<usize>> = vec![vec![]; naggs];
+    for (i, &g) in agg.iter().enumerate() {
+        if g != NONE {
+            members[g as usize].push(i);
+        }
+    }
+    let mut rows: Vec<Vec<(u32, f64)>> = vec![vec![]; n];
+    let mut b_next = vec![];
+    let mut special_next = vec![];
+    let mut starts = vec![0u32];
+    let mut next = 0u32;
+    for nodes in &members {
+        let dofs: Vec<usize> = nodes
+            .iter()
+            .flat_map(|&i| a.block_start[i] as usize..a.block_start[i + 1] as usize)
+            .collect();
+        let m = dofs.len();
+        let is_special = nodes.len() == 1 && special[nodes[0]];
+        if is_special {
+            // Identity on its own unknowns; its near-null rows carry over.
+            for (t, &d) in dofs.iter().enumerate() {
+                rows[d].push((next + t as u32, 1.0));
+                b_next.extend_from_slice(&b[d * k..(d + 1) * k]);
+            }
+            next += m as u32;
+            starts.push(next);
+            special_next.push(true);
+            continue;
+        }
+        // Modified Gram-Schmidt (twice) on the columns of B_a, dropping dependent ones.
+        let mut q: Vec<Vec<f64>> = vec![];
+        for j in 0..k {
+            let mut v: Vec<f64> = dofs.iter().map(|&d| b[d * k + j]).collect();
+            let norm0 = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if norm0 == 0.0 {
+                continue;
+            }
+            for _ in 0..2 {
+                for qi in &q {
+                    let r: f64 = qi.iter().zip(&v).map(|(x, y)| x * y).sum();
+                    for (vi, qv) in v.iter_mut().zip(qi) {
+                        *vi -= r * qv;
+                    }
+                }
+            }
+            let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if norm > 1e-8 * norm0 {
+                v.iter_mut().for_each(|x| *x /= norm);
+                q.push(v);
+            }
+        }
+        let ka = q.len();
+        for (t, &d) in dofs.iter().enumerate() {
+            for (c, qc) in q.iter().enumerate() {
+                rows[d].push((next + c as u32, qc[t]));
+            }
+        }
+        // R = Q^T B_a (ka x k).
+        for qc in &q {
+            for j in 0..k {
+                let s: f64 = dofs.iter().zip(qc).map(|(&d, qv)| qv * b[d * k + j]).sum();
+                b_next.push(s);
+            }
+        }
+        next += ka as u32;
+        starts.push(next);
+        special_next.push(false);
+    }
+    let mut p = Csr {
+        ptr: vec![0],
+        ..Default::default()
+    };
+    for row in rows {
+        for (c, v) in row {
+            p.col.push(c);
+            p.val.push(v);
+        }
+        p.ptr.push(p.col.len());
+    }
+    (p, b_next, special_next, starts)
+}
+
+/// The transpose of `p` (`nc` columns), rows sorted.
+fn transpose(p: &Csr, nc: usize) -> Csr {
+    let mut ptr = vec![0usize; nc + 1];
+    for &c in &p.col {
+        ptr[c as usize + 1] += 1;
+    }
+    for c in 0..nc {
+        ptr[c + 1] += ptr[c];
+    }
+    let mut fill = ptr.clone();
+    let mut col = vec![0u32; p.col.len()];
+    let mut val = vec![0.0; p.col.len()];
+    for r in 0..p.ptr.len() - 1 {
+        for t in p.ptr[r]..p.ptr[r + 1] {
+            let c = p.col[t] as usize;
+            col[fill[c]] = r as u32;
+            val[fill[c]] = p.val[t];
+            fill[c] += 1;
+        }
+    }
+    Csr { ptr, col, val }
+}
+
+/// `A M` for compressed rows `a = (ptr, col, val)` and `m` (`nc` columns), rows sorted:
+/// rows in pieces on the pool, each row formed alone (the same bits on any count).
+fn spgemm(
+    pool: Option<&rayon::ThreadPool>,
+    a: (&[usize], &[u32], &[f64]),
+    m: &Csr,
+    nc: usize,
+) -> Csr {
+    let (ptr, col, val) = a;
+    let n = ptr.len() - 1;
+    let pieces = pool
+        .map_or(1, |p| 4 * p.current_num_threads())
+        .min(n.max(1));
+    let bounds: Vec<usize> = (0..=pieces).map(|k| k * n / pieces).collect();
+    let parts = each(pool, bounds.windows(2).collect(), |_, w: &[usize]| {
+        let mut pos = vec![false; nc];
+        let mut acc = vec![0.0f64; nc];
+        let mut cols: Vec<u32> = vec![];
+        let mut out = Csr::default();
+        for r in w[0]..w[1] {
+            cols.clear();
+            for t in ptr[r]..ptr[r + 1] {
+                let (d, av) = (col[t] as usize, val[t]);
+                for u in m.ptr[d]..m.ptr[d + 1] {
+                    let c = m.col[u];
+                    if !pos[c as usize] {
+                        pos[c as usize] = true;
+                        cols.push(c);
+                    }
+                    acc[c as usize] += av * m.val[u];
+                }
+            }
+            cols.sort_unstable();
+            for &c in &cols {
+                out.col.push(c);
+                out.val.push(acc[c as usize]);
+                acc[c as usize] = 0.0;
+                pos[c as usize] = false;
+            }
+            out.ptr.push(out.col.len());
+        }
+        out
+    });
+    let mut out = Csr {
+        ptr: Vec::with_capacity(n + 1),
+        ..Default::default()
+    };
+    out.ptr.push(0);
+    for part in parts {
+        let base = out.col.len();
+        out.ptr.extend(part.ptr.iter().map(|&e| base + e));
+        out.col.extend_from_slice(&part.col);
+        out.val.extend_from_slice(&part.val);
+    }
+    out
+}
+
+/// Inverts the diagonal blocks of `op` into `inv_at`, `block_inv`; false if one is not
+/// positive definite.
+fn invert_blocks(op: &mut Owned) -> bool {
+    op.inv_at.clear();
+    op.block_inv.clear();
+    let mut ok = true;
+    for w in op.block_start.windows(2) {
+        let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
+        let mut blk = [0.0f64; 36];
+        for r in 0..m {
+            for e in op.row_ptr[s + r]..op.row_ptr[s + r + 1] {
+                let c = op.col[e] as usize;
+                if c >= s && c < s + m {
+                    blk[r * m + (c - s)] = op.val[e];
+                }
+            }
+        }
+        ok &= invert_spd(&mut blk[..m * m], m);
+        op.inv_at.push(op.block_inv.len());
+        op.block_inv.extend_from_slice(&blk[..m * m]);
+    }
+    ok
+}
+
+/// Row chunks of `op` at block boundaries, about [`CHUNK`] rows each.
+fn chunk(op: &mut Owned) {
+    let n = op.block_start.last().copied().unwrap_or(0) as usize;
+    op.bounds = vec![0];
+    op.chunk_blocks = vec![0];
+    for (k, &st) in op.block_start.iter().enumerate().skip(1) {
+        let st = st as usize;
+        if st - op.bounds[op.bounds.len() - 1] >= CHUNK || st == n {
+            op.bounds.push(st);
+            op.chunk_blocks.push(k);
+        }
+    }
+    if n == 0 {
+        op.bounds.push(0);
+        op.chunk_blocks.push(0);
+    }
+}
+
+/// Dense Cholesky in place (row-major lower triangle of `n x n`); a pivot below `1e-14`
+/// of the largest diagonal entry marks a null direction (its row and column dropped, 0 on
+/// the diagonal). False if the matrix is not finite.
+fn dense_cholesky(a: &mut [f64], n: usize) -> bool {
+    let dmax = (0..n).map(|i| a[i * n + i]).fold(0.0f64, f64::max);
+    if !dmax.is_finite() {
+        return false;
+    }
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for t in 0..j {
+            d -= a[j * n + t] * a[j * n + t];
+        }
+        if d.is_nan() || d <= 1e-14 * dmax {
+            a[j * n + j] = 0.0;
+            for i in j + 1..n {
+                a[i * n + j] = 0.0;
+            }
+            continue;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for t in 0..j {
+                s -= a[i * n + t] * a[j * n + t];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    a.iter().all(|v| v.is_finite())
+}
+
+/// Solves with the factor of [`dense_cholesky`] in place (dropped directions get 0).
+fn dense_solve(l: &[f64], n: usize, x: &mut [f64]) {
+    for i in 0..n {
+        let mut s = x[i];
+        for t in 0..i {
+            s -= l[i * n + t] * x[t];
+        }
+        x[i] = if l[i * n + i] > 0.0 {
+            s / l[i * n + i]
+        } else {
+            0.0
+        };
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for t in i + 1..n {
+            s -= l[t * n + i] * x[t];
+        }
+        x[i] = if l[i * n + i] > 0.0 {
+            s / l[i * n + i]
+        } else {
+            0.0
+        };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::pcg::{preconditioned_cg, CgOperator};
+    use super::*;
+
+    /// A deterministic uniform number in `[0, 1)`.
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A jittered `g^3` grid of particles joined by normal dashpots to their 18 nearest
+    /// grid neighbours (random `eta` in `[0.5, 1.5]`), the bottom layer held by a drag of
+    /// `1e-3`, the rest regularised by `1e-9 diag`: the operator, its kinds, the
+    /// right-hand side.
+    fn network(g: usize) -> (CgOperator, Vec<DofKind>, Vec<f64>) {
+        let mut s = 7u64;
+        let n = g * g * g;
+        let mut x = vec![[0.0; 3]; n];
+        for (i, p) in x.iter_mut().enumerate() {
+            let (a, b, c) = (i % g, (i / g) % g, i / (g * g));
+            *p = [a, b, c].map(|k| k as f64 - (g as f64 - 1.0) / 2.0);
+            for e in p.iter_mut() {
+                *e += 0.1 * (lcg(&mut s) - 0.5);
+            }
+        }
+        let nd = 3 * n;
+        let mut dense = vec![0.0; nd * nd];
+        for i in 0..n {
+            for j in i + 1..n {
+                let r = [0, 1, 2].map(|k| x[j][k] - x[i][k]);
+                let len = (r[0] * r[0] + r[1] * r[1] + r[2] * r[2]).sqrt();
+                if len > 1.6 {
+                    continue;
+                }
+                let nrm = r.map(|v| v / len);
+                let eta = 0.5 + lcg(&mut s);
+                for p in 0..3 {
+                    for q in 0..3 {
+                        let v = eta * nrm[p] * nrm[q];
+                        dense[(3 * i + p) * nd + 3 * i + q] += v;
+                        dense[(3 * j + p) * nd + 3 * j + q] += v;
+                        dense[(3 * i + p) * nd + 3 * j + q] -= v;
+                        dense[(3 * j + p) * nd + 3 * i + q] -= v;
+                    }
+                }
+            }
+        }
+        for d in 0..nd {
+            let hold = if d / 3 < g * g { 1e-3 } else { 0.0 };
+            dense[d * nd + d] *= 1.0 + 1e-9;
+            dense[d * nd + d] += hold;
+        }
+        let mut col_ptr = vec![0];
+        let (mut rows, mut vals) = (vec![], vec![]);
+        for j in 0..nd {
+            for i in j..nd {
+                if dense[i * nd + j] != 0.0 {
+                    rows.push(i);
+                    vals.push(dense[i * nd + j]);
+                }
+            }
+            col_ptr.push(rows.len());
+        }
+        let fwd: Vec<usize> = (0..nd).collect();
+        let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
+        let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
+        assert!(op.refresh(&vals));
+        let kinds = (0..nd)
+            .map(|d| DofKind::Translation {
+                c: (d % 3) as u8,
+                x: x[d / 3],
+            })
+            .collect();
+        let b = (0..nd).map(|_| lcg(&mut s) - 0.5).collect();
+        (op, kinds, b)
+    }
+
+    /// The tentative prolongator reproduces the near-null space: `P0 B_(l+1) = B_l`, with
+    /// orthonormal columns.
+    #[test]
+    fn tentative_prolongator_reproduces_rigid_modes() {
+        let (op, kinds, _) = network(6);
+        let a = op.view();
+        let k = 6;
+        let mut b = vec![0.0; a.n() * k];
+        for d in 0..a.n() {
+            rigid_rows(kinds[d], 3, &mut b[d * k..(d + 1) * k]);
+        }
+        let special = vec![false; a.block_start.len() - 1];
+        let agg = aggregate(a, &special);
+        assert!(
+            agg.iter().all(|&g| g != NONE),
+            "every particle is connected"
+        );
+        let (p0, bc, _, starts) = tentative(a, &agg, &b, k, &special);
+        let nc = *starts.last().unwrap() as usize;
+        assert!(nc < a.n() / 3, "{nc} coarse unknowns");
+        for d in 0..a.n() {
+            for j in 0..k {
+                let s: f64 = (p0.ptr[d]..p0.ptr[d + 1])
+                    .map(|t| p0.val[t] * bc[p0.col[t] as usize * k + j])
+                    .sum();
+                assert!((s - b[d * k + j]).abs() < 1e-12 * 4.0, "{d} {j}: {s}");
+            }
+        }
+        // Unit columns (orthogonal within an aggregate by construction, across aggregates
+        // by their disjoint rows).
+        let pt = transpose(&p0, nc);
+        for c in 0..nc {
+            let norm: f64 = (pt.ptr[c]..pt.ptr[c + 1])
+                .map(|t| pt.val[t] * pt.val[t])
+                .sum();
+            assert!((norm - 1.0).abs() < 1e-12);
+        }
+    }
+
+    /// The V-cycle is a symmetric positive definite operator (it may precondition
+    /// conjugate gradients), and with it conjugate gradients reach the same solution in
+    /// far fewer iterations than with block Jacobi.
+    #[test]
+    fn vcycle_is_symmetric_positive_and_converges_faster() {
+        let (op, kinds, rhs) = network(10);
+        let n = op.len();
+        let mut mg = Multigrid::new(kinds, 3);
+        assert!(mg.setup(None, op.view()));
+        assert!(mg.depth() >= 1, "{:?}", mg.sizes(n));
+        let mut s = 11u64;
+        let (mut mu, mut mv) = (vec![0.0; n], vec![0.0; n]);
+        for _ in 0..3 {
+            let u: Vec<f64> = (0..n).map(|_| lcg(&mut s) - 0.5).collect();
+            let v: Vec<f64> = (0..n).map(|_| lcg(&mut s) - 0.5).collect();
+            mg.apply(None, op.view(), &u, &mut mu);
+            mg.apply(None, op.view(), &v, &mut mv);
+            let (umv, vmu) = (
+                u.iter().zip(&mv).map(|(a, b)| a * b).sum::<f64>(),
+                v.iter().zip(&mu).map(|(a, b)| a * b).sum::<f64>(),
+            );
+            let scale = u.iter().zip(&mu).map(|(a, b)| a * b).sum::<f64>();
+            assert!(scale > 0.0);
+            assert!((umv - vmu).abs() <= 1e-10 * scale, "{umv} against {vmu}");
+        }
+        let mut work = Default::default();
+        let (mut x_j, mut x_m) = (vec![0.0; n], vec![0.0; n]);
+        let (it_j, ok_j) =
+            preconditioned_cg(&op, None, None, &rhs, &mut x_j, 1e-10, 10_000, &mut work);
+        let (it_m, ok_m) = preconditioned_cg(
+            &op,
+            Some(&mut mg),
+            None,
+            &rhs,
+            &mut x_m,
+            1e-10,
+            10_000,
+            &mut work,
+        );
+        assert!(ok_j && ok_m);
+        assert!(
+            2 * it_m < it_j,
+            "multigrid {it_m}, block Jacobi {it_j} iterations"
+        );
+        let norm = x_j.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let diff = x_j
+            .iter()
+            .zip(&x_m)
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f64>()
+            .sqrt();
+        assert!(diff < 1e-6 * norm, "{diff} of {norm}");
+    }
+}
