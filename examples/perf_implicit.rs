@@ -4,12 +4,13 @@
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
 //!
-//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative] [threads=T]`:
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid] [fcc] [threads=T]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
 //! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
 //! and solve per step) and the block-Jacobi preconditioned conjugate gradients
-//! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started), each over 10 steps after
+//! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started) and the same preconditioned
+//! by smoothed-aggregation multigrid (`with_multigrid_solver`), each over 10 steps after
 //! a first one (2 for the factorisation from 50,000 spheres on), with the factor's size from its symbolic analysis; `solve` is the
 //! factorisation and solve (or the iterations) per step, the rest of the step the law,
 //! the geometry, the observer and the step's bookkeeping.
@@ -37,10 +38,18 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         .iter()
         .find_map(|a| a.strip_prefix("threads=").and_then(|t| t.parse().ok()))
         .unwrap_or(1);
-    let methods: Vec<bool> = match (only("direct"), only("iterative")) {
-        (true, false) => vec![false],
-        (false, true) => vec![true],
-        _ => vec![false, true],
+    // 0: Cholesky, 1: block-Jacobi CG, 2: multigrid CG.
+    let methods: Vec<u8> = {
+        let m: Vec<u8> = [("direct", 0), ("iterative", 1), ("multigrid", 2)]
+            .iter()
+            .filter(|(name, _)| only(name))
+            .map(|&(_, k)| k)
+            .collect();
+        if m.is_empty() {
+            vec![0, 1, 2]
+        } else {
+            m
+        }
     };
     println!(
         "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10} {:>10} {:>10}",
@@ -58,19 +67,28 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
     );
     for &n in &sizes {
         let t = Instant::now();
-        let spec = sphere_packing(&PackingParams {
-            n,
-            phi: 0.66,
-            stages: 10,
-            sweeps: 100,
-            ..PackingParams::default()
-        })?;
+        let spec = if only("fcc") {
+            // The FCC lattice of about n spheres (12 bonds each: no floppy particle).
+            let k = ((n as f64 / 4.0).cbrt().round() as usize).max(1);
+            viscodem::scene::fcc_lattice(k, k, k, 0.5, 0.98, 1.0, 0.002, 12345)?
+        } else {
+            sphere_packing(&PackingParams {
+                n,
+                phi: 0.66,
+                stages: 10,
+                sweeps: 100,
+                ..PackingParams::default()
+            })?
+        };
         eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
-        for &iterative in &methods {
+        for &method in &methods {
+            let iterative = method > 0;
             let mut integ = InertiaFree::new(StepControl::Strain(5e-3))?;
-            if iterative {
-                integ = integ.with_iterative_solver(1e-8, 100_000)?;
-            }
+            integ = match method {
+                1 => integ.with_iterative_solver(1e-8, 100_000)?,
+                2 => integ.with_multigrid_solver(1e-8, 100_000)?,
+                _ => integ,
+            };
             // Ten steps after the first; a direct factorisation at 1e5 spheres takes
             // minutes, so there two.
             let steps = if n >= 50_000 && !iterative { 2 } else { 10 };
@@ -97,7 +115,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0}",
                 s.unknowns,
                 s.nonzeros,
-                if iterative { "CG" } else { "Cholesky" },
+                ["Cholesky", "CG", "AMG-CG"][method as usize],
                 s1.factor_entries,
                 s1.symbolic_s,
                 first,
@@ -106,6 +124,13 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 (s.assemble_s - s1.assemble_s) / steps,
                 (s.cg_iterations - s1.cg_iterations) as f64 / steps
             );
+            if method == 2 {
+                println!(
+                    "          multigrid: {} levels, setup {:.3} s per step",
+                    s.multigrid_levels,
+                    (s.multigrid_setup_s - s1.multigrid_setup_s) / steps
+                );
+            }
         }
     }
     Ok(())
