@@ -297,27 +297,71 @@ impl SparseSystem {
 
     /// Where each contact's block entries go in `values` (or that they couple to a
     /// prescribed velocity, or drop out), for the contacts `pairs` in order.
+    ///
+    /// A particle's own block is the same in every contact it has: its positions are
+    /// found once per particle. In an off-diagonal block the rows of one particle follow
+    /// each other in a column (its unknowns are consecutive), so each column needs one
+    /// search and then a look at the next entry (the searches were most of the step's
+    /// bookkeeping at 1e5 spheres).
     pub fn compute_slots(&mut self, dofs: &DofMap, pairs: impl Iterator<Item = (usize, usize)>) {
         let Some(sym) = self.symbolic.as_ref() else {
             return;
         };
         let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
-        let pos = |r: u32, col: u32| -> u32 {
-            let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-            (s + row_idx[s..e]
-                .binary_search(&(r as usize))
-                .expect("pair in pattern")) as u32
+        // The slot of entry (row dof, column dof), trying `hint` (the entry after the last
+        // one found in this column) before a binary search.
+        let slot = |r: Dof, col: Dof, hint: &mut usize| -> u32 {
+            match (r, col) {
+                (Dof::Free(r), Dof::Free(col)) if r >= col => {
+                    let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+                    let p = if *hint >= s && *hint < e && row_idx[*hint] == r as usize {
+                        *hint
+                    } else {
+                        s + row_idx[s..e]
+                            .binary_search(&(r as usize))
+                            .expect("pair in pattern")
+                    };
+                    *hint = p + 1;
+                    p as u32
+                }
+                (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                _ => NONE,
+            }
         };
-        let w = 2 * dofs.comps;
+        let c = dofs.comps;
+        let (w, cc) = (2 * c, c * c);
+        let particles = dofs.dof.len() / c.max(1);
+        // Each particle's own block (row-major), column by column.
+        let mut own = vec![NONE; particles * cc];
+        for i in 0..particles {
+            for q in 0..c {
+                let mut hint = usize::MAX;
+                for p in 0..c {
+                    own[i * cc + p * c + q] = slot(dofs.get(i, p), dofs.get(i, q), &mut hint);
+                }
+            }
+        }
         let mut slots = std::mem::take(&mut self.slots);
         slots.clear();
         for (i, j) in pairs {
-            for e in 0..w * w {
-                slots.push(match entry(dofs, i, j, e) {
-                    (Dof::Free(r), Dof::Free(col)) if r >= col => pos(r, col),
-                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
-                    _ => NONE,
-                });
+            let base = slots.len();
+            slots.resize(base + w * w, NONE);
+            let pa = [i, j];
+            for a in 0..2 {
+                for p in 0..c {
+                    for q in 0..c {
+                        slots[base + (a * c + p) * w + a * c + q] = own[pa[a] * cc + p * c + q];
+                    }
+                }
+            }
+            for (a, b) in [(0, 1), (1, 0)] {
+                for q in 0..c {
+                    let mut hint = usize::MAX;
+                    for p in 0..c {
+                        slots[base + (a * c + p) * w + b * c + q] =
+                            slot(dofs.get(pa[a], p), dofs.get(pa[b], q), &mut hint);
+                    }
+                }
             }
         }
         self.slots = slots;
@@ -700,4 +744,67 @@ fn dof_ordering<V: Vector>(
         inv[d] = k;
     }
     (fwd, inv)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec2;
+
+    /// The slots found with the per-particle cache and the column hints are those of a
+    /// binary search for every entry, with prescribed, shared and spin components.
+    #[test]
+    fn slots_equal_a_search_per_entry() {
+        // Six disks with spins: particle 0's y prescribed, particles 4 and 5 sharing
+        // their x (a platen), particle 3's spin prescribed.
+        let mut dofs = DofMap {
+            comps: 3,
+            dim: 2,
+            ..Default::default()
+        };
+        let mut next = 0u32;
+        let mut free = || {
+            next += 1;
+            Dof::Free(next - 1)
+        };
+        for i in 0..6 {
+            for p in 0..3 {
+                let d = match (i, p) {
+                    (0, 1) | (3, 2) => Dof::Fixed(0.5),
+                    (5, 0) => Dof::Free(u32::MAX),
+                    _ => free(),
+                };
+                dofs.dof.push(d);
+            }
+        }
+        let shared = dofs.dof[4 * 3];
+        dofs.dof[5 * 3] = shared;
+        dofs.ndof = next as usize;
+        dofs.finish(&[1.0; 6], Some(&[0.1; 6]));
+        let pairs: Vec<(u32, u32)> = vec![(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 5), (1, 4)];
+        let x: Vec<DVec2> = (0..6)
+            .map(|i| DVec2::new(i as f64, (i % 2) as f64))
+            .collect();
+        let mut sys = SparseSystem::default();
+        sys.build(&dofs, &pairs, OrderingPolicy::Amd, &x).unwrap();
+        let contacts = [(1, 0), (2, 1), (3, 2), (4, 3), (5, 4), (0, 5), (4, 1)];
+        sys.compute_slots(&dofs, contacts.iter().copied());
+        let sym = sys.symbolic.as_ref().unwrap();
+        let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
+        let mut expected = vec![];
+        for &(i, j) in &contacts {
+            for e in 0..36 {
+                expected.push(match entry(&dofs, i, j, e) {
+                    (Dof::Free(r), Dof::Free(col)) if r >= col => {
+                        let (s, t) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+                        (s + row_idx[s..t].binary_search(&(r as usize)).unwrap()) as u32
+                    }
+                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                    _ => NONE,
+                });
+            }
+        }
+        assert_eq!(sys.slots, expected);
+        assert!(sys.slots.contains(&COUPLED) && sys.slots.contains(&NONE));
+    }
 }
