@@ -299,7 +299,7 @@ impl SparseSystem {
     /// prescribed velocity, or drop out), for the contacts `pairs` in order.
     ///
     /// A particle's own block is the same in every contact it has: its positions are
-    /// found once per particle. In an off-diagonal block the rows of one particle follow
+    /// found once, at its first contact. In an off-diagonal block the rows of one particle follow
     /// each other in a column (its unknowns are consecutive), so each column needs one
     /// search and then a look at the next entry (the searches were most of the step's
     /// bookkeeping at 1e5 spheres).
@@ -331,16 +331,10 @@ impl SparseSystem {
         let c = dofs.comps;
         let (w, cc) = (2 * c, c * c);
         let particles = dofs.dof.len() / c.max(1);
-        // Each particle's own block (row-major), column by column.
+        // Each particle's own block (row-major), found at its first contact (a particle
+        // without pairs has only its diagonal in the pattern).
         let mut own = vec![NONE; particles * cc];
-        for i in 0..particles {
-            for q in 0..c {
-                let mut hint = usize::MAX;
-                for p in 0..c {
-                    own[i * cc + p * c + q] = slot(dofs.get(i, p), dofs.get(i, q), &mut hint);
-                }
-            }
-        }
+        let mut found = vec![false; particles];
         let mut slots = std::mem::take(&mut self.slots);
         slots.clear();
         for (i, j) in pairs {
@@ -348,6 +342,17 @@ impl SparseSystem {
             slots.resize(base + w * w, NONE);
             let pa = [i, j];
             for a in 0..2 {
+                let k = pa[a];
+                if !found[k] {
+                    found[k] = true;
+                    for q in 0..c {
+                        let mut hint = usize::MAX;
+                        for p in 0..c {
+                            own[k * cc + p * c + q] =
+                                slot(dofs.get(k, p), dofs.get(k, q), &mut hint);
+                        }
+                    }
+                }
                 for p in 0..c {
                     for q in 0..c {
                         slots[base + (a * c + p) * w + a * c + q] = own[pa[a] * cc + p * c + q];
@@ -755,8 +760,9 @@ mod tests {
     /// binary search for every entry, with prescribed, shared and spin components.
     #[test]
     fn slots_equal_a_search_per_entry() {
-        // Six disks with spins: particle 0's y prescribed, particles 4 and 5 sharing
-        // their x (a platen), particle 3's spin prescribed.
+        // Seven disks with spins: particle 0's y prescribed, particles 4 and 5 sharing
+        // their x (a platen), particle 3's spin prescribed, particle 6 without pairs
+        // (only its diagonal is in the pattern).
         let mut dofs = DofMap {
             comps: 3,
             dim: 2,
@@ -767,7 +773,7 @@ mod tests {
             next += 1;
             Dof::Free(next - 1)
         };
-        for i in 0..6 {
+        for i in 0..7 {
             for p in 0..3 {
                 let d = match (i, p) {
                     (0, 1) | (3, 2) => Dof::Fixed(0.5),
@@ -780,9 +786,9 @@ mod tests {
         let shared = dofs.dof[4 * 3];
         dofs.dof[5 * 3] = shared;
         dofs.ndof = next as usize;
-        dofs.finish(&[1.0; 6], Some(&[0.1; 6]));
+        dofs.finish(&[1.0; 7], Some(&[0.1; 7]));
         let pairs: Vec<(u32, u32)> = vec![(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (0, 5), (1, 4)];
-        let x: Vec<DVec2> = (0..6)
+        let x: Vec<DVec2> = (0..7)
             .map(|i| DVec2::new(i as f64, (i % 2) as f64))
             .collect();
         let mut sys = SparseSystem::default();
