@@ -49,7 +49,7 @@
 //! simulation's threads, each row summed in one order, and the aggregation is serial: the
 //! same bits on any number of threads.
 
-use super::pcg::{each, invert_spd, split, View, CHUNK};
+use super::pcg::{each, split, Level, View};
 
 /// Strength-of-connection threshold of the aggregation (Vanek et al.'s 0.08 for
 /// elasticity).
@@ -75,34 +75,6 @@ pub(crate) enum DofKind {
     Shared,
 }
 
-/// A level's matrix and block preconditioner, owned.
-#[derive(Debug, Default, Clone)]
-struct Owned {
-    row_ptr: Vec<usize>,
-    col: Vec<u32>,
-    val: Vec<f64>,
-    block_start: Vec<u32>,
-    inv_at: Vec<usize>,
-    block_inv: Vec<f64>,
-    bounds: Vec<usize>,
-    chunk_blocks: Vec<usize>,
-}
-
-impl Owned {
-    fn view(&self) -> View<'_> {
-        View {
-            row_ptr: &self.row_ptr,
-            col: &self.col,
-            val: &self.val,
-            block_start: &self.block_start,
-            inv_at: &self.inv_at,
-            block_inv: &self.block_inv,
-            bounds: &self.bounds,
-            chunk_blocks: &self.chunk_blocks,
-        }
-    }
-}
-
 /// Compressed rows.
 #[derive(Debug, Default, Clone)]
 struct Csr {
@@ -117,7 +89,7 @@ struct Coarse {
     /// Prolongator (rows: the finer level's unknowns) and its transpose.
     p: Csr,
     pt: Csr,
-    op: Owned,
+    op: Level,
     /// Smoother weight of the finer level.
     omega_fine: f64,
 }
@@ -230,15 +202,8 @@ impl Multigrid {
             let ap = spgemm(pool, (view.row_ptr, view.col, view.val), &p, nc);
             let ac = spgemm(pool, (&pt.ptr, &pt.col, &pt.val), &ap, nc);
             ok &= ac.val.iter().all(|v| v.is_finite());
-            let mut op = Owned {
-                row_ptr: ac.ptr,
-                col: ac.col,
-                val: ac.val,
-                block_start: coarse_blocks,
-                ..Default::default()
-            };
-            ok &= invert_blocks(&mut op);
-            chunk(&mut op);
+            let mut op = Level::new(ac.ptr, ac.col, ac.val, coarse_blocks);
+            ok &= op.invert_blocks();
             self.levels.push(Coarse {
                 p,
                 pt,
@@ -681,48 +646,6 @@ fn spgemm(
         out.val.extend_from_slice(&part.val);
     }
     out
-}
-
-/// Inverts the diagonal blocks of `op` into `inv_at`, `block_inv`; false if one is not
-/// positive definite.
-fn invert_blocks(op: &mut Owned) -> bool {
-    op.inv_at.clear();
-    op.block_inv.clear();
-    let mut ok = true;
-    for w in op.block_start.windows(2) {
-        let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
-        let mut blk = [0.0f64; 36];
-        for r in 0..m {
-            for e in op.row_ptr[s + r]..op.row_ptr[s + r + 1] {
-                let c = op.col[e] as usize;
-                if c >= s && c < s + m {
-                    blk[r * m + (c - s)] = op.val[e];
-                }
-            }
-        }
-        ok &= invert_spd(&mut blk[..m * m], m);
-        op.inv_at.push(op.block_inv.len());
-        op.block_inv.extend_from_slice(&blk[..m * m]);
-    }
-    ok
-}
-
-/// Row chunks of `op` at block boundaries, about [`CHUNK`] rows each.
-fn chunk(op: &mut Owned) {
-    let n = op.block_start.last().copied().unwrap_or(0) as usize;
-    op.bounds = vec![0];
-    op.chunk_blocks = vec![0];
-    for (k, &st) in op.block_start.iter().enumerate().skip(1) {
-        let st = st as usize;
-        if st - op.bounds[op.bounds.len() - 1] >= CHUNK || st == n {
-            op.bounds.push(st);
-            op.chunk_blocks.push(k);
-        }
-    }
-    if n == 0 {
-        op.bounds.push(0);
-        op.chunk_blocks.push(0);
-    }
 }
 
 /// Dense Cholesky in place (row-major lower triangle of `n x n`); a pivot below `1e-14`

@@ -82,40 +82,58 @@ impl View<'_> {
         self.row_ptr.len() - 1
     }
 
+    /// Row `r` of `A` times `v`.
+    #[inline]
+    fn row(&self, r: usize, v: &[f64]) -> f64 {
+        let mut s = 0.0;
+        for e in self.row_ptr[r]..self.row_ptr[r + 1] {
+            s += self.val[e] * v[self.col[e] as usize];
+        }
+        s
+    }
+
     /// `y = A v`.
     pub fn spmv(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) {
         let b = self.bounds;
         each(pool, split(y, b), |c, ys| {
-            let r0 = b[c];
             for (k, y) in ys.iter_mut().enumerate() {
-                let r = r0 + k;
-                let mut s = 0.0;
-                for e in self.row_ptr[r]..self.row_ptr[r + 1] {
-                    s += self.val[e] * v[self.col[e] as usize];
-                }
-                *y = s;
+                *y = self.row(b[c] + k, v);
             }
         });
+    }
+
+    /// `y = A v` and `v . y` (the partial sums added in chunk order).
+    pub fn apply_dot(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) -> f64 {
+        let b = self.bounds;
+        each(pool, split(y, b), |c, ys| {
+            let mut dot = 0.0;
+            for (k, y) in ys.iter_mut().enumerate() {
+                let r = b[c] + k;
+                let s = self.row(r, v);
+                *y = s;
+                dot += v[r] * s;
+            }
+            dot
+        })
+        .into_iter()
+        .sum()
     }
 
     /// `r = b - A x`.
     pub fn residual(&self, pool: Option<&rayon::ThreadPool>, b: &[f64], x: &[f64], r: &mut [f64]) {
         let bd = self.bounds;
         each(pool, split(r, bd), |c, rs| {
-            let r0 = bd[c];
             for (k, rv) in rs.iter_mut().enumerate() {
-                let row = r0 + k;
-                let mut s = 0.0;
-                for e in self.row_ptr[row]..self.row_ptr[row + 1] {
-                    s += self.val[e] * x[self.col[e] as usize];
-                }
-                *rv = b[row] - s;
+                let row = bd[c] + k;
+                *rv = b[row] - self.row(row, x);
             }
         });
     }
 
-    /// `D^-1 r` into `z` on the blocks of chunk `c` (its rows), times `w`.
-    fn blocks(&self, c: usize, r: &[f64], z: &mut [f64], w: f64, add: bool) {
+    /// `z = w D^-1 r` (or `z += w D^-1 r` with `add`) on the blocks of chunk `c`; `z` is
+    /// the chunk's slice, `r` starts at row `r_off` (0: the whole vector; the chunk's
+    /// first row: the chunk's slice).
+    fn blocks(&self, c: usize, r: &[f64], r_off: usize, z: &mut [f64], w: f64, add: bool) {
         let r0 = self.bounds[c];
         for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
             let (s, e) = (
@@ -127,7 +145,7 @@ impl View<'_> {
             for i in 0..m {
                 let mut acc = 0.0;
                 for j in 0..m {
-                    acc += inv[i * m + j] * r[s + j];
+                    acc += inv[i * m + j] * r[s - r_off + j];
                 }
                 if add {
                     z[s - r0 + i] += w * acc;
@@ -136,6 +154,15 @@ impl View<'_> {
                 }
             }
         }
+    }
+
+    /// `z = M^-1 r` (block Jacobi) on chunk `c`, both the chunk's slices, and the chunk's
+    /// `(r . r, r . z)`.
+    pub fn precondition(&self, c: usize, r: &[f64], z: &mut [f64]) -> (f64, f64) {
+        self.blocks(c, r, self.bounds[c], z, 1.0, false);
+        r.iter()
+            .zip(z.iter())
+            .fold((0.0, 0.0), |(rr, rz), (a, b)| (rr + a * a, rz + a * b))
     }
 
     /// `x = w D^-1 b` (a damped block-Jacobi sweep from zero).
@@ -147,15 +174,102 @@ impl View<'_> {
         w: f64,
     ) {
         each(pool, split(x, self.bounds), |c, xs| {
-            self.blocks(c, b, xs, w, false)
+            self.blocks(c, b, 0, xs, w, false)
         });
     }
 
     /// `x += w D^-1 r`.
     pub fn jacobi_add(&self, pool: Option<&rayon::ThreadPool>, r: &[f64], x: &mut [f64], w: f64) {
         each(pool, split(x, self.bounds), |c, xs| {
-            self.blocks(c, r, xs, w, true)
+            self.blocks(c, r, 0, xs, w, true)
         });
+    }
+}
+
+/// A matrix in full compressed rows with its inverted diagonal blocks and its row
+/// chunks, owned: the conjugate-gradient operator's, and each coarse level's of the
+/// multigrid (`super::amg`).
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Level {
+    pub row_ptr: Vec<usize>,
+    pub col: Vec<u32>,
+    pub val: Vec<f64>,
+    /// Block `b` covers unknowns `block_start[b]..block_start[b + 1]` (at most 6).
+    pub block_start: Vec<u32>,
+    /// The inverse blocks (row-major, `size^2` each), block `b`'s from `inv_at[b]`.
+    inv_at: Vec<usize>,
+    block_inv: Vec<f64>,
+    /// Chunk boundaries (rows, at block boundaries, about [`CHUNK`] rows each) and the
+    /// first block of each chunk.
+    pub bounds: Vec<usize>,
+    chunk_blocks: Vec<usize>,
+}
+
+impl Level {
+    /// The matrix `(row_ptr, col, val)` with blocks `block_start`: its chunks set, its
+    /// blocks not yet inverted ([`Self::invert_blocks`]).
+    pub fn new(row_ptr: Vec<usize>, col: Vec<u32>, val: Vec<f64>, block_start: Vec<u32>) -> Self {
+        let n = block_start.last().copied().unwrap_or(0) as usize;
+        let (mut bounds, mut chunk_blocks) = (vec![0usize], vec![0usize]);
+        for (k, &st) in block_start.iter().enumerate().skip(1) {
+            let st = st as usize;
+            if st - bounds[bounds.len() - 1] >= CHUNK || st == n {
+                bounds.push(st);
+                chunk_blocks.push(k);
+            }
+        }
+        if n == 0 {
+            bounds.push(0);
+            chunk_blocks.push(0);
+        }
+        Self {
+            row_ptr,
+            col,
+            val,
+            block_start,
+            inv_at: vec![],
+            block_inv: vec![],
+            bounds,
+            chunk_blocks,
+        }
+    }
+
+    /// The matrix and its blocks.
+    pub fn view(&self) -> View<'_> {
+        View {
+            row_ptr: &self.row_ptr,
+            col: &self.col,
+            val: &self.val,
+            block_start: &self.block_start,
+            inv_at: &self.inv_at,
+            block_inv: &self.block_inv,
+            bounds: &self.bounds,
+            chunk_blocks: &self.chunk_blocks,
+        }
+    }
+
+    /// Inverts the diagonal blocks of the current values; false when one is not positive
+    /// definite.
+    pub fn invert_blocks(&mut self) -> bool {
+        self.inv_at.clear();
+        self.block_inv.clear();
+        let mut ok = true;
+        for w in self.block_start.windows(2) {
+            let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
+            let mut a = [0.0f64; 36];
+            for r in 0..m {
+                for e in self.row_ptr[s + r]..self.row_ptr[s + r + 1] {
+                    let c = self.col[e] as usize;
+                    if c >= s && c < s + m {
+                        a[r * m + (c - s)] = self.val[e];
+                    }
+                }
+            }
+            ok &= invert_spd(&mut a[..m * m], m);
+            self.inv_at.push(self.block_inv.len());
+            self.block_inv.extend_from_slice(&a[..m * m]);
+        }
+        ok
     }
 }
 
@@ -165,20 +279,9 @@ impl View<'_> {
 pub(crate) struct CgOperator {
     /// `fwd[new] = old` unknown.
     fwd: Vec<u32>,
-    row_ptr: Vec<usize>,
-    col: Vec<u32>,
     /// Per entry, its position in the assembled lower triangle's values.
     src: Vec<u32>,
-    val: Vec<f64>,
-    /// Preconditioner blocks: start (new numbering) of each, and the inverse blocks
-    /// (row-major, `size^2` each) from `inv_at`.
-    block_start: Vec<u32>,
-    inv_at: Vec<usize>,
-    block_inv: Vec<f64>,
-    /// Chunk boundaries (rows, at block boundaries, about [`CHUNK`] rows each) and the
-    /// first block of each chunk.
-    bounds: Vec<usize>,
-    chunk_blocks: Vec<usize>,
+    level: Level,
 }
 
 impl CgOperator {
@@ -243,36 +346,10 @@ impl CgOperator {
             }
         }
         block_start.push(n as u32);
-        let mut inv_at = Vec::with_capacity(block_start.len());
-        let mut at = 0;
-        for w in block_start.windows(2) {
-            inv_at.push(at);
-            let m = (w[1] - w[0]) as usize;
-            at += m * m;
-        }
-        let (mut bounds, mut chunk_blocks) = (vec![0usize], vec![0usize]);
-        for (k, &st) in block_start.iter().enumerate().skip(1) {
-            let st = st as usize;
-            if st - bounds[bounds.len() - 1] >= CHUNK || st == n {
-                bounds.push(st);
-                chunk_blocks.push(k);
-            }
-        }
-        if n == 0 {
-            bounds.push(0);
-            chunk_blocks.push(0);
-        }
         Self {
             fwd: fwd.iter().map(|&d| d as u32).collect(),
-            row_ptr,
-            col,
             src,
-            val: vec![0.0; nnz],
-            block_start,
-            inv_at,
-            block_inv: vec![0.0; at],
-            bounds,
-            chunk_blocks,
+            level: Level::new(row_ptr, col, vec![0.0; nnz], block_start),
         }
     }
 
@@ -288,16 +365,7 @@ impl CgOperator {
 
     /// The matrix and its blocks.
     pub fn view(&self) -> View<'_> {
-        View {
-            row_ptr: &self.row_ptr,
-            col: &self.col,
-            val: &self.val,
-            block_start: &self.block_start,
-            inv_at: &self.inv_at,
-            block_inv: &self.block_inv,
-            bounds: &self.bounds,
-            chunk_blocks: &self.chunk_blocks,
-        }
+        self.level.view()
     }
 
     /// Copies the assembled lower-triangle `values` into the operator and inverts the
@@ -305,27 +373,10 @@ impl CgOperator {
     ///
     /// Returns false when a block is not positive definite (it cannot be: the matrix is).
     pub fn refresh(&mut self, values: &[f64]) -> bool {
-        for (v, &e) in self.val.iter_mut().zip(&self.src) {
+        for (v, &e) in self.level.val.iter_mut().zip(&self.src) {
             *v = values[e as usize];
         }
-        let mut ok = true;
-        for (b, w) in self.block_start.windows(2).enumerate() {
-            let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
-            let mut a = [0.0f64; 36];
-            for r in 0..m {
-                let row = s + r;
-                for e in self.row_ptr[row]..self.row_ptr[row + 1] {
-                    let c = self.col[e] as usize;
-                    if c >= s && c < s + m {
-                        a[r * m + (c - s)] = self.val[e];
-                    }
-                }
-            }
-            ok &= invert_spd(&mut a[..m * m], m);
-            let at = self.inv_at[b];
-            self.block_inv[at..at + m * m].copy_from_slice(&a[..m * m]);
-        }
-        ok
+        self.level.invert_blocks()
     }
 }
 
@@ -410,54 +461,6 @@ pub(crate) fn each<T: Send, R: Send>(
     }
 }
 
-impl CgOperator {
-    /// `y = A v` and `v . y`.
-    fn apply_dot(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) -> f64 {
-        let b = &self.bounds;
-        each(pool, split(y, b), |c, ys| {
-            let r0 = b[c];
-            let mut dot = 0.0;
-            for (k, y) in ys.iter_mut().enumerate() {
-                let r = r0 + k;
-                let mut s = 0.0;
-                for e in self.row_ptr[r]..self.row_ptr[r + 1] {
-                    s += self.val[e] * v[self.col[e] as usize];
-                }
-                *y = s;
-                dot += v[r] * s;
-            }
-            dot
-        })
-        .into_iter()
-        .sum()
-    }
-
-    /// `z = M^-1 r` on chunk `c` (whose rows are whole blocks), and the chunk's
-    /// `(r . r, r . z)`.
-    fn precondition(&self, c: usize, r: &[f64], z: &mut [f64]) -> (f64, f64) {
-        let r0 = self.bounds[c];
-        let (mut rr, mut rz) = (0.0, 0.0);
-        for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
-            let (s, e) = (
-                self.block_start[k] as usize,
-                self.block_start[k + 1] as usize,
-            );
-            let m = e - s;
-            let inv = &self.block_inv[self.inv_at[k]..self.inv_at[k] + m * m];
-            for i in 0..m {
-                let mut acc = 0.0;
-                for j in 0..m {
-                    acc += inv[i * m + j] * r[s - r0 + j];
-                }
-                z[s - r0 + i] = acc;
-                rr += r[s - r0 + i] * r[s - r0 + i];
-                rz += r[s - r0 + i] * acc;
-            }
-        }
-        (rr, rz)
-    }
-}
-
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -485,8 +488,8 @@ pub(crate) fn preconditioned_cg(
     work: &mut [Vec<f64>; 6],
 ) -> (usize, bool) {
     let n = op.len();
-    let bd = &op.bounds;
     let view = op.view();
+    let bd = view.bounds;
     let [b, x, r, z, p, q] = work;
     for v in [&mut *b, &mut *x, &mut *r, &mut *z, &mut *p, &mut *q] {
         v.clear();
@@ -526,7 +529,7 @@ pub(crate) fn preconditioned_cg(
     // r = b - A x, z = M^-1 r; returns (r . r, r . z).
     // (z only for block Jacobi: the caller applies the V-cycle.)
     let residual = |x: &[f64], q: &mut [f64], r: &mut [f64], z: &mut [f64]| -> (f64, f64) {
-        op.apply_dot(pool, x, q);
+        view.apply_dot(pool, x, q);
         let q: &[f64] = q;
         let items: Vec<_> = split(r, bd).into_iter().zip(split(z, bd)).collect();
         let (rr, rz) = add2(each(pool, items, |c, (rs, zs)| {
@@ -537,7 +540,7 @@ pub(crate) fn preconditioned_cg(
             if multigrid {
                 (dot(rs, rs), 0.0)
             } else {
-                op.precondition(c, rs, zs)
+                view.precondition(c, rs, zs)
             }
         }));
         (rr, rz)
@@ -552,7 +555,7 @@ pub(crate) fn preconditioned_cg(
     }
     p.copy_from_slice(z);
     for it in 1..=max_iter {
-        let pq = op.apply_dot(pool, p, q);
+        let pq = view.apply_dot(pool, p, q);
         if pq.is_nan() || pq <= 0.0 {
             return (it, false);
         }
@@ -572,7 +575,7 @@ pub(crate) fn preconditioned_cg(
             if multigrid {
                 (dot(rs, rs), 0.0)
             } else {
-                op.precondition(c, rs, zs)
+                view.precondition(c, rs, zs)
             }
         }));
         let converged = rr.sqrt() <= tol * bnorm;
