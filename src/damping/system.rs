@@ -105,6 +105,8 @@ pub(crate) struct SparseSystem {
     /// preconditioner) and scratch.
     cg_op: Option<super::pcg::CgOperator>,
     pcg: [Vec<f64>; 6],
+    /// Scratch of `compute_slots`: each particle's own-block slots, and whether found.
+    own_slots: (Vec<u32>, Vec<bool>),
     /// Precondition the iterative solver by smoothed-aggregation multigrid (else block
     /// Jacobi).
     pub multigrid: bool,
@@ -333,8 +335,11 @@ impl SparseSystem {
         let particles = dofs.dof.len() / c.max(1);
         // Each particle's own block (row-major), found at its first contact (a particle
         // without pairs has only its diagonal in the pattern).
-        let mut own = vec![NONE; particles * cc];
-        let mut found = vec![false; particles];
+        let (mut own, mut found) = std::mem::take(&mut self.own_slots);
+        own.clear();
+        own.resize(particles * cc, NONE);
+        found.clear();
+        found.resize(particles, false);
         let mut slots = std::mem::take(&mut self.slots);
         slots.clear();
         for (i, j) in pairs {
@@ -370,6 +375,7 @@ impl SparseSystem {
             }
         }
         self.slots = slots;
+        self.own_slots = (own, found);
     }
 
     /// Adds contact `k`'s block (row-major, `(2 comps)^2` entries, [`super::block`])
