@@ -4,13 +4,14 @@
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
 //!
-//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid] [fcc] [threads=T]`:
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
 //! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
 //! and solve per step) and the block-Jacobi preconditioned conjugate gradients
 //! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started) and the same preconditioned
-//! by smoothed-aggregation multigrid (`with_multigrid_solver`), each over 10 steps after
+//! by aggregation multigrid (`with_multigrid_solver`), and the factorisation reused as
+//! conjugate gradients' preconditioner (`with_factor_reuse(1e-8)`), each over 10 steps after
 //! a first one (2 for the factorisation from 50,000 spheres on), with the factor's size from its symbolic analysis; `solve` is the
 //! factorisation and solve (or the iterations) per step, the rest of the step the law,
 //! the geometry, the observer and the step's bookkeeping.
@@ -38,13 +39,18 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         .iter()
         .find_map(|a| a.strip_prefix("threads=").and_then(|t| t.parse().ok()))
         .unwrap_or(1);
-    // 0: Cholesky, 1: block-Jacobi CG, 2: multigrid CG.
+    // 0: Cholesky, 1: block-Jacobi CG, 2: multigrid CG, 3: Cholesky with factor reuse.
     let methods: Vec<u8> = {
-        let m: Vec<u8> = [("direct", 0), ("iterative", 1), ("multigrid", 2)]
-            .iter()
-            .filter(|(name, _)| only(name))
-            .map(|&(_, k)| k)
-            .collect();
+        let m: Vec<u8> = [
+            ("direct", 0),
+            ("iterative", 1),
+            ("multigrid", 2),
+            ("reuse", 3),
+        ]
+        .iter()
+        .filter(|(name, _)| only(name))
+        .map(|&(_, k)| k)
+        .collect();
         if m.is_empty() {
             vec![0, 1, 2]
         } else {
@@ -82,11 +88,12 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         };
         eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
         for &method in &methods {
-            let iterative = method > 0;
+            let iterative = method == 1 || method == 2;
             let mut integ = InertiaFree::new(StepControl::Strain(5e-3))?;
             integ = match method {
                 1 => integ.with_iterative_solver(1e-8, 100_000)?,
                 2 => integ.with_multigrid_solver(1e-8, 100_000)?,
+                3 => integ.with_factor_reuse(1e-8)?,
                 _ => integ,
             };
             // Ten steps after the first; a direct factorisation at 1e5 spheres takes
@@ -115,7 +122,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0}",
                 s.unknowns,
                 s.nonzeros,
-                ["Cholesky", "CG", "AMG-CG"][method as usize],
+                ["Cholesky", "CG", "AMG-CG", "reuse"][method as usize],
                 s1.factor_entries,
                 s1.symbolic_s,
                 first,
@@ -124,6 +131,12 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 (s.assemble_s - s1.assemble_s) / steps,
                 (s.cg_iterations - s1.cg_iterations) as f64 / steps
             );
+            if method == 3 {
+                println!(
+                    "          factor reuse: {} of {steps} solves by CG on an older factor",
+                    s.reused_factor_solves - s1.reused_factor_solves
+                );
+            }
             if method == 2 {
                 println!(
                     "          multigrid: {} levels, setup {:.3} s per step",

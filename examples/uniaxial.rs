@@ -8,10 +8,12 @@
 //!
 //! `cargo run --release --example uniaxial [-- explicit | backward-euler | inertia-free]`
 //!
-//! `cargo run --release --example uniaxial -- 3d [n] [de] [laws]`: the same test on a
+//! `cargo run --release --example uniaxial -- 3d [n] [de] [laws] [cg:TOL]`: the same test on a
 //! disordered packing of spheres (`scene::sphere_packing`, default 4,000 spheres at
 //! `phi = 0.66`, loading along z), inertia-free steps of strain `de` (default `5e-3`),
-//! raw / corrected / exact / relaxed (or the comma-separated `laws`), the runs on the
+//! raw / corrected / exact / relaxed (or the comma-separated `laws`; with `cg:TOL` each
+//! step solved by block-Jacobi conjugate gradients to the relative residual `TOL`
+//! instead of the sparse Cholesky factorisation), the runs on the
 //! rayon pool, writing `target/uniaxial/uniaxial-3d.csv` (the 2D header plus a `dim`
 //! column) and `uniaxial-3d.svg` (for other `n`: `uniaxial-3d-<n>.csv` / `.svg`), and for
 //! the default size VTU snapshots of the spheres every 5 % strain (`3d_<law>_<mode>.pvd`).
@@ -19,9 +21,10 @@
 //! eq. 8 with `nu = 1/4` has uniaxial response `eta` itself and lateral ratio 1/4.
 use std::time::Instant;
 use viscodem::experiment::{
-    run_uniaxial, uniaxial_csv, uniaxial_svg, IntegratorChoice, LawChoice, UniaxialCase,
-    UniaxialRun,
+    run_uniaxial, run_uniaxial_with, uniaxial_csv, uniaxial_svg, IntegratorChoice, LawChoice,
+    UniaxialCase, UniaxialRun,
 };
+use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::output::PvdSeries;
 use viscodem::scene::{paper_specimen, sphere_packing, PackingParams};
 use viscodem::ParticleStorage;
@@ -78,7 +81,7 @@ const RELAXED_3D: LawChoice = LawChoice::Relaxed {
 
 /// The 3D test (module docs): `n` spheres, strain increment `de` per inertia-free step,
 /// the `laws` given; the six runs go to the rayon pool (one core each).
-fn main_3d(n: usize, de: f64, laws: &[LawChoice]) -> viscodem::Result<()> {
+fn main_3d(n: usize, de: f64, laws: &[LawChoice], cg_tol: Option<f64>) -> viscodem::Result<()> {
     use rayon::prelude::*;
     let t0 = Instant::now();
     let params = PackingParams {
@@ -113,7 +116,11 @@ fn main_3d(n: usize, de: f64, laws: &[LawChoice]) -> viscodem::Result<()> {
                 &format!("3d_{}_{}", case.law.name(), case.mode()),
             );
             let mut written = Ok(());
-            let run = run_uniaxial(&spec, case, |sim, p| {
+            let mut integ = InertiaFree::new(StepControl::Strain(de))?;
+            if let Some(tol) = cg_tol {
+                integ = integ.with_iterative_solver(tol, 100_000)?;
+            }
+            let run = run_uniaxial_with(&spec, case, Box::new(integ), |sim, p| {
                 let k = (p.strain.abs() * 100.0).round() as i64;
                 if n == 4000 && k % 5 == 0 && written.is_ok() {
                     let z = sim.contacts().coordination(sim.particles().len());
@@ -184,7 +191,11 @@ fn main() -> viscodem::Result<()> {
                     .collect()
             },
         );
-        return main_3d(n, de, &laws);
+        // `cg:TOL`: block-Jacobi conjugate gradients to the relative residual TOL instead
+        // of the sparse Cholesky factorisation.
+        let cg_tol =
+            arg(5).and_then(|s| s.strip_prefix("cg:").map(|t| t.parse().expect("tolerance")));
+        return main_3d(n, de, &laws, cg_tol);
     }
     let t0 = Instant::now();
     // `-- explicit | backward-euler | inertia-free` (default: inertia-free, the creeping
