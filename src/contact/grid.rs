@@ -12,6 +12,9 @@ pub struct CellGrid<S: Space = D2> {
     n: [usize; 3],
     start: Vec<u32>,
     sorted: Vec<u32>,
+    /// Scratch of the rebuild: each particle's cell, then each cell's next free slot.
+    cell_of: Vec<u32>,
+    fill: Vec<u32>,
 }
 
 impl<S: Space> CellGrid<S> {
@@ -24,6 +27,8 @@ impl<S: Space> CellGrid<S> {
             n: [1; 3],
             start: vec![],
             sorted: vec![],
+            cell_of: vec![],
+            fill: vec![],
         };
         g.rebuild(x, h);
         g
@@ -63,21 +68,25 @@ impl<S: Space> CellGrid<S> {
         let nc = self.n[0] * self.n[1] * self.n[2];
         self.start.clear();
         self.start.resize(nc + 1, 0);
-        for p in x {
-            let c = self.cell(*p);
-            self.start[c + 1] += 1;
+        let mut cell_of = std::mem::take(&mut self.cell_of);
+        cell_of.clear();
+        cell_of.extend(x.iter().map(|p| self.cell(*p) as u32));
+        for &c in &cell_of {
+            self.start[c as usize + 1] += 1;
         }
         for c in 0..nc {
             self.start[c + 1] += self.start[c];
         }
         self.sorted.clear();
         self.sorted.resize(x.len(), 0);
-        let mut fill = self.start.clone();
-        for (i, p) in x.iter().enumerate() {
-            let c = self.cell(*p);
-            self.sorted[fill[c] as usize] = i as u32;
-            fill[c] += 1;
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.start);
+        for (i, &c) in cell_of.iter().enumerate() {
+            let slot = &mut self.fill[c as usize];
+            self.sorted[*slot as usize] = i as u32;
+            *slot += 1;
         }
+        self.cell_of = cell_of;
     }
 
     /// Cell side actually used (m).
@@ -127,16 +136,24 @@ impl<S: Space> CellGrid<S> {
     pub fn for_each_pair(&self, x: &[S::Vector], mut f: impl FnMut(usize, usize, f64)) {
         let h2 = self.h * self.h;
         let stencil = Self::stencil();
+        // The positions in cell order, so that the inner loops read them one after the
+        // other (the same values: the same distances, bit for bit, in the same order).
+        let xs: Vec<S::Vector> = self.sorted.iter().map(|&i| x[i as usize]).collect();
+        let range = |c: usize| self.start[c] as usize..self.start[c + 1] as usize;
         for cz in 0..self.n[2] {
             for cy in 0..self.n[1] {
                 for cx in 0..self.n[0] {
-                    let c = self.linear([cx, cy, cz]);
-                    let cell = &self.sorted[self.start[c] as usize..self.start[c + 1] as usize];
-                    for (a, &i) in cell.iter().enumerate() {
-                        for &j in &cell[a + 1..] {
-                            let d2 = (x[i as usize] - x[j as usize]).length_squared();
+                    let cell = range(self.linear([cx, cy, cz]));
+                    if cell.is_empty() {
+                        continue;
+                    }
+                    for a in cell.clone() {
+                        let (i, xi) = (self.sorted[a] as usize, xs[a]);
+                        let rest = a + 1..cell.end;
+                        for (&xj, &j) in xs[rest.clone()].iter().zip(&self.sorted[rest]) {
+                            let d2 = (xi - xj).length_squared();
                             if d2 <= h2 {
-                                f(i as usize, j as usize, d2);
+                                f(i, j as usize, d2);
                             }
                         }
                     }
@@ -149,14 +166,17 @@ impl<S: Space> CellGrid<S> {
                             }
                             o[k] = ok as usize;
                         }
-                        let o = self.linear(o);
-                        let other =
-                            &self.sorted[self.start[o] as usize..self.start[o + 1] as usize];
-                        for &i in cell {
-                            for &j in other {
-                                let d2 = (x[i as usize] - x[j as usize]).length_squared();
+                        let other = range(self.linear(o));
+                        if other.is_empty() {
+                            continue;
+                        }
+                        for a in cell.clone() {
+                            let (i, xi) = (self.sorted[a] as usize, xs[a]);
+                            let others = &self.sorted[other.clone()];
+                            for (&xj, &j) in xs[other.clone()].iter().zip(others) {
+                                let d2 = (xi - xj).length_squared();
                                 if d2 <= h2 {
-                                    f(i as usize, j as usize, d2);
+                                    f(i, j as usize, d2);
                                 }
                             }
                         }
