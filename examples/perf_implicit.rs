@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
 //!
-//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T]`:
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T] [steps=K]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
 //! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
@@ -12,7 +12,7 @@
 //! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started) and the same preconditioned
 //! by aggregation multigrid (`with_multigrid_solver`), and the factorisation reused as
 //! conjugate gradients' preconditioner (`with_factor_reuse(1e-8)`), each over 10 steps after
-//! a first one (2 for the factorisation from 50,000 spheres on), with the factor's size from its symbolic analysis; `solve` is the
+//! a first one (2 for the factorisation from 50,000 spheres on; `steps=K` sets it), with the factor's size from its symbolic analysis; `solve` is the
 //! factorisation and solve (or the iterations) per step, the rest of the step the law,
 //! the geometry, the observer and the step's bookkeeping.
 use glam::DVec2;
@@ -98,7 +98,10 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             };
             // Ten steps after the first; a direct factorisation at 1e5 spheres takes
             // minutes, so there two.
-            let steps = if n >= 50_000 && !iterative { 2 } else { 10 };
+            let steps = args
+                .iter()
+                .find_map(|a| a.strip_prefix("steps=").and_then(|t| t.parse().ok()))
+                .unwrap_or(if n >= 50_000 && !iterative { 2 } else { 10 });
             let mut sim = Simulation::builder(spec.particles.clone())
                 .rule(ContactRule::default())
                 .contacts(spec.bonds.clone())
