@@ -22,9 +22,10 @@
 //! (neighbours get nearby numbers: the product reads `v` from cache), each entry a copy of
 //! one nonzero entry of the assembled lower triangle (refreshed every solve, the pattern
 //! only when the contacts change; the pattern's pairs near contact but not in it, zero
-//! now, are left out: the same bits for a fifth fewer entries). Row products and every reduction run over fixed chunks of
-//! [`CHUNK`] rows, the partial sums added in chunk order, so a solve gives the same bits
-//! on any number of threads (and serially). The iteration
+//! now, are left out: the same bits for a fifth fewer entries). Row products and every
+//! reduction run over fixed chunks of [`CHUNK`] rows, the partial sums added in chunk
+//! order, so a solve gives the same bits on any number of threads (and serially). The
+//! iteration
 //! stops at the relative residual `|b - C x| <= tol |b|`. In the creeping limit the
 //! velocities change little from step to step, so starting from the last solution saves
 //! the iterations the first decades of the residual would cost. Nearly floppy parts
