@@ -39,6 +39,9 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         .iter()
         .find_map(|a| a.strip_prefix("threads=").and_then(|t| t.parse().ok()))
         .unwrap_or(1);
+    let steps: Option<usize> = args
+        .iter()
+        .find_map(|a| a.strip_prefix("steps=").and_then(|t| t.parse().ok()));
     // 0: Cholesky, 1: block-Jacobi CG, 2: multigrid CG, 3: Cholesky with factor reuse.
     let methods: Vec<u8> = {
         let m: Vec<u8> = [
@@ -98,10 +101,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             };
             // Ten steps after the first; a direct factorisation at 1e5 spheres takes
             // minutes, so there two.
-            let steps = args
-                .iter()
-                .find_map(|a| a.strip_prefix("steps=").and_then(|t| t.parse().ok()))
-                .unwrap_or(if n >= 50_000 && !iterative { 2 } else { 10 });
+            let steps = steps.unwrap_or(if n >= 50_000 && !iterative { 2 } else { 10 });
             let mut sim = Simulation::builder(spec.particles.clone())
                 .rule(ContactRule::default())
                 .contacts(spec.bonds.clone())

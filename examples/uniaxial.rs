@@ -24,9 +24,10 @@ use viscodem::experiment::{
     run_uniaxial, run_uniaxial_with, uniaxial_csv, uniaxial_svg, IntegratorChoice, LawChoice,
     UniaxialCase, UniaxialRun,
 };
-use viscodem::integrate::{InertiaFree, StepControl};
+use viscodem::integrate::{InertiaFree, Integrator, StepControl};
 use viscodem::output::PvdSeries;
 use viscodem::scene::{paper_specimen, sphere_packing, PackingParams};
+use viscodem::space::D3;
 use viscodem::ParticleStorage;
 
 /// Prints the table of `eta_meas / eta`, `eta_affine / eta`, the lateral ratio and `Z` at
@@ -116,11 +117,15 @@ fn main_3d(n: usize, de: f64, laws: &[LawChoice], cg_tol: Option<f64>) -> viscod
                 &format!("3d_{}_{}", case.law.name(), case.mode()),
             );
             let mut written = Ok(());
-            let mut integ = InertiaFree::new(StepControl::Strain(de))?;
-            if let Some(tol) = cg_tol {
-                integ = integ.with_iterative_solver(tol, 100_000)?;
-            }
-            let run = run_uniaxial_with(&spec, case, Box::new(integ), |sim, p| {
+            // The case's own integrator, or with `cg:TOL` the same on the iterative solver.
+            let integ: Box<dyn Integrator<D3>> = match cg_tol {
+                None => case.integrator.build_in()?,
+                Some(tol) => Box::new(
+                    InertiaFree::new(StepControl::Strain(de))?
+                        .with_iterative_solver(tol, 100_000)?,
+                ),
+            };
+            let run = run_uniaxial_with(&spec, case, integ, |sim, p| {
                 let k = (p.strain.abs() * 100.0).round() as i64;
                 if n == 4000 && k % 5 == 0 && written.is_ok() {
                     let z = sim.contacts().coordination(sim.particles().len());
