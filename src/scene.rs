@@ -4,7 +4,7 @@
 //! makes a deformed lattice's fabric isotropic, model.md section 9); the paper's
 //! experiment therefore runs on a disordered packing.
 
-use crate::contact::{CellGrid, ContactList};
+use crate::contact::{ContactList, PairCache};
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
 use crate::particles::{Group, ParticleStorage, Particles};
@@ -391,7 +391,7 @@ fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
             q
         })
         .collect();
-    let mut grid = CellGrid::<S>::build(&[], 1.0);
+    let mut pairs = PairCache::<S>::new();
     let mut disp = vec![S::Vector::ZERO; p.n];
     let mut vel = vec![S::Vector::ZERO; p.n];
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
@@ -404,8 +404,7 @@ fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
         vel.fill(S::Vector::ZERO);
         for _ in 0..sweeps {
             disp.fill(S::Vector::ZERO);
-            grid.rebuild(&x, 2.0 * rmax);
-            grid.for_each_pair(&x, |i, j, d2| {
+            pairs.for_each_pair(&x, 2.0 * rmax, |i, j, d2| {
                 overlap_push(&mut disp, i, j, x[j] - x[i], d2, radii[i] + radii[j]);
             });
             for (((q, dq), u), &r) in x

@@ -36,6 +36,15 @@ impl<S: Space> CellGrid<S> {
 
     /// Rebuilds in place, reusing the allocations.
     pub fn rebuild(&mut self, x: &[S::Vector], h: f64) {
+        self.rebuild_if_moved(x, h);
+    }
+
+    /// Rebuilds in place unless the rebuild would bin `x` exactly as the grid already is
+    /// (the same cell side, cell counts and cell of every particle: then
+    /// [`CellGrid::for_each_pair`] visits the same candidates in the same order);
+    /// returns whether it rebuilt.
+    #[allow(clippy::needless_range_loop)]
+    pub fn rebuild_if_moved(&mut self, x: &[S::Vector], h: f64) -> bool {
         let (mut lo, mut hi) = (
             S::Vector::splat(f64::INFINITY),
             S::Vector::splat(f64::NEG_INFINITY),
@@ -59,11 +68,22 @@ impl<S: Space> CellGrid<S> {
         while cells(h) > cap {
             h *= 1.5;
         }
+        let mut n = [1; 3];
+        for k in 0..S::DIM {
+            n[k] = (ext.get(k) / h) as usize + 1;
+        }
+        let (h_old, n_old) = (self.h, self.n);
         self.h = h;
         self.origin = lo;
-        self.n = [1; 3];
-        for k in 0..S::DIM {
-            self.n[k] = (ext.get(k) / h) as usize + 1;
+        self.n = n;
+        if h == h_old
+            && n == n_old
+            && self.cell_of.len() == x.len()
+            && x.iter()
+                .zip(&self.cell_of)
+                .all(|(p, &c)| self.cell(*p) as u32 == c)
+        {
+            return false;
         }
         let nc = self.n[0] * self.n[1] * self.n[2];
         self.start.clear();
@@ -87,6 +107,7 @@ impl<S: Space> CellGrid<S> {
             *slot += 1;
         }
         self.cell_of = cell_of;
+        true
     }
 
     /// Cell side actually used (m).
@@ -135,10 +156,26 @@ impl<S: Space> CellGrid<S> {
     /// size (`i != j`, no order guaranteed).
     pub fn for_each_pair(&self, x: &[S::Vector], mut f: impl FnMut(usize, usize, f64)) {
         let h2 = self.h * self.h;
-        let stencil = Self::stencil();
         // The positions in cell order, so that the inner loops read them one after the
         // other (the same values: the same distances, bit for bit, in the same order).
         let xs: Vec<S::Vector> = self.sorted.iter().map(|&i| x[i as usize]).collect();
+        self.for_each_candidate(|a, others| {
+            let xi = xs[a];
+            let i = self.sorted[a] as usize;
+            for (&xj, &j) in xs[others.clone()].iter().zip(&self.sorted[others]) {
+                let d2 = (xi - xj).length_squared();
+                if d2 <= h2 {
+                    f(i, j as usize, d2);
+                }
+            }
+        });
+    }
+
+    /// The candidates of [`CellGrid::for_each_pair`], in its order: `f(a, b)` for each
+    /// slot `a` of [`CellGrid::sorted`] and the range `b` of slots it is paired with (the
+    /// later slots of its own cell, then each forward neighbour cell's).
+    fn for_each_candidate(&self, mut f: impl FnMut(usize, std::ops::Range<usize>)) {
+        let stencil = Self::stencil();
         let range = |c: usize| self.start[c] as usize..self.start[c + 1] as usize;
         for cz in 0..self.n[2] {
             for cy in 0..self.n[1] {
@@ -148,14 +185,7 @@ impl<S: Space> CellGrid<S> {
                         continue;
                     }
                     for a in cell.clone() {
-                        let (i, xi) = (self.sorted[a] as usize, xs[a]);
-                        let rest = a + 1..cell.end;
-                        for (&xj, &j) in xs[rest.clone()].iter().zip(&self.sorted[rest]) {
-                            let d2 = (xi - xj).length_squared();
-                            if d2 <= h2 {
-                                f(i, j as usize, d2);
-                            }
-                        }
+                        f(a, a + 1..cell.end);
                     }
                     'offsets: for d in &stencil {
                         let mut o = [0usize; 3];
@@ -171,17 +201,85 @@ impl<S: Space> CellGrid<S> {
                             continue;
                         }
                         for a in cell.clone() {
-                            let (i, xi) = (self.sorted[a] as usize, xs[a]);
-                            let others = &self.sorted[other.clone()];
-                            for (&xj, &j) in xs[other.clone()].iter().zip(others) {
-                                let d2 = (xi - xj).length_squared();
-                                if d2 <= h2 {
-                                    f(i, j as usize, d2);
-                                }
-                            }
+                            f(a, other.clone());
                         }
                     }
                 }
+            }
+        }
+    }
+}
+
+/// A cell grid with its nearby pairs kept from one call to the next: for relaxation loops
+/// whose particles move little between calls (the packing generators), where rebinning
+/// and walking the cells cost more than the distances. [`PairCache::for_each_pair`] makes
+/// the same calls as [`CellGrid::for_each_pair`] after a rebuild, in the same order, bit
+/// for bit.
+///
+/// It keeps the grid's candidates (every pair in the same or adjacent cells) that were
+/// within `h + skin` of each other at the last walk of the cells, `skin = SKIN h`, and
+/// walks them again only when a particle changes cell (the order would change) or has
+/// moved `skin / 2` (less a rounding margin) since: a pair left out was more than
+/// `h + skin` apart and each of its particles moved less than `skin / 2`, so it is still
+/// farther than `h` apart (the Verlet-list argument). The kept pairs are a subsequence of
+/// the candidates, so the order is the grid's.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PairCache<S: Space = D2> {
+    grid: CellGrid<S>,
+    /// The candidates within `h + skin` at `x_ref`, in the grid's order.
+    near: Vec<[u32; 2]>,
+    /// The positions at the last walk.
+    x_ref: Vec<S::Vector>,
+}
+
+/// The skin of [`PairCache`] relative to the cell side.
+const SKIN: f64 = 0.1;
+
+impl<S: Space> PairCache<S> {
+    /// An empty cache (the first call bins).
+    pub fn new() -> Self {
+        PairCache {
+            grid: CellGrid::build(&[], 1.0),
+            near: vec![],
+            x_ref: vec![],
+        }
+    }
+
+    /// Calls `f(i, j, |x_i - x_j|^2)` for every pair closer than the cell side of a grid
+    /// of side `h` over `x`, as `CellGrid::build(x, h).for_each_pair(x, f)` does.
+    pub fn for_each_pair(&mut self, x: &[S::Vector], h: f64, mut f: impl FnMut(usize, usize, f64)) {
+        let rebinned = self.grid.rebuild_if_moved(x, h);
+        let h = self.grid.h;
+        let skin = SKIN * h;
+        // Half the skin, less a margin for the rounding of the distances.
+        let half = 0.49 * skin;
+        if rebinned
+            || self.x_ref.len() != x.len()
+            || x.iter()
+                .zip(&self.x_ref)
+                .any(|(p, q)| (*p - *q).length_squared() > half * half)
+        {
+            self.x_ref.clear();
+            self.x_ref.extend_from_slice(x);
+            let (grid, near) = (&self.grid, &mut self.near);
+            near.clear();
+            let reach = (h + skin) * (h + skin);
+            let xs: Vec<S::Vector> = grid.sorted.iter().map(|&i| x[i as usize]).collect();
+            grid.for_each_candidate(|a, others| {
+                let (i, xi) = (grid.sorted[a], xs[a]);
+                for (&xj, &j) in xs[others.clone()].iter().zip(&grid.sorted[others]) {
+                    if (xi - xj).length_squared() <= reach {
+                        near.push([i, j]);
+                    }
+                }
+            });
+        }
+        let h2 = h * h;
+        for &[i, j] in &self.near {
+            let (i, j) = (i as usize, j as usize);
+            let d2 = (x[i] - x[j]).length_squared();
+            if d2 <= h2 {
+                f(i, j, d2);
             }
         }
     }
@@ -216,6 +314,100 @@ mod tests {
         got.sort();
         assert_eq!(got, brute);
         brute.len()
+    }
+
+    /// `PairCache` makes the calls a fresh grid makes, bits and order, over a random walk
+    /// of `n` points whose steps (of size `step` each axis) cross cells and the skin now
+    /// and then; returns how many of the calls reused the walk (neither rebinned nor
+    /// re-walked).
+    fn cache_against_fresh_grid<S: Space>(n: usize, sides: &[f64], h: f64, step: f64) -> usize {
+        let mut seed = 0x9e3779b97f4a7c15u64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut x: Vec<S::Vector> = (0..n)
+            .map(|_| S::Vector::from_fn(|k| rnd() * sides[k]))
+            .collect();
+        let mut cache = PairCache::<S>::new();
+        let mut reused = 0;
+        for round in 0..200 {
+            let mut fresh = vec![];
+            CellGrid::<S>::build(&x, h)
+                .for_each_pair(&x, |i, j, d2| fresh.push((i, j, d2.to_bits())));
+            let mut got = vec![];
+            let before = cache.x_ref.first().copied();
+            let binned = cache.grid.cell_of.clone();
+            cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
+            assert_eq!(got, fresh, "round {round}");
+            if before.is_some()
+                && cache.x_ref.first().copied() == before
+                && cache.grid.cell_of == binned
+            {
+                reused += 1;
+            }
+            // Every tenth round one point jumps (a rebin), the others creep.
+            for (k, q) in x.iter_mut().enumerate() {
+                let s = if round % 10 == 9 && k == round % n {
+                    30.0 * step
+                } else {
+                    step
+                };
+                *q += S::Vector::from_fn(|_| s * (2.0 * rnd() - 1.0));
+            }
+        }
+        reused
+    }
+
+    #[test]
+    fn the_pair_cache_calls_as_a_fresh_grid_does() {
+        let reused = cache_against_fresh_grid::<D2>(300, &[15.0, 6.0], 1.1, 2e-5);
+        assert!(reused > 50, "{reused}");
+        let reused = cache_against_fresh_grid::<crate::D3>(300, &[6.0, 5.0, 4.0], 1.2, 2e-5);
+        assert!(reused > 50, "{reused}");
+        // Steps of a tenth of the skin: re-walked every few calls, never a missed pair.
+        cache_against_fresh_grid::<crate::D3>(300, &[6.0, 5.0, 4.0], 1.2, 1.2e-2);
+    }
+
+    /// Two spheres that approach each other from 1.9 h to 0.1 h without leaving their cells
+    /// (corner anchors fix the grid): the cache must re-walk on their displacement alone.
+    #[test]
+    fn the_pair_cache_rewalks_on_displacement_within_cells() {
+        use glam::DVec3;
+        let h = 1.0;
+        // Two planes of fixed points 1.1 apart (no pairs among them), at z = 0 and 5.5:
+        // enough points that the grid keeps cells of side h, and a fixed bounding box.
+        let planes: Vec<DVec3> = (0..72)
+            .map(|k| {
+                DVec3::new(
+                    (k % 6) as f64 * 1.1,
+                    (k / 6 % 6) as f64 * 1.1,
+                    (k / 36) as f64 * 5.5,
+                )
+            })
+            .collect();
+        let at = |t: f64| {
+            let mut x = planes.clone();
+            x.push(DVec3::new(1.05 + t, 1.5, 1.5));
+            x.push(DVec3::new(2.95 - t, 1.5, 1.5));
+            x
+        };
+        let mut cache = PairCache::<crate::D3>::new();
+        let mut seen = 0;
+        assert_eq!(CellGrid::<crate::D3>::build(&at(0.0), h).cell_size(), h);
+        for k in 0..=45 {
+            let x = at(0.02 * k as f64);
+            let mut fresh = vec![];
+            CellGrid::<crate::D3>::build(&x, h)
+                .for_each_pair(&x, |i, j, d2| fresh.push((i, j, d2.to_bits())));
+            let mut got = vec![];
+            cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
+            assert_eq!(got, fresh, "t = {}", 0.02 * k as f64);
+            seen += got.len();
+        }
+        assert!(seen > 10);
     }
 
     #[test]

@@ -8,6 +8,7 @@ mod local;
 mod relaxed;
 
 pub use grid::CellGrid;
+pub(crate) use grid::PairCache;
 pub use law::{
     check_r_floor, AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw,
     Tangential,
