@@ -210,11 +210,69 @@ impl<S: Space> CellGrid<S> {
     }
 }
 
+impl<S: Space> CellGrid<S> {
+    /// The candidates of [`CellGrid::for_each_pair`] with each row of adjacent forward
+    /// cells merged: `f(a, b)` for each slot `a` of a cell and the slots `b` first of the
+    /// later slots of its own cell (for every `a` of the cell), then, row by row of the
+    /// forward stencil (2D: east; the row above. 3D: east; the row above; the three rows of
+    /// the layer above), of the row's cells, which are consecutive in slot order. Each
+    /// particle meets its candidates in the order [`CellGrid::for_each_pair`] gives them
+    /// (a particle's calls come from its own cell's walk, in stencil order, and from the
+    /// walks of the cells behind it, by slot); only calls of different particles
+    /// interleave otherwise. Three or more times fewer, longer runs than the cell-by-cell
+    /// walk.
+    fn for_each_candidate_by_rows(&self, mut f: impl FnMut(usize, std::ops::Range<usize>)) {
+        let range = |c: usize| self.start[c] as usize..self.start[c + 1] as usize;
+        // The rows of the forward stencil as (dy, dz, dx_lo): dx runs dx_lo..=1.
+        let rows: &[(isize, isize, isize)] = if S::DIM == 2 {
+            &[(0, 0, 1), (1, 0, -1)]
+        } else {
+            &[(0, 0, 1), (1, 0, -1), (-1, 1, -1), (0, 1, -1), (1, 1, -1)]
+        };
+        let [nx, ny, nz] = self.n;
+        for cz in 0..nz {
+            for cy in 0..ny {
+                for cx in 0..nx {
+                    let cell = range(self.linear([cx, cy, cz]));
+                    if cell.is_empty() {
+                        continue;
+                    }
+                    for a in cell.clone() {
+                        f(a, a + 1..cell.end);
+                    }
+                    for &(dy, dz, dx_lo) in rows {
+                        let (oy, oz) = (cy as isize + dy, cz as isize + dz);
+                        if oy < 0 || oy >= ny as isize || oz < 0 || oz >= nz as isize {
+                            continue;
+                        }
+                        let x_lo = (cx as isize + dx_lo).max(0) as usize;
+                        let x_hi = (cx + 1).min(nx - 1);
+                        if x_lo > x_hi {
+                            continue;
+                        }
+                        let (oy, oz) = (oy as usize, oz as usize);
+                        let other = self.start[self.linear([x_lo, oy, oz])] as usize
+                            ..self.start[self.linear([x_hi, oy, oz]) + 1] as usize;
+                        if other.is_empty() {
+                            continue;
+                        }
+                        for a in cell.clone() {
+                            f(a, other.clone());
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// A cell grid with its nearby pairs kept from one call to the next: for relaxation loops
 /// whose particles move little between calls (the packing generators), where rebinning
 /// and walking the cells cost more than the distances. [`PairCache::for_each_pair`] makes
-/// the same calls as [`CellGrid::for_each_pair`] after a rebuild, in the same order, bit
-/// for bit.
+/// the same calls as [`CellGrid::for_each_pair`] after a rebuild, bit for bit, and each
+/// particle's in the same order (calls of different particles interleave otherwise: a
+/// consumer that accumulates per particle, as the packings' pushes do, gets the same
+/// bits).
 ///
 /// It keeps the grid's candidates (every pair in the same or adjacent cells) that were
 /// within `h + skin` of each other at the last walk of the cells, `skin = SKIN h`, and
@@ -222,11 +280,12 @@ impl<S: Space> CellGrid<S> {
 /// moved `skin / 2` (less a rounding margin) since: a pair left out was more than
 /// `h + skin` apart and each of its particles moved less than `skin / 2`, so it is still
 /// farther than `h` apart (the Verlet-list argument). The kept pairs are a subsequence of
-/// the candidates, so the order is the grid's.
+/// the candidates of `CellGrid::for_each_candidate_by_rows`, so each particle's order is
+/// the grid's.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct PairCache<S: Space = D2> {
     grid: CellGrid<S>,
-    /// The candidates within `h + skin` at `x_ref`, in the grid's order.
+    /// The candidates within `h + skin` at `x_ref`, in the order of the walk by rows.
     near: Vec<[u32; 2]>,
     /// The positions at the last walk.
     x_ref: Vec<S::Vector>,
@@ -265,7 +324,7 @@ impl<S: Space> PairCache<S> {
             near.clear();
             let reach = (h + skin) * (h + skin);
             let xs: Vec<S::Vector> = grid.sorted.iter().map(|&i| x[i as usize]).collect();
-            grid.for_each_candidate(|a, others| {
+            grid.for_each_candidate_by_rows(|a, others| {
                 let (i, xi) = (grid.sorted[a], xs[a]);
                 for (&xj, &j) in xs[others.clone()].iter().zip(&grid.sorted[others]) {
                     if (xi - xj).length_squared() <= reach {
@@ -316,7 +375,18 @@ mod tests {
         brute.len()
     }
 
-    /// `PairCache` makes the calls a fresh grid makes, bits and order, over a random walk
+    /// Each particle's calls in order: `(other, d2 bits)` from the calls `(i, j, d2)`.
+    fn per_particle(n: usize, calls: &[(usize, usize, u64)]) -> Vec<Vec<(usize, u64)>> {
+        let mut out = vec![vec![]; n];
+        for &(i, j, d2) in calls {
+            out[i].push((j, d2));
+            out[j].push((i, d2));
+        }
+        out
+    }
+
+    /// `PairCache` makes the calls a fresh grid makes, each particle's in the same order,
+    /// bit for bit, over a random walk
     /// of `n` points whose steps (of size `step` each axis) cross cells and the skin now
     /// and then; returns how many of the calls reused the walk (neither rebinned nor
     /// re-walked).
@@ -341,7 +411,12 @@ mod tests {
             let before = cache.x_ref.first().copied();
             let binned = cache.grid.cell_of.clone();
             cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
-            assert_eq!(got, fresh, "round {round}");
+            assert_eq!(got.len(), fresh.len(), "round {round}");
+            assert_eq!(
+                per_particle(n, &got),
+                per_particle(n, &fresh),
+                "round {round}"
+            );
             if before.is_some()
                 && cache.x_ref.first().copied() == before
                 && cache.grid.cell_of == binned
@@ -404,7 +479,7 @@ mod tests {
                 .for_each_pair(&x, |i, j, d2| fresh.push((i, j, d2.to_bits())));
             let mut got = vec![];
             cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
-            assert_eq!(got, fresh, "t = {}", 0.02 * k as f64);
+            assert_eq!(per_particle(x.len(), &got), per_particle(x.len(), &fresh));
             seen += got.len();
         }
         assert!(seen > 10);
