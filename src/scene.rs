@@ -404,7 +404,7 @@ fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
         vel.fill(S::Vector::ZERO);
         for _ in 0..sweeps {
             disp.fill(S::Vector::ZERO);
-            pairs.for_each_pair(&x, 2.0 * rmax, |i, j, d2| {
+            pairs.for_each_near(&x, 2.0 * rmax, |i, j, d2| {
                 overlap_push(&mut disp, i, j, x[j] - x[i], d2, radii[i] + radii[j]);
             });
             for (((q, dq), u), &r) in x
@@ -498,14 +498,18 @@ pub(crate) fn stage_schedule(p: &PackingParams, phi0: f64, stage: usize) -> (f64
 /// One overlapping pair's push in the overlap relaxation of both packing generators:
 /// branch `r` from `i` to `j` (squared length `d2`), touching distance `t`; each moves by
 /// the overlap along the branch.
+///
+/// Written without a branch: a pair that does not overlap (or coincident centres) adds
+/// `n * 0`, an exact zero, which leaves every sum the same bits (the displacements start
+/// at `+0`, and sums from `+0` never reach `-0`, the one value a zero could change).
 #[inline]
 pub(crate) fn overlap_push<V: Vector>(disp: &mut [V], i: usize, j: usize, r: V, d2: f64, t: f64) {
-    if d2 < t * t && d2 > 0.0 {
-        let d = d2.sqrt();
-        let n = r / d;
-        disp[i] -= n * (t - d);
-        disp[j] += n * (t - d);
-    }
+    let hit = d2 < t * t && d2 > 0.0;
+    // Not overlapping: `d = t`, so the push `t - d` is `+0` and `n` finite.
+    let d = if hit { d2.sqrt() } else { t };
+    let n = r / d;
+    disp[i] -= n * (t - d);
+    disp[j] += n * (t - d);
 }
 
 /// The heavy-ball step of the overlap relaxation: momentum 0.8, step 0.1 (stable for up
@@ -831,4 +835,36 @@ pub fn periodic_layer<S: Space>(
         width,
         height,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DVec3;
+
+    /// A pair that does not overlap, or has coincident centres, leaves the displacements
+    /// the same bits (`+0` stays `+0`, any other value stays itself); an overlapping one
+    /// pushes by the overlap along the branch.
+    #[test]
+    fn overlap_push_adds_exact_zeros_when_apart() {
+        let start = [DVec3::ZERO, DVec3::new(-1e-300, 0.3, -2.5)];
+        for (r, d2) in [
+            (DVec3::new(-1.2, 0.5, 0.0), 1.69),
+            (DVec3::new(0.0, -1.0, 0.0), 1.0),
+            (DVec3::ZERO, 0.0),
+        ] {
+            let mut disp = start;
+            overlap_push(&mut disp, 0, 1, r, d2, 1.0);
+            for (a, b) in disp.iter().zip(&start) {
+                assert_eq!(
+                    a.to_array().map(f64::to_bits),
+                    b.to_array().map(f64::to_bits)
+                );
+            }
+        }
+        let mut disp = [DVec3::ZERO; 2];
+        overlap_push(&mut disp, 0, 1, DVec3::new(0.0, 0.0, 0.8), 0.64, 1.0);
+        assert!((disp[1] - DVec3::new(0.0, 0.0, 0.2)).length() < 1e-15);
+        assert_eq!(disp[0], -disp[1]);
+    }
 }

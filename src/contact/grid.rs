@@ -268,11 +268,11 @@ impl<S: Space> CellGrid<S> {
 
 /// A cell grid with its nearby pairs kept from one call to the next: for relaxation loops
 /// whose particles move little between calls (the packing generators), where rebinning
-/// and walking the cells cost more than the distances. [`PairCache::for_each_pair`] makes
-/// the same calls as [`CellGrid::for_each_pair`] after a rebuild, bit for bit, and each
-/// particle's in the same order (calls of different particles interleave otherwise: a
-/// consumer that accumulates per particle, as the packings' pushes do, gets the same
-/// bits).
+/// and walking the cells cost more than the distances. [`PairCache::for_each_near`]
+/// makes the calls [`CellGrid::for_each_pair`] makes after a rebuild, bit for bit, and
+/// each particle's in the same order (calls of different particles interleave otherwise:
+/// a consumer that accumulates per particle, as the packings' pushes do, gets the same
+/// bits), among calls for pairs a little farther apart.
 ///
 /// It keeps the grid's candidates (every pair in the same or adjacent cells) that were
 /// within `h + skin` of each other at the last walk of the cells, `skin = SKIN h`, and
@@ -304,9 +304,32 @@ impl<S: Space> PairCache<S> {
         }
     }
 
-    /// Calls `f(i, j, |x_i - x_j|^2)` for every pair closer than the cell side of a grid
-    /// of side `h` over `x`, as `CellGrid::build(x, h).for_each_pair(x, f)` does.
-    pub fn for_each_pair(&mut self, x: &[S::Vector], h: f64, mut f: impl FnMut(usize, usize, f64)) {
+    /// Calls `f(i, j, |x_i - x_j|^2)` for every kept pair of a grid of side `h` over `x`:
+    /// every pair closer than the cell side (the calls `CellGrid::build(x, h)
+    /// .for_each_pair(x, f)` makes, each particle's in the same order) and some farther,
+    /// up to `h + skin` apart, among them, for a consumer that tests the distance itself
+    /// (no branch here). Returns the cell side (`h`, or larger for a sparse scene).
+    pub fn for_each_near(
+        &mut self,
+        x: &[S::Vector],
+        h: f64,
+        f: impl FnMut(usize, usize, f64),
+    ) -> f64 {
+        let h = self.update(x, h);
+        self.near_calls(x, f);
+        h
+    }
+
+    /// `f(i, j, d2)` for each kept pair.
+    fn near_calls(&self, x: &[S::Vector], mut f: impl FnMut(usize, usize, f64)) {
+        for &[i, j] in &self.near {
+            let (i, j) = (i as usize, j as usize);
+            f(i, j, (x[i] - x[j]).length_squared());
+        }
+    }
+
+    /// Rebins and re-walks where needed (type docs); returns the cell side.
+    fn update(&mut self, x: &[S::Vector], h: f64) -> f64 {
         let rebinned = self.grid.rebuild_if_moved(x, h);
         let h = self.grid.h;
         let skin = SKIN * h;
@@ -321,26 +344,24 @@ impl<S: Space> PairCache<S> {
             self.x_ref.clear();
             self.x_ref.extend_from_slice(x);
             let (grid, near) = (&self.grid, &mut self.near);
-            near.clear();
             let reach = (h + skin) * (h + skin);
             let xs: Vec<S::Vector> = grid.sorted.iter().map(|&i| x[i as usize]).collect();
+            // Written without a branch: every candidate is stored at `len`, which advances
+            // only for those within reach (the buffer grows ahead of it).
+            let mut len = 0;
             grid.for_each_candidate_by_rows(|a, others| {
+                if near.len() < len + others.len() {
+                    near.resize((len + others.len()).max(2 * near.len()), [0, 0]);
+                }
                 let (i, xi) = (grid.sorted[a], xs[a]);
                 for (&xj, &j) in xs[others.clone()].iter().zip(&grid.sorted[others]) {
-                    if (xi - xj).length_squared() <= reach {
-                        near.push([i, j]);
-                    }
+                    near[len] = [i, j];
+                    len += ((xi - xj).length_squared() <= reach) as usize;
                 }
             });
+            near.truncate(len);
         }
-        let h2 = h * h;
-        for &[i, j] in &self.near {
-            let (i, j) = (i as usize, j as usize);
-            let d2 = (x[i] - x[j]).length_squared();
-            if d2 <= h2 {
-                f(i, j, d2);
-            }
-        }
+        h
     }
 }
 
@@ -410,7 +431,11 @@ mod tests {
             let mut got = vec![];
             let before = cache.x_ref.first().copied();
             let binned = cache.grid.cell_of.clone();
-            cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
+            cache.for_each_near(&x, h, |i, j, d2| {
+                if d2 <= h * h {
+                    got.push((i, j, d2.to_bits()))
+                }
+            });
             assert_eq!(got.len(), fresh.len(), "round {round}");
             assert_eq!(
                 per_particle(n, &got),
@@ -478,7 +503,11 @@ mod tests {
             CellGrid::<crate::D3>::build(&x, h)
                 .for_each_pair(&x, |i, j, d2| fresh.push((i, j, d2.to_bits())));
             let mut got = vec![];
-            cache.for_each_pair(&x, h, |i, j, d2| got.push((i, j, d2.to_bits())));
+            cache.for_each_near(&x, h, |i, j, d2| {
+                if d2 <= h * h {
+                    got.push((i, j, d2.to_bits()))
+                }
+            });
             assert_eq!(per_particle(x.len(), &got), per_particle(x.len(), &fresh));
             seen += got.len();
         }
