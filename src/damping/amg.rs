@@ -776,7 +776,7 @@ mod tests {
         let fwd: Vec<usize> = (0..nd).collect();
         let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
         let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
-        assert!(op.refresh(&vals));
+        assert!(op.refresh(&vals, true));
         let kinds = (0..nd)
             .map(|d| DofKind::Translation {
                 c: (d % 3) as u8,

@@ -76,12 +76,76 @@ pub(crate) struct View<'a> {
     /// Chunk boundaries (rows, at block boundaries) and the first block of each chunk.
     pub bounds: &'a [usize],
     pub chunk_blocks: &'a [usize],
+    /// The same matrix by block rows, where the level has them (the conjugate-gradient
+    /// operator's): the products use them.
+    pub rows: Option<&'a BlockRows>,
+}
+
+/// A matrix stored by block rows (the rows of one preconditioner block together): per
+/// block, the columns any of its rows has a nonzero in (once for the block's rows, in
+/// order) and, per column, the block's rows' values side by side (zeros where a row has
+/// none). Against compressed rows this reads each column index once per block instead of
+/// once per row: 8.4 instead of 12 bytes per entry of a 3 x 3 block, the product's memory
+/// traffic. Each row's sum still runs over its columns in order, and the zeros it gains
+/// add exact zeros (a sum from `+0` never reaches `-0`), so the products are the same bits.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct BlockRows {
+    /// Block `b`'s columns are `cols[col_at[b]..col_at[b + 1]]`.
+    col_at: Vec<usize>,
+    cols: Vec<u32>,
+    /// Block `b`'s values from `val_at[b]`: column `k`'s `m` values at `m k..m (k + 1)`.
+    val_at: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl BlockRows {
+    /// Block `b`'s columns and values.
+    #[inline]
+    fn block(&self, b: usize) -> (&[u32], &[f64]) {
+        let cols = &self.cols[self.col_at[b]..self.col_at[b + 1]];
+        (cols, &self.val[self.val_at[b]..])
+    }
+
+    /// The `m` rows of block `b` times `v` into `y` (`m` values).
+    #[inline]
+    fn product(&self, b: usize, m: usize, v: &[f64], y: &mut [f64]) {
+        let (cols, val) = self.block(b);
+        match m {
+            3 => {
+                let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+                for (&c, a) in cols.iter().zip(val.chunks_exact(3)) {
+                    let x = v[c as usize];
+                    s0 += a[0] * x;
+                    s1 += a[1] * x;
+                    s2 += a[2] * x;
+                }
+                y[..3].copy_from_slice(&[s0, s1, s2]);
+            }
+            1 => {
+                let mut s = 0.0;
+                for (&c, &a) in cols.iter().zip(val) {
+                    s += a * v[c as usize];
+                }
+                y[0] = s;
+            }
+            _ => {
+                let y = &mut y[..m];
+                y.iter_mut().for_each(|e| *e = 0.0);
+                for (&c, a) in cols.iter().zip(val.chunks_exact(m)) {
+                    let x = v[c as usize];
+                    for (e, &a) in y.iter_mut().zip(a) {
+                        *e += a * x;
+                    }
+                }
+            }
+        }
+    }
 }
 
 impl View<'_> {
     /// Unknowns.
     pub fn n(&self) -> usize {
-        self.row_ptr.len() - 1
+        self.block_start.last().map_or(0, |&n| n as usize)
     }
 
     /// Row `r` of `A` times `v`.
@@ -94,13 +158,34 @@ impl View<'_> {
         s
     }
 
+    /// `f(row, (A v)_row)` for each row of chunk `c`, in order.
+    #[inline]
+    fn chunk_rows(&self, c: usize, v: &[f64], mut f: impl FnMut(usize, f64)) {
+        match self.rows {
+            Some(br) => {
+                let mut y = [0.0; 6];
+                for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
+                    let s = self.block_start[k] as usize;
+                    let m = self.block_start[k + 1] as usize - s;
+                    br.product(k, m, v, &mut y);
+                    for (i, &yi) in y[..m].iter().enumerate() {
+                        f(s + i, yi);
+                    }
+                }
+            }
+            None => {
+                for r in self.bounds[c]..self.bounds[c + 1] {
+                    f(r, self.row(r, v));
+                }
+            }
+        }
+    }
+
     /// `y = A v`.
     pub fn spmv(&self, pool: Option<&rayon::ThreadPool>, v: &[f64], y: &mut [f64]) {
         let b = self.bounds;
         each(pool, split(y, b), |c, ys| {
-            for (k, y) in ys.iter_mut().enumerate() {
-                *y = self.row(b[c] + k, v);
-            }
+            self.chunk_rows(c, v, |r, s| ys[r - b[c]] = s);
         });
     }
 
@@ -109,12 +194,10 @@ impl View<'_> {
         let b = self.bounds;
         each(pool, split(y, b), |c, ys| {
             let mut dot = 0.0;
-            for (k, y) in ys.iter_mut().enumerate() {
-                let r = b[c] + k;
-                let s = self.row(r, v);
-                *y = s;
+            self.chunk_rows(c, v, |r, s| {
+                ys[r - b[c]] = s;
                 dot += v[r] * s;
-            }
+            });
             dot
         })
         .into_iter()
@@ -125,10 +208,7 @@ impl View<'_> {
     pub fn residual(&self, pool: Option<&rayon::ThreadPool>, b: &[f64], x: &[f64], r: &mut [f64]) {
         let bd = self.bounds;
         each(pool, split(r, bd), |c, rs| {
-            for (k, rv) in rs.iter_mut().enumerate() {
-                let row = bd[c] + k;
-                *rv = b[row] - self.row(row, x);
-            }
+            self.chunk_rows(c, x, |row, s| rs[row - bd[c]] = b[row] - s);
         });
     }
 
@@ -205,6 +285,9 @@ pub(crate) struct Level {
     /// first block of each chunk.
     pub bounds: Vec<usize>,
     chunk_blocks: Vec<usize>,
+    /// The matrix by block rows, where kept (the conjugate-gradient operator's); then the
+    /// compressed rows may be empty.
+    rows: Option<BlockRows>,
 }
 
 impl Level {
@@ -233,6 +316,7 @@ impl Level {
             block_inv: vec![],
             bounds,
             chunk_blocks,
+            rows: None,
         }
     }
 
@@ -247,6 +331,7 @@ impl Level {
             block_inv: &self.block_inv,
             bounds: &self.bounds,
             chunk_blocks: &self.chunk_blocks,
+            rows: self.rows.as_ref(),
         }
     }
 
@@ -256,14 +341,29 @@ impl Level {
         self.inv_at.clear();
         self.block_inv.clear();
         let mut ok = true;
-        for w in self.block_start.windows(2) {
+        for (b, w) in self.block_start.windows(2).enumerate() {
             let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
             let mut a = [0.0f64; 36];
-            for r in 0..m {
-                for e in self.row_ptr[s + r]..self.row_ptr[s + r + 1] {
-                    let c = self.col[e] as usize;
-                    if c >= s && c < s + m {
-                        a[r * m + (c - s)] = self.val[e];
+            match &self.rows {
+                Some(br) => {
+                    let (cols, val) = br.block(b);
+                    for (k, &c) in cols.iter().enumerate() {
+                        let c = c as usize;
+                        if c >= s && c < s + m {
+                            for r in 0..m {
+                                a[r * m + (c - s)] = val[k * m + r];
+                            }
+                        }
+                    }
+                }
+                None => {
+                    for r in 0..m {
+                        for e in self.row_ptr[s + r]..self.row_ptr[s + r + 1] {
+                            let c = self.col[e] as usize;
+                            if c >= s && c < s + m {
+                                a[r * m + (c - s)] = self.val[e];
+                            }
+                        }
                     }
                 }
             }
@@ -281,14 +381,20 @@ impl Level {
 pub(crate) struct CgOperator {
     /// `fwd[new] = old` unknown.
     fwd: Vec<u32>,
-    /// The pattern in full compressed rows (new numbers, columns in order within a row).
-    row_ptr: Vec<usize>,
-    col: Vec<u32>,
-    /// Per entry of the pattern, its position in the assembled lower triangle's values.
-    src: Vec<u32>,
+    /// The pattern by block rows (new numbers). Per preconditioner block, the union of its rows' pattern columns
+    /// (`ucols[ucol_at[b]..ucol_at[b + 1]]`, in order) and, per such column and row of the
+    /// block, the entry's position in the assembled lower triangle (`NO_ENTRY` where the
+    /// row has none): `usrc[usrc_at[b] + m k + i]`.
+    ucol_at: Vec<usize>,
+    ucols: Vec<u32>,
+    usrc_at: Vec<usize>,
+    usrc: Vec<u32>,
     /// The pattern's entries whose current value is not zero (the operator's matrix).
     level: Level,
 }
+
+/// A block row's column that one of its rows does not have.
+const NO_ENTRY: u32 = u32::MAX;
 
 impl CgOperator {
     /// The operator of the lower-triangle pattern `(col_ptr, row_idx)` numbered by `fwd`
@@ -352,11 +458,36 @@ impl CgOperator {
             }
         }
         block_start.push(n as u32);
+        let (mut ucol_at, mut ucols, mut usrc_at, mut usrc) = (vec![0], vec![], vec![0], vec![]);
+        let mut merged: Vec<u32> = vec![];
+        for w in block_start.windows(2) {
+            let (s0, m) = (w[0] as usize, (w[1] - w[0]) as usize);
+            merged.clear();
+            merged.extend_from_slice(&col[row_ptr[s0]..row_ptr[s0 + m]]);
+            merged.sort_unstable();
+            merged.dedup();
+            // Each row's columns are in order: one pointer per row walks along the union.
+            let mut at: Vec<usize> = (0..m).map(|i| row_ptr[s0 + i]).collect();
+            for &c in &merged {
+                for (i, e) in at.iter_mut().enumerate() {
+                    if *e < row_ptr[s0 + i + 1] && col[*e] == c {
+                        usrc.push(src[*e]);
+                        *e += 1;
+                    } else {
+                        usrc.push(NO_ENTRY);
+                    }
+                }
+            }
+            ucols.extend_from_slice(&merged);
+            ucol_at.push(ucols.len());
+            usrc_at.push(usrc.len());
+        }
         Self {
             fwd: fwd.iter().map(|&d| d as u32).collect(),
-            row_ptr,
-            col,
-            src,
+            ucol_at,
+            ucols,
+            usrc_at,
+            usrc,
             level: Level::new(vec![0; n + 1], vec![], vec![], block_start),
         }
     }
@@ -383,23 +514,63 @@ impl CgOperator {
     /// nearby keep it), a fifth of its entries at 4,000 spheres; a zero entry adds an exact
     /// `0.0` to a row's sum, so leaving it out gives the same bits for less memory traffic.
     ///
+    /// The products read the matrix by block rows ([`BlockRows`]: a column is left out of
+    /// a block when all its rows' entries are zero); `csr` also keeps the compressed rows,
+    /// which the multigrid's set-up reads.
+    ///
     /// Returns false when a block is not positive definite (it cannot be: the matrix is).
-    pub fn refresh(&mut self, values: &[f64]) -> bool {
+    pub fn refresh(&mut self, values: &[f64], csr: bool) -> bool {
         let lv = &mut self.level;
         lv.row_ptr.clear();
         lv.col.clear();
         lv.val.clear();
         lv.row_ptr.push(0);
-        for w in self.row_ptr.windows(2) {
-            for e in w[0]..w[1] {
-                let v = values[self.src[e] as usize];
-                if v != 0.0 {
-                    lv.col.push(self.col[e]);
-                    lv.val.push(v);
+        if csr {
+            // Row `i` of block `b`: the block's columns where the row has a nonzero entry.
+            for (b, w) in lv.block_start.windows(2).enumerate() {
+                let m = (w[1] - w[0]) as usize;
+                let cols = &self.ucols[self.ucol_at[b]..self.ucol_at[b + 1]];
+                let srcs = &self.usrc[self.usrc_at[b]..self.usrc_at[b + 1]];
+                for i in 0..m {
+                    for (&c, src) in cols.iter().zip(srcs.chunks_exact(m)) {
+                        if src[i] != NO_ENTRY && values[src[i] as usize] != 0.0 {
+                            lv.col.push(c);
+                            lv.val.push(values[src[i] as usize]);
+                        }
+                    }
+                    lv.row_ptr.push(lv.col.len());
                 }
             }
-            lv.row_ptr.push(lv.col.len());
         }
+        let mut br = lv.rows.take().unwrap_or_default();
+        br.col_at.clear();
+        br.cols.clear();
+        br.val_at.clear();
+        br.val.clear();
+        br.col_at.push(0);
+        for (b, w) in lv.block_start.windows(2).enumerate() {
+            let m = (w[1] - w[0]) as usize;
+            br.val_at.push(br.val.len());
+            let cols = &self.ucols[self.ucol_at[b]..self.ucol_at[b + 1]];
+            let srcs = &self.usrc[self.usrc_at[b]..self.usrc_at[b + 1]];
+            for (&c, src) in cols.iter().zip(srcs.chunks_exact(m)) {
+                let at = br.val.len();
+                br.val.extend(src.iter().map(|&e| {
+                    if e == NO_ENTRY {
+                        0.0
+                    } else {
+                        values[e as usize]
+                    }
+                }));
+                if br.val[at..].iter().all(|&v| v == 0.0) {
+                    br.val.truncate(at);
+                } else {
+                    br.cols.push(c);
+                }
+            }
+            br.col_at.push(br.cols.len());
+        }
+        lv.rows = Some(br);
         lv.invert_blocks()
     }
 }
@@ -678,23 +849,67 @@ mod tests {
         let fwd: Vec<usize> = (0..nd).rev().collect();
         let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
         let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
-        assert!(op.refresh(&vals));
+        assert!(op.refresh(&vals, true));
         let zeros = vals.iter().filter(|&&v| v == 0.0).count();
         let lower = vals.len();
         assert!(zeros >= 9, "the test pattern has zero entries ({zeros})");
         // Full pattern: each off-diagonal lower entry twice, the diagonal once.
         let full = 2 * lower - nd;
-        assert_eq!(op.col.len(), full);
+        assert_eq!(op.usrc.iter().filter(|&&e| e != NO_ENTRY).count(), full);
         assert_eq!(op.view().col.len(), full - 2 * zeros);
+        // The reference: each row of the whole matrix in the new numbering, summed over
+        // every column in order (an absent entry adds an exact zero).
+        let mut inv = vec![0usize; nd];
+        for (k, &d) in fwd.iter().enumerate() {
+            inv[d] = k;
+        }
+        let mut dense = vec![0.0; nd * nd];
+        for j in 0..nd {
+            for e in col_ptr[j]..col_ptr[j + 1] {
+                let (a, b) = (inv[rows[e]], inv[j]);
+                dense[a * nd + b] = vals[e];
+                dense[b * nd + a] = vals[e];
+            }
+        }
         let v: Vec<f64> = (0..nd).map(|_| rnd() - 0.5).collect();
         let mut y = vec![0.0; nd];
         op.view().spmv(None, &v, &mut y);
         for r in 0..nd {
             let mut s = 0.0;
-            for e in op.row_ptr[r]..op.row_ptr[r + 1] {
-                s += vals[op.src[e] as usize] * v[op.col[e] as usize];
+            for c in 0..nd {
+                s += dense[r * nd + c] * v[c];
             }
             assert_eq!(y[r].to_bits(), s.to_bits(), "row {r}");
         }
+        // The compressed rows alone (the multigrid's coarse levels' product) give the
+        // same bits as the block rows.
+        let csr_only = View {
+            rows: None,
+            ..op.view()
+        };
+        let mut y_csr = vec![0.0; nd];
+        csr_only.spmv(None, &v, &mut y_csr);
+        assert_eq!(
+            y_csr.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
+            y.iter().map(|e| e.to_bits()).collect::<Vec<_>>()
+        );
+        // Block rows without the compressed rows: the same product, the same inverse
+        // blocks, and the all-zero block (0, 3) left out.
+        let inv = op.view().block_inv.to_vec();
+        assert!(op.refresh(&vals, false));
+        assert!(op.view().col.is_empty());
+        let mut y2 = vec![0.0; nd];
+        op.view().spmv(None, &v, &mut y2);
+        assert_eq!(
+            y2.iter().map(|e| e.to_bits()).collect::<Vec<_>>(),
+            y.iter().map(|e| e.to_bits()).collect::<Vec<_>>()
+        );
+        assert_eq!(op.view().block_inv, &inv[..]);
+        let br = op.level.rows.as_ref().unwrap();
+        assert_eq!(
+            br.cols.len(),
+            op.ucols.len() - 2 * 3,
+            "the zero block's columns kept"
+        );
     }
 }

@@ -625,7 +625,7 @@ impl SparseSystem {
                 what: "iterative damping solve (no operator)",
             });
         };
-        if !op.refresh(&self.values) {
+        if !op.refresh(&self.values, self.multigrid) {
             return Err(Error::NotFactorised {
                 what: "block-Jacobi preconditioner of the damping matrix (a block is not positive definite)",
             });
