@@ -17,12 +17,14 @@
 //!
 //! ## The operator
 //!
-//! [`CgOperator`] holds `C` in full (both triangles) compressed rows with 32-bit column
-//! indices, its unknowns renumbered by the geometric nested dissection of the particles
+//! [`CgOperator`] holds `C` in full (both triangles) by block rows ([`BlockRows`]: the
+//! rows of one preconditioner block share their 32-bit column indices, their values side
+//! by side), its unknowns renumbered by the geometric nested dissection of the particles
 //! (neighbours get nearby numbers: the product reads `v` from cache), each entry a copy of
-//! one nonzero entry of the assembled lower triangle (refreshed every solve, the pattern
-//! only when the contacts change; the pattern's pairs near contact but not in it, zero
-//! now, are left out: the same bits for a fifth fewer entries). Row products and every
+//! one entry of the assembled lower triangle (refreshed every solve, the pattern only
+//! when the contacts change; a column whose entries in a block are all zero now, a pair
+//! of the pattern near contact but not in it, is left out: the same bits for a fifth
+//! fewer entries; compressed rows are built as well for the multigrid). Row products and every
 //! reduction run over fixed chunks of [`CHUNK`] rows, the partial sums added in chunk
 //! order, so a solve gives the same bits on any number of threads (and serially). The
 //! iteration
