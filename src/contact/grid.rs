@@ -208,9 +208,7 @@ impl<S: Space> CellGrid<S> {
             }
         }
     }
-}
 
-impl<S: Space> CellGrid<S> {
     /// The candidates of [`CellGrid::for_each_pair`] with each row of adjacent forward
     /// cells merged: `f(a, b)` for each slot `a` of a cell and the slots `b` first of the
     /// later slots of its own cell (for every `a` of the cell), then, row by row of the
