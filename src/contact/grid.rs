@@ -287,6 +287,8 @@ pub(crate) struct PairCache<S: Space = D2> {
     near: Vec<[u32; 2]>,
     /// The positions at the last walk.
     x_ref: Vec<S::Vector>,
+    /// Scratch of the walk: the positions in slot order.
+    xs: Vec<S::Vector>,
 }
 
 /// The skin of [`PairCache`] relative to the cell side.
@@ -299,6 +301,7 @@ impl<S: Space> PairCache<S> {
             grid: CellGrid::build(&[], 1.0),
             near: vec![],
             x_ref: vec![],
+            xs: vec![],
         }
     }
 
@@ -341,9 +344,10 @@ impl<S: Space> PairCache<S> {
         {
             self.x_ref.clear();
             self.x_ref.extend_from_slice(x);
-            let (grid, near) = (&self.grid, &mut self.near);
+            let (grid, near, xs) = (&self.grid, &mut self.near, &mut self.xs);
             let reach = (h + skin) * (h + skin);
-            let xs: Vec<S::Vector> = grid.sorted.iter().map(|&i| x[i as usize]).collect();
+            xs.clear();
+            xs.extend(grid.sorted.iter().map(|&i| x[i as usize]));
             // Written without a branch: every candidate is stored at `len`, which advances
             // only for those within reach (the buffer grows ahead of it).
             let mut len = 0;

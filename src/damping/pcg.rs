@@ -461,7 +461,7 @@ impl CgOperator {
         }
         block_start.push(n as u32);
         let (mut ucol_at, mut ucols, mut usrc_at, mut usrc) = (vec![0], vec![], vec![0], vec![]);
-        let mut merged: Vec<u32> = vec![];
+        let (mut merged, mut at): (Vec<u32>, Vec<usize>) = (vec![], vec![]);
         for w in block_start.windows(2) {
             let (s0, m) = (w[0] as usize, (w[1] - w[0]) as usize);
             merged.clear();
@@ -469,7 +469,8 @@ impl CgOperator {
             merged.sort_unstable();
             merged.dedup();
             // Each row's columns are in order: one pointer per row walks along the union.
-            let mut at: Vec<usize> = (0..m).map(|i| row_ptr[s0 + i]).collect();
+            at.clear();
+            at.extend((0..m).map(|i| row_ptr[s0 + i]));
             for &c in &merged {
                 for (i, e) in at.iter_mut().enumerate() {
                     if *e < row_ptr[s0 + i + 1] && col[*e] == c {
