@@ -24,12 +24,12 @@
 //! one entry of the assembled lower triangle (refreshed every solve, the pattern only
 //! when the contacts change; a column whose entries in a block are all zero now, a pair
 //! of the pattern near contact but not in it, is left out: the same bits for a fifth
-//! fewer entries; compressed rows are built as well for the multigrid). Row products and every
-//! reduction run over fixed chunks of [`CHUNK`] rows, the partial sums added in chunk
-//! order, so a solve gives the same bits on any number of threads (and serially). The
-//! iteration
-//! stops at the relative residual `|b - C x| <= tol |b|`. In the creeping limit the
-//! velocities change little from step to step, so starting from the last solution saves
+//! fewer entries; compressed rows are built as well for the multigrid). Row products and
+//! every reduction run over fixed chunks of [`CHUNK`] rows, the partial sums added in
+//! chunk order, so a solve gives the same bits on any number of threads (and serially).
+//! The iteration stops at the relative residual `|b - C x| <= tol |b|`. In the creeping
+//! limit the velocities change little from step to step, so starting from the last
+//! solution saves
 //! the iterations the first decades of the residual would cost. Nearly floppy parts
 //! (eigenvalues near `eps`) converge slowly: the count is reported
 //! ([`super::SolverStats::cg_iterations`]) and a solve that does not reach the tolerance
@@ -383,10 +383,10 @@ impl Level {
 pub(crate) struct CgOperator {
     /// `fwd[new] = old` unknown.
     fwd: Vec<u32>,
-    /// The pattern by block rows (new numbers). Per preconditioner block, the union of its rows' pattern columns
-    /// (`ucols[ucol_at[b]..ucol_at[b + 1]]`, in order) and, per such column and row of the
-    /// block, the entry's position in the assembled lower triangle (`NO_ENTRY` where the
-    /// row has none): `usrc[usrc_at[b] + m k + i]`.
+    /// The pattern by block rows (new numbers): per preconditioner block, the union of
+    /// its rows' pattern columns (`ucols[ucol_at[b]..ucol_at[b + 1]]`, in order) and, per
+    /// such column and row of the block, the entry's position in the assembled lower
+    /// triangle (`NO_ENTRY` where the row has none): `usrc[usrc_at[b] + m k + i]`.
     ucol_at: Vec<usize>,
     ucols: Vec<u32>,
     usrc_at: Vec<usize>,
