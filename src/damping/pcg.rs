@@ -30,8 +30,7 @@
 //! The iteration stops at the relative residual `|b - C x| <= tol |b|`. In the creeping
 //! limit the velocities change little from step to step, so starting from the last
 //! solution saves the iterations the first decades of the residual would cost. Nearly
-//! floppy parts
-//! (eigenvalues near `eps`) converge slowly: the count is reported
+//! floppy parts (eigenvalues near `eps`) converge slowly: the count is reported
 //! ([`super::SolverStats::cg_iterations`]) and a solve that does not reach the tolerance
 //! within its iteration budget is an error, never a silently inexact velocity.
 
