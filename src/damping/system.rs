@@ -60,6 +60,17 @@ pub(crate) const NONE: u32 = u32::MAX;
 /// the right-hand side.
 pub(crate) const COUPLED: u32 = u32::MAX - 1;
 
+/// Scratch of [`SparseSystem::compute_slots`]: the contacts, each particle's contacts
+/// (`start`, `incident`, `fill`) and the slot of each row in the current column (`at`).
+#[derive(Debug, Clone, Default)]
+struct SlotScratch {
+    pairs: Vec<[u32; 2]>,
+    start: Vec<u32>,
+    incident: Vec<u32>,
+    fill: Vec<u32>,
+    at: Vec<u32>,
+}
+
 /// Fill-reducing ordering of the symbolic analysis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum OrderingPolicy {
@@ -105,8 +116,8 @@ pub(crate) struct SparseSystem {
     /// preconditioner) and scratch.
     cg_op: Option<super::pcg::CgOperator>,
     pcg: [Vec<f64>; 6],
-    /// Scratch of `compute_slots`: each particle's own-block slots, and whether found.
-    own_slots: (Vec<u32>, Vec<bool>),
+    /// Scratch of `compute_slots`.
+    slot_scratch: SlotScratch,
     /// Precondition the iterative solver by smoothed-aggregation multigrid (else block
     /// Jacobi).
     pub multigrid: bool,
@@ -300,82 +311,93 @@ impl SparseSystem {
     /// Where each contact's block entries go in `values` (or that they couple to a
     /// prescribed velocity, or drop out), for the contacts `pairs` in order.
     ///
-    /// A particle's own block is the same in every contact it has: its positions are
-    /// found once, at its first contact. In an off-diagonal block the rows of one particle follow
-    /// each other in a column (its unknowns are consecutive), so each column needs one
-    /// search and then a look at the next entry (the searches were most of the step's
-    /// bookkeeping at 1e5 spheres).
+    /// Column by column, without a search: each particle's columns (one per unknown) are
+    /// scattered in turn into a row-to-slot map, from which its own block and the
+    /// blocks of every contact it has in that column are read (the binary searches per
+    /// entry this replaces were most of the step's bookkeeping at 1e5 spheres). The
+    /// pattern holds every contact's pairs, so each entry read is one the column has just
+    /// written.
     pub fn compute_slots(&mut self, dofs: &DofMap, pairs: impl Iterator<Item = (usize, usize)>) {
         let Some(sym) = self.symbolic.as_ref() else {
             return;
         };
         let (col_ptr, row_idx) = (sym.col_ptr(), sym.row_idx());
-        // The slot of entry (row dof, column dof), trying `hint` (the entry after the last
-        // one found in this column) before a binary search.
-        let slot = |r: Dof, col: Dof, hint: &mut usize| -> u32 {
-            match (r, col) {
-                (Dof::Free(r), Dof::Free(col)) if r >= col => {
-                    let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-                    let p = if *hint >= s && *hint < e && row_idx[*hint] == r as usize {
-                        *hint
-                    } else {
-                        s + row_idx[s..e]
-                            .binary_search(&(r as usize))
-                            .expect("pair in pattern")
-                    };
-                    *hint = p + 1;
-                    p as u32
-                }
-                (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
-                _ => NONE,
-            }
-        };
         let c = dofs.comps;
-        let (w, cc) = (2 * c, c * c);
+        let w = 2 * c;
         let particles = dofs.dof.len() / c.max(1);
-        // Each particle's own block (row-major), found at its first contact (a particle
-        // without pairs has only its diagonal in the pattern).
-        let (mut own, mut found) = std::mem::take(&mut self.own_slots);
-        own.clear();
-        own.resize(particles * cc, NONE);
-        found.clear();
-        found.resize(particles, false);
+        let scratch = &mut self.slot_scratch;
+        scratch.pairs.clear();
+        scratch
+            .pairs
+            .extend(pairs.map(|(i, j)| [i as u32, j as u32]));
+        let pairs = &scratch.pairs;
+        // Each particle's contacts as `2 k + side` (its side of pair `k`), by particle.
+        let start = &mut scratch.start;
+        start.clear();
+        start.resize(particles + 1, 0);
+        for pair in pairs {
+            for &i in pair {
+                start[i as usize + 1] += 1;
+            }
+        }
+        for i in 0..particles {
+            start[i + 1] += start[i];
+        }
+        let incident = &mut scratch.incident;
+        incident.clear();
+        incident.resize(2 * pairs.len(), 0);
+        let fill = &mut scratch.fill;
+        fill.clear();
+        fill.extend_from_slice(&start[..particles]);
+        for (k, pair) in pairs.iter().enumerate() {
+            for (side, &i) in pair.iter().enumerate() {
+                incident[fill[i as usize] as usize] = (2 * k + side) as u32;
+                fill[i as usize] += 1;
+            }
+        }
+        let at = &mut scratch.at;
+        at.resize(self.ndof, NONE);
         let mut slots = std::mem::take(&mut self.slots);
         slots.clear();
-        for (i, j) in pairs {
-            let base = slots.len();
-            slots.resize(base + w * w, NONE);
-            let pa = [i, j];
-            for a in 0..2 {
-                let k = pa[a];
-                if !found[k] {
-                    found[k] = true;
-                    for q in 0..c {
-                        let mut hint = usize::MAX;
-                        for p in 0..c {
-                            own[k * cc + p * c + q] =
-                                slot(dofs.get(k, p), dofs.get(k, q), &mut hint);
-                        }
-                    }
-                }
-                for p in 0..c {
-                    for q in 0..c {
-                        slots[base + (a * c + p) * w + a * c + q] = own[pa[a] * cc + p * c + q];
-                    }
-                }
+        slots.resize(pairs.len() * w * w, NONE);
+        for b in 0..particles {
+            let mine = &incident[start[b] as usize..start[b + 1] as usize];
+            if mine.is_empty() {
+                continue;
             }
-            for (a, b) in [(0, 1), (1, 0)] {
-                for q in 0..c {
-                    let mut hint = usize::MAX;
+            for q in 0..c {
+                let col = dofs.get(b, q);
+                if let Dof::Free(col) = col {
+                    let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
+                    for (k, &r) in row_idx[s..e].iter().enumerate() {
+                        at[r] = (s + k) as u32;
+                    }
+                }
+                // The slot of entry (row dof, this column).
+                let slot = |row: Dof| -> u32 {
+                    match (row, col) {
+                        (Dof::Free(r), Dof::Free(cl)) if r >= cl => {
+                            debug_assert_eq!(row_idx[at[r as usize] as usize], r as usize);
+                            at[r as usize]
+                        }
+                        (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                        _ => NONE,
+                    }
+                };
+                for &e in mine {
+                    let (k, side) = (e as usize / 2, e as usize % 2);
+                    let other = pairs[k][1 - side] as usize;
+                    let base = k * w * w;
                     for p in 0..c {
-                        slots[base + (a * c + p) * w + b * c + q] =
-                            slot(dofs.get(pa[a], p), dofs.get(pa[b], q), &mut hint);
+                        // Row p of this particle's own block, and of the other's block with it.
+                        slots[base + (side * c + p) * w + side * c + q] = slot(dofs.get(b, p));
+                        slots[base + ((1 - side) * c + p) * w + side * c + q] =
+                            slot(dofs.get(other, p));
                     }
                 }
             }
         }
         self.slots = slots;
-        self.own_slots = (own, found);
     }
 
     /// Adds contact `k`'s block (row-major, `(2 comps)^2` entries, [`super::block`])
