@@ -20,7 +20,7 @@ const LEAF: usize = 16;
 /// The cut positions tried at each split, as quantiles of the particles along the axis
 /// (ties go to the earlier: the median first). On the 4,000-sphere packing of the 3D
 /// experiment the vertex-cover separators take the factorisation from 2.03e9 to 1.67e9
-/// flops at the median alone and to 1.61e9 with these five cuts (docs/performance.md).
+/// flops at the median alone and to 1.60e9 with these five cuts (docs/performance.md).
 const CUTS: [f64; 5] = [0.5, 0.46, 0.54, 0.42, 0.58];
 
 /// `u32::MAX`: no index.
