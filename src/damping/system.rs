@@ -61,13 +61,16 @@ pub(crate) const NONE: u32 = u32::MAX;
 pub(crate) const COUPLED: u32 = u32::MAX - 1;
 
 /// Scratch of [`SparseSystem::compute_slots`]: the contacts, each particle's contacts
-/// (`start`, `incident`, `fill`) and the slot of each row in the current column (`at`).
+/// (`start`, `incident`, `fill`), each unknown's particle columns (`owner_start`,
+/// `owners`) and the slot of each row in the current column (`at`).
 #[derive(Debug, Clone, Default)]
 struct SlotScratch {
     pairs: Vec<[u32; 2]>,
     start: Vec<u32>,
     incident: Vec<u32>,
     fill: Vec<u32>,
+    owner_start: Vec<u32>,
+    owners: Vec<u32>,
     at: Vec<u32>,
 }
 
@@ -311,10 +314,11 @@ impl SparseSystem {
     /// Where each contact's block entries go in `values` (or that they couple to a
     /// prescribed velocity, or drop out), for the contacts `pairs` in order.
     ///
-    /// Column by column, without a search: each particle's columns (one per unknown) are
-    /// scattered in turn into a row-to-slot map, from which its own block and the
-    /// blocks of every contact it has in that column are read (the binary searches per
-    /// entry this replaces were most of the step's bookkeeping at 1e5 spheres). The
+    /// Column by column, without a search: each unknown's column is scattered once into a
+    /// row-to-slot map, from which the entries of every particle column it is (one, or
+    /// every particle of a rigid group for the group's shared unknown) are read: the
+    /// particle's own block and the blocks of each contact it has (the binary searches
+    /// per entry this replaces were most of the step's bookkeeping at 1e5 spheres). The
     /// pattern holds every contact's pairs, so each entry read is one the column has just
     /// written.
     pub fn compute_slots(&mut self, dofs: &DofMap, pairs: impl Iterator<Item = (usize, usize)>) {
@@ -355,45 +359,86 @@ impl SparseSystem {
                 fill[i as usize] += 1;
             }
         }
+        // The particle columns (`b c + q`) of each free unknown, by unknown: one each, or
+        // every particle of a rigid group for the group's shared unknown, whose column is
+        // then scattered once.
+        let nd = self.ndof;
+        let owner_start = &mut scratch.owner_start;
+        owner_start.clear();
+        owner_start.resize(nd + 1, 0);
+        for b in (0..particles).filter(|&b| start[b + 1] > start[b]) {
+            for q in 0..c {
+                if let Dof::Free(col) = dofs.get(b, q) {
+                    owner_start[col as usize + 1] += 1;
+                }
+            }
+        }
+        for col in 0..nd {
+            owner_start[col + 1] += owner_start[col];
+        }
+        let owners = &mut scratch.owners;
+        owners.clear();
+        owners.resize(owner_start[nd] as usize, 0);
+        fill.clear();
+        fill.extend_from_slice(&owner_start[..nd]);
+        for b in (0..particles).filter(|&b| start[b + 1] > start[b]) {
+            for q in 0..c {
+                if let Dof::Free(col) = dofs.get(b, q) {
+                    owners[fill[col as usize] as usize] = (b * c + q) as u32;
+                    fill[col as usize] += 1;
+                }
+            }
+        }
         let at = &mut scratch.at;
-        at.resize(self.ndof, NONE);
+        at.resize(nd, NONE);
         let mut slots = std::mem::take(&mut self.slots);
         slots.clear();
         slots.resize(pairs.len() * w * w, NONE);
-        for b in 0..particles {
-            let mine = &incident[start[b] as usize..start[b + 1] as usize];
+        // Column q of particle b's contacts, its unknown `col`, with `at` holding the
+        // column's slots when `col` is free.
+        let column = |slots: &mut [u32], at: &[u32], b: usize, q: usize, col: Dof| {
+            // The slot of entry (row dof, this column).
+            let slot = |row: Dof| -> u32 {
+                match (row, col) {
+                    (Dof::Free(r), Dof::Free(cl)) if r >= cl => {
+                        debug_assert_eq!(row_idx[at[r as usize] as usize], r as usize);
+                        at[r as usize]
+                    }
+                    (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+                    _ => NONE,
+                }
+            };
+            for &e in &incident[start[b] as usize..start[b + 1] as usize] {
+                let (k, side) = (e as usize / 2, e as usize % 2);
+                let other = pairs[k][1 - side] as usize;
+                let base = k * w * w;
+                for p in 0..c {
+                    // Row p of this particle's own block, and of the other's block with it.
+                    slots[base + (side * c + p) * w + side * c + q] = slot(dofs.get(b, p));
+                    slots[base + ((1 - side) * c + p) * w + side * c + q] =
+                        slot(dofs.get(other, p));
+                }
+            }
+        };
+        for col in 0..nd {
+            let mine = &owners[owner_start[col] as usize..owner_start[col + 1] as usize];
             if mine.is_empty() {
                 continue;
             }
+            let (s, e) = (col_ptr[col], col_ptr[col + 1]);
+            for (k, &r) in row_idx[s..e].iter().enumerate() {
+                at[r] = (s + k) as u32;
+            }
+            for &bq in mine {
+                let (b, q) = (bq as usize / c, bq as usize % c);
+                column(&mut slots, at, b, q, Dof::Free(col as u32));
+            }
+        }
+        // Prescribed columns: couplings to the right-hand side (no slot to look up).
+        for b in (0..particles).filter(|&b| start[b + 1] > start[b]) {
             for q in 0..c {
-                let col = dofs.get(b, q);
-                if let Dof::Free(col) = col {
-                    let (s, e) = (col_ptr[col as usize], col_ptr[col as usize + 1]);
-                    for (k, &r) in row_idx[s..e].iter().enumerate() {
-                        at[r] = (s + k) as u32;
-                    }
-                }
-                // The slot of entry (row dof, this column).
-                let slot = |row: Dof| -> u32 {
-                    match (row, col) {
-                        (Dof::Free(r), Dof::Free(cl)) if r >= cl => {
-                            debug_assert_eq!(row_idx[at[r as usize] as usize], r as usize);
-                            at[r as usize]
-                        }
-                        (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
-                        _ => NONE,
-                    }
-                };
-                for &e in mine {
-                    let (k, side) = (e as usize / 2, e as usize % 2);
-                    let other = pairs[k][1 - side] as usize;
-                    let base = k * w * w;
-                    for p in 0..c {
-                        // Row p of this particle's own block, and of the other's block with it.
-                        slots[base + (side * c + p) * w + side * c + q] = slot(dofs.get(b, p));
-                        slots[base + ((1 - side) * c + p) * w + side * c + q] =
-                            slot(dofs.get(other, p));
-                    }
+                if let col @ Dof::Fixed(_) = dofs.get(b, q) {
+                    column(&mut slots, at, b, q, col);
                 }
             }
         }
