@@ -336,59 +336,33 @@ impl SparseSystem {
             .extend(pairs.map(|(i, j)| [i as u32, j as u32]));
         let pairs = &scratch.pairs;
         // Each particle's contacts as `2 k + side` (its side of pair `k`), by particle.
-        let start = &mut scratch.start;
-        start.clear();
-        start.resize(particles + 1, 0);
-        for pair in pairs {
-            for &i in pair {
-                start[i as usize + 1] += 1;
-            }
-        }
-        for i in 0..particles {
-            start[i + 1] += start[i];
-        }
-        let incident = &mut scratch.incident;
-        incident.clear();
-        incident.resize(2 * pairs.len(), 0);
-        let fill = &mut scratch.fill;
-        fill.clear();
-        fill.extend_from_slice(&start[..particles]);
-        for (k, pair) in pairs.iter().enumerate() {
-            for (side, &i) in pair.iter().enumerate() {
-                incident[fill[i as usize] as usize] = (2 * k + side) as u32;
-                fill[i as usize] += 1;
-            }
-        }
+        let contacts_of = |k: usize| {
+            pairs[k]
+                .iter()
+                .enumerate()
+                .map(move |(side, &i)| (i as usize, (2 * k + side) as u32))
+        };
+        let (start, incident) = (&mut scratch.start, &mut scratch.incident);
+        bucket(
+            particles,
+            (0..pairs.len()).flat_map(contacts_of),
+            start,
+            incident,
+            &mut scratch.fill,
+        );
         // The particle columns (`b c + q`) of each free unknown, by unknown: one each, or
         // every particle of a rigid group for the group's shared unknown, whose column is
         // then scattered once.
         let nd = self.ndof;
-        let owner_start = &mut scratch.owner_start;
-        owner_start.clear();
-        owner_start.resize(nd + 1, 0);
-        for b in (0..particles).filter(|&b| start[b + 1] > start[b]) {
-            for q in 0..c {
-                if let Dof::Free(col) = dofs.get(b, q) {
-                    owner_start[col as usize + 1] += 1;
-                }
-            }
-        }
-        for col in 0..nd {
-            owner_start[col + 1] += owner_start[col];
-        }
-        let owners = &mut scratch.owners;
-        owners.clear();
-        owners.resize(owner_start[nd] as usize, 0);
-        fill.clear();
-        fill.extend_from_slice(&owner_start[..nd]);
-        for b in (0..particles).filter(|&b| start[b + 1] > start[b]) {
-            for q in 0..c {
-                if let Dof::Free(col) = dofs.get(b, q) {
-                    owners[fill[col as usize] as usize] = (b * c + q) as u32;
-                    fill[col as usize] += 1;
-                }
-            }
-        }
+        let free_columns = (0..particles)
+            .filter(|&b| start[b + 1] > start[b])
+            .flat_map(|b| (0..c).map(move |q| (b, q)))
+            .filter_map(|(b, q)| match dofs.get(b, q) {
+                Dof::Free(col) => Some((col as usize, (b * c + q) as u32)),
+                Dof::Fixed(_) => None,
+            });
+        let (owner_start, owners) = (&mut scratch.owner_start, &mut scratch.owners);
+        bucket(nd, free_columns, owner_start, owners, &mut scratch.fill);
         let at = &mut scratch.at;
         at.resize(nd, NONE);
         let mut slots = std::mem::take(&mut self.slots);
@@ -736,6 +710,34 @@ impl SparseSystem {
         self.warm = x;
         self.stats.iterative_solves += 1;
         Ok(())
+    }
+}
+
+/// Groups `items` `(key, value)` by key (`key < keys`), keeping their order within a
+/// key: key `k`'s values are `out[start[k]..start[k + 1]]` (a counting sort; `fill` is
+/// scratch).
+fn bucket(
+    keys: usize,
+    items: impl Iterator<Item = (usize, u32)> + Clone,
+    start: &mut Vec<u32>,
+    out: &mut Vec<u32>,
+    fill: &mut Vec<u32>,
+) {
+    start.clear();
+    start.resize(keys + 1, 0);
+    for (k, _) in items.clone() {
+        start[k + 1] += 1;
+    }
+    for k in 0..keys {
+        start[k + 1] += start[k];
+    }
+    out.clear();
+    out.resize(start[keys] as usize, 0);
+    fill.clear();
+    fill.extend_from_slice(&start[..keys]);
+    for (k, v) in items {
+        out[fill[k] as usize] = v;
+        fill[k] += 1;
     }
 }
 
