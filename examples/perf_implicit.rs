@@ -61,7 +61,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         }
     };
     println!(
-        "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10} {:>10} {:>10}",
+        "{:>9} {:>9} {:>10} {:>10} {:>12} {:>10} {:>10} {:>11} {:>10} {:>10} {:>10} {:>10}",
         "N",
         "unknowns",
         "nonzeros",
@@ -72,7 +72,8 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         "per step",
         "solve",
         "assemble",
-        "CG / step"
+        "CG / step",
+        "kappa"
     );
     for &n in &sizes {
         let t = Instant::now();
@@ -122,7 +123,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             let s = sim.solver_stats().expect("implicit");
             let steps = steps as f64;
             println!(
-                "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0}",
+                "{n:>9} {:>9} {:>10} {:>10} {:>12} {:>9.3}s {:>9.3}s {:>10.3}s {:>9.3}s {:>9.3}s {:>10.0} {:>10.3e}",
                 s.unknowns,
                 s.nonzeros,
                 ["Cholesky", "CG", "AMG-CG", "reuse"][method as usize],
@@ -132,7 +133,8 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                 per_step,
                 (s.solve_s + s.numeric_s - s1.solve_s - s1.numeric_s) / steps,
                 (s.assemble_s - s1.assemble_s) / steps,
-                (s.cg_iterations - s1.cg_iterations) as f64 / steps
+                (s.cg_iterations - s1.cg_iterations) as f64 / steps,
+                s.cg_condition
             );
             if method == 3 {
                 println!(

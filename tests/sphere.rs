@@ -1095,10 +1095,14 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         let s = sim.solver_stats().unwrap();
         assert!(s.unknowns > 4096 && s.iterative_solves == 4, "{s:?}");
         assert_eq!(s.multigrid_levels >= 2, multigrid, "{s:?}");
+        // The last solve's condition estimate: a real number above 1, the same bits on
+        // any thread count (it comes from the iteration's coefficients).
+        assert!(s.cg_condition > 1.0 && s.cg_condition.is_finite(), "{s:?}");
         (
             bits(sim.particles().positions()),
             bits(sim.particles().velocities()),
             s.cg_iterations,
+            s.cg_condition.to_bits(),
         )
     };
     for tangential in [false, true] {

@@ -853,9 +853,8 @@ mod tests {
         }
         let mut work = Default::default();
         let (mut x_j, mut x_m) = (vec![0.0; n], vec![0.0; n]);
-        let (it_j, ok_j) =
-            preconditioned_cg(&op, None, None, &rhs, &mut x_j, 1e-10, 10_000, &mut work);
-        let (it_m, ok_m) = preconditioned_cg(
+        let jacobi = preconditioned_cg(&op, None, None, &rhs, &mut x_j, 1e-10, 10_000, &mut work);
+        let multigrid = preconditioned_cg(
             &op,
             Some(&mut mg),
             None,
@@ -865,10 +864,16 @@ mod tests {
             10_000,
             &mut work,
         );
-        assert!(ok_j && ok_m);
+        let (it_j, it_m) = (jacobi.iterations, multigrid.iterations);
+        assert!(jacobi.converged && multigrid.converged);
         assert!(
             2 * it_m < it_j,
             "multigrid {it_m}, block Jacobi {it_j} iterations"
+        );
+        // Fewer iterations because a smaller condition number (the Lanczos estimates).
+        assert!(
+            multigrid.condition > 1.0 && 4.0 * multigrid.condition < jacobi.condition,
+            "{multigrid:?} against {jacobi:?}"
         );
         let norm = x_j.iter().map(|v| v * v).sum::<f64>().sqrt();
         let diff = x_j

@@ -667,14 +667,52 @@ fn add2(v: Vec<(f64, f64)>) -> (f64, f64) {
         .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
 }
 
+/// What a conjugate-gradient solve did ([`preconditioned_cg`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CgOutcome {
+    /// Iterations run.
+    pub iterations: usize,
+    /// Whether `|b - A x| <= tol |b|` was reached within the budget.
+    pub converged: bool,
+    /// Lanczos estimate of the preconditioned condition number `kappa(M^-1 A)` from the
+    /// iteration's coefficients ([`lanczos_condition`]; 0 without an iteration).
+    pub condition: f64,
+}
+
 /// Preconditioned conjugate gradients for `A x = b` on `op` (refreshed with the current
 /// values): block Jacobi, or one V-cycle of `mg` (set up for these values) per
 /// iteration. `x_old` holds the starting guess on entry and the solution on return (both
-/// in the assembled numbering). `work` is reused scratch. Returns the iterations and
-/// whether `|b - A x| <= tol |b|` was reached within `max_iter`. The same bits on any
-/// number of threads.
+/// in the assembled numbering). `work` is reused scratch (the last two vectors keep the
+/// step lengths `alpha` and the ratios `beta` for the condition estimate). Returns the
+/// iterations, whether `|b - A x| <= tol |b|` was reached within `max_iter`, and the
+/// condition estimate. The same bits on any number of threads.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn preconditioned_cg(
+    op: &CgOperator,
+    mg: Option<&mut super::amg::Multigrid>,
+    pool: Option<&rayon::ThreadPool>,
+    b_old: &[f64],
+    x_old: &mut [f64],
+    tol: f64,
+    max_iter: usize,
+    work: &mut [Vec<f64>; 8],
+) -> CgOutcome {
+    let [vectors @ .., alphas, betas] = work;
+    alphas.clear();
+    betas.clear();
+    let (iterations, converged) = cg_iterations(
+        op, mg, pool, b_old, x_old, tol, max_iter, vectors, alphas, betas,
+    );
+    CgOutcome {
+        iterations,
+        converged,
+        condition: lanczos_condition(alphas, betas),
+    }
+}
+
+/// The iterations of [`preconditioned_cg`], recording each `alpha` and `beta`.
+#[allow(clippy::too_many_arguments)]
+fn cg_iterations(
     op: &CgOperator,
     mut mg: Option<&mut super::amg::Multigrid>,
     pool: Option<&rayon::ThreadPool>,
@@ -683,6 +721,8 @@ pub(crate) fn preconditioned_cg(
     tol: f64,
     max_iter: usize,
     work: &mut [Vec<f64>; 6],
+    alphas: &mut Vec<f64>,
+    betas: &mut Vec<f64>,
 ) -> (usize, bool) {
     let n = op.len();
     let view = op.view();
@@ -757,6 +797,7 @@ pub(crate) fn preconditioned_cg(
             return (it, false);
         }
         let alpha = rz / pq;
+        alphas.push(alpha);
         let (pr, qr): (&[f64], &[f64]) = (p, q);
         let items: Vec<_> = split(x, bd)
             .into_iter()
@@ -792,6 +833,7 @@ pub(crate) fn preconditioned_cg(
             return (it, false);
         }
         let beta = rz_new / rz;
+        betas.push(beta);
         rz = rz_new;
         let zr: &[f64] = z;
         each(pool, split(p, bd), |c, ps| {
@@ -804,9 +846,157 @@ pub(crate) fn preconditioned_cg(
     (max_iter, false)
 }
 
+/// The extreme eigenvalues' ratio of the Lanczos tridiagonal matrix of a conjugate-gradient
+/// run with step lengths `alphas` and ratios `betas` (`beta_j = (r_(j+1) . z_(j+1)) / (r_j
+/// . z_j)`): diagonal `1 / alpha_0` and `1 / alpha_j + beta_(j-1) / alpha_(j-1)`,
+/// off-diagonal `sqrt(beta_j) / alpha_j` (Saad, *Iterative methods for sparse linear
+/// systems*, section 6.7.3). Its eigenvalues (Ritz values) lie inside the spectrum of
+/// `M^-1 A` and converge to its extremes first, so the ratio is a lower bound of
+/// `kappa(M^-1 A)` that tightens with the iterations; 0 without an iteration.
+pub(crate) fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
+    let k = alphas.len();
+    if k == 0
+        || alphas
+            .iter()
+            .chain(betas)
+            .any(|v| !(v.is_finite() && *v > 0.0))
+    {
+        return 0.0;
+    }
+    let diag: Vec<f64> = (0..k)
+        .map(|j| {
+            let prev = if j == 0 || j > betas.len() {
+                0.0
+            } else {
+                betas[j - 1] / alphas[j - 1]
+            };
+            1.0 / alphas[j] + prev
+        })
+        .collect();
+    let off: Vec<f64> = (0..k - 1)
+        .map(|j| betas.get(j).map_or(0.0, |b| b.sqrt() / alphas[j]))
+        .collect();
+    let (lo, hi) = tridiagonal_extremes(&diag, &off);
+    if lo > 0.0 {
+        hi / lo
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Smallest and largest eigenvalue of the symmetric tridiagonal matrix with diagonal
+/// `d` and off-diagonal `e` (`e.len() = d.len() - 1`), by bisection on the Sturm count
+/// (the negative pivots of `T - x I = L D L^T`) inside the Gershgorin interval, each to a
+/// relative `1e-12` of itself.
+fn tridiagonal_extremes(d: &[f64], e: &[f64]) -> (f64, f64) {
+    let n = d.len();
+    let radius = |i: usize| {
+        let left = if i > 0 { e[i - 1].abs() } else { 0.0 };
+        let right = if i + 1 < n { e[i].abs() } else { 0.0 };
+        left + right
+    };
+    let lo0 = (0..n)
+        .map(|i| d[i] - radius(i))
+        .fold(f64::INFINITY, f64::min);
+    let hi0 = (0..n)
+        .map(|i| d[i] + radius(i))
+        .fold(f64::NEG_INFINITY, f64::max);
+    let width = (hi0 - lo0).max(f64::MIN_POSITIVE);
+    // Eigenvalues below x.
+    let below = |x: f64| {
+        let mut count = 0;
+        let mut q = 1.0;
+        for i in 0..n {
+            let coupling = if i > 0 { e[i - 1] * e[i - 1] / q } else { 0.0 };
+            q = d[i] - x - coupling;
+            if q == 0.0 {
+                q = -f64::EPSILON * width;
+            }
+            if q < 0.0 {
+                count += 1;
+            }
+        }
+        count
+    };
+    // The `m`-th eigenvalue (1-based): the least x with `below(x) >= m`.
+    let nth = |m: usize| {
+        let (mut a, mut b) = (lo0, hi0);
+        while b - a > 1e-12 * a.abs().max(b.abs()) {
+            let mid = 0.5 * (a + b);
+            if mid <= a || mid >= b {
+                break;
+            }
+            if below(mid) >= m {
+                b = mid;
+            } else {
+                a = mid;
+            }
+        }
+        0.5 * (a + b)
+    };
+    (nth(1), nth(n))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The condition estimate from the conjugate-gradient coefficients against the known
+    /// spectrum of a chain: `C = tridiag(-1, 2, -1)` of `n` particles (each of its three
+    /// components alike), whose block-Jacobi preconditioned eigenvalues are
+    /// `1 - cos(k pi / (n + 1))`, `k = 1..n`.
+    #[test]
+    fn condition_estimate_matches_a_chains_spectrum() {
+        let n = 30;
+        let nd = 3 * n;
+        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
+        for j in 0..nd {
+            rows.push(j);
+            vals.push(2.0);
+            if j + 3 < nd {
+                rows.push(j + 3);
+                vals.push(-1.0);
+            }
+            col_ptr.push(rows.len());
+        }
+        let fwd: Vec<usize> = (0..nd).collect();
+        let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
+        let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
+        assert!(op.refresh(&vals, false));
+        let theta = std::f64::consts::PI / (n + 1) as f64;
+        let exact = (1.0 + theta.cos()) / (1.0 - theta.cos());
+        let mut s = 3u64;
+        let b: Vec<f64> = (0..nd)
+            .map(|_| {
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let mut work = Default::default();
+        // A full run: the Lanczos matrix carries every distinct eigenvalue (n of them).
+        let mut x = vec![0.0; nd];
+        let full = preconditioned_cg(&op, None, None, &b, &mut x, 1e-13, 1000, &mut work);
+        assert!(full.converged && full.iterations >= n / 2, "{full:?}");
+        assert!(
+            (full.condition - exact).abs() <= 1e-8 * exact,
+            "{} against {exact}",
+            full.condition
+        );
+        // A short run: its Ritz values lie inside the spectrum, a lower bound.
+        let mut x = vec![0.0; nd];
+        let short = preconditioned_cg(&op, None, None, &b, &mut x, 1e-13, 5, &mut work);
+        assert!(!short.converged && short.iterations == 5);
+        assert!(
+            short.condition > 1.0 && short.condition < exact,
+            "{} against {exact}",
+            short.condition
+        );
+        // No iteration allowed, no estimate.
+        let none = preconditioned_cg(&op, None, None, &b, &mut x.clone(), 1e-13, 0, &mut work);
+        assert_eq!((none.iterations, none.condition), (0, 0.0));
+    }
 
     /// The operator keeps only the pattern's nonzero entries, and its product has the bits
     /// of the product over the whole pattern (zeros included, in the same column order).

@@ -51,6 +51,14 @@ pub struct SolverStats {
     pub multigrid_setup_s: f64,
     /// Levels of the last multigrid hierarchy (0 without it).
     pub multigrid_levels: usize,
+    /// The iterative solver's estimate of the preconditioned condition number
+    /// `kappa(M^-1 C)` at its last solve (dimensionless; 0 before any iteration), from the
+    /// Lanczos tridiagonal matrix of its conjugate-gradient coefficients: a lower bound
+    /// that tightens with the iterations (the extreme Ritz values converge first). The
+    /// iterations to a relative residual `tol` grow like `sqrt(kappa) ln(2 / tol) / 2`,
+    /// so it tells a slow solve's cause (a nearly floppy or large specimen) from a
+    /// poor starting guess.
+    pub cg_condition: f64,
 }
 
 /// Entry of a contact block that is not stored (upper triangle, or prescribed on both
@@ -118,7 +126,7 @@ pub(crate) struct SparseSystem {
     /// The iterative solver's operator (full rows, nested-dissection numbering, block
     /// preconditioner) and scratch.
     cg_op: Option<super::pcg::CgOperator>,
-    pcg: [Vec<f64>; 6],
+    pcg: [Vec<f64>; 8],
     /// Scratch of `compute_slots`.
     slot_scratch: SlotScratch,
     /// Precondition the iterative solver by smoothed-aggregation multigrid (else block
@@ -686,7 +694,7 @@ impl SparseSystem {
             }
             _ => None,
         };
-        let (iters, ok) = super::pcg::preconditioned_cg(
+        let outcome = super::pcg::preconditioned_cg(
             op,
             mg,
             self.pool.as_deref(),
@@ -697,12 +705,13 @@ impl SparseSystem {
             &mut self.pcg,
         );
         self.stats.solve_s += t.elapsed().as_secs_f64();
-        self.stats.cg_iterations += iters as u64;
-        if !ok || !x.iter().all(|v| v.is_finite()) {
+        self.stats.cg_iterations += outcome.iterations as u64;
+        self.stats.cg_condition = outcome.condition;
+        if !outcome.converged || !x.iter().all(|v| v.is_finite()) {
             // No warm start from a failed solve.
             return Err(Error::NotConverged {
                 what: "conjugate-gradient damping solve",
-                iterations: iters,
+                iterations: outcome.iterations,
                 tolerance: tol,
             });
         }
