@@ -4,6 +4,12 @@
 //!
 //! `cargo run --release --example perf_implicit [-- big] [reuse]`
 //!
+//! `cargo run --release --example perf_implicit -- bandwidth [threads=T]`: this machine's
+//! memory bandwidth (a STREAM-like triad `a = b + 3 c` and a dot product `b . c` over
+//! arrays of 160 MB, five times the 32 MB cache of the development machine; the best of
+//! eight passes on `T` threads, default 1 and 2), the floor under an iteration of conjugate
+//! gradients, which streams its matrix once per product.
+//!
 //! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T] [steps=K]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
@@ -154,10 +160,62 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
     Ok(())
 }
 
+/// The `bandwidth` mode (module docs).
+fn bandwidth(args: &[String]) {
+    use rayon::prelude::*;
+    const N: usize = 20_000_000;
+    const PIECE: usize = 1 << 16;
+    let threads: Vec<usize> = match args
+        .iter()
+        .find_map(|a| a.strip_prefix("threads=").and_then(|t| t.parse().ok()))
+    {
+        Some(t) => vec![t],
+        None => vec![1, 2],
+    };
+    let (b, c) = (vec![1.0f64; N], vec![2.0f64; N]);
+    let mut a = vec![0.0f64; N];
+    for t in threads {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .expect("a thread pool");
+        let (mut triad, mut read) = (0.0f64, 0.0f64);
+        for _ in 0..8 {
+            let t0 = Instant::now();
+            pool.install(|| {
+                a.par_chunks_mut(PIECE)
+                    .zip(b.par_chunks(PIECE))
+                    .zip(c.par_chunks(PIECE))
+                    .for_each(|((a, b), c)| {
+                        for ((a, b), c) in a.iter_mut().zip(b).zip(c) {
+                            *a = b + 3.0 * c;
+                        }
+                    })
+            });
+            triad = triad.max(24.0 * N as f64 / t0.elapsed().as_secs_f64() / 1e9);
+            let t0 = Instant::now();
+            let dot: f64 = pool.install(|| {
+                b.par_chunks(PIECE)
+                    .zip(c.par_chunks(PIECE))
+                    .map(|(b, c)| b.iter().zip(c).map(|(x, y)| x * y).sum::<f64>())
+                    .sum()
+            });
+            read = read.max(16.0 * N as f64 / t0.elapsed().as_secs_f64() / 1e9);
+            assert_eq!(dot, 2.0 * N as f64);
+        }
+        assert!(a.iter().all(|&v| v == 7.0));
+        println!("threads {t}: triad {triad:.1} GB/s, dot product (read only) {read:.1} GB/s");
+    }
+}
+
 fn main() -> viscodem::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.first().map(String::as_str) == Some("3d") {
         return main_3d(&args[1..]);
+    }
+    if args.first().map(String::as_str) == Some("bandwidth") {
+        bandwidth(&args[1..]);
+        return Ok(());
     }
     let big = std::env::args().any(|a| a == "big");
     // `reuse`: conjugate gradients preconditioned by the last factor between refactorisations.
