@@ -68,12 +68,16 @@ pub(crate) const NONE: u32 = u32::MAX;
 /// the right-hand side.
 pub(crate) const COUPLED: u32 = u32::MAX - 1;
 
-/// Scratch of [`SparseSystem::compute_slots`]: the contacts, each particle's contacts
+/// Scratch of [`SparseSystem::compute_slots`]: the contacts (the pairs the slots are
+/// for, while `valid`; `next` the incoming ones of [`SparseSystem::update_slots`]), each
+/// particle's contacts
 /// (`start`, `incident`, `fill`), each unknown's particle columns (`owner_start`,
 /// `owners`) and the slot of each row in the current column (`at`).
 #[derive(Debug, Clone, Default)]
 struct SlotScratch {
     pairs: Vec<[u32; 2]>,
+    next: Vec<[u32; 2]>,
+    valid: bool,
     start: Vec<u32>,
     incident: Vec<u32>,
     fill: Vec<u32>,
@@ -189,6 +193,7 @@ impl SparseSystem {
     ) -> Result<()> {
         let nd = dofs.ndof;
         let w = 2 * dofs.comps;
+        self.slot_scratch.valid = false;
         let mut entries: Vec<(u32, u32)> = (0..nd as u32).map(|d| (d, d)).collect();
         for &(i, j) in pairs {
             for e in 0..w * w {
@@ -425,6 +430,68 @@ impl SparseSystem {
             }
         }
         self.slots = slots;
+        self.slot_scratch.valid = true;
+    }
+
+    /// The slot of entry `e` of the block of particle pair `(i, j)` by a search of its
+    /// column ([`Self::compute_slots`]'s result for one entry); `None` when the pattern
+    /// does not hold it.
+    fn search_slot(&self, dofs: &DofMap, (i, j): (usize, usize), e: usize) -> Option<u32> {
+        let sym = self.symbolic.as_ref()?;
+        Some(match entry(dofs, i, j, e) {
+            (Dof::Free(r), Dof::Free(col)) if r >= col => {
+                let (s, t) = (sym.col_ptr()[col as usize], sym.col_ptr()[col as usize + 1]);
+                (s + sym.row_idx()[s..t].binary_search(&(r as usize)).ok()?) as u32
+            }
+            (Dof::Free(_), Dof::Fixed(_)) => COUPLED,
+            _ => NONE,
+        })
+    }
+
+    /// Brings the slots up to date after the contacts changed and the pattern did not
+    /// (the same slots as [`Self::compute_slots`]): a contact whose pair is the one the
+    /// slots had at its index keeps them, the others (formed, or moved by a removal that
+    /// swapped the last contact in) are searched entry by entry. When more than an eighth
+    /// of the contacts changed, or the slots are not for this pattern, all are recomputed.
+    /// Returns false when a contact is outside the pattern (the slots are then invalid).
+    pub fn update_slots(
+        &mut self,
+        dofs: &DofMap,
+        pairs: impl Iterator<Item = (usize, usize)>,
+    ) -> bool {
+        let mut next = std::mem::take(&mut self.slot_scratch.next);
+        next.clear();
+        next.extend(pairs.map(|(i, j)| [i as u32, j as u32]));
+        let old = &self.slot_scratch.pairs;
+        let changed = next
+            .iter()
+            .enumerate()
+            .filter(|&(k, p)| old.get(k) != Some(p))
+            .count();
+        if !self.slot_scratch.valid || 8 * changed > next.len() {
+            self.compute_slots(dofs, next.iter().map(|p| (p[0] as usize, p[1] as usize)));
+            self.slot_scratch.next = next;
+            return true;
+        }
+        let ww = 4 * dofs.comps * dofs.comps;
+        let mut slots = std::mem::take(&mut self.slots);
+        slots.resize(next.len() * ww, NONE);
+        let mut found = true;
+        for (k, p) in next.iter().enumerate() {
+            if old.get(k) == Some(p) {
+                continue;
+            }
+            for e in 0..ww {
+                match self.search_slot(dofs, (p[0] as usize, p[1] as usize), e) {
+                    Some(slot) => slots[k * ww + e] = slot,
+                    None => found = false,
+                }
+            }
+        }
+        self.slots = slots;
+        self.slot_scratch.next = std::mem::replace(&mut self.slot_scratch.pairs, next);
+        self.slot_scratch.valid = found;
+        found
     }
 
     /// Adds contact `k`'s block (row-major, `(2 comps)^2` entries, [`super::block`])
@@ -840,13 +907,10 @@ mod tests {
     use super::*;
     use glam::DVec2;
 
-    /// The slots found with the per-particle cache and the column hints are those of a
-    /// binary search for every entry, with prescribed, shared and spin components.
-    #[test]
-    fn slots_equal_a_search_per_entry() {
-        // Seven disks with spins: particle 0's y prescribed, particles 4 and 5 sharing
-        // their x (a platen), particle 3's spin prescribed, particle 6 without pairs
-        // (only its diagonal is in the pattern).
+    /// Seven disks with spins: particle 0's y prescribed, particles 4 and 5 sharing their
+    /// x (a platen), particle 3's spin prescribed, particle 6 without pairs (only its
+    /// diagonal is in the pattern); the system built over its pairs.
+    fn seven_disks() -> (DofMap, SparseSystem) {
         let mut dofs = DofMap {
             comps: 3,
             dim: 2,
@@ -877,6 +941,14 @@ mod tests {
             .collect();
         let mut sys = SparseSystem::default();
         sys.build(&dofs, &pairs, OrderingPolicy::Amd, &x).unwrap();
+        (dofs, sys)
+    }
+
+    /// The slots found by scattering columns are those of a binary search for every
+    /// entry, with prescribed, shared and spin components.
+    #[test]
+    fn slots_equal_a_search_per_entry() {
+        let (dofs, mut sys) = seven_disks();
         let contacts = [(1, 0), (2, 1), (3, 2), (4, 3), (5, 4), (0, 5), (4, 1)];
         sys.compute_slots(&dofs, contacts.iter().copied());
         let sym = sys.symbolic.as_ref().unwrap();
@@ -896,5 +968,48 @@ mod tests {
         }
         assert_eq!(sys.slots, expected);
         assert!(sys.slots.contains(&COUPLED) && sys.slots.contains(&NONE));
+    }
+
+    /// Updating the slots after contacts formed and broke gives the slots computed afresh,
+    /// by the per-contact search for a few changes and by the full computation for many;
+    /// a contact outside the pattern is reported.
+    #[test]
+    fn updated_slots_equal_fresh_ones() {
+        let (dofs, mut sys) = seven_disks();
+        let fresh = |contacts: &[(usize, usize)]| {
+            let (dofs, mut s) = seven_disks();
+            s.compute_slots(&dofs, contacts.iter().copied());
+            s.slots
+        };
+        let mut contacts = vec![
+            (1, 0),
+            (2, 1),
+            (3, 2),
+            (4, 3),
+            (5, 4),
+            (0, 5),
+            (4, 1),
+            (2, 1),
+            (3, 2),
+        ];
+        contacts.extend([(0, 1); 8]);
+        sys.compute_slots(&dofs, contacts.iter().copied());
+        // One contact breaks (the last swapped into its place), one forms: 2 of 17 changed.
+        contacts.swap_remove(2);
+        contacts.push((1, 4));
+        assert!(sys.update_slots(&dofs, contacts.iter().copied()));
+        assert_eq!(sys.slots, fresh(&contacts));
+        // Many change (more than an eighth): the full computation.
+        contacts.reverse();
+        contacts.truncate(12);
+        assert!(sys.update_slots(&dofs, contacts.iter().copied()));
+        assert_eq!(sys.slots, fresh(&contacts));
+        // Nothing changed.
+        assert!(sys.update_slots(&dofs, contacts.iter().copied()));
+        assert_eq!(sys.slots, fresh(&contacts));
+        // A pair the pattern does not hold: reported, and the slots no longer trusted.
+        contacts[0] = (2, 5);
+        assert!(!sys.update_slots(&dofs, contacts.iter().copied()));
+        assert!(!sys.slot_scratch.valid);
     }
 }

@@ -241,10 +241,11 @@ impl DampingSolver {
                 let (i, j) = (c.first()[k], c.second()[k]);
                 self.pattern_pairs.contains(&(i.min(j), i.max(j)))
             });
-            if !covered {
+            // A new pattern comes with its slots; else only the contacts that changed
+            // are looked up.
+            if !covered || !self.update_slots(sys) {
                 self.build_pattern(sys)?;
             }
-            self.compute_slots(sys);
             self.contact_key = Some(ckey);
         }
         let c = self.dofs.comps;
@@ -357,6 +358,16 @@ impl DampingSolver {
             &self.dofs,
             (0..c.len()).map(|k| (c.first()[k] as usize, c.second()[k] as usize)),
         );
+    }
+
+    /// [`SparseSystem::update_slots`] for the current contacts; false when one is outside
+    /// the pattern.
+    fn update_slots<S: Space>(&mut self, sys: &StepSystem<'_, S>) -> bool {
+        let c = sys.contacts;
+        self.sys.update_slots(
+            &self.dofs,
+            (0..c.len()).map(|k| (c.first()[k] as usize, c.second()[k] as usize)),
+        )
     }
 
     /// Assembles `mass_scale M + C` and the right-hand side
