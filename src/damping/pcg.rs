@@ -225,15 +225,26 @@ impl View<'_> {
             );
             let m = e - s;
             let inv = &self.block_inv[self.inv_at[k]..self.inv_at[k] + m * m];
-            for i in 0..m {
-                let mut acc = 0.0;
-                for j in 0..m {
-                    acc += inv[i * m + j] * r[s - r_off + j];
+            let (rb, zb) = (&r[s - r_off..e - r_off], &mut z[s - r0..e - r0]);
+            // Each row summed from zero in column order, as the general loop below does
+            // (the same bits): a sphere's 3 x 3 block written out.
+            let mut acc = [0.0; 6];
+            if let ([r0, r1, r2], [a0, a1, a2, a3, a4, a5, a6, a7, a8]) = (rb, inv) {
+                acc[0] = 0.0 + a0 * r0 + a1 * r1 + a2 * r2;
+                acc[1] = 0.0 + a3 * r0 + a4 * r1 + a5 * r2;
+                acc[2] = 0.0 + a6 * r0 + a7 * r1 + a8 * r2;
+            } else {
+                for (i, a) in acc[..m].iter_mut().enumerate() {
+                    for j in 0..m {
+                        *a += inv[i * m + j] * rb[j];
+                    }
                 }
+            }
+            for (zi, &a) in zb.iter_mut().zip(&acc[..m]) {
                 if add {
-                    z[s - r0 + i] += w * acc;
+                    *zi += w * a;
                 } else {
-                    z[s - r0 + i] = w * acc;
+                    *zi = w * a;
                 }
             }
         }
