@@ -709,16 +709,9 @@ fn dense_solve(l: &[f64], n: usize, x: &mut [f64]) {
 
 #[cfg(test)]
 mod tests {
+    use super::super::pcg::tests::lcg;
     use super::super::pcg::{preconditioned_cg, CgOperator};
     use super::*;
-
-    /// A deterministic uniform number in `[0, 1)`.
-    fn lcg(state: &mut u64) -> f64 {
-        *state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        (*state >> 11) as f64 / (1u64 << 53) as f64
-    }
 
     /// A jittered `g^3` grid of particles joined by normal dashpots to their 18 nearest
     /// grid neighbours (random `eta` in `[0.5, 1.5]`), the bottom layer held by a drag of

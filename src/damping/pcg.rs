@@ -949,8 +949,16 @@ fn tridiagonal_extremes(d: &[f64], e: &[f64]) -> (f64, f64) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
+
+    /// A deterministic uniform number in `[0, 1)` (the damping layer's tests).
+    pub(crate) fn lcg(state: &mut u64) -> f64 {
+        *state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
 
     /// The condition estimate from the conjugate-gradient coefficients against the known
     /// spectrum of a chain: `C = tridiag(-1, 2, -1)` of `n` particles (each of its three
@@ -977,14 +985,7 @@ mod tests {
         let theta = std::f64::consts::PI / (n + 1) as f64;
         let exact = (1.0 + theta.cos()) / (1.0 - theta.cos());
         let mut s = 3u64;
-        let b: Vec<f64> = (0..nd)
-            .map(|_| {
-                s = s
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-            })
-            .collect();
+        let b: Vec<f64> = (0..nd).map(|_| lcg(&mut s) - 0.5).collect();
         let mut work = Default::default();
         // A full run: the Lanczos matrix carries every distinct eigenvalue (n of them).
         let mut x = vec![0.0; nd];
@@ -1018,12 +1019,7 @@ mod tests {
         let nd = 12;
         let pairs = [(0usize, 1usize), (1, 2), (2, 3), (0, 3)];
         let mut s = 7u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = || lcg(&mut s);
         let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
         for j in 0..nd {
             let (bj, cj) = (j / 3, j % 3);
