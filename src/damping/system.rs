@@ -70,9 +70,8 @@ pub(crate) const COUPLED: u32 = u32::MAX - 1;
 
 /// Scratch of [`SparseSystem::compute_slots`]: the contacts (the pairs the slots are
 /// for, while `valid`; `next` the incoming ones of [`SparseSystem::update_slots`]), each
-/// particle's contacts
-/// (`start`, `incident`, `fill`), each unknown's particle columns (`owner_start`,
-/// `owners`) and the slot of each row in the current column (`at`).
+/// particle's contacts (`start`, `incident`, `fill`), each unknown's particle columns
+/// (`owner_start`, `owners`) and the slot of each row in the current column (`at`).
 #[derive(Debug, Clone, Default)]
 struct SlotScratch {
     pairs: Vec<[u32; 2]>,
