@@ -24,7 +24,10 @@
 //! one entry of the assembled lower triangle (refreshed every solve, the pattern only
 //! when the contacts change; a column whose entries in a block are all zero now, a pair
 //! of the pattern near contact but not in it, is left out: the same bits for a fifth
-//! fewer entries; compressed rows are built as well for the multigrid). Row products and
+//! fewer entries; compressed rows are built as well for the multigrid). A coupling of two
+//! spheres by one dashpot, `-eta_hat n n^T`, is kept as `w = sqrt(eta_hat) n` recovered
+//! from its assembled block (to the assembly's own rounding), its product `-w (w . v)`:
+//! at 1e5 spheres the block rows shrink from 77.5 to 34.5 MB. Row products and
 //! every reduction run over fixed chunks of [`CHUNK`] rows, the partial sums added in
 //! chunk order, so a solve gives the same bits on any number of threads (and serially).
 //! The iteration stops at the relative residual `|b - C x| <= tol |b|`. In the creeping
@@ -89,6 +92,14 @@ pub(crate) struct View<'a> {
 /// once per row: 8.4 instead of 12 bytes per entry of a 3 x 3 block, the product's memory
 /// traffic. Each row's sum still runs over its columns in order, and the zeros it gains
 /// add exact zeros (a sum from `+0` never reaches `-0`), so the products are the same bits.
+///
+/// A sphere's block row keeps each coupling to another sphere's three unknowns that is
+/// a single dashpot's `-eta_hat n n^T` (every such block of the normal-dashpot laws) as
+/// the vector `w = sqrt(eta_hat) n` instead of nine values: its product is `-w (w . v)`,
+/// 28 bytes instead of 84 per pair. `w` is recovered from the assembled block and kept
+/// only when `w w^T` reproduces it to `16 eps` of its largest entry (the rounding of the
+/// assembly itself; blocks with tangential dashpots or spins are not of rank one and stay
+/// full). These products differ from the full ones in the last bits.
 #[derive(Debug, Default, Clone)]
 pub(crate) struct BlockRows {
     /// Block `b`'s columns are `cols[col_at[b]..col_at[b + 1]]`.
@@ -97,6 +108,34 @@ pub(crate) struct BlockRows {
     /// Block `b`'s values from `val_at[b]`: column `k`'s `m` values at `m k..m (k + 1)`.
     val_at: Vec<usize>,
     val: Vec<f64>,
+    /// Block `b`'s rank-one couplings are `r1_cols[r1_at[b]..r1_at[b + 1]]` (the first of
+    /// three consecutive columns) with their `r1_w`.
+    r1_at: Vec<usize>,
+    r1_cols: Vec<u32>,
+    r1_w: Vec<[f64; 3]>,
+}
+
+/// `w` with `w w^T = -a` to `16 eps` of `a`'s largest diagonal entry (the 3 x 3 block of
+/// one dashpot, `a = -eta_hat n n^T`), if there is one.
+fn rank_one(a: &[[f64; 3]; 3]) -> Option<[f64; 3]> {
+    let k = (0..3).max_by(|&p, &q| (-a[p][p]).total_cmp(&-a[q][q]))?;
+    let d = -a[k][k];
+    if !(d > 0.0 && d.is_finite()) {
+        return None;
+    }
+    let wk = d.sqrt();
+    let mut w = [-a[k][0] / wk, -a[k][1] / wk, -a[k][2] / wk];
+    w[k] = wk;
+    let tol = 16.0 * f64::EPSILON * d;
+    for (r, row) in a.iter().enumerate() {
+        for (l, &v) in row.iter().enumerate() {
+            let err = (v + w[r] * w[l]).abs();
+            if err > tol || err.is_nan() {
+                return None;
+            }
+        }
+    }
+    Some(w)
 }
 
 impl BlockRows {
@@ -119,6 +158,14 @@ impl BlockRows {
                     s0 += a[0] * x;
                     s1 += a[1] * x;
                     s2 += a[2] * x;
+                }
+                let (a, e) = (self.r1_at[b], self.r1_at[b + 1]);
+                for (&c, w) in self.r1_cols[a..e].iter().zip(&self.r1_w[a..e]) {
+                    let x = &v[c as usize..c as usize + 3];
+                    let t = w[0] * x[0] + w[1] * x[1] + w[2] * x[2];
+                    s0 -= t * w[0];
+                    s1 -= t * w[1];
+                    s2 -= t * w[2];
                 }
                 y[..3].copy_from_slice(&[s0, s1, s2]);
             }
@@ -401,6 +448,10 @@ pub(crate) struct CgOperator {
     ucols: Vec<u32>,
     usrc_at: Vec<usize>,
     usrc: Vec<u32>,
+    /// Per unknown (new numbers): whether it starts a block of three (a sphere's
+    /// translations), whose couplings to a sphere's rows may be of rank one
+    /// ([`BlockRows`]).
+    sphere: Vec<bool>,
     /// The pattern's entries whose current value is not zero (the operator's matrix).
     level: Level,
 }
@@ -495,12 +546,19 @@ impl CgOperator {
             ucol_at.push(ucols.len());
             usrc_at.push(usrc.len());
         }
+        let mut sphere = vec![false; n];
+        for w in block_start.windows(2) {
+            if w[1] - w[0] == 3 {
+                sphere[w[0] as usize] = true;
+            }
+        }
         Self {
             fwd: fwd.iter().map(|&d| d as u32).collect(),
             ucol_at,
             ucols,
             usrc_at,
             usrc,
+            sphere,
             level: Level::new(vec![0; n + 1], vec![], vec![], block_start),
         }
     }
@@ -560,28 +618,57 @@ impl CgOperator {
         br.cols.clear();
         br.val_at.clear();
         br.val.clear();
+        br.r1_at.clear();
+        br.r1_cols.clear();
+        br.r1_w.clear();
         br.col_at.push(0);
+        br.r1_at.push(0);
+        let value = |e: u32| {
+            if e == NO_ENTRY {
+                0.0
+            } else {
+                values[e as usize]
+            }
+        };
         for (b, w) in lv.block_start.windows(2).enumerate() {
-            let m = (w[1] - w[0]) as usize;
+            let (s, m) = (w[0] as usize, (w[1] - w[0]) as usize);
             br.val_at.push(br.val.len());
             let cols = &self.ucols[self.ucol_at[b]..self.ucol_at[b + 1]];
             let srcs = &self.usrc[self.usrc_at[b]..self.usrc_at[b + 1]];
-            for (&c, src) in cols.iter().zip(srcs.chunks_exact(m)) {
-                let at = br.val.len();
-                br.val.extend(src.iter().map(|&e| {
-                    if e == NO_ENTRY {
-                        0.0
-                    } else {
-                        values[e as usize]
+            let mut k = 0;
+            while k < cols.len() {
+                let c = cols[k] as usize;
+                // Another sphere's three unknowns, from a sphere's rows: one dashpot's block?
+                if m == 3 && c != s && self.sphere[c] && cols.get(k + 2) == Some(&(c as u32 + 2)) {
+                    let mut a = [[0.0; 3]; 3];
+                    for (l, src) in srcs[3 * k..3 * k + 9].chunks_exact(3).enumerate() {
+                        for r in 0..3 {
+                            a[r][l] = value(src[r]);
+                        }
                     }
-                }));
+                    if a.iter().flatten().all(|&v| v == 0.0) {
+                        k += 3;
+                        continue;
+                    }
+                    if let Some(w) = rank_one(&a) {
+                        br.r1_cols.push(c as u32);
+                        br.r1_w.push(w);
+                        k += 3;
+                        continue;
+                    }
+                }
+                let at = br.val.len();
+                br.val
+                    .extend(srcs[m * k..m * (k + 1)].iter().map(|&e| value(e)));
                 if br.val[at..].iter().all(|&v| v == 0.0) {
                     br.val.truncate(at);
                 } else {
-                    br.cols.push(c);
+                    br.cols.push(c as u32);
                 }
+                k += 1;
             }
             br.col_at.push(br.cols.len());
+            br.r1_at.push(br.r1_cols.len());
         }
         lv.rows = Some(br);
         lv.invert_blocks()
@@ -1008,6 +1095,122 @@ pub(crate) mod tests {
         // No iteration allowed, no estimate.
         let none = preconditioned_cg(&op, None, None, &b, &mut x.clone(), 1e-13, 0, &mut work);
         assert_eq!((none.iterations, none.condition), (0, 0.0));
+    }
+
+    /// One dashpot's block `-eta n n^T` is recovered as `w = sqrt(eta) n`; a block of two
+    /// dashpots, a skew block and a positive diagonal are not of rank one.
+    #[test]
+    fn rank_one_blocks_are_recognised() {
+        let block = |terms: &[(f64, [f64; 3])]| {
+            let mut a = [[0.0; 3]; 3];
+            for &(eta, n) in terms {
+                for r in 0..3 {
+                    for l in 0..3 {
+                        a[r][l] -= eta * n[r] * n[l];
+                    }
+                }
+            }
+            a
+        };
+        let n = [0.48, -0.6, 0.64];
+        let w = rank_one(&block(&[(2.5, n)])).expect("one dashpot");
+        for k in 0..3 {
+            assert!((w[k] - 2.5f64.sqrt() * n[k]).abs() <= 4.0 * f64::EPSILON);
+        }
+        // Along an axis: one nonzero entry.
+        assert_eq!(
+            rank_one(&block(&[(4.0, [0.0, 1.0, 0.0])])),
+            Some([0.0, 2.0, 0.0])
+        );
+        assert_eq!(rank_one(&block(&[(1.0, n), (1.0, [0.0, 0.0, 1.0])])), None);
+        // Off rank one by far less than a second dashpot, far more than round-off.
+        let mut near = block(&[(2.5, n)]);
+        near[0][1] += 1e-12;
+        near[1][0] += 1e-12;
+        assert_eq!(rank_one(&near), None);
+        let skew = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]];
+        assert_eq!(rank_one(&skew), None);
+        let mut positive = block(&[(1.0, n)]);
+        positive.iter_mut().flatten().for_each(|v| *v = -*v);
+        assert_eq!(rank_one(&positive), None);
+    }
+
+    /// A network of four spheres and a shared (platen) unknown: the couplings of one
+    /// dashpot are kept as rank-one vectors, the pair with two dashpots and the scalar
+    /// unknown's couplings in full, and the product is the dense one to round-off.
+    #[test]
+    fn rank_one_couplings_give_the_dense_product() {
+        let nd = 13;
+        let mut s = 11u64;
+        let mut dense = vec![0.0; nd * nd];
+        let couple = |dense: &mut [f64], i: usize, j: usize, terms: &[(f64, [f64; 3])]| {
+            for &(eta, n) in terms {
+                for r in 0..3 {
+                    for l in 0..3 {
+                        let v = eta * n[r] * n[l];
+                        dense[(3 * i + r) * nd + 3 * j + l] -= v;
+                        dense[(3 * j + r) * nd + 3 * i + l] -= v;
+                        dense[(3 * i + r) * nd + 3 * i + l] += v;
+                        dense[(3 * j + r) * nd + 3 * j + l] += v;
+                    }
+                }
+            }
+        };
+        let unit = |s: &mut u64| {
+            let v = [lcg(s) - 0.5, lcg(s) - 0.5, lcg(s) - 0.5];
+            let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            [v[0] / l, v[1] / l, v[2] / l]
+        };
+        for (i, j) in [(0, 1), (1, 2), (2, 3)] {
+            let (eta, n) = (0.5 + lcg(&mut s), unit(&mut s));
+            couple(&mut dense, i, j, &[(eta, n)]);
+        }
+        let two = [(1.0, unit(&mut s)), (0.7, unit(&mut s))];
+        couple(&mut dense, 0, 3, &two);
+        // The platen unknown 12 with sphere 0's and 3's z.
+        for (d, v) in [(2usize, -0.3), (11, -0.4)] {
+            dense[12 * nd + d] = v;
+            dense[d * nd + 12] = v;
+            dense[d * nd + d] += 0.5;
+        }
+        for d in 0..nd {
+            dense[d * nd + d] += 1.0;
+        }
+        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
+        for j in 0..nd {
+            for i in j..nd {
+                // The diagonal, each sphere's own block, every coupling.
+                if i == j || (i < 12 && i / 3 == j / 3) || dense[i * nd + j] != 0.0 {
+                    rows.push(i);
+                    vals.push(dense[i * nd + j]);
+                }
+            }
+            col_ptr.push(rows.len());
+        }
+        let fwd: Vec<usize> = (0..nd).collect();
+        let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
+        let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
+        assert!(op.refresh(&vals, false));
+        let br = op.level.rows.as_ref().unwrap();
+        // Three single-dashpot pairs, each from both sides; the two-dashpot pair full.
+        assert_eq!(br.r1_cols.len(), 6, "{:?}", br.r1_cols);
+        let row_cols = |b: usize| &br.cols[br.col_at[b]..br.col_at[b + 1]];
+        assert!(row_cols(0).contains(&9) && row_cols(3).contains(&0));
+        let v: Vec<f64> = (0..nd).map(|_| lcg(&mut s) - 0.5).collect();
+        let mut y = vec![0.0; nd];
+        op.view().spmv(None, &v, &mut y);
+        for r in 0..nd {
+            let (mut exact, mut scale) = (0.0, 0.0);
+            for c in 0..nd {
+                exact += dense[r * nd + c] * v[c];
+                scale += (dense[r * nd + c] * v[c]).abs();
+            }
+            assert!(
+                (y[r] - exact).abs() <= 64.0 * f64::EPSILON * scale,
+                "row {r}: {} against {exact}",
+                y[r]
+            );
+        }
     }
 
     /// The operator keeps only the pattern's nonzero entries, and its product has the bits
