@@ -709,7 +709,7 @@ fn dense_solve(l: &[f64], n: usize, x: &mut [f64]) {
 
 #[cfg(test)]
 mod tests {
-    use super::super::pcg::tests::lcg;
+    use super::super::pcg::tests::{lcg, lower_csc};
     use super::super::pcg::{preconditioned_cg, CgOperator};
     use super::*;
 
@@ -755,17 +755,7 @@ mod tests {
             dense[d * nd + d] *= 1.0 + 1e-9;
             dense[d * nd + d] += hold;
         }
-        let mut col_ptr = vec![0];
-        let (mut rows, mut vals) = (vec![], vec![]);
-        for j in 0..nd {
-            for i in j..nd {
-                if dense[i * nd + j] != 0.0 {
-                    rows.push(i);
-                    vals.push(dense[i * nd + j]);
-                }
-            }
-            col_ptr.push(rows.len());
-        }
+        let (col_ptr, rows, vals) = lower_csc(&dense, nd, |i, j| dense[i * nd + j] != 0.0);
         let fwd: Vec<usize> = (0..nd).collect();
         let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
         let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);

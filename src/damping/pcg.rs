@@ -1047,6 +1047,24 @@ pub(crate) mod tests {
         (*state >> 11) as f64 / (1u64 << 53) as f64
     }
 
+    /// The lower triangle of the dense symmetric `nd x nd` matrix as CSC `(col_ptr, rows,
+    /// values)`, with the entries `(i >= j)` that `keep` selects.
+    pub(crate) fn lower_csc(
+        dense: &[f64],
+        nd: usize,
+        keep: impl Fn(usize, usize) -> bool,
+    ) -> (Vec<usize>, Vec<usize>, Vec<f64>) {
+        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
+        for j in 0..nd {
+            for i in (j..nd).filter(|&i| keep(i, j)) {
+                rows.push(i);
+                vals.push(dense[i * nd + j]);
+            }
+            col_ptr.push(rows.len());
+        }
+        (col_ptr, rows, vals)
+    }
+
     /// The condition estimate from the conjugate-gradient coefficients against the known
     /// spectrum of a chain: `C = tridiag(-1, 2, -1)` of `n` particles (each of its three
     /// components alike), whose block-Jacobi preconditioned eigenvalues are
@@ -1176,17 +1194,10 @@ pub(crate) mod tests {
         for d in 0..nd {
             dense[d * nd + d] += 1.0;
         }
-        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
-        for j in 0..nd {
-            for i in j..nd {
-                // The diagonal, each sphere's own block, every coupling.
-                if i == j || (i < 12 && i / 3 == j / 3) || dense[i * nd + j] != 0.0 {
-                    rows.push(i);
-                    vals.push(dense[i * nd + j]);
-                }
-            }
-            col_ptr.push(rows.len());
-        }
+        // The diagonal, each sphere's own block, every coupling.
+        let (col_ptr, rows, vals) = lower_csc(&dense, nd, |i, j| {
+            i == j || (i < 12 && i / 3 == j / 3) || dense[i * nd + j] != 0.0
+        });
         let fwd: Vec<usize> = (0..nd).collect();
         let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
         let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
