@@ -951,7 +951,7 @@ fn cg_iterations(
 /// systems*, section 6.7.3). Its eigenvalues (Ritz values) lie inside the spectrum of
 /// `M^-1 A` and converge to its extremes first, so the ratio is a lower bound of
 /// `kappa(M^-1 A)` that tightens with the iterations; 0 without an iteration.
-pub(crate) fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
+fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
     let k = alphas.len();
     if k == 0
         || alphas
@@ -961,9 +961,11 @@ pub(crate) fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
     {
         return 0.0;
     }
+    // Every iteration but the last records its `beta` (the last may as well).
+    debug_assert!(betas.len() + 1 >= k);
     let diag: Vec<f64> = (0..k)
         .map(|j| {
-            let prev = if j == 0 || j > betas.len() {
+            let prev = if j == 0 {
                 0.0
             } else {
                 betas[j - 1] / alphas[j - 1]
@@ -971,9 +973,7 @@ pub(crate) fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
             1.0 / alphas[j] + prev
         })
         .collect();
-    let off: Vec<f64> = (0..k - 1)
-        .map(|j| betas.get(j).map_or(0.0, |b| b.sqrt() / alphas[j]))
-        .collect();
+    let off: Vec<f64> = (0..k - 1).map(|j| betas[j].sqrt() / alphas[j]).collect();
     let (lo, hi) = tridiagonal_extremes(&diag, &off);
     if lo > 0.0 {
         hi / lo
