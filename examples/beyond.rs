@@ -6,9 +6,8 @@ use std::fmt::Write as _;
 use std::time::Instant;
 use viscodem::contact::{ContactRule, Exact, Tangential};
 use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase, UniaxialRun};
-use viscodem::periodic::{
-    periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
-};
+use viscodem::periodic::{Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, paper_specimen, PackingParams, Specimen};
 
 const AFFINE: f64 = 16.0 / 15.0;

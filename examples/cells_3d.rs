@@ -1,5 +1,5 @@
 //! Relaxed against affine response of periodic sphere cells (docs/paper-experiment-3d.md):
-//! `periodic::periodic_sphere_packing` at several packing fractions and bond gaps; the
+//! `scene::periodic_sphere_packing` at several packing fractions and bond gaps; the
 //! relaxed tensor by homogenisation (one factorisation of the cell's damping matrix and six
 //! solves) against the affine (Love-Weber) one, as bulk, shear and uniaxial (along z)
 //! responses of their nearest isotropic tensors, with equal dashpots on every bond and
@@ -11,9 +11,9 @@
 use viscodem::contact::Corrected;
 use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::periodic::{
-    homogenise, periodic_sphere_packing, DampingSystem, MacroControl, Moduli, PeriodicSimulation,
-    SphereCalibrator,
+    homogenise, DampingSystem, MacroControl, Moduli, PeriodicSimulation, SphereCalibrator,
 };
+use viscodem::scene::periodic_sphere_packing;
 use viscodem::scene::PackingParams;
 
 fn main() -> viscodem::Result<()> {

@@ -15,9 +15,8 @@ use viscodem::contact::ContactRule;
 use viscodem::experiment::{run_uniaxial, LawChoice, UniaxialCase};
 use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::measure::{surface_layer, Extent};
-use viscodem::periodic::{
-    homogenise_kinematic, periodic_packing, DampingSystem, MacroControl, PeriodicSimulation,
-};
+use viscodem::periodic::{homogenise_kinematic, DampingSystem, MacroControl, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, PackingParams};
 use viscodem::{ParticleStorage, D2};
 

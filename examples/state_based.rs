@@ -19,7 +19,8 @@ use viscodem::contact::{
 use viscodem::experiment::{run_uniaxial_custom, IntegratorChoice, LawChoice, UniaxialCase};
 use viscodem::integrate::{InertiaFree, StepControl};
 use viscodem::measure::surface_layer;
-use viscodem::periodic::{periodic_packing, MacroControl, PeriodicSimulation};
+use viscodem::periodic::{MacroControl, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, PackingParams};
 
 /// Eq. 9 divided by the cells' relaxation ratio at the interior's coordination.

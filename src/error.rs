@@ -320,10 +320,9 @@ pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
     }
 }
 
-/// Checks that every component of `v` is finite.
-pub(crate) fn finite_vec<V: crate::space::Vector>(what: &'static str, v: V) -> Result<V> {
-    for i in 0..V::DIM {
-        finite(what, v.get(i))?;
-    }
-    Ok(v)
+/// A constructor's error as a deserialiser's (its message): the `Deserialize` impls next
+/// to each validated type run its constructor and report through this.
+#[cfg(feature = "serde")]
+pub(crate) fn de<E: serde::de::Error>(e: Error) -> E {
+    E::custom(e)
 }

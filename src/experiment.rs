@@ -4,11 +4,12 @@
 //! and `gamma` at fixed strain marks. Written once for disks and spheres: the specimen's
 //! dimension picks the engine's (`Specimen<D3>` runs the 3D test along z).
 
-use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw, Relaxed};
+use crate::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw};
 use crate::error::{positive, Error, Result};
 use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use crate::loading::{Transmission, UniaxialStress};
 use crate::particles::Particles;
+use crate::periodic::Relaxed;
 use crate::scene::Specimen;
 use crate::simulation::Simulation;
 use crate::space::Space;
@@ -190,7 +191,7 @@ impl IntegratorChoice {
 #[cfg_attr(
     feature = "serde",
     derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "crate::serde_support::UniaxialCaseFields")
+    serde(try_from = "UniaxialCaseFields")
 )]
 pub struct UniaxialCase {
     /// Dashpot law.
@@ -463,4 +464,36 @@ pub fn uniaxial_svg(
         ..Default::default()
     }
     .write(path)
+}
+
+/// [`UniaxialCase`]'s fields.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct UniaxialCaseFields {
+    law: LawChoice,
+    tension: bool,
+    eta: f64,
+    stress: f64,
+    max_strain: f64,
+    record_every: f64,
+    integrator: IntegratorChoice,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<UniaxialCaseFields> for UniaxialCase {
+    type Error = Error;
+    fn try_from(f: UniaxialCaseFields) -> Result<Self> {
+        let c = UniaxialCase {
+            law: f.law,
+            tension: f.tension,
+            eta: f.eta,
+            stress: f.stress,
+            max_strain: f.max_strain,
+            record_every: f.record_every,
+            integrator: f.integrator,
+        };
+        c.validate()?;
+        Ok(c)
+    }
 }

@@ -77,6 +77,7 @@ pub mod domain;
 pub mod error;
 pub mod experiment;
 pub mod fabric;
+pub mod grid;
 pub mod import;
 pub mod integrate;
 pub mod loading;
@@ -87,8 +88,6 @@ pub mod periodic;
 pub mod scene;
 #[cfg(feature = "scene")]
 pub mod scenefile;
-#[cfg(feature = "serde")]
-mod serde_support;
 pub mod simulation;
 pub mod snow;
 pub mod space;

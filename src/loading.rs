@@ -6,8 +6,9 @@
 //! platens or as row forces), [`StrainRate`] (constant true strain rate of the platens)
 //! and [`Gravity`].
 
-use crate::error::{finite, finite_vec, Error, Result};
+use crate::error::{finite, Error, Result};
 use crate::particles::Group;
+use crate::space::finite_vec;
 use crate::space::{Point, Space, Vector, D2};
 
 /// How the particles of a group move ("axial": along [`Space::AXIS`]; "lateral": the
@@ -453,7 +454,7 @@ impl<S: Space> Loading<S> for GroupForce<S> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::serde_support::de;
+    use crate::error::de;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     type R<T, E> = std::result::Result<T, E>;
 

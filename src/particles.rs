@@ -262,7 +262,7 @@ pub fn check_separation<S: Space, T: ParticleStorage<S> + ?Sized>(
     if p.len() < 2 || tol_max <= 0.0 {
         return Ok(());
     }
-    let grid = crate::contact::CellGrid::<S>::build(p.positions(), tol_max.max(1e-300) * 4.0);
+    let grid = crate::grid::CellGrid::<S>::build(p.positions(), tol_max.max(1e-300) * 4.0);
     let mut found = None;
     grid.for_each_pair(p.positions(), |i, j, d2| {
         if found.is_some() {

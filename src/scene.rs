@@ -4,10 +4,12 @@
 //! makes a deformed lattice's fabric isotropic, model.md section 9); the paper's
 //! experiment therefore runs on a disordered packing.
 
-use crate::contact::{ContactList, PairCache};
+use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
 use crate::fabric::FourierPsi;
+use crate::grid::PairCache;
 use crate::particles::{Group, ParticleStorage, Particles};
+use crate::periodic::{Cell, PeriodicAssembly};
 use crate::space::{LinearMap, Space, Vector, D2, D3};
 use glam::DVec2;
 
@@ -259,7 +261,7 @@ pub fn hex_lattice(
 #[cfg_attr(
     feature = "serde",
     derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "crate::serde_support::PackingFields")
+    serde(try_from = "PackingFields")
 )]
 pub struct PackingParams {
     /// Number of disks.
@@ -741,20 +743,20 @@ pub type ShearLayer = PeriodicLayer<D2>;
 /// A periodic packing of `p` (a square cell) cut open along y into a layer periodic along
 /// x ([`ShearLayer`]), platens `platen` mean diameters thick.
 ///
-/// Errors: those of [`crate::periodic::periodic_packing`] and [`periodic_layer`].
+/// Errors: those of [`periodic_packing`] and [`periodic_layer`].
 pub fn shear_layer(p: &PackingParams, platen: f64) -> Result<ShearLayer> {
     positive("platen thickness (mean diameters)", platen)?;
-    periodic_layer(&crate::periodic::periodic_packing(p)?, platen)
+    periodic_layer(&periodic_packing(p)?, platen)
 }
 
 /// A periodic sphere packing of `p` (a cell `W x W x W / aspect`) cut open along z into a
 /// column periodic along x and y between bonded platens `platen` mean diameters thick: a
 /// laterally confined layer (oedometric, the settling snowpack of model.md section 6).
 ///
-/// Errors: those of [`crate::periodic::periodic_sphere_packing`] and [`periodic_layer`].
+/// Errors: those of [`periodic_sphere_packing`] and [`periodic_layer`].
 pub fn confined_column(p: &PackingParams, platen: f64) -> Result<PeriodicLayer<D3>> {
     positive("platen thickness (mean diameters)", platen)?;
-    periodic_layer(&crate::periodic::periodic_sphere_packing(p)?, platen)
+    periodic_layer(&periodic_sphere_packing(p)?, platen)
 }
 
 /// A periodic assembly with a rectangular cell cut open along its loading axis
@@ -835,6 +837,190 @@ pub fn periodic_layer<S: Space>(
         width,
         height,
     })
+}
+
+/// [`PackingParams`]' fields.
+/// A hexagonal lattice of equal disks in a periodic cell of `nx x ny` lattice sites
+/// (`ny` even), spacing `spacing` (m), radius `a`, density `rho`, bonded to its six
+/// nearest neighbours: a Bravais lattice, which deforms affinely (relaxed = affine).
+///
+/// Errors: `nx < 3`, odd or `< 4` `ny`, a spacing below `2a` times 0.5 or non-positive
+/// parameters.
+pub fn periodic_hex_lattice(
+    nx: usize,
+    ny: usize,
+    a: f64,
+    spacing: f64,
+    rho: f64,
+) -> Result<PeriodicAssembly> {
+    positive("particle radius a", a)?;
+    positive("lattice spacing", spacing)?;
+    positive("material density rho", rho)?;
+    if nx < 3 {
+        return Err(Error::InvalidCount {
+            what: "periodic lattice columns nx",
+            value: nx,
+            requirement: ">= 3",
+        });
+    }
+    if ny < 4 || ny % 2 == 1 {
+        return Err(Error::InvalidCount {
+            what: "periodic lattice rows ny",
+            value: ny,
+            requirement: "even and >= 4",
+        });
+    }
+    let dy = spacing * 3f64.sqrt() / 2.0;
+    let cell = Cell::rectangle(nx as f64 * spacing, ny as f64 * dy)?;
+    let mut x = vec![];
+    for row in 0..ny {
+        for col in 0..nx {
+            let shift = if row % 2 == 1 { 0.5 * spacing } else { 0.0 };
+            x.push(DVec2::new(
+                (col as f64 + 0.25) * spacing + shift,
+                (row as f64 + 0.5) * dy,
+            ));
+        }
+    }
+    let n = x.len();
+    let m = std::f64::consts::PI * a * a * rho;
+    let mut asm = PeriodicAssembly::new(cell, &x, vec![a; n], vec![m; n])?;
+    // Nearest neighbours sit at `spacing`; bond within half-way to the next shell.
+    asm.bond_within(1.2 * spacing / (2.0 * a))?;
+    Ok(asm)
+}
+
+/// A disordered packing in a rectangular periodic cell (width / height = `aspect`) from
+/// the same parameters and algorithm as
+/// [`disordered_packing`] (random placement at
+/// `phi = 0.5`, affine compression in stages with heavy-ball relaxation of the harmonic
+/// overlap energy) with periodic images instead of walls, then bonds across gaps up to
+/// `bond_gap`. [`PackingParams::default`] gives the paper specimen's parameters.
+///
+/// Errors: parameters out of range, `n` too small for the cell to be 3 search distances
+/// wide.
+pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
+    periodic_packing_in::<D2>(p)
+}
+
+/// [`periodic_packing`] of spheres: the same algorithm in a periodic box (width `W` along
+/// x and y, height `W / aspect` along z), compressed from packing fraction 0.3 (spheres
+/// jam near 0.64: a dense sphere packing means `phi` 0.64-0.70).
+pub fn periodic_sphere_packing(p: &PackingParams) -> Result<PeriodicAssembly<D3>> {
+    periodic_packing_in::<D3>(p)
+}
+
+/// The periodic packing generator in any dimension.
+fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S>> {
+    positive("particle radius a", p.a)?;
+    positive("material density rho", p.rho)?;
+    positive("aspect ratio", p.aspect)?;
+    check_packing(p.phi, p.polydispersity, p.bond_gap)?;
+    if p.n < 16 {
+        return Err(Error::InvalidCount {
+            what: "periodic packing particles n",
+            value: p.n,
+            requirement: ">= 16",
+        });
+    }
+    check_stages(p.stages, p.sweeps)?;
+    let d = S::DIM;
+    let mut rng = SplitMix64::new(p.seed);
+    let radii: Vec<f64> = (0..p.n)
+        .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
+        .collect();
+    let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
+    // The cell's shape at unit measure (width / height = aspect) and the linear scale of
+    // a measure.
+    let mut shape = S::Vector::ZERO;
+    for k in 0..d {
+        let v = match (d, k == S::AXIS) {
+            (2, false) => p.aspect.sqrt(),
+            (2, true) => 1.0 / p.aspect.sqrt(),
+            (_, false) => p.aspect.cbrt(),
+            (_, true) => 1.0 / (p.aspect.cbrt() * p.aspect.cbrt()),
+        };
+        shape.set(k, v);
+    }
+    let root = |v: f64| if d == 2 { v.sqrt() } else { v.cbrt() };
+    let l_final = shape * root(solid / p.phi);
+    let phi0 = if d == 2 { 0.5 } else { 0.3 };
+    let x0: Vec<S::Vector> = (0..p.n)
+        .map(|_| {
+            let mut q = S::Vector::ZERO;
+            for k in 0..d {
+                q.set(k, rng.uniform() * l_final.get(k));
+            }
+            q
+        })
+        .collect();
+    let masses: Vec<f64> = radii
+        .iter()
+        .map(|&r| S::particle_measure(r) * p.rho)
+        .collect();
+    let mut asm = PeriodicAssembly::new(Cell::<S>::boxed(l_final)?, &x0, radii, masses)?;
+    let rmax = asm.radii.iter().cloned().fold(0.0, f64::max);
+    let mut disp = vec![S::Vector::ZERO; p.n];
+    let mut vel = vec![S::Vector::ZERO; p.n];
+    for stage in 0..=p.stages {
+        let (phi, sweeps) = stage_schedule(p, phi0, stage);
+        let l = shape * root(solid / phi);
+        asm.cell = Cell::boxed(l)?;
+        vel.fill(S::Vector::ZERO);
+        for _ in 0..sweeps {
+            disp.fill(S::Vector::ZERO);
+            let radii = &asm.radii;
+            asm.for_each_pair_within(2.0 * rmax, |i, j, _, r| {
+                overlap_push(&mut disp, i, j, r, r.length_squared(), radii[i] + radii[j]);
+            })?;
+            for ((s, dq), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
+                let step = heavy_ball(v, *dq);
+                for k in 0..d {
+                    let sk = s.get(k) + step.get(k) * (1.0 / l.get(k));
+                    s.set(k, sk - sk.floor());
+                }
+            }
+        }
+    }
+    asm.bond_within(1.0 + p.bond_gap)?;
+    Ok(asm)
+}
+
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct PackingFields {
+    n: usize,
+    a: f64,
+    rho: f64,
+    aspect: f64,
+    phi: f64,
+    seed: u64,
+    stages: usize,
+    sweeps: usize,
+    polydispersity: f64,
+    bond_gap: f64,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<PackingFields> for PackingParams {
+    type Error = Error;
+    fn try_from(f: PackingFields) -> Result<Self> {
+        let p = PackingParams {
+            n: f.n,
+            a: f.a,
+            rho: f.rho,
+            aspect: f.aspect,
+            phi: f.phi,
+            seed: f.seed,
+            stages: f.stages,
+            sweeps: f.sweeps,
+            polydispersity: f.polydispersity,
+            bond_gap: f.bond_gap,
+        };
+        p.validate()?;
+        Ok(p)
+    }
 }
 
 #[cfg(test)]

@@ -1548,9 +1548,9 @@ impl SceneFile {
 /// A periodic packing of the scene's dimension (disks or spheres).
 fn periodic_assembly<S: Space>(p: &PackingParams) -> Result<crate::periodic::PeriodicAssembly<S>> {
     let boxed: Box<dyn std::any::Any> = if S::DIM == 2 {
-        Box::new(crate::periodic::periodic_packing(p)?)
+        Box::new(crate::scene::periodic_packing(p)?)
     } else {
-        Box::new(crate::periodic::periodic_sphere_packing(p)?)
+        Box::new(crate::scene::periodic_sphere_packing(p)?)
     };
     boxed
         .downcast::<crate::periodic::PeriodicAssembly<S>>()

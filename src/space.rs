@@ -812,6 +812,14 @@ impl Space for D3 {
     }
 }
 
+/// Checks that every component of `v` is finite.
+pub(crate) fn finite_vec<V: Vector>(what: &'static str, v: V) -> Result<V> {
+    for i in 0..V::DIM {
+        crate::error::finite(what, v.get(i))?;
+    }
+    Ok(v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -145,9 +145,10 @@ fn exact_law_gives_eq7_to_round_off_on_a_packing() {
 
 use viscodem::contact::{ContactLaw, Raw, Tangential};
 use viscodem::periodic::{
-    homogenise, periodic_hex_lattice, periodic_packing, Calibrator, Cell, MacroControl,
-    PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
+    homogenise, Calibrator, Cell, MacroControl, PeriodicAssembly, PeriodicIntegrator,
+    PeriodicSimulation,
 };
+use viscodem::scene::{periodic_hex_lattice, periodic_packing};
 
 fn small_cell(n: usize, phi: f64, seed: u64) -> PeriodicAssembly {
     periodic_packing(&PackingParams {

@@ -23,10 +23,11 @@ use viscodem::fabric::{
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, StepControl};
 use viscodem::loading::{Gravity, GroupForce, StrainRate, Transmission, UniaxialStress};
 use viscodem::periodic::{
-    homogenise, periodic_hex_lattice, periodic_packing, Calibrator, Cell, MacroControl,
-    PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
+    homogenise, Calibrator, Cell, MacroControl, PeriodicAssembly, PeriodicIntegrator,
+    PeriodicSimulation,
 };
 use viscodem::scene::{disordered_packing, hex_lattice, PackingParams, Specimen};
+use viscodem::scene::{periodic_hex_lattice, periodic_packing};
 use viscodem::{Error, Group, ParticleStorage, Particles, Simulation, Tensor4, D2};
 
 type Run = Box<dyn Fn() -> Result<(), Error>>;
@@ -726,7 +727,7 @@ fn census() -> Vec<Case> {
         f,
         "relaxed law calibrating the tangential ratio of a tangential base law",
         Error::UnsupportedEffect { .. },
-        viscodem::contact::Relaxed::new(
+        viscodem::periodic::Relaxed::new(
             viscodem::contact::Tangential::new(Raw::constant(1.0).unwrap(), 0.1).unwrap(),
             viscodem::periodic::Calibrator::new(1.0, 1)
                 .unwrap()
@@ -736,7 +737,7 @@ fn census() -> Vec<Case> {
         )
     );
     case!(c, f, "relaxed law layer 0", Error::NonPositive { .. }, {
-        viscodem::contact::Relaxed::new(
+        viscodem::periodic::Relaxed::new(
             Raw::constant(1.0).unwrap(),
             viscodem::periodic::Calibrator::new(1.0, 1).unwrap(),
             0.0,
@@ -2055,7 +2056,7 @@ fn accessors_and_debug_report_what_was_set() {
 /// points far from the origin and a cell size smaller than the spread.
 #[test]
 fn cell_grid_pairs_equal_brute_force() {
-    use viscodem::contact::CellGrid;
+    use viscodem::grid::CellGrid;
     let mut rng = viscodem::scene::SplitMix64::new(9);
     for (offset, h) in [
         (DVec2::new(1e3, -5e2), 0.7),

@@ -426,7 +426,8 @@ fn relaxed_law_restart_is_exact() {
 /// threads; with a relaxed calibration of the cell (every 2 steps) too.
 #[test]
 fn periodic_cell_restart_is_exact_across_a_lees_edwards_wrap() {
-    use viscodem::periodic::{periodic_packing, Calibrator, MacroControl};
+    use viscodem::periodic::{Calibrator, MacroControl};
+    use viscodem::scene::periodic_packing;
     let asm = periodic_packing(&PackingParams {
         n: 300,
         phi: 0.88,
@@ -510,7 +511,8 @@ fn periodic_cell_restart_is_exact_across_a_lees_edwards_wrap() {
 /// calibration (every 2 steps): bit-identical restart.
 #[test]
 fn sphere_cell_restart_is_exact() {
-    use viscodem::periodic::{periodic_sphere_packing, MacroControl, SphereCalibrator};
+    use viscodem::periodic::{MacroControl, SphereCalibrator};
+    use viscodem::scene::periodic_sphere_packing;
     use viscodem::D3;
     let asm = periodic_sphere_packing(&PackingParams {
         n: 250,
@@ -567,9 +569,8 @@ fn previous_format_version_loads() {
 /// restore report the same rates and stresses as the uninterrupted run's.
 #[test]
 fn periodic_simulation_checkpoints() {
-    use viscodem::periodic::{
-        periodic_packing, MacroControl, PeriodicIntegrator, PeriodicSimulation,
-    };
+    use viscodem::periodic::{MacroControl, PeriodicIntegrator, PeriodicSimulation};
+    use viscodem::scene::periodic_packing;
     let asm = periodic_packing(&PackingParams {
         n: 120,
         phi: 0.88,

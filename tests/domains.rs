@@ -4,7 +4,8 @@
 
 use viscodem::contact::{ContactLaw, Exact, Raw, Tangential};
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
-use viscodem::periodic::{periodic_packing, MacroControl, PeriodicAssembly, PeriodicSimulation};
+use viscodem::periodic::{MacroControl, PeriodicAssembly, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::PackingParams;
 use viscodem::Error;
 
@@ -747,7 +748,7 @@ fn explicit_cell_step_takes_the_stability_bound() {
 /// the affine velocities is what the fluctuations dissipate, to the 1e-9 regularisation).
 #[test]
 fn periodic_cell_is_a_domain_of_the_simulation() {
-    use viscodem::periodic::periodic_hex_lattice;
+    use viscodem::scene::periodic_hex_lattice;
     use viscodem::{Domain, Particles, Simulation};
     let a = 0.5;
     // Slightly overlapping neighbours, so that detection by touch finds the six bonds.

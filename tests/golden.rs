@@ -16,9 +16,9 @@ use viscodem::contact::{ContactLaw, ContactRule, Corrected, Exact, Local, Raw, T
 use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
 use viscodem::loading::{Transmission, UniaxialStress};
 use viscodem::periodic::{
-    homogenise, periodic_packing, MacroControl, PeriodicAssembly, PeriodicIntegrator,
-    PeriodicSimulation,
+    homogenise, MacroControl, PeriodicAssembly, PeriodicIntegrator, PeriodicSimulation,
 };
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, PackingParams, Specimen};
 use viscodem::{ParticleStorage, Simulation};
 
@@ -331,8 +331,9 @@ fn golden_periodic() {
 #[test]
 fn golden_3d() {
     use glam::DVec3;
-    use viscodem::contact::Relaxed;
-    use viscodem::periodic::{periodic_sphere_packing, DampingSystem, SphereCalibrator};
+    use viscodem::periodic::Relaxed;
+    use viscodem::periodic::{DampingSystem, SphereCalibrator};
+    use viscodem::scene::periodic_sphere_packing;
     use viscodem::scene::sphere_packing;
     use viscodem::D3;
     let flat3 = |v: &[DVec3]| v.iter().flat_map(|p| [p.x, p.y, p.z]).collect::<Vec<f64>>();

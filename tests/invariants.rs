@@ -27,7 +27,8 @@ use viscodem::integrate::{
 use viscodem::loading::{
     Gravity, GroupMotion, LoadContext, Loading, StrainRate, Transmission, UniaxialStress,
 };
-use viscodem::periodic::{periodic_packing, MacroControl, PeriodicIntegrator, PeriodicSimulation};
+use viscodem::periodic::{MacroControl, PeriodicIntegrator, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, PackingParams, Specimen};
 use viscodem::{Error, Group, ParticleStorage, Particles, Simulation};
 

@@ -94,8 +94,9 @@ fn a_disordered_interior_relaxes_and_stiffens_with_the_layer() {
 /// response `16/15 eta` (to the calibration's tolerance), whatever the base law's drift.
 #[test]
 fn the_relaxed_law_holds_the_interior_at_the_target() {
-    use viscodem::contact::{Corrected, Relaxed};
+    use viscodem::contact::Corrected;
     use viscodem::periodic::Calibrator;
+    use viscodem::periodic::Relaxed;
     use viscodem::Simulation;
     let s = disordered_packing(&PackingParams {
         n: 400,

@@ -292,9 +292,8 @@ fn observation_serialises() {
 /// A periodic cell's step record serialises with its tensors and calibration report.
 #[test]
 fn periodic_step_serialises() {
-    use viscodem::periodic::{
-        periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
-    };
+    use viscodem::periodic::{Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation};
+    use viscodem::scene::periodic_packing;
     let asm = periodic_packing(&PackingParams {
         n: 100,
         phi: 0.88,

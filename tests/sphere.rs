@@ -700,14 +700,15 @@ fn fcc_lattice_of_the_peer_scene() {
     assert!(peer_fcc(1000).is_err());
 }
 
-/// The periodic sphere packing (`periodic::periodic_sphere_packing`): fractional
+/// The periodic sphere packing (`scene::periodic_sphere_packing`): fractional
 /// coordinates in the unit cube, the requested packing fraction, bonded above the
 /// isostatic `Z = 6`, deterministic; its relaxed tensor (equal dashpots) lies below the
 /// affine one in bulk and shear and is positive (a rigid network), and the 2D generator
 /// is unchanged (the golden values of tests/golden.rs hold it bit for bit).
 #[test]
 fn periodic_sphere_packing_relaxes_below_affine() {
-    use viscodem::periodic::{homogenise, periodic_sphere_packing, Moduli};
+    use viscodem::periodic::{homogenise, Moduli};
+    use viscodem::scene::periodic_sphere_packing;
     use viscodem::scene::PackingParams;
     let p = PackingParams {
         n: 300,
@@ -770,9 +771,9 @@ fn cubic_26_cell(a: f64, m: f64) -> viscodem::periodic::PeriodicAssembly<D3> {
 #[test]
 fn sphere_calibration_isotropises_the_relaxed_tensor() {
     use viscodem::periodic::{
-        homogenise, periodic_sphere_packing, CellCalibration, DampingSystem, Moduli,
-        SphereCalibrator,
+        homogenise, CellCalibration, DampingSystem, Moduli, SphereCalibrator,
     };
+    use viscodem::scene::periodic_sphere_packing;
     use viscodem::scene::PackingParams;
     let eta = 2.0;
     let sc = cubic_26_cell(0.5, 1.0);
@@ -948,9 +949,10 @@ fn tangential_dashpots_affine_tensor_in_3d() {
     use viscodem::contact::{Exact, Tangential};
     use viscodem::integrate::{InertiaFree, StepControl};
     use viscodem::periodic::{
-        homogenise, periodic_sphere_packing, CellCalibration, DampingSystem, Homogenised,
-        MacroControl, PeriodicSimulation, SphereCalibrator,
+        homogenise, CellCalibration, DampingSystem, Homogenised, MacroControl, PeriodicSimulation,
+        SphereCalibrator,
     };
+    use viscodem::scene::periodic_sphere_packing;
     use viscodem::scene::PackingParams;
     let (eta, l0) = (1.3, 0.4 * 1.3);
     let check = |h: &Homogenised<D3>, beta: f64| {

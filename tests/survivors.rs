@@ -7,9 +7,8 @@ use viscodem::contact::{ContactRule, Raw};
 use viscodem::contact::{Exact, Tangential};
 use viscodem::fabric::{harmonics, solve_isotropic_weights, FourierPsi, WeightPolicy};
 use viscodem::integrate::Explicit;
-use viscodem::periodic::{
-    periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
-};
+use viscodem::periodic::{Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation};
+use viscodem::scene::periodic_packing;
 use viscodem::scene::{disordered_packing, PackingParams};
 use viscodem::{Domain, Group, ParticleStorage, Particles, Simulation};
 
@@ -338,7 +337,8 @@ mod one_pipeline_round {
     #[test]
     fn boxed_cell_gamma_and_wrap() {
         use glam::{DMat3, DVec3};
-        use viscodem::periodic::{periodic_hex_lattice, Cell};
+        use viscodem::periodic::Cell;
+        use viscodem::scene::periodic_hex_lattice;
         let c = Cell::<viscodem::D3>::boxed(DVec3::new(2.0, 3.0, 4.0)).unwrap();
         assert_eq!(c.matrix(), DMat3::from_diagonal(DVec3::new(2.0, 3.0, 4.0)));
         assert_eq!(c.area(), 24.0);
@@ -417,7 +417,8 @@ mod one_pipeline_round {
     fn steps_of_other_lengths() {
         use viscodem::contact::Tangential;
         use viscodem::integrate::{BackwardEuler, InertiaFree, StepControl};
-        use viscodem::periodic::{periodic_hex_lattice, MacroControl, PeriodicSimulation};
+        use viscodem::periodic::{MacroControl, PeriodicSimulation};
+        use viscodem::scene::periodic_hex_lattice;
         let s = hex_lattice(6, 6, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
         let v = DVec2::new(0.3, -0.1);
         let mut p = s.particles.clone();
@@ -582,8 +583,9 @@ mod fourth_round {
     fn calibration_keeps_beta_positive_from_far_starts() {
         use viscodem::contact::Exact;
         use viscodem::periodic::{
-            periodic_packing, Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
+            Calibrator, MacroControl, PeriodicIntegrator, PeriodicSimulation,
         };
+        use viscodem::scene::periodic_packing;
         use viscodem::scene::PackingParams;
         let asm = periodic_packing(&PackingParams {
             n: 200,

@@ -548,7 +548,7 @@ impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::serde_support::de;
+    use crate::error::de;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     type R<T, E> = std::result::Result<T, E>;
 

@@ -1,8 +1,8 @@
 //! The persistent contact list, the rule that forms and breaks contacts, and the
 //! Verlet-skin neighbour search that runs only when the rule lets contacts form.
 
-use super::grid::CellGrid;
 use crate::error::{Error, Result};
+use crate::grid::CellGrid;
 use crate::space::{Point, Space, Vector, D2};
 use std::collections::HashSet;
 
@@ -15,7 +15,7 @@ use std::collections::HashSet;
 #[cfg_attr(
     feature = "serde",
     derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "crate::serde_support::ContactRuleFields")
+    serde(try_from = "ContactRuleFields")
 )]
 pub struct ContactRule {
     /// Whether new contacts form during the run when two particles touch. When false
@@ -892,4 +892,28 @@ pub(crate) fn break_contacts_images<S: Space>(
         }
     }
     Ok(broken)
+}
+
+/// [`ContactRule`]'s fields.
+#[cfg(feature = "serde")]
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct ContactRuleFields {
+    form_on_touch: bool,
+    break_ratio: Option<f64>,
+    skin: f64,
+}
+
+#[cfg(feature = "serde")]
+impl TryFrom<ContactRuleFields> for ContactRule {
+    type Error = Error;
+    fn try_from(f: ContactRuleFields) -> Result<Self> {
+        let r = ContactRule {
+            form_on_touch: f.form_on_touch,
+            break_ratio: f.break_ratio,
+            skin: f.skin,
+        };
+        r.validate()?;
+        Ok(r)
+    }
 }

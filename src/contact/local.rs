@@ -3,10 +3,10 @@
 // Small fixed-size matrices read best with index loops.
 #![allow(clippy::needless_range_loop)]
 
-use super::grid::CellGrid;
 use super::law::{AssemblyState, ContactGeometry, ContactLaw, Needs};
 use crate::error::{positive, Error, Result};
 use crate::fabric::{dashpot_eq9_mass, harmonics, PsiPolicy, WeightPolicy};
+use crate::grid::CellGrid;
 use crate::measure::Extent;
 use crate::space::D2;
 use glam::DVec2;
@@ -340,7 +340,7 @@ fn local_exact(g: &[[f64; 5]; 5], total: f64, mean: f64, ridge: f64) -> [f64; 5]
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::serde_support::de;
+    use crate::error::de;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     type R<T, E> = std::result::Result<T, E>;
 

@@ -1,14 +1,10 @@
 //! Contacts: the persistent list, the forming/breaking rule, the neighbour search and the
 //! dashpot laws (paper eqs. 1, 9).
 
-mod grid;
 mod law;
 mod list;
 mod local;
-mod relaxed;
 
-pub use grid::CellGrid;
-pub(crate) use grid::PairCache;
 pub use law::{
     check_r_floor, AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw,
     Tangential,
@@ -18,4 +14,3 @@ pub(crate) use list::{
     break_contacts_images, normal_and_length, periodic_pairs, Periodicity, Periods,
 };
 pub use local::{lucy, lucy_inside, Local, LocalVariant};
-pub use relaxed::Relaxed;

@@ -49,7 +49,7 @@
 //! simulation's threads, each row summed in one order, and the aggregation is serial: the
 //! same bits on any number of threads.
 
-use super::pcg::{each, split, Level, View};
+use super::level::{each, split, Level, View};
 
 /// Strength-of-connection threshold of the aggregation (Vanek et al.'s 0.08 for
 /// elasticity).

@@ -34,6 +34,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod amg;
+mod level;
 pub(crate) mod ordering;
 mod pcg;
 mod system;

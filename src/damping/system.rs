@@ -651,7 +651,7 @@ impl SparseSystem {
         }
         let values = &self.values;
         let matvec =
-            |v: &[f64], y: &mut [f64]| super::pcg::sym_matvec(col_ptr, row_idx, values, v, y);
+            |v: &[f64], y: &mut [f64]| super::level::sym_matvec(col_ptr, row_idx, values, v, y);
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
         r.copy_from_slice(rhs);
         let bnorm = dot(r, r).sqrt();

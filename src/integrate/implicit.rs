@@ -18,9 +18,9 @@ use super::{
     contact_forces, contact_forces_spin, CellScheme, CellStep, EnergyIdentity, Integrator, Scratch,
     StepInfo, StepSystem,
 };
-use crate::contact::CellGrid;
 use crate::damping::{lever_arms, Dof, DofMap, OrderingPolicy, SolverStats, SparseSystem};
 use crate::error::{positive, Error, Result};
+use crate::grid::CellGrid;
 use crate::loading::GroupMotion;
 use crate::measure::platen_height;
 use crate::space::{Space, Vector};
@@ -1118,7 +1118,7 @@ impl<S: Space> Integrator<S> for InertiaFree {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::serde_support::de;
+    use crate::error::de;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     type R<T, E> = std::result::Result<T, E>;
 

@@ -355,7 +355,7 @@ impl CellCalibration<D3> for SphereCalibrator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::periodic::periodic_sphere_packing;
+    use crate::scene::periodic_sphere_packing;
     use crate::scene::PackingParams;
 
     /// The envelope-theorem Jacobian `dS/dw_p = sum_k eta_k Y_p q_ka q_kb` against central

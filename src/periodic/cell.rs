@@ -5,8 +5,7 @@
 
 use crate::contact::ContactList;
 use crate::error::{positive, Error, Result};
-use crate::scene::{heavy_ball, overlap_push, stage_schedule, PackingParams, SplitMix64};
-use crate::space::{LinearMap, Point, Space, Vector, D2, D3};
+use crate::space::{LinearMap, Point, Space, Vector, D2};
 use glam::{DMat2, DVec2};
 use std::collections::HashSet;
 
@@ -34,7 +33,7 @@ impl<S: Space> Cell<S> {
         S: Space<CellMatrix = M>,
     {
         for k in 0..S::DIM {
-            crate::error::finite_vec("cell vector (m)", h.col(k))?;
+            crate::space::finite_vec("cell vector (m)", h.col(k))?;
         }
         positive("cell area (volume in 3D) det(h)", h.determinant())?;
         Ok(Self { h })
@@ -156,7 +155,7 @@ impl<S: Space> PeriodicAssembly<S> {
     ///
     /// Errors: a non-finite `d`.
     pub fn translate(&mut self, d: S::Vector) -> Result<()> {
-        crate::error::finite_vec("translation (m)", d)?;
+        crate::space::finite_vec("translation (m)", d)?;
         let ds = self.cell.h.inverse().apply(d);
         for q in self.s.iter_mut() {
             *q += ds;
@@ -200,7 +199,7 @@ impl<S: Space> PeriodicAssembly<S> {
             });
         }
         for k in 0..S::DIM {
-            crate::error::finite_vec("cell vector", cell.h.col(k))?;
+            crate::space::finite_vec("cell vector", cell.h.col(k))?;
         }
         positive("cell area", cell.area())?;
         for (i, (&r, &m)) in radii.iter().zip(&masses).enumerate() {
@@ -224,7 +223,7 @@ impl<S: Space> PeriodicAssembly<S> {
         let inv = cell.h.inverse();
         let mut s = Vec::with_capacity(n);
         for p in x {
-            crate::error::finite_vec("position", *p)?;
+            crate::space::finite_vec("position", *p)?;
             let f = inv.apply(*p);
             s.push(f - floor_of(f));
         }
@@ -571,158 +570,12 @@ fn cell_contacts<S: Space>() -> ContactList<S> {
     c
 }
 
-/// A hexagonal lattice of equal disks in a periodic cell of `nx x ny` lattice sites
-/// (`ny` even), spacing `spacing` (m), radius `a`, density `rho`, bonded to its six
-/// nearest neighbours: a Bravais lattice, which deforms affinely (relaxed = affine).
-///
-/// Errors: `nx < 3`, odd or `< 4` `ny`, a spacing below `2a` times 0.5 or non-positive
-/// parameters.
-pub fn periodic_hex_lattice(
-    nx: usize,
-    ny: usize,
-    a: f64,
-    spacing: f64,
-    rho: f64,
-) -> Result<PeriodicAssembly> {
-    positive("particle radius a", a)?;
-    positive("lattice spacing", spacing)?;
-    positive("material density rho", rho)?;
-    if nx < 3 {
-        return Err(Error::InvalidCount {
-            what: "periodic lattice columns nx",
-            value: nx,
-            requirement: ">= 3",
-        });
-    }
-    if ny < 4 || ny % 2 == 1 {
-        return Err(Error::InvalidCount {
-            what: "periodic lattice rows ny",
-            value: ny,
-            requirement: "even and >= 4",
-        });
-    }
-    let dy = spacing * 3f64.sqrt() / 2.0;
-    let cell = Cell::rectangle(nx as f64 * spacing, ny as f64 * dy)?;
-    let mut x = vec![];
-    for row in 0..ny {
-        for col in 0..nx {
-            let shift = if row % 2 == 1 { 0.5 * spacing } else { 0.0 };
-            x.push(DVec2::new(
-                (col as f64 + 0.25) * spacing + shift,
-                (row as f64 + 0.5) * dy,
-            ));
-        }
-    }
-    let n = x.len();
-    let m = std::f64::consts::PI * a * a * rho;
-    let mut asm = PeriodicAssembly::new(cell, &x, vec![a; n], vec![m; n])?;
-    // Nearest neighbours sit at `spacing`; bond within half-way to the next shell.
-    asm.bond_within(1.2 * spacing / (2.0 * a))?;
-    Ok(asm)
-}
-
-/// A disordered packing in a rectangular periodic cell (width / height = `aspect`) from
-/// the same parameters and algorithm as
-/// [`disordered_packing`](crate::scene::disordered_packing) (random placement at
-/// `phi = 0.5`, affine compression in stages with heavy-ball relaxation of the harmonic
-/// overlap energy) with periodic images instead of walls, then bonds across gaps up to
-/// `bond_gap`. [`PackingParams::default`] gives the paper specimen's parameters.
-///
-/// Errors: parameters out of range, `n` too small for the cell to be 3 search distances
-/// wide.
-pub fn periodic_packing(p: &PackingParams) -> Result<PeriodicAssembly> {
-    periodic_packing_in::<D2>(p)
-}
-
-/// [`periodic_packing`] of spheres: the same algorithm in a periodic box (width `W` along
-/// x and y, height `W / aspect` along z), compressed from packing fraction 0.3 (spheres
-/// jam near 0.64: a dense sphere packing means `phi` 0.64-0.70).
-pub fn periodic_sphere_packing(p: &PackingParams) -> Result<PeriodicAssembly<D3>> {
-    periodic_packing_in::<D3>(p)
-}
-
-/// The periodic packing generator in any dimension.
-fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S>> {
-    positive("particle radius a", p.a)?;
-    positive("material density rho", p.rho)?;
-    positive("aspect ratio", p.aspect)?;
-    crate::scene::check_packing(p.phi, p.polydispersity, p.bond_gap)?;
-    if p.n < 16 {
-        return Err(Error::InvalidCount {
-            what: "periodic packing particles n",
-            value: p.n,
-            requirement: ">= 16",
-        });
-    }
-    crate::scene::check_stages(p.stages, p.sweeps)?;
-    let d = S::DIM;
-    let mut rng = SplitMix64::new(p.seed);
-    let radii: Vec<f64> = (0..p.n)
-        .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
-        .collect();
-    let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
-    // The cell's shape at unit measure (width / height = aspect) and the linear scale of
-    // a measure.
-    let mut shape = S::Vector::ZERO;
-    for k in 0..d {
-        let v = match (d, k == S::AXIS) {
-            (2, false) => p.aspect.sqrt(),
-            (2, true) => 1.0 / p.aspect.sqrt(),
-            (_, false) => p.aspect.cbrt(),
-            (_, true) => 1.0 / (p.aspect.cbrt() * p.aspect.cbrt()),
-        };
-        shape.set(k, v);
-    }
-    let root = |v: f64| if d == 2 { v.sqrt() } else { v.cbrt() };
-    let l_final = shape * root(solid / p.phi);
-    let phi0 = if d == 2 { 0.5 } else { 0.3 };
-    let x0: Vec<S::Vector> = (0..p.n)
-        .map(|_| {
-            let mut q = S::Vector::ZERO;
-            for k in 0..d {
-                q.set(k, rng.uniform() * l_final.get(k));
-            }
-            q
-        })
-        .collect();
-    let masses: Vec<f64> = radii
-        .iter()
-        .map(|&r| S::particle_measure(r) * p.rho)
-        .collect();
-    let mut asm = PeriodicAssembly::new(Cell::<S>::boxed(l_final)?, &x0, radii, masses)?;
-    let rmax = asm.radii.iter().cloned().fold(0.0, f64::max);
-    let mut disp = vec![S::Vector::ZERO; p.n];
-    let mut vel = vec![S::Vector::ZERO; p.n];
-    for stage in 0..=p.stages {
-        let (phi, sweeps) = stage_schedule(p, phi0, stage);
-        let l = shape * root(solid / phi);
-        asm.cell = Cell::boxed(l)?;
-        vel.fill(S::Vector::ZERO);
-        for _ in 0..sweeps {
-            disp.fill(S::Vector::ZERO);
-            let radii = &asm.radii;
-            asm.for_each_pair_within(2.0 * rmax, |i, j, _, r| {
-                overlap_push(&mut disp, i, j, r, r.length_squared(), radii[i] + radii[j]);
-            })?;
-            for ((s, dq), v) in asm.s.iter_mut().zip(&disp).zip(vel.iter_mut()) {
-                let step = heavy_ball(v, *dq);
-                for k in 0..d {
-                    let sk = s.get(k) + step.get(k) * (1.0 / l.get(k));
-                    s.set(k, sk - sk.floor());
-                }
-            }
-        }
-    }
-    asm.bond_within(1.0 + p.bond_gap)?;
-    Ok(asm)
-}
-
 /// serde (feature `serde`): a cell as its matrix (glam's layout: the columns, the cell
 /// vectors); deserialising runs [`Cell::from_matrix`]'s checks.
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::serde_support::de;
+    use crate::error::de;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
     type R<T, E> = std::result::Result<T, E>;
 
@@ -746,7 +599,7 @@ mod serde_impl {
         fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
             let h = CellFields::<S::CellMatrix>::deserialize(d)?.h;
             for k in 0..S::DIM {
-                crate::error::finite_vec("cell vector (m)", h.col(k)).map_err(de)?;
+                crate::space::finite_vec("cell vector (m)", h.col(k)).map_err(de)?;
             }
             positive("cell area (volume in 3D) det(h)", h.determinant()).map_err(de)?;
             Ok(Self { h })

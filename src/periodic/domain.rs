@@ -18,8 +18,8 @@
 
 use super::calibrate::{CalibrationReport, CellCalibration, CellParts};
 use super::cell::{cell_form_touching, cell_geometry_into, cell_wrap, floor_of, Cell};
+use super::closure::{CellStepData, MacroControl};
 use super::homogenise::{DampingSystem, Homogenised, Parts};
-use super::simulation::{CellStepData, MacroControl};
 use crate::checkpoint::{StateReader, StateWriter};
 use crate::contact::ContactList;
 use crate::error::{positive, Result};

@@ -10,19 +10,19 @@
 pub(crate) mod calibrate;
 mod calibrate_3d;
 mod cell;
+mod closure;
 pub(crate) mod domain;
 pub(crate) mod homogenise;
+mod relaxed;
 mod simulation;
 
 pub use calibrate::{CalibrationReport, Calibrator, CellCalibration};
 pub use calibrate_3d::SphereCalibrator;
-pub use cell::{
-    periodic_hex_lattice, periodic_packing, periodic_sphere_packing, Cell, PeriodicAssembly,
-};
+pub use cell::{Cell, PeriodicAssembly};
+pub use closure::{Macro, MacroControl};
 pub use homogenise::{
     homogenise, homogenise_kinematic, homogenise_with, tensor_from_voigt, DampingSystem,
     Homogenised, Moduli, REGULARISATION,
 };
-pub use simulation::{
-    Macro, MacroControl, PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep,
-};
+pub use relaxed::Relaxed;
+pub use simulation::{PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep};

@@ -12,11 +12,11 @@
 //! a test's platen forces or speeds: it is a property of the packing, fixed by two
 //! parameters chosen before any test (the layer width and the interval).
 
-use super::law::{AssemblyState, ContactGeometry, ContactLaw, Needs};
-use super::list::ContactList;
+use super::calibrate::{CalibrationReport, CellCalibration};
+use super::homogenise::DampingSystem;
+use crate::contact::{AssemblyState, ContactGeometry, ContactLaw, ContactList, Needs};
 use crate::error::{positive, Error, Result};
 use crate::measure::{envelope_area_in, surface_layer_in};
-use crate::periodic::{CalibrationReport, CellCalibration, DampingSystem};
 use crate::space::{Space, D2};
 use std::sync::Mutex;
 
@@ -102,7 +102,7 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
     fn save_state(&self, w: &mut crate::checkpoint::StateWriter) {
         let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
         w.u64s(&[st.evaluations, st.calibrations]);
-        crate::periodic::calibrate::save_report(w, st.last.as_ref());
+        super::calibrate::save_report(w, st.last.as_ref());
         st.calibration.save_state(w);
         self.base.save_state(w);
     }
@@ -113,7 +113,7 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
                 what: "the relaxed law's counts".into(),
             });
         };
-        let last = crate::periodic::calibrate::read_report(r)?;
+        let last = super::calibrate::read_report(r)?;
         let st = self.state.get_mut().unwrap_or_else(|e| e.into_inner());
         st.calibration.restore_state(r)?;
         self.base.restore_state(r)?;
@@ -159,8 +159,8 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
             // A fresh pattern: the contacts may have changed with the same count.
             st.system = DampingSystem::default();
             st.system.set_held(&held);
-            let cell = crate::periodic::calibrate::CellParts {
-                parts: crate::periodic::homogenise::Parts {
+            let cell = super::calibrate::CellParts {
+                parts: super::homogenise::Parts {
                     contacts: &contacts,
                     branches: &branches,
                     radii: g.radii,
