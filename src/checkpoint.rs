@@ -41,7 +41,7 @@
 //! ([`crate::contact::ContactLaw::checkpointable`],
 //! [`crate::periodic::CellCalibration::checkpointable`]).
 
-use crate::error::{Error, Result};
+use crate::error::{io_at, Error, Result};
 use crate::space::Vector;
 
 /// The checkpoint format version this crate writes (and the newest it reads).
@@ -309,27 +309,30 @@ pub(crate) fn unframe(bytes: &[u8]) -> Result<(u32, &[u8])> {
 }
 
 /// Writes `bytes` to `path` atomically: a temporary file in the same folder, flushed to
-/// disk, renamed over `path` (and the folder flushed where the platform allows).
+/// disk, renamed over `path` (and the folder flushed where the platform allows). A
+/// failed write removes its temporary file and leaves `path` as it was.
 ///
-/// Errors: [`Error::Io`].
+/// Errors: [`Error::Io`], naming the path.
 pub(crate) fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => std::path::PathBuf::from("."),
     };
-    std::fs::create_dir_all(&dir)?;
+    std::fs::create_dir_all(&dir).map_err(io_at(&dir))?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "checkpoint".into());
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
+    let written = std::fs::File::create(&tmp)
+        .and_then(|mut f| f.write_all(bytes).and_then(|()| f.sync_all()))
+        .and_then(|()| std::fs::rename(&tmp, path));
+    if let Err(e) = written {
+        // A failed write leaves no temporary file behind (and `path` as it was).
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io_at(path)(e));
     }
-    std::fs::rename(&tmp, path)?;
     if let Ok(d) = std::fs::File::open(&dir) {
         let _ = d.sync_all();
     }

@@ -239,11 +239,26 @@ pub enum Error {
         /// Which system.
         system: &'static str,
     },
-    /// The sparse solver could not allocate its workspace (or its indices overflow).
+    /// An allocation failed (the sparse solver's workspace, a generator's arrays), or its
+    /// size or indices overflow.
     #[error("out of memory (or index overflow) in {what}")]
     OutOfMemory {
         /// Which stage.
         what: &'static str,
+    },
+    /// A specimen or cell whose memory estimate exceeds what the machine has available
+    /// (or `VISCODEM_MEMORY_LIMIT`), refused before anything is allocated
+    /// ([`crate::memory`]).
+    #[error("{what} of {count} particles needs at least {needed} bytes, more than the {limit} bytes available (the smaller of the system's available memory and VISCODEM_MEMORY_LIMIT)")]
+    MemoryLimit {
+        /// What was refused.
+        what: &'static str,
+        /// Its particles.
+        count: usize,
+        /// Bytes it needs, at least.
+        needed: u64,
+        /// Bytes available.
+        limit: u64,
     },
     /// An iterative solve did not reach its tolerance within its iteration budget (a
     /// nearly floppy network converges slowly: use the direct solver, or a larger budget).
@@ -289,6 +304,21 @@ pub enum Error {
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),
+    /// A named choice's parameter (a scene key, a Python keyword) that the registry
+    /// refuses: unknown, missing, out of range, given twice, or one that this choice does
+    /// not take (`crate::registry`).
+    #[error("`{key}`: {message}")]
+    Argument {
+        /// The key or keyword.
+        key: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
+
+/// An I/O error at `path`, naming it: `.map_err(io_at(path))`.
+pub(crate) fn io_at(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
+    move |e| Error::Io(format!("{}: {e}", path.display()))
 }
 
 impl From<std::io::Error> for Error {

@@ -519,7 +519,11 @@ pub fn read_csv_file<S: Space>(
     path: impl AsRef<std::path::Path>,
     options: CsvOptions,
 ) -> Result<Imported<S>> {
-    read_csv(&std::fs::read_to_string(path)?, options)
+    let path = path.as_ref();
+    read_csv(
+        &std::fs::read_to_string(path).map_err(crate::error::io_at(path))?,
+        options,
+    )
 }
 
 /// [`read_lammps_data`] of a file.
@@ -529,5 +533,9 @@ pub fn read_lammps_data_file<S: Space>(
     path: impl AsRef<std::path::Path>,
     mass: LammpsMass,
 ) -> Result<Imported<S>> {
-    read_lammps_data(&std::fs::read_to_string(path)?, mass)
+    let path = path.as_ref();
+    read_lammps_data(
+        &std::fs::read_to_string(path).map_err(crate::error::io_at(path))?,
+        mass,
+    )
 }

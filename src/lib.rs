@@ -82,9 +82,11 @@ pub mod import;
 pub mod integrate;
 pub mod loading;
 pub mod measure;
+pub mod memory;
 pub mod output;
 pub mod particles;
 pub mod periodic;
+pub mod registry;
 pub mod scene;
 #[cfg(feature = "scene")]
 pub mod scenefile;

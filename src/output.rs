@@ -65,13 +65,14 @@ impl CsvTable {
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir)?;
+            std::fs::create_dir_all(dir).map_err(crate::error::io_at(dir))?;
         }
     }
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    f.write_all(bytes)?;
-    f.flush()?;
-    Ok(())
+    let mut f =
+        std::io::BufWriter::new(std::fs::File::create(path).map_err(crate::error::io_at(path))?);
+    f.write_all(bytes)
+        .and_then(|()| f.flush())
+        .map_err(crate::error::io_at(path))
 }
 
 /// VTU (VTK XML unstructured grid, ASCII) text of a particle snapshot, disks or spheres:

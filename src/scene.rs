@@ -226,8 +226,10 @@ pub fn hex_lattice(
     }
     let mut rng = SplitMix64::new(seed);
     let dy = spacing * 3f64.sqrt() / 2.0;
-    let mut x = Vec::with_capacity(nx * ny);
-    let mut g = Vec::with_capacity(nx * ny);
+    let n = crate::memory::count_product("lattice particles nx * ny", &[nx, ny])?;
+    crate::memory::check_particles("a hexagonal lattice", n, 2)?;
+    let mut x = crate::memory::reserved("lattice positions", n)?;
+    let mut g = crate::memory::reserved("lattice groups", n)?;
     for row in 0..ny {
         for col in 0..nx {
             let shift = if row % 2 == 1 { 0.5 * spacing } else { 0.0 };
@@ -360,14 +362,14 @@ impl PackingParams {
 /// The walled packing generator in any dimension (the docs of [`disordered_packing`]).
 fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
     p.validate()?;
+    crate::memory::check_particles("a packing", p.n, S::DIM)?;
     let a = p.a;
     let d = S::DIM;
     // The linear scale of a measure ratio: square root in 2D, cube root in 3D.
     let root = |v: f64| if d == 2 { v.sqrt() } else { v.cbrt() };
     let mut rng = SplitMix64::new(p.seed);
-    let radii: Vec<f64> = (0..p.n)
-        .map(|_| a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
-        .collect();
+    let mut radii = crate::memory::reserved::<f64>("packing radii", p.n)?;
+    radii.extend((0..p.n).map(|_| a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0))));
     let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
     let measure_final = solid / p.phi;
     // Widths along the lateral axes (x; x and y in 3D) and the height along S::AXIS.
@@ -394,8 +396,8 @@ fn packing_in_box<S: Space>(p: &PackingParams) -> Result<Specimen<S>> {
         })
         .collect();
     let mut pairs = PairCache::<S>::new();
-    let mut disp = vec![S::Vector::ZERO; p.n];
-    let mut vel = vec![S::Vector::ZERO; p.n];
+    let mut disp = crate::memory::filled("packing displacements", p.n, S::Vector::ZERO)?;
+    let mut vel = crate::memory::filled("packing velocities", p.n, S::Vector::ZERO)?;
     let rmax = radii.iter().cloned().fold(0.0, f64::max);
     for stage in 1..=p.stages {
         let (phi, sweeps) = stage_schedule(p, phi0, stage);
@@ -639,7 +641,9 @@ pub fn fcc_lattice(
         (0.0, 0.5, 0.5),
     ];
     let mut rng = SplitMix64::new(seed);
-    let mut x = Vec::with_capacity(4 * nx * ny * nz);
+    let n = crate::memory::count_product("FCC particles 4 nx ny nz", &[4, nx, ny, nz])?;
+    crate::memory::check_particles("an FCC lattice", n, 3)?;
+    let mut x = crate::memory::reserved("FCC positions", n)?;
     for k in 0..nz {
         for j in 0..ny {
             for i in 0..nx {
@@ -872,7 +876,9 @@ pub fn periodic_hex_lattice(
     }
     let dy = spacing * 3f64.sqrt() / 2.0;
     let cell = Cell::rectangle(nx as f64 * spacing, ny as f64 * dy)?;
-    let mut x = vec![];
+    let n = crate::memory::count_product("periodic lattice particles nx * ny", &[nx, ny])?;
+    crate::memory::check_particles("a periodic hexagonal lattice", n, 2)?;
+    let mut x = crate::memory::reserved("lattice positions", n)?;
     for row in 0..ny {
         for col in 0..nx {
             let shift = if row % 2 == 1 { 0.5 * spacing } else { 0.0 };
@@ -924,11 +930,11 @@ fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S
         });
     }
     check_stages(p.stages, p.sweeps)?;
+    crate::memory::check_particles("a periodic packing", p.n, S::DIM)?;
     let d = S::DIM;
     let mut rng = SplitMix64::new(p.seed);
-    let radii: Vec<f64> = (0..p.n)
-        .map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0)))
-        .collect();
+    let mut radii = crate::memory::reserved::<f64>("packing radii", p.n)?;
+    radii.extend((0..p.n).map(|_| p.a * (1.0 + p.polydispersity * (2.0 * rng.uniform() - 1.0))));
     let solid: f64 = radii.iter().map(|&r| S::particle_measure(r)).sum();
     // The cell's shape at unit measure (width / height = aspect) and the linear scale of
     // a measure.
@@ -960,8 +966,8 @@ fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S
         .collect();
     let mut asm = PeriodicAssembly::new(Cell::<S>::boxed(l_final)?, &x0, radii, masses)?;
     let rmax = asm.radii.iter().cloned().fold(0.0, f64::max);
-    let mut disp = vec![S::Vector::ZERO; p.n];
-    let mut vel = vec![S::Vector::ZERO; p.n];
+    let mut disp = crate::memory::filled("packing displacements", p.n, S::Vector::ZERO)?;
+    let mut vel = crate::memory::filled("packing velocities", p.n, S::Vector::ZERO)?;
     for stage in 0..=p.stages {
         let (phi, sweeps) = stage_schedule(p, phi0, stage);
         let l = shape * root(solid / phi);

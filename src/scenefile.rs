@@ -20,14 +20,13 @@
 use crate::contact::{ContactLaw, ContactRule};
 use crate::error::{Error, Result};
 use crate::experiment::{run_uniaxial, IntegratorChoice, LawChoice, UniaxialCase, UniaxialRun};
-use crate::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
-use crate::loading::{
-    Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
-};
+use crate::integrate::Integrator;
+use crate::loading::Loading;
 use crate::output::CsvTable;
-use crate::particles::{Group, ParticleStorage};
+use crate::particles::ParticleStorage;
+use crate::registry::{self, Args, Value};
 use crate::scene::{PackingParams, Specimen};
-use crate::space::{Space, Vector, D2, D3};
+use crate::space::{Space, D2, D3};
 use crate::Simulation;
 use serde::Deserialize;
 
@@ -59,12 +58,12 @@ pub struct SceneFile {
     #[serde(default)]
     pub rule: RuleSpec,
     /// The contact law (a single run).
-    pub law: Option<LawSpec>,
+    pub law: Option<NamedSpec>,
     /// The integrator and its step control.
-    pub integrator: IntegratorSpec,
+    pub integrator: NamedSpec,
     /// Loadings (a single run in a bounded or laterally periodic domain).
     #[serde(default)]
-    pub loading: Vec<LoadingSpec>,
+    pub loading: Vec<NamedSpec>,
     /// The macroscopic control of a periodic cell (required by `domain.kind =
     /// "periodic-cell"`, refused elsewhere).
     pub control: Option<ControlSpec>,
@@ -167,53 +166,16 @@ pub struct RuleSpec {
     pub skin: Option<f64>,
 }
 
-/// `[law]`.
+/// `[law]`, `[integrator]` and each `[[loading]]`: a named choice of the registry
+/// ([`crate::registry`]): its `kind` and the keys its entry takes (read, checked, defaults
+/// filled in and any other key refused by the registry, never by a copy here).
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LawSpec {
-    /// `"raw"`, `"corrected"` (eq. 9), `"exact"` or `"relaxed"`.
+pub struct NamedSpec {
+    /// The entry's name (`"corrected"`, `"inertia-free"`, `"uniaxial-stress"`, ...).
     pub kind: String,
-    /// Target viscosity `eta` (Pa s).
-    pub eta: f64,
-    /// Relaxed: surface layer (mean diameters, default 1).
-    pub layer: Option<f64>,
-    /// Relaxed: law evaluations between calibrations (default 10).
-    pub every: Option<usize>,
-}
-
-/// `[integrator]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct IntegratorSpec {
-    /// `"explicit"`, `"backward-euler"` or `"inertia-free"`.
-    pub kind: String,
-    /// Explicit: fraction of the stability bound (default 0.5).
-    pub fraction: Option<f64>,
-    /// Inertia-free: platen strain per step.
-    pub strain_step: Option<f64>,
-    /// Backward Euler (required) and inertia-free: time step (s).
-    pub time_step: Option<f64>,
-}
-
-/// `[[loading]]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LoadingSpec {
-    /// `"uniaxial-stress"`, `"gravity"`, `"group-velocity"`, `"group-force"`,
-    /// `"strain-rate"`.
-    pub kind: String,
-    /// Uniaxial stress (Pa in 3D, Pa m in 2D; positive in tension).
-    pub stress: Option<f64>,
-    /// Gravity (m/s^2), one component per axis.
-    pub g: Option<Vec<f64>>,
-    /// Group of a group velocity or force: `"top"`, `"bottom"`, `"free"`.
-    pub group: Option<String>,
-    /// Group velocity (m/s), one component per axis.
-    pub velocity: Option<Vec<f64>>,
-    /// Group force (N per particle, per unit thickness in 2D), one component per axis.
-    pub force: Option<Vec<f64>>,
-    /// Strain rate of the platens (1/s, positive in tension).
-    pub rate: Option<f64>,
+    /// Every other key of the table, as written.
+    #[serde(flatten)]
+    pub keys: toml::Table,
 }
 
 /// `[stop]`: the first condition reached stops the run.
@@ -425,11 +387,45 @@ impl SceneFile {
         Ok(scene)
     }
 
-    /// Reads and parses a scene file.
+    /// Reads and parses a scene file, then opens and reads the particle file it names
+    /// ([`Self::check_files`], relative to the scene's folder).
     ///
-    /// Errors: [`Error::Io`], and those of [`Self::parse`].
+    /// Errors: [`Error::Io`] naming the path, those of [`Self::parse`] and of
+    /// [`Self::check_files`].
     pub fn read(path: impl AsRef<std::path::Path>) -> Result<Self> {
-        Self::parse(&std::fs::read_to_string(path)?)
+        let path = path.as_ref();
+        let s = Self::parse(&std::fs::read_to_string(path).map_err(crate::error::io_at(path))?)?;
+        s.check_files(path.parent().unwrap_or(std::path::Path::new("")))?;
+        Ok(s)
+    }
+
+    /// Opens and reads every file the scene names (a file specimen's particles, relative to
+    /// `base`, the scene's folder), so that a scene `check` calls valid also runs: a
+    /// missing or unreadable file, a directory, or a file the importer refuses (a CSV
+    /// with a header but no rows, a LAMMPS file whose atom count disagrees with its body)
+    /// is refused here, at `specimen.path`, naming the path.
+    ///
+    /// Errors: [`Error::Parse`] at `specimen.path`.
+    pub fn check_files(&self, base: &std::path::Path) -> Result<()> {
+        if self.specimen.generator != "file" {
+            return Ok(());
+        }
+        let at = self.at("specimen", 0);
+        let path = base.join(self.specimen.path.as_deref().unwrap_or(""));
+        if path.is_dir() {
+            return Err(at.err(
+                "path",
+                format!("out of range: {} is a directory", path.display()),
+            ));
+        }
+        let read = match self.dimension {
+            2 => self.specimen::<D2>(base).map(drop),
+            _ => self.specimen::<D3>(base).map(drop),
+        };
+        read.map_err(|e| match e {
+            Error::Io(m) => at.err("path", format!("out of range: cannot be read: {m}")),
+            other => at.err("path", format!("out of range: {}: {other}", path.display())),
+        })
     }
 
     /// The FNV-1a hash of the scene's text.
@@ -443,6 +439,144 @@ impl SceneFile {
             table,
             index,
         }
+    }
+
+    /// The registry's arguments of a named table (`law`, `integrator`, `loading` with
+    /// its index), as written.
+    fn args(&self, table: &str, index: usize, spec: &NamedSpec) -> Result<Args> {
+        let at = self.at(table, index);
+        let mut a = Args::new();
+        for (k, v) in &spec.keys {
+            let number = |x: &toml::Value| match x {
+                toml::Value::Float(f) => Ok(*f),
+                toml::Value::Integer(i) => Ok(*i as f64),
+                _ => Err(at.err(k, "wrong type: a list of numbers")),
+            };
+            let value = match v {
+                toml::Value::Float(x) => Value::Number(*x),
+                toml::Value::Integer(x) => Value::Integer(*x),
+                toml::Value::Boolean(x) => Value::Bool(*x),
+                toml::Value::String(x) => Value::Text(x.clone()),
+                toml::Value::Array(items) => {
+                    Value::Numbers(items.iter().map(number).collect::<Result<_>>()?)
+                }
+                _ => return Err(at.err(k, "wrong type: a number, a word or a list of numbers")),
+            };
+            a.set(k, value).map_err(|e| self.located(table, index, e))?;
+        }
+        Ok(a)
+    }
+
+    /// A registry error at its key of `table`, with the key's line; the constructors'
+    /// own errors at the table's `kind`.
+    fn located(&self, table: &str, index: usize, e: Error) -> Error {
+        let at = self.at(table, index);
+        match e {
+            Error::Argument { key, message } => at.err(&key, message),
+            Error::Parse { .. } => e,
+            other => at.err("kind", format!("out of range: {other}")),
+        }
+    }
+
+    /// The single run's law, and what the registry read (defaults filled in).
+    fn build_law<S: Space>(&self) -> Result<(Box<dyn ContactLaw<S>>, Args)> {
+        let spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
+        let mut a = self.args("law", 0, spec)?;
+        let law = registry::law::<S>(&spec.kind, &mut a).map_err(|e| self.located("law", 0, e))?;
+        Ok((law, a))
+    }
+
+    /// The law's target viscosity `eta` (Pa s; 1 where the law has none, as
+    /// `raw-constant`).
+    fn law_eta(&self) -> f64 {
+        match self.law.as_ref().and_then(|l| l.keys.get("eta")) {
+            Some(toml::Value::Float(x)) => *x,
+            Some(toml::Value::Integer(x)) => *x as f64,
+            _ => 1.0,
+        }
+    }
+
+    /// The single run's integrator, and what the registry read.
+    fn build_integrator<S: Space>(&self) -> Result<(Box<dyn Integrator<S>>, Args)> {
+        let spec = &self.integrator;
+        let mut a = self.args("integrator", 0, spec)?;
+        let it = registry::integrator::<S>(&spec.kind, &mut a)
+            .map_err(|e| self.located("integrator", 0, e))?;
+        Ok((it, a))
+    }
+
+    /// A series' integrator (the inertia-free one steps by strain), and what the
+    /// registry read.
+    fn series_integrator(&self, dim: usize) -> Result<(IntegratorChoice, Args)> {
+        let spec = &self.integrator;
+        let mut a = self.args("integrator", 0, spec)?;
+        let it = registry::integrator_choice(&spec.kind, &mut a, dim)
+            .map_err(|e| self.located("integrator", 0, e))?;
+        Ok((it, a))
+    }
+
+    /// Loading `k`, and what the registry read.
+    fn build_loading<S: Space>(&self, k: usize) -> Result<(Box<dyn Loading<S>>, Args)> {
+        let spec = &self.loading[k];
+        let mut a = self.args("loading", k, spec)?;
+        let l = registry::loading::<S>(&spec.kind, &mut a)
+            .map_err(|e| self.located("loading", k, e))?;
+        Ok((l, a))
+    }
+
+    /// A series' laws, each from the registry with the series' `layer` and `every`;
+    /// either given but taken by none of the laws is refused.
+    fn series_laws(&self, dim: usize) -> Result<Vec<LawChoice>> {
+        Ok(self
+            .series_laws_resolved(dim)?
+            .into_iter()
+            .map(|r| r.0)
+            .collect())
+    }
+
+    /// What the registry read for each law of a series (empty on an error).
+    fn series_law_args(&self, dim: usize) -> Vec<Args> {
+        self.series_laws_resolved(dim)
+            .map(|v| v.into_iter().map(|r| r.1).collect())
+            .unwrap_or_default()
+    }
+
+    /// [`Self::series_laws`] with what the registry read for each.
+    fn series_laws_resolved(&self, dim: usize) -> Result<Vec<(LawChoice, Args)>> {
+        let Some(e) = &self.experiment else {
+            return Ok(vec![]);
+        };
+        let at = self.at("experiment", 0);
+        let mut given = Args::new();
+        if let Some(l) = e.layer {
+            given.set("layer", Value::Number(l))?;
+        }
+        if let Some(n) = e.every {
+            given.set("every", Value::Integer(n as i64))?;
+        }
+        let mut used = vec![];
+        let mut out = vec![];
+        for name in &e.laws {
+            let mut a = given.clone();
+            let choice = registry::law_choice(name, &mut a, dim).map_err(|err| match err {
+                Error::Argument { key, message } if key == "kind" || key == "laws" => {
+                    at.err("laws", message)
+                }
+                Error::Argument { key, message } => at.err(&key, message),
+                other => other,
+            })?;
+            used.extend(a.resolved().iter().filter(|r| !r.2).map(|r| r.0.clone()));
+            out.push((choice, a));
+        }
+        for key in given.keys() {
+            if !used.iter().any(|u| u == key) {
+                return Err(at.err(
+                    key,
+                    "inconsistent: no law of the series takes it (only relaxed and relaxed-tangential do)",
+                ));
+            }
+        }
+        Ok(out)
     }
 
     fn validate(&self) -> Result<()> {
@@ -510,6 +644,11 @@ impl SceneFile {
                 }
                 for (k, v) in [("a", s.a), ("rho", s.rho), ("aspect", s.aspect)] {
                     at.positive(k, v)?;
+                }
+                // Refused before anything is allocated when it cannot fit.
+                if let Some(n) = s.n {
+                    crate::memory::check_particles("a packing", n, d)
+                        .map_err(|e| at.err("n", format!("out of range: {e}")))?;
                 }
                 // The generator's own checks, reported at the key they concern.
                 if let Err(e) = self.packing_params().validate() {
@@ -601,71 +740,19 @@ impl SceneFile {
                 return Err(at.err("break_ratio", format!("{b} is out of range: [0, inf)")));
             }
         }
-        // Integrator.
-        let it = &self.integrator;
-        let at = self.at("integrator", 0);
-        at.one_of(
-            "kind",
-            &it.kind,
-            &["explicit", "backward-euler", "inertia-free"],
-        )?;
-        at.positive("fraction", it.fraction)?;
-        at.positive("strain_step", it.strain_step)?;
-        at.positive("time_step", it.time_step)?;
-        match it.kind.as_str() {
-            "inertia-free" => {
-                if it.strain_step.is_some() == it.time_step.is_some() {
-                    return Err(at.err(
-                        "strain_step",
-                        if it.strain_step.is_some() {
-                            "inconsistent: give strain_step or time_step, not both"
-                        } else {
-                            "missing: required (or time_step) by the inertia-free integrator"
-                        },
-                    ));
-                }
-                at.forbid(
-                    "fraction",
-                    &it.fraction,
-                    "only the explicit integrator takes it",
-                )?;
+        // The integrator: the registry reads, checks and refuses its keys.
+        match (&self.experiment, d) {
+            (Some(_), _) => {
+                self.series_integrator(d)?;
             }
-            "backward-euler" => {
-                at.require("time_step", &it.time_step, "by backward Euler")?;
-                at.forbid(
-                    "fraction",
-                    &it.fraction,
-                    "only the explicit integrator takes it",
-                )?;
-                at.forbid(
-                    "strain_step",
-                    &it.strain_step,
-                    "only the inertia-free integrator takes it",
-                )?;
+            (None, 2) => {
+                self.build_integrator::<D2>()?;
             }
-            _ => {
-                at.forbid(
-                    "strain_step",
-                    &it.strain_step,
-                    "only the inertia-free integrator takes it",
-                )?;
-                at.forbid(
-                    "time_step",
-                    &it.time_step,
-                    "the explicit step is a fraction of its stability bound",
-                )?;
-                if let Some(f) = it.fraction {
-                    if f > 1.0 {
-                        return Err(at.err(
-                            "fraction",
-                            format!("{f} is out of range: (0, 1] of the stability bound"),
-                        ));
-                    }
-                }
+            (None, _) => {
+                self.build_integrator::<D3>()?;
             }
         }
         // A series or a single run.
-        let laws = ["raw", "corrected", "exact", "relaxed"];
         match &self.experiment {
             Some(e) => {
                 let at = self.at("experiment", 0);
@@ -673,8 +760,8 @@ impl SceneFile {
                 if e.laws.is_empty() {
                     return Err(at.err("laws", "out of range: at least one law"));
                 }
+                self.series_laws(d)?;
                 for l in &e.laws {
-                    at.one_of("laws", l, &laws)?;
                     if d == 3
                         && l == "relaxed"
                         && self.domain.kind.as_deref().unwrap_or("bounded") != "bounded"
@@ -743,16 +830,9 @@ impl SceneFile {
                         "missing: required by a single run (or give [experiment])",
                     )
                 })?;
-                let at = self.at("law", 0);
-                at.one_of("kind", &law.kind, &laws)?;
-                at.positive("eta", Some(law.eta))?;
-                at.positive("layer", law.layer)?;
-                if law.kind != "relaxed" {
-                    at.forbid("layer", &law.layer, "only the relaxed law takes it")?;
-                    at.forbid("every", &law.every, "only the relaxed law takes it")?;
-                }
-                if law.every == Some(0) {
-                    return Err(at.err("every", "0 is out of range: at least 1"));
+                match d {
+                    2 => drop(self.build_law::<D2>()?),
+                    _ => drop(self.build_law::<D3>()?),
                 }
                 let stop = self
                     .stop
@@ -767,8 +847,11 @@ impl SceneFile {
                 if stop.steps == Some(0) {
                     return Err(at.err("steps", "0 is out of range: at least 1"));
                 }
-                for (k, l) in self.loading.iter().enumerate() {
-                    self.validate_loading(k, l, d)?;
+                for k in 0..self.loading.len() {
+                    match d {
+                        2 => drop(self.build_loading::<D2>(k)?),
+                        _ => drop(self.build_loading::<D3>(k)?),
+                    }
                 }
                 if self.output.every == Some(0) {
                     return Err(self
@@ -887,71 +970,6 @@ impl SceneFile {
         Ok(())
     }
 
-    fn validate_loading(&self, k: usize, l: &LoadingSpec, d: usize) -> Result<()> {
-        let at = self.at("loading", k);
-        at.one_of(
-            "kind",
-            &l.kind,
-            &[
-                "uniaxial-stress",
-                "gravity",
-                "group-velocity",
-                "group-force",
-                "strain-rate",
-            ],
-        )?;
-        let keys: [(&str, bool); 6] = [
-            ("stress", l.stress.is_some()),
-            ("g", l.g.is_some()),
-            ("group", l.group.is_some()),
-            ("velocity", l.velocity.is_some()),
-            ("force", l.force.is_some()),
-            ("rate", l.rate.is_some()),
-        ];
-        let wants: &[&str] = match l.kind.as_str() {
-            "uniaxial-stress" => &["stress"],
-            "gravity" => &["g"],
-            "group-velocity" => &["group", "velocity"],
-            "group-force" => &["group", "force"],
-            _ => &["rate"],
-        };
-        for (key, given) in keys {
-            if given && !wants.contains(&key) {
-                return Err(at.err(
-                    key,
-                    format!("inconsistent: a {} loading does not take it", l.kind),
-                ));
-            }
-            if !given && wants.contains(&key) {
-                return Err(at.err(key, format!("missing: required by a {} loading", l.kind)));
-            }
-        }
-        for (key, v) in [("stress", l.stress), ("rate", l.rate)] {
-            if let Some(x) = v {
-                if !x.is_finite() {
-                    return Err(at.err(key, format!("{x} is out of range: must be finite")));
-                }
-            }
-        }
-        for (key, v) in [("g", &l.g), ("velocity", &l.velocity), ("force", &l.force)] {
-            if let Some(v) = v {
-                if v.len() != d {
-                    return Err(at.err(
-                        key,
-                        format!("{} components: inconsistent with dimension = {d}", v.len()),
-                    ));
-                }
-                if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-                    return Err(at.err(key, format!("{x} is out of range: must be finite")));
-                }
-            }
-        }
-        if let Some(g) = &l.group {
-            at.one_of("group", g, &["top", "bottom", "free"])?;
-        }
-        Ok(())
-    }
-
     /// What the scene will compute and the effects it declares, in lines of text.
     pub fn describe(&self) -> Vec<String> {
         let mut out = vec![format!(
@@ -983,7 +1001,19 @@ impl SceneFile {
             "domain: {}",
             self.domain.kind.as_deref().unwrap_or("bounded")
         ));
-        out.push(format!("integrator: {}", self.integrator.kind));
+        let d = self.dimension as usize;
+        let it = match (&self.experiment, d) {
+            (Some(_), _) => self.series_integrator(d).map(|r| r.1),
+            (None, 2) => self.build_integrator::<D2>().map(|r| r.1),
+            (None, _) => self.build_integrator::<D3>().map(|r| r.1),
+        };
+        match it {
+            Ok(a) => {
+                out.push(resolved_line("integrator", &self.integrator.kind, &a));
+                out.push(format!("step control: {}", step_control(&a)));
+            }
+            Err(e) => out.push(format!("integrator: {} ({e})", self.integrator.kind)),
+        }
         match &self.experiment {
             Some(e) => {
                 let modes = e
@@ -997,6 +1027,18 @@ impl SceneFile {
                     modes.join(", "),
                     e.max_strain.unwrap_or(0.30)
                 ));
+                let or_default = |v: Option<f64>, default: &str| {
+                    v.map_or(format!("{default} (default)"), |v| v.to_string())
+                };
+                out.push(format!(
+                    "series: eta = {} Pa s, stress = {}, record_every = {}",
+                    or_default(e.eta, "1"),
+                    or_default(e.stress, "1e-4 eta"),
+                    or_default(e.record_every, "0.01"),
+                ));
+                for (name, a) in e.laws.iter().zip(self.series_law_args(d)) {
+                    out.push(resolved_line("law", name, &a));
+                }
                 let mut effects = vec!["platens (rigid, frictionless)", "new contacts on touch"];
                 if e.laws.iter().any(|l| l == "corrected" || l == "relaxed") {
                     effects.push("contact density psi every step (eq. 9)");
@@ -1009,6 +1051,26 @@ impl SceneFile {
             None => {
                 let law = self.law.as_ref().map_or("", |l| l.kind.as_str());
                 out.push(format!("computes: one run, law {law}"));
+                let built = match d {
+                    2 => self.build_law::<D2>().map(|(l, a)| (l.needs(), a)),
+                    _ => self.build_law::<D3>().map(|(l, a)| (l.needs(), a)),
+                };
+                let needs = built
+                    .as_ref()
+                    .map(|b| b.0)
+                    .unwrap_or(crate::contact::Needs::NONE);
+                if let Ok((_, a)) = &built {
+                    out.push(resolved_line("law", law, a));
+                }
+                for k in 0..self.loading.len() {
+                    let a = match d {
+                        2 => self.build_loading::<D2>(k).map(|r| r.1),
+                        _ => self.build_loading::<D3>(k).map(|r| r.1),
+                    };
+                    if let Ok(a) = a {
+                        out.push(resolved_line("loading", &self.loading[k].kind, &a));
+                    }
+                }
                 let mut effects: Vec<String> =
                     self.loading.iter().map(|l| l.kind.clone()).collect();
                 if self.rule.form_on_touch.unwrap_or(true) {
@@ -1017,7 +1079,7 @@ impl SceneFile {
                 if self.rule.break_ratio.is_some() {
                     effects.push("breaking contacts".into());
                 }
-                if law == "corrected" || law == "relaxed" {
+                if needs.psi_order.is_some() {
                     effects.push("contact density psi every step (eq. 9)".into());
                 }
                 if let Some(c) = &self.control {
@@ -1105,7 +1167,8 @@ impl SceneFile {
         mut progress: impl FnMut(Progress),
         interrupt: Option<&std::sync::atomic::AtomicBool>,
     ) -> Result<(SceneFile, SceneOutcome)> {
-        let bytes = std::fs::read(path)?;
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(crate::error::io_at(path))?;
         let (format, payload) = crate::checkpoint::unframe(&bytes)?;
         let mut r = crate::checkpoint::StateReader::new(payload);
         let tag = r.str()?;
@@ -1151,9 +1214,9 @@ impl SceneFile {
             );
             let path = std::path::Path::new(path);
             if let Some(dir) = path.parent() {
-                std::fs::create_dir_all(dir)?;
+                std::fs::create_dir_all(dir).map_err(crate::error::io_at(dir))?;
             }
-            std::fs::write(path, text)?;
+            std::fs::write(path, text).map_err(crate::error::io_at(path))?;
         }
         Ok(())
     }
@@ -1220,15 +1283,7 @@ impl SceneFile {
         match &self.experiment {
             Some(e) => {
                 let spec = self.specimen::<S>(base)?;
-                let integrator = match self.integrator.kind.as_str() {
-                    "explicit" => {
-                        IntegratorChoice::Explicit(self.integrator.fraction.unwrap_or(0.5))
-                    }
-                    "backward-euler" => {
-                        IntegratorChoice::BackwardEuler(self.integrator.time_step.unwrap_or(1.0))
-                    }
-                    _ => IntegratorChoice::InertiaFree(self.integrator.strain_step.unwrap_or(1e-3)),
-                };
+                let integrator = self.series_integrator(S::DIM)?.0;
                 let modes = e
                     .modes
                     .clone()
@@ -1236,8 +1291,7 @@ impl SceneFile {
                 let total = e.laws.len() * modes.len();
                 let mut runs: Vec<UniaxialRun> = vec![];
                 let mut steps = 0;
-                for law in &e.laws {
-                    let law = law_choice(law, e.layer, e.every);
+                for law in self.series_laws(S::DIM)? {
                     for mode in &modes {
                         let paper = UniaxialCase::paper(law, mode == "tension");
                         let eta = e.eta.unwrap_or(paper.eta);
@@ -1295,29 +1349,14 @@ impl SceneFile {
         &self,
         base: &std::path::Path,
     ) -> Result<Simulation<crate::Particles<S>, S>> {
-        let law_spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
-        let law: Box<dyn ContactLaw<S>> =
-            law_choice(&law_spec.kind, law_spec.layer, law_spec.every)
-                .build_in::<S>(law_spec.eta)?;
+        let law = self.build_law::<S>()?.0;
         let d = ContactRule::default();
         let rule = ContactRule {
             form_on_touch: self.rule.form_on_touch.unwrap_or(d.form_on_touch),
             break_ratio: self.rule.break_ratio,
             skin: self.rule.skin.unwrap_or(d.skin),
         };
-        let it = &self.integrator;
-        let integrator: Box<dyn Integrator<S>> = match it.kind.as_str() {
-            "explicit" => Box::new(Explicit::adaptive(
-                it.fraction.unwrap_or(0.5),
-                f64::INFINITY,
-            )?),
-            "backward-euler" => Box::new(BackwardEuler::new(it.time_step.unwrap_or(1.0))?),
-            _ => Box::new(InertiaFree::new(match (it.strain_step, it.time_step) {
-                (Some(de), _) => StepControl::Strain(de),
-                (_, Some(dt)) => StepControl::Time(dt),
-                _ => StepControl::Strain(1e-3),
-            })?),
-        };
+        let integrator = self.build_integrator::<S>()?.0;
         if let Some(control) = &self.control {
             // A periodic cell: a periodic packing under its macroscopic control.
             let asm = periodic_assembly::<S>(&self.packing_params())?;
@@ -1327,7 +1366,7 @@ impl SceneFile {
                 .law_boxed(law)
                 .integrator_boxed(integrator);
             if let Some(cal) = &self.calibration {
-                b = b.calibration_boxed(cell_calibration::<S>(law_spec.eta, cal)?);
+                b = b.calibration_boxed(cell_calibration::<S>(self.law_eta(), cal)?);
             }
             return b.build();
         }
@@ -1346,8 +1385,8 @@ impl SceneFile {
             .rule(rule)
             .law_boxed(law)
             .integrator_boxed(integrator);
-        for l in &self.loading {
-            b = b.loading_boxed(loading::<S>(l)?);
+        for k in 0..self.loading.len() {
+            b = b.loading_boxed(self.build_loading::<S>(k)?.0);
         }
         b.build()
     }
@@ -1509,7 +1548,7 @@ impl SceneFile {
     /// against the strain, from the CSV rows.
     fn single_run_svg(&self, rows: &[String], path: &str) -> Result<()> {
         use crate::output::{Series, SvgPlot};
-        let eta = self.law.as_ref().map_or(1.0, |l| l.eta);
+        let eta = self.law_eta();
         let column = |k: usize| -> Vec<(f64, f64)> {
             rows.iter()
                 .filter_map(|r| {
@@ -1606,52 +1645,6 @@ fn cell_calibration<S: Space>(
         })
 }
 
-fn law_choice(name: &str, layer: Option<f64>, every: Option<usize>) -> LawChoice {
-    match name {
-        "raw" => LawChoice::Raw,
-        "corrected" => LawChoice::Corrected,
-        "exact" => LawChoice::Exact,
-        _ => LawChoice::Relaxed {
-            layer: layer.unwrap_or(1.0),
-            every: every.unwrap_or(10),
-        },
-    }
-}
-
-fn vector<S: Space>(v: &[f64]) -> S::Vector {
-    let mut out = S::Vector::ZERO;
-    for (a, &x) in v.iter().enumerate().take(S::DIM) {
-        out.set(a, x);
-    }
-    out
-}
-
-/// A validated group name (the validation accepts only `top`, `bottom`, `free`).
-fn group(name: Option<&str>) -> Group {
-    name.and_then(Group::from_name).unwrap_or(Group::Free)
-}
-
-fn loading<S: Space>(l: &LoadingSpec) -> Result<Box<dyn Loading<S>>> {
-    Ok(match l.kind.as_str() {
-        "uniaxial-stress" => Box::new(UniaxialStress::new(
-            l.stress.unwrap_or(0.0),
-            Transmission::Platens,
-        )?),
-        "gravity" => Box::new(Gravity::<S>::new(vector::<S>(
-            l.g.as_deref().unwrap_or(&[]),
-        ))?),
-        "group-velocity" => Box::new(GroupVelocity::<S>::new(
-            group(l.group.as_deref()),
-            vector::<S>(l.velocity.as_deref().unwrap_or(&[])),
-        )?),
-        "group-force" => Box::new(GroupForce::<S>::new(
-            group(l.group.as_deref()),
-            vector::<S>(l.force.as_deref().unwrap_or(&[])),
-        )?),
-        _ => Box::new(StrainRate::new(l.rate.unwrap_or(0.0))?),
-    })
-}
-
 /// A specimen of a known dimension as the generic `Specimen<S>` (the generators are
 /// per dimension; the scene's `dimension` chose which).
 fn downcast_specimen<S: Space>(spec: impl std::any::Any) -> Result<Specimen<S>> {
@@ -1664,4 +1657,38 @@ fn downcast_specimen<S: Space>(spec: impl std::any::Any) -> Result<Specimen<S>> 
             engine: "the scene's dimension",
             hint: "use dimension = 2 for the paper specimen",
         })
+}
+
+/// `what: kind (key = value, key = value (default), ...)`: what the registry read.
+fn resolved_line(what: &str, kind: &str, a: &Args) -> String {
+    let parts: Vec<String> = a
+        .resolved()
+        .iter()
+        .map(|(k, v, filled)| {
+            if *filled {
+                format!("{k} = {v} (default)")
+            } else {
+                format!("{k} = {v}")
+            }
+        })
+        .collect();
+    if parts.is_empty() {
+        format!("{what}: {kind}")
+    } else {
+        format!("{what}: {kind} ({})", parts.join(", "))
+    }
+}
+
+/// The step control an integrator's resolved keys declare, in words.
+fn step_control(a: &Args) -> String {
+    let mut out = vec![];
+    for (k, v, _) in a.resolved() {
+        match k.as_str() {
+            "fraction" => out.push(format!("adaptive time step at {v} of the stability bound")),
+            "time_step" => out.push(format!("time step {v} s")),
+            "strain_step" => out.push(format!("platen strain {v} per step")),
+            _ => {}
+        }
+    }
+    out.join(", ")
 }

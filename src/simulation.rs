@@ -1061,7 +1061,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     where
         T: Clone,
     {
-        let bytes = std::fs::read(path)?;
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(crate::error::io_at(path))?;
         self.restore_bytes(&bytes)
     }
 

@@ -97,6 +97,9 @@ fn paper_3d_scene_runs_shortened() {
             r#"laws = ["raw", "corrected", "exact", "relaxed"]"#,
             r#"laws = ["corrected"]"#,
         )
+        // The relaxed law's interval: with no relaxed law it would be read and dropped,
+        // which a scene refuses.
+        .replace("every = 2 ", "# every = 2 ")
         .replace("target/scene/", "target/scene-test/");
     let out = SceneFile::parse(&scene)
         .unwrap()

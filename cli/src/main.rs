@@ -10,13 +10,14 @@
 //! - `viscodem check scene.toml [--json]`: validates the scene and prints what it will
 //!   compute and the effects it declares; an invalid scene exits with status 2 and an
 //!   error naming the key and its line.
+//! - `viscodem registry`: every law, integrator and loading with its parameters (Markdown).
 //! - `viscodem describe particles.csv|particles.data [--dim 2|3] [--density RHO]`: `N`,
 //!   `phi`, `Z`, rattlers and the fabric of particle data.
 //!
 //! Install: `cargo install --path cli`.
 
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -67,13 +68,18 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Print the registry of laws, integrators and loadings (names, parameters with their
+    /// units, ranges and defaults) as Markdown.
+    Registry,
     /// Describe particle data: N, phi, Z, rattlers, fabric.
     Describe {
         /// A CSV file (x, y[, z], r[, group]) or a LAMMPS data file (.data, .lammps).
         particles: PathBuf,
-        /// Dimension of the data (2: disks, 3: spheres).
-        #[arg(long, default_value_t = 3)]
-        dim: u8,
+        /// Dimension of the data (2: disks, 3: spheres). A CSV with a header may leave it
+        /// out (a `z` column means 3, none 2); a CSV without one must give it (it is never
+        /// guessed); a LAMMPS file defaults to 3.
+        #[arg(long)]
+        dim: Option<u8>,
         /// Material density of a CSV file's particles (kg/m^3).
         #[arg(long, default_value_t = 917.0)]
         density: f64,
@@ -202,11 +208,52 @@ fn check(scene: PathBuf, json: bool) -> viscodem::Result<()> {
     Ok(())
 }
 
-fn describe(path: PathBuf, dim: u8, density: f64, json: bool) -> viscodem::Result<()> {
+/// The dimension of a particle file: `--dim` when given; else 3 for a LAMMPS file, and
+/// for a CSV what its header says (a `z` column: 3, none: 2).
+///
+/// Errors: [`viscodem::Error::Argument`] at `--dim` for a CSV without a header, and an I/O
+/// error naming the path.
+fn dimension_of(path: &Path, dim: Option<u8>, lammps: bool) -> viscodem::Result<u8> {
+    if let Some(d) = dim {
+        return Ok(d);
+    }
+    if lammps {
+        return Ok(3);
+    }
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| viscodem::Error::Io(format!("{}: {e}", path.display())))?;
+    let first = text
+        .lines()
+        .map(|l| l.split('#').next().unwrap_or("").trim())
+        .find(|l| !l.is_empty())
+        .unwrap_or("");
+    let tokens: Vec<String> = first
+        .split(|c: char| c == ',' || c == ';' || c.is_whitespace())
+        .filter(|t| !t.is_empty())
+        .map(|t| t.to_ascii_lowercase())
+        .collect();
+    if tokens.iter().all(|t| t.parse::<f64>().is_ok()) {
+        return Err(viscodem::Error::Argument {
+            key: "--dim".into(),
+            message: format!(
+                "missing: {} has no header naming its columns; give --dim 2 or --dim 3",
+                path.display()
+            ),
+        });
+    }
+    Ok(if tokens.iter().any(|t| t == "z") {
+        3
+    } else {
+        2
+    })
+}
+
+fn describe(path: PathBuf, dim: Option<u8>, density: f64, json: bool) -> viscodem::Result<()> {
     let lammps = path
         .extension()
         .and_then(|e| e.to_str())
         .is_some_and(|e| e == "data" || e == "lammps");
+    let dim = dimension_of(&path, dim, lammps)?;
     let (n, phi, z, rattlers, fabric) = match dim {
         2 => {
             let d = if lammps {
@@ -278,6 +325,10 @@ fn main() -> ExitCode {
             json,
         } => resume(checkpoint, quiet, json),
         Command::Check { scene, json } => check(scene, json),
+        Command::Registry => {
+            print!("{}", viscodem::registry::markdown());
+            Ok(())
+        }
         Command::Describe {
             particles,
             dim,

@@ -150,3 +150,74 @@ fn interrupted_run_resumes_to_the_same_csv() {
         rows(&whole_dir.join("run.csv"))
     );
 }
+
+/// `check` opens the particle file a scene names: a missing one is refused with its path
+/// (exit 2) instead of being called valid and failing in `run` with a bare I/O error.
+#[test]
+fn check_refuses_a_missing_particle_file_naming_it() {
+    let dir = root().join("target/cli-test/missing-file");
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("scene.toml");
+    std::fs::write(
+        &scene,
+        "format = 1\ndimension = 2\n[specimen]\ngenerator = \"file\"\npath = \"no-such.csv\"\nformat = \"csv\"\n[integrator]\nkind = \"inertia-free\"\n[experiment]\nkind = \"uniaxial\"\nlaws = [\"corrected\"]\n",
+    )
+    .unwrap();
+    let out = bin().arg("check").arg(&scene).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("`specimen.path`") && err.contains("no-such.csv") && err.contains("line 5"),
+        "{err}"
+    );
+    // A scene file that does not exist: the error names it.
+    let out = bin()
+        .arg("check")
+        .arg(dir.join("nowhere.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere.toml"));
+}
+
+/// A CSV without a header is read in the dimension the call gives, never guessed; with a
+/// header its columns decide; `registry` prints the names every front end shares.
+#[test]
+fn describe_never_guesses_a_dimension_and_registry_lists_the_names() {
+    let dir = root().join("target/cli-test/describe");
+    std::fs::create_dir_all(&dir).unwrap();
+    let bare = dir.join("bare.csv");
+    std::fs::write(&bare, "0 0 1\n2 0 1\n1 1.7 1\n").unwrap();
+    let out = bin().arg("describe").arg(&bare).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--dim"));
+    let out = bin()
+        .args(["describe", "--dim", "2"])
+        .arg(&bare)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let headed = dir.join("headed.csv");
+    std::fs::write(&headed, "x,y,r\n0,0,1\n2,0,1\n1,1.7,1\n").unwrap();
+    let out = bin()
+        .args(["describe", "--json"])
+        .arg(&headed)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"n\": 3"));
+    let out = bin().arg("registry").output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("`raw-constant`") && text.contains("`inertia-free`"),
+        "{text}"
+    );
+}

@@ -9,11 +9,9 @@ use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use viscodem::contact::{ContactLaw, ContactList, ContactRule, Corrected, Exact, Raw};
-use viscodem::integrate::{BackwardEuler, Explicit, InertiaFree, Integrator, StepControl};
-use viscodem::loading::{
-    Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
-};
+use pyo3::types::{PyList, PyTuple};
+use viscodem::contact::{ContactList, ContactRule};
+use viscodem::registry::{self, Args, Value};
 use viscodem::{Error, Group, ParticleStorage, Particles, Simulation, Space, Vector, D2, D3};
 
 create_exception!(
@@ -63,6 +61,15 @@ fn py_err(e: Error) -> PyErr {
     }
 }
 
+/// The library's error in a named argument (`law`, `integrator`, `loading`), as its Python
+/// exception with the argument named.
+fn py_err_in(what: &str, e: Error) -> PyErr {
+    match e {
+        Error::Argument { key, message } => invalid(format!("{what}: `{key}`: {message}")),
+        other => py_err(other),
+    }
+}
+
 fn invalid(msg: impl Into<String>) -> PyErr {
     InvalidInput::new_err(msg.into())
 }
@@ -88,21 +95,6 @@ fn vectors<S: Space>(a: &PyReadonlyArray2<'_, f64>, what: &str) -> PyResult<Vec<
         .collect())
 }
 
-fn vector<S: Space>(v: &[f64], what: &str) -> PyResult<S::Vector> {
-    if v.len() != S::DIM {
-        return Err(invalid(format!(
-            "{what}: {} components, expected {}",
-            v.len(),
-            S::DIM
-        )));
-    }
-    let mut p = S::Vector::ZERO;
-    for (k, &x) in v.iter().enumerate() {
-        p.set(k, x);
-    }
-    Ok(p)
-}
-
 fn group(name: &str) -> PyResult<Group> {
     Group::from_name(name).ok_or_else(|| invalid(format!("group `{name}`: free, bottom or top")))
 }
@@ -121,37 +113,103 @@ fn pairs<'py, S: Space>(
     PyArray1::from_vec(py, flat).reshape([c.len(), 2])
 }
 
-/// One loading from its Python description: `("uniaxial-stress", stress)`,
-/// `("gravity", [gx, gy(, gz)])`, `("group-velocity", group, [v...])`,
-/// `("group-force", group, [f...])`, `("strain-rate", rate)`.
-fn loading<S: Space>(spec: &Bound<'_, PyAny>) -> PyResult<Box<dyn Loading<S>>> {
-    let kind: String = spec.get_item(0)?.extract()?;
-    Ok(match kind.as_str() {
-        "uniaxial-stress" => Box::new(
-            UniaxialStress::new(spec.get_item(1)?.extract()?, Transmission::Platens)
-                .map_err(py_err)?,
-        ),
-        "strain-rate" => Box::new(StrainRate::new(spec.get_item(1)?.extract()?).map_err(py_err)?),
-        "gravity" => {
-            let g: Vec<f64> = spec.get_item(1)?.extract()?;
-            Box::new(Gravity::<S>::new(vector::<S>(&g, "gravity")?).map_err(py_err)?)
+/// A Python value as a registry value: a bool, an int, a float, a str, or a sequence of
+/// numbers.
+fn value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Value> {
+    if let Ok(b) = v.extract::<bool>() {
+        if v.is_instance_of::<pyo3::types::PyBool>() {
+            return Ok(Value::Bool(b));
         }
-        "group-velocity" | "group-force" => {
-            let g = group(&spec.get_item(1)?.extract::<String>()?)?;
-            let v: Vec<f64> = spec.get_item(2)?.extract()?;
-            let v = vector::<S>(&v, &kind)?;
-            if kind == "group-velocity" {
-                Box::new(GroupVelocity::<S>::new(g, v).map_err(py_err)?)
+    }
+    if v.is_instance_of::<pyo3::types::PyInt>() {
+        return Ok(Value::Integer(v.extract()?));
+    }
+    if let Ok(x) = v.extract::<f64>() {
+        return Ok(Value::Number(x));
+    }
+    if let Ok(t) = v.extract::<String>() {
+        return Ok(Value::Text(t));
+    }
+    if let Ok(x) = v.extract::<Vec<f64>>() {
+        return Ok(Value::Numbers(x));
+    }
+    Err(invalid(format!(
+        "`{key}`: wrong type: a number, a str or a sequence of numbers"
+    )))
+}
+
+/// A named choice from Python: a str (its `kind`) with `extra` keyword values, or a dict
+/// with `"kind"` and the scene file's keys.
+fn named(
+    what: &str,
+    spec: &Bound<'_, PyAny>,
+    extra: &[(&str, Option<Value>)],
+) -> PyResult<(String, Args)> {
+    let mut args = Args::new();
+    let kind = if let Ok(d) = spec.downcast::<PyDict>() {
+        let mut kind = None;
+        for (k, v) in d.iter() {
+            let k: String = k
+                .extract()
+                .map_err(|_| invalid(format!("{what}: keys are str")))?;
+            if k == "kind" {
+                kind = Some(
+                    v.extract::<String>()
+                        .map_err(|_| invalid(format!("{what}: `kind` is a str")))?,
+                );
             } else {
-                Box::new(GroupForce::<S>::new(g, v).map_err(py_err)?)
+                args.set(&k, value(&k, &v)?)
+                    .map_err(|e| py_err_in(what, e))?;
             }
         }
-        other => {
-            return Err(invalid(format!(
-            "loading `{other}`: uniaxial-stress, strain-rate, gravity, group-velocity, group-force"
-        )))
+        kind.ok_or_else(|| invalid(format!("{what}: a dict needs `kind`")))?
+    } else {
+        spec.extract::<String>()
+            .map_err(|_| invalid(format!("{what}: a str or a dict with `kind`")))?
+    };
+    for (k, v) in extra {
+        if let Some(v) = v {
+            args.set(k, v.clone()).map_err(|e| py_err_in(what, e))?;
         }
-    })
+    }
+    Ok((kind, args))
+}
+
+/// One loading from Python: a dict (`{"kind": "uniaxial-stress", "stress": -1e-4}`, the
+/// scene file's keys) or a tuple of its kind and its parameters in the registry's order
+/// (`("uniaxial-stress", -1e-4)`, `("gravity", [0, -9.81])`,
+/// `("group-velocity", "top", [0, -1e-3])`, `("group-force", "top", [0, 5e-7])`,
+/// `("strain-rate", 1e-4)`).
+fn loading<S: Space>(spec: &Bound<'_, PyAny>) -> PyResult<Box<dyn viscodem::loading::Loading<S>>> {
+    let (kind, mut args) = if spec.is_instance_of::<PyTuple>() || spec.is_instance_of::<PyList>() {
+        let items: Vec<Bound<'_, PyAny>> = spec.try_iter()?.collect::<PyResult<_>>()?;
+        let Some((first, rest)) = items.split_first() else {
+            return Err(invalid("loading: an empty tuple (give its kind first)"));
+        };
+        let kind: String = first
+            .extract()
+            .map_err(|_| invalid("loading: the first item is its kind (a str)"))?;
+        let entry = registry::entry(registry::LOADINGS, &kind, S::DIM)
+            .map_err(|e| py_err_in("loading", e))?;
+        if rest.len() != entry.params.len() {
+            let keys: Vec<&str> = entry.params.iter().map(|p| p.key).collect();
+            return Err(invalid(format!(
+                "loading `{kind}`: {} values given, it takes {} ({})",
+                rest.len(),
+                keys.len(),
+                keys.join(", ")
+            )));
+        }
+        let mut args = Args::new();
+        for (p, v) in entry.params.iter().zip(rest) {
+            args.set(p.key, value(p.key, v)?)
+                .map_err(|e| py_err_in("loading", e))?;
+        }
+        (kind, args)
+    } else {
+        named("loading", spec, &[])?
+    };
+    registry::loading::<S>(&kind, &mut args).map_err(|e| py_err_in("loading", e))
 }
 
 /// The parameters of a simulation, as given from Python.
@@ -161,10 +219,12 @@ struct Spec<'a, 'py> {
     masses: PyReadonlyArray1<'py, f64>,
     groups: Option<Vec<String>>,
     bonds: Option<PyReadonlyArray2<'py, i64>>,
-    law: &'a str,
-    eta: f64,
-    integrator: &'a str,
-    step: f64,
+    law: &'a Bound<'py, PyAny>,
+    eta: Option<f64>,
+    integrator: &'a Bound<'py, PyAny>,
+    fraction: Option<f64>,
+    strain_step: Option<f64>,
+    time_step: Option<f64>,
     loadings: Vec<Bound<'py, PyAny>>,
     form_on_touch: bool,
     break_ratio: Option<f64>,
@@ -174,35 +234,28 @@ struct Spec<'a, 'py> {
 fn build<S: Space>(s: &Spec<'_, '_>) -> PyResult<Simulation<Particles<S>, S>> {
     let x = vectors::<S>(&s.positions, "positions")?;
     let n = x.len();
-    let r = s.radii.as_slice()?.to_vec();
-    let m = s.masses.as_slice()?.to_vec();
+    // Any memory layout (a strided view is read as it is).
+    let r: Vec<f64> = s.radii.as_array().iter().copied().collect();
+    let m: Vec<f64> = s.masses.as_array().iter().copied().collect();
     let g = match &s.groups {
         Some(g) => g.iter().map(|n| group(n)).collect::<PyResult<Vec<_>>>()?,
         None => vec![Group::Free; n],
     };
     let p = Particles::new(x, vec![S::Vector::ZERO; n], r.clone(), m, g).map_err(py_err)?;
-    let law: Box<dyn ContactLaw<S>> = match s.law {
-        "raw" => Box::new(Raw::constant(s.eta).map_err(py_err)?),
-        "raw-eq9" => Box::new(Raw::matching_eq9(s.eta).map_err(py_err)?),
-        "corrected" => Box::new(Corrected::new(s.eta).map_err(py_err)?),
-        "exact" => Box::new(Exact::new(s.eta).map_err(py_err)?),
-        other => {
-            return Err(invalid(format!(
-                "law `{other}`: raw, raw-eq9, corrected, exact"
-            )))
-        }
-    };
-    let integrator: Box<dyn Integrator<S>> = match s.integrator {
-        "explicit" => Box::new(Explicit::adaptive(s.step, f64::INFINITY).map_err(py_err)?),
-        "backward-euler" => Box::new(BackwardEuler::new(s.step).map_err(py_err)?),
-        "inertia-free" => Box::new(InertiaFree::new(StepControl::Strain(s.step)).map_err(py_err)?),
-        "inertia-free-time" => Box::new(InertiaFree::new(StepControl::Time(s.step)).map_err(py_err)?),
-        other => {
-            return Err(invalid(format!(
-                "integrator `{other}`: explicit (step: fraction of the bound), backward-euler (step: dt), inertia-free (step: strain), inertia-free-time (step: dt)"
-            )))
-        }
-    };
+    // Laws and integrators by the registry's names and keys, as in a scene file.
+    let (kind, mut args) = named("law", s.law, &[("eta", s.eta.map(Value::Number))])?;
+    let law = registry::law::<S>(&kind, &mut args).map_err(|e| py_err_in("law", e))?;
+    let (kind, mut args) = named(
+        "integrator",
+        s.integrator,
+        &[
+            ("fraction", s.fraction.map(Value::Number)),
+            ("strain_step", s.strain_step.map(Value::Number)),
+            ("time_step", s.time_step.map(Value::Number)),
+        ],
+    )?;
+    let integrator =
+        registry::integrator::<S>(&kind, &mut args).map_err(|e| py_err_in("integrator", e))?;
     let mut b = Simulation::builder(p)
         .rule(ContactRule {
             form_on_touch: s.form_on_touch,
@@ -258,10 +311,14 @@ macro_rules! each {
 /// A simulation of disks (positions `(N, 2)`) or spheres (`(N, 3)`).
 ///
 /// `Simulation(positions, radii, masses, groups=None, bonds=None, law="corrected",
-/// eta=1.0, integrator="inertia-free", step=1e-3, loadings=(), form_on_touch=True,
-/// break_ratio=None, threads=1)`: `groups` a list of "free" / "bottom" / "top", `bonds`
-/// an `(M, 2)` integer array (default: every touching pair), `loadings` tuples such as
-/// `("uniaxial-stress", -1e-4)` (Pa; Pa m per unit thickness... in 2D force per length),
+/// eta=None, integrator="inertia-free", fraction=None, strain_step=None, time_step=None,
+/// loadings=(), form_on_touch=True, break_ratio=None, threads=1)`: the names and keys are
+/// the scene file's (the library's registry): `law` a name (with `eta`, Pa s) or a dict
+/// such as `{"kind": "relaxed", "eta": 1.0, "layer": 1.0}`; `integrator` a name (with
+/// `fraction`, `strain_step` or `time_step`) or a dict; `groups` a list of "free" /
+/// "bottom" / "top"; `bonds` an `(M, 2)` integer array (default: every touching pair);
+/// `loadings` dicts of a `kind` and its keys, or tuples of the kind and its values in
+/// order, such as `("uniaxial-stress", -1e-4)` (Pa in 3D, Pa m in 2D),
 /// `("gravity", [0, -9.81])`, `("group-velocity", "top", [0, -1e-3])`,
 /// `("group-force", "top", [0, 5e-7])`, `("strain-rate", 1e-4)`.
 #[pyclass(module = "viscodem")]
@@ -313,7 +370,7 @@ fn array2<'py, S: Space>(py: Python<'py>, v: &[S::Vector]) -> PyResult<Bound<'py
 #[pymethods]
 impl PySimulation {
     #[new]
-    #[pyo3(signature = (positions, radii, masses, groups=None, bonds=None, law="corrected", eta=1.0, integrator="inertia-free", step=1e-3, loadings=Vec::new(), form_on_touch=true, break_ratio=None, threads=1))]
+    #[pyo3(signature = (positions, radii, masses, groups=None, bonds=None, law=None, eta=None, integrator=None, fraction=None, strain_step=None, time_step=None, loadings=Vec::new(), form_on_touch=true, break_ratio=None, threads=1))]
     #[allow(clippy::too_many_arguments)]
     fn new<'py>(
         positions: PyReadonlyArray2<'py, f64>,
@@ -321,26 +378,34 @@ impl PySimulation {
         masses: PyReadonlyArray1<'py, f64>,
         groups: Option<Vec<String>>,
         bonds: Option<PyReadonlyArray2<'py, i64>>,
-        law: &str,
-        eta: f64,
-        integrator: &str,
-        step: f64,
+        law: Option<Bound<'py, PyAny>>,
+        eta: Option<f64>,
+        integrator: Option<Bound<'py, PyAny>>,
+        fraction: Option<f64>,
+        strain_step: Option<f64>,
+        time_step: Option<f64>,
         loadings: Vec<Bound<'py, PyAny>>,
         form_on_touch: bool,
         break_ratio: Option<f64>,
         threads: usize,
     ) -> PyResult<Self> {
         let dim = positions.as_array().ncols();
+        let py = positions.py();
+        let law = law.unwrap_or_else(|| pyo3::types::PyString::new(py, "corrected").into_any());
+        let integrator =
+            integrator.unwrap_or_else(|| pyo3::types::PyString::new(py, "inertia-free").into_any());
         let s = Spec {
             positions,
             radii,
             masses,
             groups,
             bonds,
-            law,
+            law: &law,
             eta,
-            integrator,
-            step,
+            integrator: &integrator,
+            fraction,
+            strain_step,
+            time_step,
             loadings,
             form_on_touch,
             break_ratio,
@@ -376,22 +441,34 @@ impl PySimulation {
 
     /// Steps until `steps` more steps, the platen strain magnitude `strain` or the time
     /// `time` (s), whichever comes first, with the GIL released; returns the steps taken.
-    #[pyo3(signature = (steps=None, strain=None, time=None))]
+    ///
+    /// Every 0.1 s of stepping it takes the GIL back for a moment: to call `progress`
+    /// (if given) with a dict of `steps`, `time` and `strain`, and to check for signals,
+    /// so that Ctrl-C raises `KeyboardInterrupt` within a step and 0.1 s, leaving the
+    /// simulation at the last completed step (it can go on with another `run`).
+    #[pyo3(signature = (steps=None, strain=None, time=None, progress=None))]
     fn run(
         &self,
         py: Python<'_>,
         steps: Option<u64>,
         strain: Option<f64>,
         time: Option<f64>,
+        progress: Option<PyObject>,
     ) -> PyResult<u64> {
         if steps.is_none() && strain.is_none() && time.is_none() {
             return Err(invalid("run: give steps, strain or time"));
+        }
+        for (what, v) in [("strain", strain), ("time", time)] {
+            if v.is_some_and(|x| !x.is_finite()) {
+                return Err(invalid(format!("run: `{what}` must be finite")));
+            }
         }
         let mut guard = self.lock()?;
         let sim = &mut *guard;
         py.allow_threads(move || {
             each!(sim, s => {
                 let start = s.counters().steps;
+                let mut last = std::time::Instant::now();
                 loop {
                     let done = steps.is_some_and(|n| s.counters().steps - start >= n)
                         || strain.is_some_and(|e| s.strain().abs() >= e)
@@ -399,11 +476,25 @@ impl PySimulation {
                     if done {
                         break Ok(s.counters().steps - start);
                     }
-                    s.step()?;
+                    s.step().map_err(py_err)?;
+                    if last.elapsed() >= std::time::Duration::from_millis(100) {
+                        last = std::time::Instant::now();
+                        let (n, t, e) = (s.counters().steps - start, s.time(), s.strain());
+                        Python::with_gil(|py| -> PyResult<()> {
+                            py.check_signals()?;
+                            if let Some(f) = &progress {
+                                let d = PyDict::new(py);
+                                d.set_item("steps", n)?;
+                                d.set_item("time", t)?;
+                                d.set_item("strain", e)?;
+                                f.call1(py, (d,))?;
+                            }
+                            Ok(())
+                        })?;
+                    }
                 }
             })
         })
-        .map_err(py_err)
     }
 
     /// The observation now (eq. 10 and the tensors' responses), as a dict.

@@ -1,8 +1,10 @@
 """The Python bindings: the paper experiment from numpy arrays in a Python loop, state as
 arrays, bit-identical checkpoints, typed exceptions, scene files."""
 import os
+import signal
 import tempfile
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ def paper_sim(law="corrected", stress=1e-4):
     s = vd.paper_specimen()
     return vd.Simulation(
         s["positions"], s["radii"], s["masses"], groups=s["groups"], bonds=s["bonds"],
-        law=law, eta=1.0, integrator="inertia-free", step=1e-3,
+        law=law, eta=1.0, integrator="inertia-free", strain_step=1e-3,
         loadings=[("uniaxial-stress", stress)],
     )
 
@@ -60,7 +62,7 @@ def test_spheres_from_arrays():
     g = np.stack(np.meshgrid(np.arange(k), np.arange(k), np.arange(k), indexing="ij"), -1).reshape(-1, 3) * 0.98
     groups = ["bottom" if p[2] == 0 else "top" if p[2] == max(g[:, 2]) else "free" for p in g]
     sim = vd.Simulation(g.astype(float), np.full(len(g), 0.5), np.ones(len(g)), groups=groups,
-                        law="raw", eta=1.0, integrator="inertia-free", step=1e-3,
+                        law="raw", eta=1.0, integrator="inertia-free", strain_step=1e-3,
                         loadings=[("uniaxial-stress", -1e-4)])
     assert sim.dimension == 3
     sim.run(strain=0.005)
@@ -115,3 +117,114 @@ def test_runs_in_threads():
         t.join()
     assert all(s.steps == 20 for s in sims)
     assert np.array_equal(sims[0].positions, sims[1].positions)
+
+
+def scene_rows(laws, modes, max_strain, record_every):
+    """The paper scene's CSV rows (without the header) for these laws and modes."""
+    scene = open(os.path.join(ROOT, "scenes", "paper.toml")).read()
+    scene = scene.replace('laws = ["raw", "corrected", "exact", "relaxed"]', "laws = %s" % laws)
+    scene = scene.replace('modes = ["tension", "compression"]', "modes = %s" % modes)
+    scene = scene.replace("max_strain = 0.30", "max_strain = %r" % max_strain)
+    scene = scene.replace("record_every = 0.01", "record_every = %r" % record_every)
+    scene = scene.replace("target/scene/", "target/py-test/")
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "paper.toml")
+        open(path, "w").write(scene)
+        return vd.run_scene(path).strip().splitlines()[1:]
+
+
+def test_raw_means_the_same_law_in_python_and_in_a_scene():
+    # "raw" is the eq. 9-matched raw law everywhere (it was a constant eta_hat in Python
+    # before): the Python loop and the scene give the same numbers.
+    sim = paper_sim(law="raw")
+    while abs(sim.strain) < 0.02 - 1e-12:
+        sim.step()
+    o = sim.observe()
+    row = scene_rows('["raw"]', '["tension"]', 0.02, 0.02)[-1].split(",")
+    assert row[0] == "raw"
+    assert o["eta_meas"] == pytest.approx(float(row[3]), rel=1e-6)
+    # The constant law is "raw-constant", its coefficient eta_hat.
+    s = vd.paper_specimen()
+    vd.Simulation(s["positions"], s["radii"], s["masses"], law={"kind": "raw-constant", "eta_hat": 2.0})
+    with pytest.raises(vd.InvalidInput, match="eta_hat"):
+        vd.Simulation(s["positions"], s["radii"], s["masses"], law="raw-constant")
+
+
+def test_keyboard_interrupt_stops_a_long_run_at_a_completed_step():
+    sim = paper_sim()
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    start = time.monotonic()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        sim.run(steps=10**8)
+    waited = time.monotonic() - start
+    timer.join()
+    assert waited < 0.5 + 0.5, waited
+    # Left at the last completed step: it goes on, and its state is consistent.
+    done = sim.steps
+    assert 0 < done < 10**8
+    # exactly where an uninterrupted run of `done` steps is, bit for bit
+    other = paper_sim()
+    other.run(steps=done)
+    assert np.array_equal(sim.positions, other.positions)
+    assert np.array_equal(sim.velocities, other.velocities)
+    sim.run(steps=2)
+    assert sim.steps == done + 2
+
+
+def test_progress_callback_reports_a_long_run():
+    sim = paper_sim()
+    seen = []
+    sim.run(strain=0.3, progress=seen.append)
+    if seen:  # a fast machine may finish inside the first 0.1 s
+        assert all(set(d) == {"steps", "time", "strain"} for d in seen)
+        assert [d["steps"] for d in seen] == sorted(d["steps"] for d in seen)
+    with pytest.raises(ZeroDivisionError):
+        sim.run(steps=10**8, progress=lambda d: 1 / 0)
+
+
+def test_bad_input_names_the_argument():
+    s = vd.paper_specimen()
+    x, r, m = s["positions"], s["radii"], s["masses"]
+    cases = [
+        # a key of another law, another integrator, another loading
+        (dict(law={"kind": "corrected", "eta": 1.0, "layer": 1.0}), "layer"),
+        (dict(eta=1.0, integrator="explicit", time_step=1e-3), "time_step"),
+        (dict(eta=1.0, integrator="inertia-free", strain_step=1e-3, time_step=1e-3), "strain_step"),
+        (dict(eta=1.0, loadings=[{"kind": "gravity", "g": [0.0, -9.81], "rate": 1.0}]), "rate"),
+        # the same name twice
+        (dict(law={"kind": "corrected", "eta": 1.0}, eta=2.0), "eta"),
+        # malformed loadings
+        (dict(eta=1.0, loadings=[("uniaxial-stress",)]), "uniaxial-stress"),
+        (dict(eta=1.0, loadings=[()]), "loading"),
+        (dict(eta=1.0, loadings=[("gravity", [0.0, -9.81, 0.0])]), "`g`"),
+        (dict(eta=1.0, loadings=[("group-force", "side", [0.0, 1.0])]), "group"),
+        (dict(eta=1.0, loadings=[("strain-rate", "fast")]), "rate"),
+        (dict(eta=1.0, loadings=[42]), "loading"),
+        # out of range, missing, unknown
+        (dict(eta=-1.0), "eta"),
+        (dict(), "eta"),
+        (dict(eta=1.0, integrator="explicit", fraction=1.5), "fraction"),
+        (dict(eta=1.0, integrator="backward-euler"), "time_step"),
+        (dict(eta=1.0, integrator="leapfrog"), "integrator"),
+        (dict(law={"kind": "relaxed", "eta": 1.0, "every": 2.5}), "every"),
+        (dict(law={"eta": 1.0}), "kind"),
+    ]
+    for kwargs, named in cases:
+        with pytest.raises(vd.InvalidInput, match=named):
+            vd.Simulation(x, r, m, **kwargs)
+    # arrays: a NaN, the wrong shape, the wrong dtype
+    bad = x.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(vd.InvalidInput):
+        vd.Simulation(bad, r, m, eta=1.0)
+    with pytest.raises(vd.InvalidInput):
+        vd.Simulation(x, r[:-1], m, eta=1.0)
+    with pytest.raises(TypeError, match="positions"):
+        vd.Simulation(x.astype(np.int64), r, m, eta=1.0)
+    with pytest.raises(vd.InvalidInput, match="strain"):
+        paper_sim().run(strain=float("nan"))
+    # a strided (non-contiguous) array is read as it is
+    r2 = np.repeat(r, 2)[::2]
+    assert not r2.flags["C_CONTIGUOUS"]
+    vd.Simulation(x, r2, m, eta=1.0)

@@ -1,0 +1,1010 @@
+//! The one registry of named choices: the only place where a name becomes a contact law,
+//! an integrator or a loading. Scene files (`[law]`, `[integrator]`, `[[loading]]`,
+//! `[experiment] laws`), the command line's `check` and `describe` and the Python bindings
+//! all go through it, so a name means one thing everywhere.
+//!
+//! Each [`Entry`] has its name, a one-line summary, the dimensions it runs in and its
+//! parameters ([`Param`]: key, unit, default, range, meaning). A front end collects what
+//! the user wrote into [`Args`] (key, value) and calls [`law`], [`integrator`],
+//! [`loading`] or [`law_choice`]; the constructor reads each parameter through `Args`,
+//! which checks it against its [`Param`] (type, range, default filled in and recorded),
+//! then runs the library's own constructor, and finally refuses any key it did not read
+//! ([`Args::finish`]): a key valid only for another law or integrator is an error, never
+//! silently dropped. Errors are [`Error::Argument`], naming the key; a scene file adds
+//! its line.
+//!
+//! A new law needs an entry in [`LAWS`] and an arm in [`law`] (and in [`law_choice`] if a
+//! uniaxial series should run it): nothing else in the crate, the scene reader, the
+//! command line or Python names laws.
+
+use crate::contact::{ContactLaw, Raw};
+use crate::error::{Error, Result};
+use crate::experiment::{IntegratorChoice, LawChoice};
+use crate::integrate::{InertiaFree, Integrator, StepControl};
+use crate::loading::{
+    Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
+};
+use crate::particles::Group;
+use crate::space::{Space, Vector};
+
+/// What a parameter defaults to when it is not given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Default {
+    /// It must be given.
+    Required,
+    /// Absent means "not used" (e.g. the inertia-free step by time).
+    Absent,
+    /// This number.
+    Number(f64),
+    /// This count.
+    Count(u64),
+}
+
+/// The values a parameter accepts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Range {
+    /// Any finite number.
+    Finite,
+    /// Finite and strictly positive.
+    Positive,
+    /// In `(0, 1]`.
+    Fraction,
+    /// A whole number of at least this.
+    AtLeast(u64),
+    /// One number per axis (2 in 2D, 3 in 3D), each finite.
+    PerAxis,
+    /// One of these words.
+    OneOf(&'static [&'static str]),
+}
+
+/// One parameter of an [`Entry`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Param {
+    /// Its key (scene key and Python keyword).
+    pub key: &'static str,
+    /// Its unit (`""` for a pure number).
+    pub unit: &'static str,
+    /// Its default.
+    pub default: Default,
+    /// What it accepts.
+    pub range: Range,
+    /// What it means.
+    pub doc: &'static str,
+}
+
+/// A named choice: a law, an integrator or a loading.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Entry {
+    /// Its name (`kind = "..."` in a scene file, the string in Python).
+    pub name: &'static str,
+    /// One line saying what it is, with the paper's equation where it implements one.
+    pub summary: &'static str,
+    /// The dimensions it runs in.
+    pub dims: &'static [usize],
+    /// Its parameters.
+    pub params: &'static [Param],
+}
+
+impl Entry {
+    /// The parameter named `key`.
+    pub fn param(&self, key: &str) -> Option<&'static Param> {
+        self.params.iter().find(|p| p.key == key)
+    }
+}
+
+const fn p(
+    key: &'static str,
+    unit: &'static str,
+    default: Default,
+    range: Range,
+    doc: &'static str,
+) -> Param {
+    Param {
+        key,
+        unit,
+        default,
+        range,
+        doc,
+    }
+}
+
+const ETA: Param = p(
+    "eta",
+    "Pa s",
+    Default::Required,
+    Range::Positive,
+    "target viscosity of the assembly",
+);
+const LAYER: Param = p(
+    "layer",
+    "mean diameters",
+    Default::Number(1.0),
+    Range::Positive,
+    "surface layer held at the affine velocity",
+);
+const EVERY: Param = p(
+    "every",
+    "law evaluations",
+    Default::Count(10),
+    Range::AtLeast(1),
+    "evaluations between calibrations",
+);
+const RADIUS: Param = p(
+    "radius",
+    "mean diameters",
+    Default::Required,
+    Range::Positive,
+    "support of the kernel estimates",
+);
+const GROUP: Param = p(
+    "group",
+    "",
+    Default::Required,
+    Range::OneOf(&["top", "bottom", "free"]),
+    "the particles it acts on",
+);
+
+/// The contact laws (`[law] kind`, `[experiment] laws`, Python `law=`).
+pub const LAWS: &[Entry] = &[
+    Entry {
+        name: "raw",
+        summary: "constant dashpots, the constant eq. 9 gives in the initial mean state (the paper's raw law)",
+        dims: &[2, 3],
+        params: &[ETA],
+    },
+    Entry {
+        name: "raw-constant",
+        summary: "constant dashpots of a given coefficient (eq. 1 with eta_hat fixed)",
+        dims: &[2, 3],
+        params: &[p(
+            "eta_hat",
+            "N s/m (per unit thickness in 2D)",
+            Default::Required,
+            Range::Positive,
+            "the dashpot coefficient",
+        )],
+    },
+    Entry {
+        name: "corrected",
+        summary: "each dashpot corrected by 1/(r^2 psi gamma) (eqs. 6 and 9): isotropic, Poisson ratio 1/4 (eq. 7)",
+        dims: &[2, 3],
+        params: &[ETA],
+    },
+    Entry {
+        name: "exact",
+        summary: "harmonic weights instead of 1/psi, so that eq. 7 holds to round-off",
+        dims: &[2, 3],
+        params: &[ETA],
+    },
+    Entry {
+        name: "local",
+        summary: "eq. 9 with kernel (Lucy) estimates of psi and gamma around each contact",
+        dims: &[2],
+        params: &[ETA, RADIUS],
+    },
+    Entry {
+        name: "local-exact",
+        summary: "local exact weights (ridge 0.1) around each contact",
+        dims: &[2],
+        params: &[ETA, RADIUS],
+    },
+    Entry {
+        name: "relaxed",
+        summary: "eq. 9 recalibrated on the relaxed tensor of the specimen's interior",
+        dims: &[2, 3],
+        params: &[ETA, LAYER, EVERY],
+    },
+    Entry {
+        name: "relaxed-tangential",
+        summary: "the relaxed law with tangential dashpots whose ratio is calibrated to the lateral ratio 1/3",
+        dims: &[2],
+        params: &[
+            ETA,
+            LAYER,
+            EVERY,
+            p(
+                "beta0",
+                "",
+                Default::Required,
+                Range::Positive,
+                "starting tangential ratio",
+            ),
+        ],
+    },
+];
+
+const TIME_STEP: Param = p(
+    "time_step",
+    "s",
+    Default::Required,
+    Range::Positive,
+    "time step",
+);
+
+/// The integrators (`[integrator] kind`, Python `integrator=`).
+pub const INTEGRATORS: &[Entry] = &[
+    Entry {
+        name: "explicit",
+        summary: "symplectic Euler, adaptive at a fraction of the rigorous stability bound",
+        dims: &[2, 3],
+        params: &[p(
+            "fraction",
+            "",
+            Default::Number(0.5),
+            Range::Fraction,
+            "fraction of the stability bound",
+        )],
+    },
+    Entry {
+        name: "backward-euler",
+        summary: "implicit backward Euler with inertia (sparse Cholesky of M/dt + C)",
+        dims: &[2, 3],
+        params: &[TIME_STEP],
+    },
+    Entry {
+        name: "inertia-free",
+        summary: "the creeping limit C v = f, stepped by platen strain or by time",
+        dims: &[2, 3],
+        params: &[
+            p(
+                "strain_step",
+                "",
+                Default::Number(1e-3),
+                Range::Positive,
+                "platen strain per step (the default when time_step is absent)",
+            ),
+            p(
+                "time_step",
+                "s",
+                Default::Absent,
+                Range::Positive,
+                "time step instead of a strain step",
+            ),
+        ],
+    },
+];
+
+/// The loadings (`[[loading]] kind`, Python `loadings=`).
+pub const LOADINGS: &[Entry] = &[
+    Entry {
+        name: "uniaxial-stress",
+        summary: "constant stress on rigid frictionless platens (the paper's test)",
+        dims: &[2, 3],
+        params: &[p(
+            "stress",
+            "Pa (Pa m in 2D)",
+            Default::Required,
+            Range::Finite,
+            "stress, positive in tension",
+        )],
+    },
+    Entry {
+        name: "gravity",
+        summary: "a uniform body force per unit mass",
+        dims: &[2, 3],
+        params: &[p(
+            "g",
+            "m/s^2",
+            Default::Required,
+            Range::PerAxis,
+            "acceleration, one component per axis",
+        )],
+    },
+    Entry {
+        name: "group-velocity",
+        summary: "a group's velocity prescribed (a wall)",
+        dims: &[2, 3],
+        params: &[
+            GROUP,
+            p(
+                "velocity",
+                "m/s",
+                Default::Required,
+                Range::PerAxis,
+                "velocity, one component per axis",
+            ),
+        ],
+    },
+    Entry {
+        name: "group-force",
+        summary: "a force on every particle of a group",
+        dims: &[2, 3],
+        params: &[
+            GROUP,
+            p(
+                "force",
+                "N (N/m in 2D)",
+                Default::Required,
+                Range::PerAxis,
+                "force per particle, one component per axis",
+            ),
+        ],
+    },
+    Entry {
+        name: "strain-rate",
+        summary: "the platens moved apart at a constant engineering strain rate",
+        dims: &[2, 3],
+        params: &[p(
+            "rate",
+            "1/s",
+            Default::Required,
+            Range::Finite,
+            "strain rate, positive in tension",
+        )],
+    },
+];
+
+/// A family of entries, by what it names.
+pub const FAMILIES: &[(&str, &[Entry])] = &[
+    ("law", LAWS),
+    ("integrator", INTEGRATORS),
+    ("loading", LOADINGS),
+];
+
+/// A value a front end gives.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Value {
+    /// A number.
+    Number(f64),
+    /// A whole number.
+    Integer(i64),
+    /// A flag.
+    Bool(bool),
+    /// A word.
+    Text(String),
+    /// Numbers.
+    Numbers(Vec<f64>),
+}
+
+impl std::fmt::Display for Value {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Value::Number(x) => write!(f, "{x}"),
+            Value::Integer(x) => write!(f, "{x}"),
+            Value::Bool(x) => write!(f, "{x}"),
+            Value::Text(x) => write!(f, "\"{x}\""),
+            Value::Numbers(x) => write!(f, "{x:?}"),
+        }
+    }
+}
+
+/// The keys and values a front end gives one entry, as they were written; what the
+/// entry's constructor read, and the defaults it filled in, are recorded
+/// ([`Args::resolved`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Args {
+    given: Vec<(String, Value)>,
+    used: Vec<bool>,
+    resolved: Vec<(String, String, bool)>,
+}
+
+impl Args {
+    /// No values yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds `key = value`. Errors: [`Error::Argument`] when `key` was given already.
+    pub fn set(&mut self, key: &str, value: Value) -> Result<()> {
+        if self.given.iter().any(|(k, _)| k == key) {
+            return Err(arg(key, "given twice"));
+        }
+        self.given.push((key.to_string(), value));
+        self.used.push(false);
+        Ok(())
+    }
+
+    /// [`Args::set`], consuming and returning `self`.
+    pub fn with(mut self, key: &str, value: Value) -> Result<Self> {
+        self.set(key, value)?;
+        Ok(self)
+    }
+
+    /// Whether `key` was given.
+    pub fn has(&self, key: &str) -> bool {
+        self.given.iter().any(|(k, _)| k == key)
+    }
+
+    /// The keys given, in order.
+    pub fn keys(&self) -> impl Iterator<Item = &str> {
+        self.given.iter().map(|(k, _)| k.as_str())
+    }
+
+    /// What the constructor read: `(key, value, filled in as the default)`, in reading
+    /// order.
+    pub fn resolved(&self) -> &[(String, String, bool)] {
+        &self.resolved
+    }
+
+    fn take(&mut self, key: &str) -> Option<Value> {
+        let k = self.given.iter().position(|(k, _)| k == key)?;
+        self.used[k] = true;
+        Some(self.given[k].1.clone())
+    }
+
+    fn record(&mut self, key: &str, value: String, filled: bool) {
+        self.resolved.push((key.to_string(), value, filled));
+    }
+
+    /// The number `p` (given, or its default), checked against its range; `None` when
+    /// absent and its default is [`Default::Absent`].
+    pub fn number(&mut self, p: &Param) -> Result<Option<f64>> {
+        let v = match self.take(p.key) {
+            Some(Value::Number(x)) => x,
+            Some(Value::Integer(x)) => x as f64,
+            Some(other) => return Err(arg(p.key, format!("wrong type: {other} is not a number"))),
+            None => match p.default {
+                Default::Required => return Err(arg(p.key, "missing: required")),
+                Default::Absent => return Ok(None),
+                Default::Number(x) => {
+                    self.record(p.key, x.to_string(), true);
+                    return Ok(Some(x));
+                }
+                Default::Count(n) => {
+                    self.record(p.key, n.to_string(), true);
+                    return Ok(Some(n as f64));
+                }
+            },
+        };
+        check_number(p, v)?;
+        self.record(p.key, v.to_string(), false);
+        Ok(Some(v))
+    }
+
+    /// [`Args::number`] of a parameter that always has a value.
+    pub fn required_number(&mut self, p: &Param) -> Result<f64> {
+        self.number(p)?
+            .ok_or_else(|| arg(p.key, "missing: required"))
+    }
+
+    /// The count `p` (given or its default), checked against its range.
+    pub fn count(&mut self, p: &Param) -> Result<u64> {
+        let v = match self.take(p.key) {
+            Some(Value::Integer(x)) if x >= 0 => x as u64,
+            Some(other) => {
+                return Err(arg(
+                    p.key,
+                    format!("wrong type: {other} is not a whole number of at least 0"),
+                ))
+            }
+            None => match p.default {
+                Default::Count(n) => {
+                    self.record(p.key, n.to_string(), true);
+                    return Ok(n);
+                }
+                _ => return Err(arg(p.key, "missing: required")),
+            },
+        };
+        if let Range::AtLeast(min) = p.range {
+            if v < min {
+                return Err(arg(p.key, format!("{v} is out of range: at least {min}")));
+            }
+        }
+        self.record(p.key, v.to_string(), false);
+        Ok(v)
+    }
+
+    /// The word `p`, one of its range's words.
+    pub fn word(&mut self, p: &Param) -> Result<String> {
+        let v = match self.take(p.key) {
+            Some(Value::Text(x)) => x,
+            Some(other) => return Err(arg(p.key, format!("wrong type: {other} is not a word"))),
+            None => return Err(arg(p.key, "missing: required")),
+        };
+        if let Range::OneOf(words) = p.range {
+            if !words.contains(&v.as_str()) {
+                return Err(arg(
+                    p.key,
+                    format!("`{v}` is out of range: one of {}", words.join(", ")),
+                ));
+            }
+        }
+        self.record(p.key, format!("\"{v}\""), false);
+        Ok(v)
+    }
+
+    /// The vector `p` of dimension `S`, each component finite.
+    pub fn vector<S: Space>(&mut self, p: &Param) -> Result<S::Vector> {
+        let v = match self.take(p.key) {
+            Some(Value::Numbers(x)) => x,
+            Some(other) => {
+                return Err(arg(
+                    p.key,
+                    format!("wrong type: {other} is not a list of numbers"),
+                ))
+            }
+            None => return Err(arg(p.key, "missing: required")),
+        };
+        if v.len() != S::DIM {
+            return Err(arg(
+                p.key,
+                format!(
+                    "{} components: inconsistent with dimension = {}",
+                    v.len(),
+                    S::DIM
+                ),
+            ));
+        }
+        let mut out = S::Vector::ZERO;
+        for (k, &x) in v.iter().enumerate() {
+            if !x.is_finite() {
+                return Err(arg(p.key, format!("{x} is out of range: must be finite")));
+            }
+            out.set(k, x);
+        }
+        self.record(p.key, format!("{v:?}"), false);
+        Ok(out)
+    }
+
+    /// Refuses every key that `e` does not take, before any is read (so that a misspelt
+    /// key is reported as unknown, not as the missing one it was meant to be), naming the
+    /// first and the entries of its family that take it.
+    pub fn admit(&self, family: &[Entry], e: &Entry) -> Result<()> {
+        self.refuse(family, e.name, |key, _| e.param(key).is_none())
+    }
+
+    /// Refuses every key the constructor did not read, as [`Args::admit`] does.
+    pub fn finish(&self, family: &[Entry], name: &str) -> Result<()> {
+        self.refuse(family, name, |_, used| !used)
+    }
+
+    fn refuse(&self, family: &[Entry], name: &str, bad: impl Fn(&str, bool) -> bool) -> Result<()> {
+        for ((key, _), &used) in self.given.iter().zip(&self.used) {
+            if bad(key, used) {
+                let takers: Vec<&str> = family
+                    .iter()
+                    .filter(|e| e.param(key).is_some())
+                    .map(|e| e.name)
+                    .collect();
+                return Err(arg(
+                    key,
+                    if takers.is_empty() {
+                        format!("unknown key: `{name}` does not take it")
+                    } else {
+                        format!(
+                            "inconsistent: `{name}` does not take it (only {} do)",
+                            takers.join(", ")
+                        )
+                    },
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn check_number(p: &Param, v: f64) -> Result<()> {
+    let bad = match p.range {
+        Range::Finite => !v.is_finite(),
+        Range::Positive => !(v.is_finite() && v > 0.0),
+        Range::Fraction => !(v.is_finite() && v > 0.0 && v <= 1.0),
+        _ => false,
+    };
+    if bad {
+        let want = match p.range {
+            Range::Finite => "must be finite",
+            Range::Positive => "must be finite and positive",
+            _ => "(0, 1]",
+        };
+        return Err(arg(p.key, format!("{v} is out of range: {want}")));
+    }
+    Ok(())
+}
+
+fn arg(key: &str, message: impl Into<String>) -> Error {
+    Error::Argument {
+        key: key.to_string(),
+        message: message.into(),
+    }
+}
+
+/// The entry `name` of `family`, runnable in dimension `dim`.
+///
+/// Errors: [`Error::Argument`] at `kind` for an unknown name (listing the known ones) or
+/// one that does not run in `dim`.
+pub fn entry(family: &'static [Entry], name: &str, dim: usize) -> Result<&'static Entry> {
+    let e = family.iter().find(|e| e.name == name).ok_or_else(|| {
+        let names: Vec<&str> = family.iter().map(|e| e.name).collect();
+        arg(
+            "kind",
+            format!("`{name}` is out of range: one of {}", names.join(", ")),
+        )
+    })?;
+    if !e.dims.contains(&dim) {
+        return Err(arg(
+            "kind",
+            format!(
+                "inconsistent: `{name}` runs in {} only",
+                e.dims
+                    .iter()
+                    .map(|d| format!("{d}D"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        ));
+    }
+    Ok(e)
+}
+
+fn param(e: &Entry, key: &str) -> &'static Param {
+    e.param(key)
+        .unwrap_or_else(|| unreachable!("the registry's constructor reads only its own keys"))
+}
+
+/// The law `name` with `args` (keys of [`LAWS`]' entry), in dimension `S`.
+///
+/// Errors: [`Error::Argument`] naming the key (unknown name, a law not of this
+/// dimension, a missing, out-of-range or unread key), or the law constructor's error.
+pub fn law<S: Space>(name: &str, args: &mut Args) -> Result<Box<dyn ContactLaw<S>>> {
+    let e = entry(LAWS, name, S::DIM)?;
+    args.admit(LAWS, e)?;
+    let law: Box<dyn ContactLaw<S>> = match name {
+        "raw-constant" => Box::new(Raw::constant(args.required_number(param(e, "eta_hat"))?)?),
+        _ => {
+            let eta = args.required_number(param(e, "eta"))?;
+            let choice = choice_args(e, args)?;
+            choice.build_in::<S>(eta)?
+        }
+    };
+    args.finish(LAWS, name)?;
+    Ok(law)
+}
+
+/// The [`LawChoice`] `name` of a uniaxial series (its `eta` is the series'), with the
+/// keys of its entry other than `eta`.
+///
+/// Errors: as [`law`]; `raw-constant` is not a series law (a series matches its raw law
+/// to eq. 9).
+pub fn law_choice(name: &str, args: &mut Args, dim: usize) -> Result<LawChoice> {
+    let e = entry(LAWS, name, dim)?;
+    if name == "raw-constant" {
+        return Err(arg(
+            "laws",
+            "`raw-constant` is out of range: a series' raw law matches eq. 9 (\"raw\")",
+        ));
+    }
+    choice_args(e, args)
+}
+
+/// The series law of entry `e`, reading every key but `eta`.
+fn choice_args(e: &Entry, args: &mut Args) -> Result<LawChoice> {
+    let every = |args: &mut Args| args.count(param(e, "every")).map(|v| v as usize);
+    Ok(match e.name {
+        "raw" => LawChoice::Raw,
+        "corrected" => LawChoice::Corrected,
+        "exact" => LawChoice::Exact,
+        "local" | "local-exact" => LawChoice::Local {
+            radius: args.required_number(param(e, "radius"))?,
+            exact: e.name == "local-exact",
+        },
+        "relaxed" => LawChoice::Relaxed {
+            layer: args.required_number(param(e, "layer"))?,
+            every: every(args)?,
+        },
+        "relaxed-tangential" => LawChoice::RelaxedTangential {
+            layer: args.required_number(param(e, "layer"))?,
+            every: every(args)?,
+            beta0: args.required_number(param(e, "beta0"))?,
+        },
+        other => unreachable!("law `{other}` has an entry but no constructor"),
+    })
+}
+
+/// The integrator `name` with `args` (keys of [`INTEGRATORS`]' entry).
+///
+/// Errors: [`Error::Argument`] naming the key (unknown name; inertia-free with both
+/// `strain_step` and `time_step`; a missing, out-of-range or unread key), or the
+/// integrator constructor's error.
+pub fn integrator<S: Space>(name: &str, args: &mut Args) -> Result<Box<dyn Integrator<S>>> {
+    let e = entry(INTEGRATORS, name, S::DIM)?;
+    args.admit(INTEGRATORS, e)?;
+    let it: Box<dyn Integrator<S>> = match name {
+        "inertia-free" if args.has("time_step") => {
+            if args.has("strain_step") {
+                return Err(arg(
+                    "strain_step",
+                    "inconsistent: give strain_step or time_step, not both",
+                ));
+            }
+            let dt = args.required_number(param(e, "time_step"))?;
+            Box::new(InertiaFree::new(StepControl::Time(dt))?)
+        }
+        _ => integrator_choice_in(e, args)?.build_in::<S>()?,
+    };
+    args.finish(INTEGRATORS, name)?;
+    Ok(it)
+}
+
+/// The [`IntegratorChoice`] `name` of a uniaxial series, which steps the inertia-free
+/// integrator by strain.
+///
+/// Errors: as [`integrator`]; `time_step` with the inertia-free integrator (a series'
+/// inertia-free step is a strain step).
+pub fn integrator_choice(name: &str, args: &mut Args, dim: usize) -> Result<IntegratorChoice> {
+    let e = entry(INTEGRATORS, name, dim)?;
+    args.admit(INTEGRATORS, e)?;
+    if name == "inertia-free" && args.has("time_step") {
+        return Err(arg(
+            "time_step",
+            "inconsistent: a uniaxial series steps the inertia-free integrator by strain (strain_step)",
+        ));
+    }
+    let c = integrator_choice_in(e, args)?;
+    args.finish(INTEGRATORS, name)?;
+    Ok(c)
+}
+
+fn integrator_choice_in(e: &Entry, args: &mut Args) -> Result<IntegratorChoice> {
+    Ok(match e.name {
+        "explicit" => IntegratorChoice::Explicit(args.required_number(param(e, "fraction"))?),
+        "backward-euler" => {
+            IntegratorChoice::BackwardEuler(args.required_number(param(e, "time_step"))?)
+        }
+        "inertia-free" => {
+            IntegratorChoice::InertiaFree(args.required_number(param(e, "strain_step"))?)
+        }
+        other => unreachable!("integrator `{other}` has an entry but no constructor"),
+    })
+}
+
+/// The loading `name` with `args` (keys of [`LOADINGS`]' entry), in dimension `S`.
+///
+/// Errors: [`Error::Argument`] naming the key, or the loading constructor's error.
+pub fn loading<S: Space>(name: &str, args: &mut Args) -> Result<Box<dyn Loading<S>>> {
+    let e = entry(LOADINGS, name, S::DIM)?;
+    args.admit(LOADINGS, e)?;
+    let group = |args: &mut Args| -> Result<Group> {
+        let g = args.word(param(e, "group"))?;
+        Ok(Group::from_name(&g).unwrap_or(Group::Free))
+    };
+    let l: Box<dyn Loading<S>> = match name {
+        "uniaxial-stress" => Box::new(UniaxialStress::new(
+            args.required_number(param(e, "stress"))?,
+            Transmission::Platens,
+        )?),
+        "gravity" => Box::new(Gravity::<S>::new(args.vector::<S>(param(e, "g"))?)?),
+        "group-velocity" => {
+            let g = group(args)?;
+            Box::new(GroupVelocity::<S>::new(
+                g,
+                args.vector::<S>(param(e, "velocity"))?,
+            )?)
+        }
+        "group-force" => {
+            let g = group(args)?;
+            Box::new(GroupForce::<S>::new(
+                g,
+                args.vector::<S>(param(e, "force"))?,
+            )?)
+        }
+        "strain-rate" => Box::new(StrainRate::new(args.required_number(param(e, "rate"))?)?),
+        other => unreachable!("loading `{other}` has an entry but no constructor"),
+    };
+    args.finish(LOADINGS, name)?;
+    Ok(l)
+}
+
+/// The registry as Markdown: per family a table of entries and their parameters (the
+/// command line's `describe --registry`; docs/scene-format.md holds the same text,
+/// checked by a test).
+pub fn markdown() -> String {
+    let mut out = String::new();
+    for (what, entries) in FAMILIES {
+        out.push_str(&format!(
+            "### {what}\n\n| kind | what | dimensions | parameters |\n|---|---|---|---|\n"
+        ));
+        for e in *entries {
+            let params: Vec<String> = e.params.iter().map(describe_param).collect();
+            let dims: Vec<String> = e.dims.iter().map(|d| format!("{d}D")).collect();
+            out.push_str(&format!(
+                "| `{}` | {} | {} | {} |\n",
+                e.name,
+                e.summary,
+                dims.join(", "),
+                if params.is_empty() {
+                    "none".to_string()
+                } else {
+                    params.join("; ")
+                }
+            ));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// One parameter in words: `` `key` (unit): doc; range; default ``.
+pub fn describe_param(p: &Param) -> String {
+    let unit = if p.unit.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", p.unit)
+    };
+    let range = match p.range {
+        Range::Finite => "finite".to_string(),
+        Range::Positive => "> 0".to_string(),
+        Range::Fraction => "in (0, 1]".to_string(),
+        Range::AtLeast(n) => format!("whole, >= {n}"),
+        Range::PerAxis => "one per axis".to_string(),
+        Range::OneOf(w) => format!("one of {}", w.join(", ")),
+    };
+    let default = match p.default {
+        Default::Required => "required".to_string(),
+        Default::Absent => "optional".to_string(),
+        Default::Number(x) => format!("default {x}"),
+        Default::Count(n) => format!("default {n}"),
+    };
+    format!("`{}`{unit}: {}; {range}; {default}", p.key, p.doc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::space::{D2, D3};
+
+    /// Sample arguments that satisfy every required parameter of `e`.
+    fn sample(e: &Entry, dim: usize) -> Args {
+        let mut a = Args::new();
+        for p in e.params {
+            if p.default != Default::Required {
+                continue;
+            }
+            let v = match p.range {
+                Range::PerAxis => Value::Numbers(vec![0.0; dim]),
+                Range::OneOf(w) => Value::Text(w[0].to_string()),
+                Range::AtLeast(n) => Value::Integer(n as i64),
+                _ => Value::Number(0.5),
+            };
+            a.set(p.key, v).unwrap();
+        }
+        a
+    }
+
+    #[test]
+    fn every_entry_constructs_in_its_dimensions_and_only_there() {
+        for (family, entries) in FAMILIES {
+            for e in *entries {
+                for dim in [2usize, 3] {
+                    let mut a = sample(e, dim);
+                    let ok = match (*family, dim) {
+                        ("law", 2) => law::<D2>(e.name, &mut a).map(|_| ()),
+                        ("law", _) => law::<D3>(e.name, &mut a).map(|_| ()),
+                        ("integrator", 2) => integrator::<D2>(e.name, &mut a).map(|_| ()),
+                        ("integrator", _) => integrator::<D3>(e.name, &mut a).map(|_| ()),
+                        (_, 2) => loading::<D2>(e.name, &mut a).map(|_| ()),
+                        (_, _) => loading::<D3>(e.name, &mut a).map(|_| ()),
+                    };
+                    assert_eq!(
+                        ok.is_ok(),
+                        e.dims.contains(&dim),
+                        "{family} {} {dim}D: {ok:?}",
+                        e.name
+                    );
+                    if ok.is_ok() {
+                        // Every parameter was read: given, or filled in by its default.
+                        let read: Vec<&str> =
+                            a.resolved().iter().map(|(k, _, _)| k.as_str()).collect();
+                        for p in e.params.iter().filter(|p| p.default != Default::Absent) {
+                            assert!(read.contains(&p.key), "{} did not read {}", e.name, p.key);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_key_of_another_entry_is_refused_by_name() {
+        let mut a = Args::new()
+            .with("eta", Value::Number(1.0))
+            .unwrap()
+            .with("layer", Value::Number(1.0))
+            .unwrap();
+        let e = law::<D2>("corrected", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, message } if key == "layer" && message.contains("relaxed")),
+            "{e}"
+        );
+        let mut a = Args::new().with("time_step", Value::Number(1e-3)).unwrap();
+        let e = integrator_choice("inertia-free", &mut a, 2).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, .. } if key == "time_step"),
+            "{e}"
+        );
+        let mut a = Args::new()
+            .with("time_step", Value::Number(1e-3))
+            .unwrap()
+            .with("strain_step", Value::Number(1e-3))
+            .unwrap();
+        assert!(integrator::<D2>("inertia-free", &mut a).is_err());
+        let mut a = Args::new().with("fraction", Value::Number(0.5)).unwrap();
+        let e = integrator::<D2>("backward-euler", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, .. } if key == "time_step"),
+            "{e}"
+        );
+        let mut a = Args::new().with("bogus", Value::Bool(true)).unwrap();
+        let e = integrator::<D2>("explicit", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, message } if key == "bogus" && message.contains("unknown")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn values_are_checked_against_their_ranges() {
+        let cases: [(&str, &str, Value); 6] = [
+            ("explicit", "fraction", Value::Number(1.5)),
+            ("explicit", "fraction", Value::Number(f64::NAN)),
+            ("backward-euler", "time_step", Value::Number(-1.0)),
+            ("backward-euler", "time_step", Value::Text("1".into())),
+            ("inertia-free", "strain_step", Value::Number(0.0)),
+            ("inertia-free", "strain_step", Value::Number(f64::INFINITY)),
+        ];
+        for (name, key, v) in cases {
+            let mut a = Args::new().with(key, v.clone()).unwrap();
+            let e = integrator::<D2>(name, &mut a).err().unwrap();
+            assert!(
+                matches!(&e, Error::Argument { key: k, .. } if k == key),
+                "{name} {v}: {e}"
+            );
+        }
+        let mut a = Args::new()
+            .with("eta", Value::Number(1.0))
+            .unwrap()
+            .with("every", Value::Integer(0))
+            .unwrap();
+        assert!(law::<D2>("relaxed", &mut a).is_err());
+        let mut a = Args::new()
+            .with("g", Value::Numbers(vec![0.0, -9.81, 0.0]))
+            .unwrap();
+        let e = loading::<D2>("gravity", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, .. } if key == "g"),
+            "{e}"
+        );
+        let mut a = Args::new()
+            .with("group", Value::Text("side".into()))
+            .unwrap()
+            .with("force", Value::Numbers(vec![0.0, 1.0]))
+            .unwrap();
+        let e = loading::<D2>("group-force", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, .. } if key == "group"),
+            "{e}"
+        );
+        let mut a = Args::new();
+        a.set("eta", Value::Number(1.0)).unwrap();
+        assert!(a.set("eta", Value::Number(2.0)).is_err());
+    }
+
+    #[test]
+    fn defaults_are_recorded_and_raw_means_one_law() {
+        let mut a = Args::new().with("eta", Value::Number(2.0)).unwrap();
+        law::<D2>("relaxed", &mut a).unwrap();
+        assert_eq!(
+            a.resolved(),
+            &[
+                ("eta".to_string(), "2".to_string(), false),
+                ("layer".to_string(), "1".to_string(), true),
+                ("every".to_string(), "10".to_string(), true),
+            ]
+        );
+        // "raw" is the eq. 9-matched raw law wherever it is named.
+        let mut a = Args::new().with("eta", Value::Number(1.0)).unwrap();
+        assert_eq!(law_choice("raw", &mut a, 2).unwrap(), LawChoice::Raw);
+        assert_eq!(LawChoice::Raw.name(), "raw");
+        let mut a = Args::new().with("eta", Value::Number(1.0)).unwrap();
+        let l = law::<D2>("raw", &mut a).unwrap();
+        let direct: Box<dyn ContactLaw<D2>> = Box::new(Raw::matching_eq9(1.0).unwrap());
+        assert_eq!(format!("{:?}", l.name()), format!("{:?}", direct.name()));
+    }
+
+    #[test]
+    fn unknown_names_list_the_known_ones() {
+        let e = law::<D2>("viscous", &mut Args::new()).err().unwrap();
+        assert!(e.to_string().contains("corrected"), "{e}");
+        let e = law::<D3>("local", &mut Args::new()).err().unwrap();
+        assert!(e.to_string().contains("runs in 2D only"), "{e}");
+    }
+}
