@@ -38,3 +38,45 @@ pub struct Counters {
     /// displacement bound ([`crate::integrate::InertiaFree::with_displacement_bound`]).
     pub displacement_limited_steps: u64,
 }
+
+impl Counters {
+    /// The counters in their field order (a checkpoint's record of them).
+    pub(crate) fn to_array(self) -> [u64; 14] {
+        [
+            self.steps,
+            self.psi_estimates,
+            self.gamma_estimates,
+            self.geometry_updates,
+            self.external_force_assemblies,
+            self.contact_formation_checks,
+            self.neighbour_searches,
+            self.break_checks,
+            self.law_evaluations,
+            self.load_evaluations,
+            self.stress_evaluations,
+            self.contacts_formed,
+            self.contacts_broken,
+            self.displacement_limited_steps,
+        ]
+    }
+
+    /// [`Counters::to_array`] read back.
+    pub(crate) fn from_array(c: [u64; 14]) -> Self {
+        Self {
+            steps: c[0],
+            psi_estimates: c[1],
+            gamma_estimates: c[2],
+            geometry_updates: c[3],
+            external_force_assemblies: c[4],
+            contact_formation_checks: c[5],
+            neighbour_searches: c[6],
+            break_checks: c[7],
+            law_evaluations: c[8],
+            load_evaluations: c[9],
+            stress_evaluations: c[10],
+            contacts_formed: c[11],
+            contacts_broken: c[12],
+            displacement_limited_steps: c[13],
+        }
+    }
+}

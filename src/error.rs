@@ -304,6 +304,19 @@ pub enum Error {
     /// Writing output failed.
     #[error("I/O error: {0}")]
     Io(String),
+    /// Two loadings set the motion of the same group (a constant-stress platen and a
+    /// prescribed velocity or strain rate): refused when the simulation is built.
+    #[error(
+        "loadings `{first}` and `{second}` both set the motion of the {group} group: give one"
+    )]
+    ConflictingLoadings {
+        /// The group.
+        group: &'static str,
+        /// The first loading's name.
+        first: &'static str,
+        /// The second loading's name.
+        second: &'static str,
+    },
     /// A named choice's parameter (a scene key, a Python keyword) that the registry
     /// refuses: unknown, missing, out of range, given twice, or one that this choice does
     /// not take (`crate::registry`).

@@ -315,29 +315,7 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
         let starts_alpha = tokens[0].chars().next().is_some_and(|c| c.is_alphabetic());
         if starts_alpha {
             let name = content.to_string();
-            match name.as_str() {
-                "Atoms" => {
-                    if let Some(style) = raw.split('#').nth(1).map(str::trim) {
-                        if !style.is_empty() && style != "sphere" {
-                            return Err(parse_err(
-                                KIND,
-                                line,
-                                format!("atom style `{style}`: only `sphere` is read"),
-                            ));
-                        }
-                    }
-                }
-                "Velocities" | "Bonds" | "Masses" | "Pair Coeffs" | "Bond Coeffs" => {}
-                other => {
-                    return Err(parse_err(
-                        KIND,
-                        line,
-                        format!(
-                            "section `{other}`: only Atoms (sphere), Velocities, Bonds, Masses and coefficient sections are read"
-                        ),
-                    ))
-                }
-            }
+            check_section(&name, raw, line)?;
             section = Some(name);
             continue;
         }
@@ -370,38 +348,7 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
                     _ => {}
                 }
             }
-            Some("Atoms") => {
-                if !(tokens.len() == 7 || tokens.len() == 10) {
-                    return Err(parse_err(
-                        KIND,
-                        line,
-                        format!(
-                            "{} columns, expected 7 (id type diameter density x y z) or 10 (with image flags)",
-                            tokens.len()
-                        ),
-                    ));
-                }
-                let v = nums(2, 5, "atom value")?;
-                let mut p = S::Vector::ZERO;
-                for a in 0..S::DIM {
-                    p.set(a, v[2 + a]);
-                }
-                if S::DIM == 2 && v[4] != 0.0 {
-                    return Err(parse_err(
-                        KIND,
-                        line,
-                        format!("z = {} in a disk file (2D needs z = 0)", v[4]),
-                    ));
-                }
-                if !(v[0] > 0.0 && v[1] > 0.0) {
-                    return Err(parse_err(
-                        KIND,
-                        line,
-                        format!("diameter {} and density {} must be positive", v[0], v[1]),
-                    ));
-                }
-                atoms.push((id(tokens[0])?, v[0], v[1], p, line));
-            }
+            Some("Atoms") => atoms.push(atom_row::<S>(&tokens, line)?),
             Some("Velocities") => {
                 if tokens.len() < 4 {
                     return Err(parse_err(
@@ -432,31 +379,18 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
             what: "atoms of the LAMMPS data file",
         });
     }
-    if let Some(n) = natoms {
-        if n != atoms.len() as u64 {
-            let last = atoms.last().map_or(0, |a| a.4);
-            return Err(parse_err(
-                KIND,
-                last,
-                format!(
-                    "the header declares {n} atoms, the Atoms section has {}",
-                    atoms.len()
-                ),
-            ));
-        }
-    }
-    if let Some(n) = nbonds {
-        if n != bonds.len() as u64 {
-            return Err(parse_err(
-                KIND,
-                bonds.last().map_or(1, |b| b.2),
-                format!(
-                    "the header declares {n} bonds, the Bonds section has {}",
-                    bonds.len()
-                ),
-            ));
-        }
-    }
+    check_count(
+        "atoms",
+        natoms,
+        atoms.len(),
+        atoms.last().map_or(0, |a| a.4),
+    )?;
+    check_count(
+        "bonds",
+        nbonds,
+        bonds.len(),
+        bonds.last().map_or(1, |b| b.2),
+    )?;
     atoms.sort_by_key(|a| a.0);
     let mut index = std::collections::HashMap::with_capacity(atoms.len());
     for (i, a) in atoms.iter().enumerate() {
@@ -510,6 +444,91 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
         ids,
         bounds: Some(bounds),
     })
+}
+
+/// A LAMMPS data section's header line: the sections read (`Atoms` of style `sphere`,
+/// `Velocities`, `Bonds`) and skipped (`Masses`, coefficients); any other is refused.
+fn check_section(name: &str, raw: &str, line: usize) -> Result<()> {
+    const KIND: &str = "LAMMPS data";
+    match name {
+        "Atoms" => {
+            if let Some(style) = raw.split('#').nth(1).map(str::trim) {
+                if !style.is_empty() && style != "sphere" {
+                    return Err(parse_err(
+                        KIND,
+                        line,
+                        format!("atom style `{style}`: only `sphere` is read"),
+                    ));
+                }
+            }
+            Ok(())
+        }
+        "Velocities" | "Bonds" | "Masses" | "Pair Coeffs" | "Bond Coeffs" => Ok(()),
+        other => Err(parse_err(
+            KIND,
+            line,
+            format!(
+                "section `{other}`: only Atoms (sphere), Velocities, Bonds, Masses and coefficient sections are read"
+            ),
+        )),
+    }
+}
+
+/// One `Atoms` row of style `sphere`: `id type diameter density x y z` (image flags
+/// optional), as `(id, diameter, density, position, line)`.
+fn atom_row<S: Space>(tokens: &[&str], line: usize) -> Result<(u64, f64, f64, S::Vector, usize)> {
+    const KIND: &str = "LAMMPS data";
+    if !(tokens.len() == 7 || tokens.len() == 10) {
+        return Err(parse_err(
+            KIND,
+            line,
+            format!(
+                "{} columns, expected 7 (id type diameter density x y z) or 10 (with image flags)",
+                tokens.len()
+            ),
+        ));
+    }
+    let v: Vec<f64> = tokens[2..7]
+        .iter()
+        .map(|t| number(KIND, line, "atom value", t))
+        .collect::<Result<_>>()?;
+    let mut p = S::Vector::ZERO;
+    for a in 0..S::DIM {
+        p.set(a, v[2 + a]);
+    }
+    if S::DIM == 2 && v[4] != 0.0 {
+        return Err(parse_err(
+            KIND,
+            line,
+            format!("z = {} in a disk file (2D needs z = 0)", v[4]),
+        ));
+    }
+    if !(v[0] > 0.0 && v[1] > 0.0) {
+        return Err(parse_err(
+            KIND,
+            line,
+            format!("diameter {} and density {} must be positive", v[0], v[1]),
+        ));
+    }
+    let id = tokens[0]
+        .parse()
+        .map_err(|_| parse_err(KIND, line, format!("`{}` is not an id", tokens[0])))?;
+    Ok((id, v[0], v[1], p, line))
+}
+
+/// The header's count of `what` (if it declares one) against the section's rows.
+fn check_count(what: &str, declared: Option<u64>, rows: usize, last_line: usize) -> Result<()> {
+    match declared {
+        Some(n) if n != rows as u64 => Err(parse_err(
+            "LAMMPS data",
+            last_line,
+            format!(
+                "the header declares {n} {what}, the {} section has {rows}",
+                if what == "atoms" { "Atoms" } else { "Bonds" }
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// [`read_csv`] of a file.

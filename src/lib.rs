@@ -86,6 +86,7 @@ pub mod memory;
 pub mod output;
 pub mod particles;
 pub mod periodic;
+pub mod prelude;
 pub mod registry;
 pub mod scene;
 #[cfg(feature = "scene")]

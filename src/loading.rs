@@ -115,6 +115,13 @@ pub trait Loading<S: Space = D2>: Send {
     fn axial_stress(&self) -> Option<f64> {
         None
     }
+    /// The groups whose motion [`Loading::apply`] sets (a platen, a prescribed velocity):
+    /// two loadings of one simulation that set the same group's motion are refused when
+    /// it is built ([`crate::Error::ConflictingLoadings`]), instead of the last one
+    /// silently winning. A loading that sets a motion must list its group here.
+    fn moved_groups(&self) -> Vec<Group> {
+        Vec::new()
+    }
 }
 
 /// How a uniaxial stress is transmitted.
@@ -270,6 +277,12 @@ impl<S: Space> Loading<S> for UniaxialStress {
         }
         Ok(())
     }
+    fn moved_groups(&self) -> Vec<Group> {
+        match self.transmission {
+            Transmission::Platens => vec![Group::Top, Group::Bottom],
+            Transmission::RowForces => Vec::new(),
+        }
+    }
 }
 
 /// A group moved rigidly with a constant velocity (m/s): the walls of a shear cell (the
@@ -318,6 +331,9 @@ impl<S: Space> Loading<S> for GroupVelocity<S> {
         motions[self.group.index()] = GroupMotion::Prescribed(self.velocity);
         Ok(())
     }
+    fn moved_groups(&self) -> Vec<Group> {
+        vec![self.group]
+    }
 }
 
 /// Constant true strain rate `epsdot` (1/s, positive in tension) imposed by the platens:
@@ -362,6 +378,9 @@ impl<S: Space> Loading<S> for StrainRate {
         motions[Group::Top.index()] = GroupMotion::PrescribedAxial(0.5 * self.rate * h);
         motions[Group::Bottom.index()] = GroupMotion::PrescribedAxial(-0.5 * self.rate * h);
         Ok(())
+    }
+    fn moved_groups(&self) -> Vec<Group> {
+        vec![Group::Top, Group::Bottom]
     }
 }
 

@@ -562,8 +562,13 @@ impl Args {
                         format!("unknown key: `{name}` does not take it")
                     } else {
                         format!(
-                            "inconsistent: `{name}` does not take it (only {} do)",
-                            takers.join(", ")
+                            "inconsistent: `{name}` does not take it (only {} {})",
+                            takers.join(", "),
+                            if takers.len() == 1 {
+                                "takes it"
+                            } else {
+                                "take it"
+                            }
                         )
                     },
                 ));
@@ -917,7 +922,15 @@ mod tests {
             .with("strain_step", Value::Number(1e-3))
             .unwrap();
         assert!(integrator::<D2>("inertia-free", &mut a).is_err());
+        // A key of another entry is named before a missing one.
         let mut a = Args::new().with("fraction", Value::Number(0.5)).unwrap();
+        let e = integrator::<D2>("backward-euler", &mut a).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, message }
+                if key == "fraction" && message.contains("only explicit takes it")),
+            "{e}"
+        );
+        let mut a = Args::new();
         let e = integrator::<D2>("backward-euler", &mut a).err().unwrap();
         assert!(
             matches!(&e, Error::Argument { key, .. } if key == "time_step"),

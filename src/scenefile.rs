@@ -597,6 +597,37 @@ impl SceneFile {
             ));
         }
         let d = self.dimension as usize;
+        self.validate_specimen(d)?;
+        let kind = self.validate_domain(d)?;
+        // Rule.
+        let at = self.at("rule", 0);
+        at.positive("skin", self.rule.skin)?;
+        if let Some(b) = self.rule.break_ratio {
+            if !(b.is_finite() && b >= 0.0) {
+                return Err(at.err("break_ratio", format!("{b} is out of range: [0, inf)")));
+            }
+        }
+        // The integrator: the registry reads, checks and refuses its keys.
+        match (&self.experiment, d) {
+            (Some(_), _) => {
+                self.series_integrator(d)?;
+            }
+            (None, 2) => {
+                self.build_integrator::<D2>()?;
+            }
+            (None, _) => {
+                self.build_integrator::<D3>()?;
+            }
+        }
+        // A series or a single run.
+        match &self.experiment {
+            Some(e) => self.validate_series(e, d, kind),
+            None => self.validate_single(d, kind),
+        }
+    }
+
+    /// `[specimen]`: the generator and the keys it takes.
+    fn validate_specimen(&self, d: usize) -> Result<()> {
         // Specimen.
         let s = &self.specimen;
         let at = self.at("specimen", 0);
@@ -692,6 +723,12 @@ impl SceneFile {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// `[domain]` (and a cell's `[control]`, `[calibration]`); returns the domain's kind.
+    fn validate_domain(&self, d: usize) -> Result<&str> {
+        let s = &self.specimen;
         // Domain.
         let dm = &self.domain;
         let at = self.at("domain", 0);
@@ -732,155 +769,137 @@ impl SceneFile {
             }
         }
         self.validate_cell(kind == "periodic-cell", d)?;
-        // Rule.
-        let at = self.at("rule", 0);
-        at.positive("skin", self.rule.skin)?;
-        if let Some(b) = self.rule.break_ratio {
-            if !(b.is_finite() && b >= 0.0) {
-                return Err(at.err("break_ratio", format!("{b} is out of range: [0, inf)")));
+        Ok(kind)
+    }
+
+    /// A uniaxial series: `[experiment]`, and what a series refuses.
+    fn validate_series(&self, e: &ExperimentSpec, d: usize, kind: &str) -> Result<()> {
+        let at = self.at("experiment", 0);
+        at.one_of("kind", &e.kind, &["uniaxial"])?;
+        if e.laws.is_empty() {
+            return Err(at.err("laws", "out of range: at least one law"));
+        }
+        self.series_laws(d)?;
+        for l in &e.laws {
+            if d == 3
+                && l == "relaxed"
+                && self.domain.kind.as_deref().unwrap_or("bounded") != "bounded"
+            {
+                return Err(at.err("laws", "inconsistent: a series runs on a bounded specimen"));
             }
         }
-        // The integrator: the registry reads, checks and refuses its keys.
-        match (&self.experiment, d) {
-            (Some(_), _) => {
-                self.series_integrator(d)?;
-            }
-            (None, 2) => {
-                self.build_integrator::<D2>()?;
-            }
-            (None, _) => {
-                self.build_integrator::<D3>()?;
+        for m in e.modes.iter().flatten() {
+            at.one_of("modes", m, &["tension", "compression"])?;
+        }
+        for (k, v) in [
+            ("eta", e.eta),
+            ("stress", e.stress),
+            ("max_strain", e.max_strain),
+            ("record_every", e.record_every),
+            ("layer", e.layer),
+        ] {
+            at.positive(k, v)?;
+        }
+        if e.max_strain.is_some_and(|s| s >= 0.9) {
+            return Err(at.err("max_strain", "out of range: below 0.9"));
+        }
+        if kind != "bounded" {
+            return Err(self.at("domain", 0).err(
+                "kind",
+                "inconsistent: a uniaxial series runs on a bounded specimen",
+            ));
+        }
+        for (k, present) in [
+            ("law", self.law.is_some()),
+            ("stop", self.stop.is_some()),
+            ("loading", !self.loading.is_empty()),
+        ] {
+            if present {
+                return Err(self.at(k, 0).err(
+                    "",
+                    "inconsistent: a uniaxial series sets its own law, loading and stop",
+                ));
             }
         }
-        // A series or a single run.
-        match &self.experiment {
-            Some(e) => {
-                let at = self.at("experiment", 0);
-                at.one_of("kind", &e.kind, &["uniaxial"])?;
-                if e.laws.is_empty() {
-                    return Err(at.err("laws", "out of range: at least one law"));
-                }
-                self.series_laws(d)?;
-                for l in &e.laws {
-                    if d == 3
-                        && l == "relaxed"
-                        && self.domain.kind.as_deref().unwrap_or("bounded") != "bounded"
-                    {
-                        return Err(
-                            at.err("laws", "inconsistent: a series runs on a bounded specimen")
-                        );
-                    }
-                }
-                for m in e.modes.iter().flatten() {
-                    at.one_of("modes", m, &["tension", "compression"])?;
-                }
-                for (k, v) in [
-                    ("eta", e.eta),
-                    ("stress", e.stress),
-                    ("max_strain", e.max_strain),
-                    ("record_every", e.record_every),
-                    ("layer", e.layer),
-                ] {
-                    at.positive(k, v)?;
-                }
-                if e.max_strain.is_some_and(|s| s >= 0.9) {
-                    return Err(at.err("max_strain", "out of range: below 0.9"));
-                }
-                if kind != "bounded" {
-                    return Err(self.at("domain", 0).err(
-                        "kind",
-                        "inconsistent: a uniaxial series runs on a bounded specimen",
-                    ));
-                }
-                for (k, present) in [
-                    ("law", self.law.is_some()),
-                    ("stop", self.stop.is_some()),
-                    ("loading", !self.loading.is_empty()),
-                ] {
-                    if present {
-                        return Err(self.at(k, 0).err(
-                            "",
-                            "inconsistent: a uniaxial series sets its own law, loading and stop",
-                        ));
-                    }
-                }
-                if self.output.every.is_some() {
-                    return Err(self.at("output", 0).err(
-                        "every",
-                        "inconsistent: a series records every record_every of strain",
-                    ));
-                }
-                if self.output.checkpoint.is_some() {
-                    return Err(self.at("output", 0).err(
-                        "checkpoint",
-                        "inconsistent: a series is not checkpointed (a single run is)",
-                    ));
-                }
-                if self.output.vtu.is_some() {
-                    return Err(self.at("output", 0).err(
-                        "vtu",
-                        "inconsistent: a series writes CSV and SVG (a single run writes VTU)",
-                    ));
-                }
+        if self.output.every.is_some() {
+            return Err(self.at("output", 0).err(
+                "every",
+                "inconsistent: a series records every record_every of strain",
+            ));
+        }
+        if self.output.checkpoint.is_some() {
+            return Err(self.at("output", 0).err(
+                "checkpoint",
+                "inconsistent: a series is not checkpointed (a single run is)",
+            ));
+        }
+        if self.output.vtu.is_some() {
+            return Err(self.at("output", 0).err(
+                "vtu",
+                "inconsistent: a series writes CSV and SVG (a single run writes VTU)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// A single run: `[law]`, `[stop]`, `[[loading]]`, `[output]`.
+    fn validate_single(&self, d: usize, kind: &str) -> Result<()> {
+        let top = self.at("", 0);
+        let law = self.law.as_ref().ok_or_else(|| {
+            top.err(
+                "law",
+                "missing: required by a single run (or give [experiment])",
+            )
+        })?;
+        match d {
+            2 => drop(self.build_law::<D2>()?),
+            _ => drop(self.build_law::<D3>()?),
+        }
+        let stop = self
+            .stop
+            .as_ref()
+            .ok_or_else(|| top.err("stop", "missing: required by a single run"))?;
+        let at = self.at("stop", 0);
+        if stop.strain.is_none() && stop.time.is_none() && stop.steps.is_none() {
+            return Err(at.err("", "missing: strain, time or steps"));
+        }
+        at.positive("strain", stop.strain)?;
+        at.positive("time", stop.time)?;
+        if stop.steps == Some(0) {
+            return Err(at.err("steps", "0 is out of range: at least 1"));
+        }
+        for k in 0..self.loading.len() {
+            match d {
+                2 => drop(self.build_loading::<D2>(k)?),
+                _ => drop(self.build_loading::<D3>(k)?),
             }
-            None => {
-                let law = self.law.as_ref().ok_or_else(|| {
-                    top.err(
-                        "law",
-                        "missing: required by a single run (or give [experiment])",
-                    )
-                })?;
-                match d {
-                    2 => drop(self.build_law::<D2>()?),
-                    _ => drop(self.build_law::<D3>()?),
-                }
-                let stop = self
-                    .stop
-                    .as_ref()
-                    .ok_or_else(|| top.err("stop", "missing: required by a single run"))?;
-                let at = self.at("stop", 0);
-                if stop.strain.is_none() && stop.time.is_none() && stop.steps.is_none() {
-                    return Err(at.err("", "missing: strain, time or steps"));
-                }
-                at.positive("strain", stop.strain)?;
-                at.positive("time", stop.time)?;
-                if stop.steps == Some(0) {
-                    return Err(at.err("steps", "0 is out of range: at least 1"));
-                }
-                for k in 0..self.loading.len() {
-                    match d {
-                        2 => drop(self.build_loading::<D2>(k)?),
-                        _ => drop(self.build_loading::<D3>(k)?),
-                    }
-                }
-                if self.output.every == Some(0) {
-                    return Err(self
-                        .at("output", 0)
-                        .err("every", "0 is out of range: at least 1"));
-                }
-                let out = self.at("output", 0);
-                if self.output.checkpoint_every == Some(0) {
-                    return Err(out.err("checkpoint_every", "0 is out of range: at least 1"));
-                }
-                if self.output.checkpoint_every.is_some() {
-                    out.require("checkpoint", &self.output.checkpoint, "by checkpoint_every")?;
-                }
-                if self.output.vtu_every == Some(0) {
-                    return Err(out.err("vtu_every", "0 is out of range: at least 1"));
-                }
-                if self.output.vtu_every.is_some() {
-                    out.require("vtu", &self.output.vtu, "by vtu_every")?;
-                }
-                if self.output.vtu.as_deref() == Some("") {
-                    return Err(out.err("vtu", "out of range: empty"));
-                }
-                if kind == "periodic-cell" && law.kind == "relaxed" {
-                    return Err(self.at("law", 0).err(
-                        "kind",
-                        "inconsistent: a periodic cell has no surface to hold; give [calibration] instead",
-                    ));
-                }
-            }
+        }
+        if self.output.every == Some(0) {
+            return Err(self
+                .at("output", 0)
+                .err("every", "0 is out of range: at least 1"));
+        }
+        let out = self.at("output", 0);
+        if self.output.checkpoint_every == Some(0) {
+            return Err(out.err("checkpoint_every", "0 is out of range: at least 1"));
+        }
+        if self.output.checkpoint_every.is_some() {
+            out.require("checkpoint", &self.output.checkpoint, "by checkpoint_every")?;
+        }
+        if self.output.vtu_every == Some(0) {
+            return Err(out.err("vtu_every", "0 is out of range: at least 1"));
+        }
+        if self.output.vtu_every.is_some() {
+            out.require("vtu", &self.output.vtu, "by vtu_every")?;
+        }
+        if self.output.vtu.as_deref() == Some("") {
+            return Err(out.err("vtu", "out of range: empty"));
+        }
+        if kind == "periodic-cell" && law.kind == "relaxed" {
+            return Err(self.at("law", 0).err(
+                "kind",
+                "inconsistent: a periodic cell has no surface to hold; give [calibration] instead",
+            ));
         }
         Ok(())
     }
@@ -1015,105 +1034,8 @@ impl SceneFile {
             Err(e) => out.push(format!("integrator: {} ({e})", self.integrator.kind)),
         }
         match &self.experiment {
-            Some(e) => {
-                let modes = e
-                    .modes
-                    .clone()
-                    .unwrap_or_else(|| vec!["tension".into(), "compression".into()]);
-                out.push(format!(
-                    "computes: uniaxial series, {} runs (laws {}; modes {}) to strain {}",
-                    e.laws.len() * modes.len(),
-                    e.laws.join(", "),
-                    modes.join(", "),
-                    e.max_strain.unwrap_or(0.30)
-                ));
-                let or_default = |v: Option<f64>, default: &str| {
-                    v.map_or(format!("{default} (default)"), |v| v.to_string())
-                };
-                out.push(format!(
-                    "series: eta = {} Pa s, stress = {}, record_every = {}",
-                    or_default(e.eta, "1"),
-                    or_default(e.stress, "1e-4 eta"),
-                    or_default(e.record_every, "0.01"),
-                ));
-                for (name, a) in e.laws.iter().zip(self.series_law_args(d)) {
-                    out.push(resolved_line("law", name, &a));
-                }
-                let mut effects = vec!["platens (rigid, frictionless)", "new contacts on touch"];
-                if e.laws.iter().any(|l| l == "corrected" || l == "relaxed") {
-                    effects.push("contact density psi every step (eq. 9)");
-                }
-                if e.laws.iter().any(|l| l == "relaxed") {
-                    effects.push("relaxed calibration of the interior");
-                }
-                out.push(format!("effects: {}", effects.join(", ")));
-            }
-            None => {
-                let law = self.law.as_ref().map_or("", |l| l.kind.as_str());
-                out.push(format!("computes: one run, law {law}"));
-                let built = match d {
-                    2 => self.build_law::<D2>().map(|(l, a)| (l.needs(), a)),
-                    _ => self.build_law::<D3>().map(|(l, a)| (l.needs(), a)),
-                };
-                let needs = built
-                    .as_ref()
-                    .map(|b| b.0)
-                    .unwrap_or(crate::contact::Needs::NONE);
-                if let Ok((_, a)) = &built {
-                    out.push(resolved_line("law", law, a));
-                }
-                for k in 0..self.loading.len() {
-                    let a = match d {
-                        2 => self.build_loading::<D2>(k).map(|r| r.1),
-                        _ => self.build_loading::<D3>(k).map(|r| r.1),
-                    };
-                    if let Ok(a) = a {
-                        out.push(resolved_line("loading", &self.loading[k].kind, &a));
-                    }
-                }
-                let mut effects: Vec<String> =
-                    self.loading.iter().map(|l| l.kind.clone()).collect();
-                if self.rule.form_on_touch.unwrap_or(true) {
-                    effects.push("new contacts on touch (neighbour search)".into());
-                }
-                if self.rule.break_ratio.is_some() {
-                    effects.push("breaking contacts".into());
-                }
-                if needs.psi_order.is_some() {
-                    effects.push("contact density psi every step (eq. 9)".into());
-                }
-                if let Some(c) = &self.control {
-                    effects.push(format!("macroscopic control of the cell: {}", c.kind));
-                }
-                if let Some(c) = &self.calibration {
-                    effects.push(format!(
-                        "relaxed calibration of the cell every {} steps{}",
-                        c.every,
-                        if c.tangential.is_some() {
-                            " (with the tangential ratio)"
-                        } else {
-                            ""
-                        }
-                    ));
-                }
-                if self.output.vtu.is_some() {
-                    effects.push("VTU snapshots (and their .pvd index)".into());
-                }
-                out.push(format!("effects: {}", effects.join(", ")));
-                let st = self.stop.as_ref();
-                out.push(format!(
-                    "stops at: {}",
-                    [
-                        st.and_then(|s| s.strain).map(|v| format!("strain {v}")),
-                        st.and_then(|s| s.time).map(|v| format!("time {v} s")),
-                        st.and_then(|s| s.steps).map(|v| format!("{v} steps")),
-                    ]
-                    .into_iter()
-                    .flatten()
-                    .collect::<Vec<_>>()
-                    .join(" or ")
-                ));
-            }
+            Some(e) => self.describe_series(e, &mut out),
+            None => self.describe_single(&mut out),
         }
         if let Some(c) = &self.output.csv {
             out.push(format!("writes: {c}"));
@@ -1122,6 +1044,110 @@ impl SceneFile {
             out.push(format!("writes: {c}"));
         }
         out
+    }
+
+    /// [`Self::describe`]'s lines of a uniaxial series.
+    fn describe_series(&self, e: &ExperimentSpec, out: &mut Vec<String>) {
+        let d = self.dimension as usize;
+        let modes = e
+            .modes
+            .clone()
+            .unwrap_or_else(|| vec!["tension".into(), "compression".into()]);
+        out.push(format!(
+            "computes: uniaxial series, {} runs (laws {}; modes {}) to strain {}",
+            e.laws.len() * modes.len(),
+            e.laws.join(", "),
+            modes.join(", "),
+            e.max_strain.unwrap_or(0.30)
+        ));
+        let or_default = |v: Option<f64>, default: &str| {
+            v.map_or(format!("{default} (default)"), |v| v.to_string())
+        };
+        out.push(format!(
+            "series: eta = {} Pa s, stress = {}, record_every = {}",
+            or_default(e.eta, "1"),
+            or_default(e.stress, "1e-4 eta"),
+            or_default(e.record_every, "0.01"),
+        ));
+        for (name, a) in e.laws.iter().zip(self.series_law_args(d)) {
+            out.push(resolved_line("law", name, &a));
+        }
+        let mut effects = vec!["platens (rigid, frictionless)", "new contacts on touch"];
+        if e.laws.iter().any(|l| l == "corrected" || l == "relaxed") {
+            effects.push("contact density psi every step (eq. 9)");
+        }
+        if e.laws.iter().any(|l| l == "relaxed") {
+            effects.push("relaxed calibration of the interior");
+        }
+        out.push(format!("effects: {}", effects.join(", ")));
+    }
+
+    /// [`Self::describe`]'s lines of a single run.
+    fn describe_single(&self, out: &mut Vec<String>) {
+        let d = self.dimension as usize;
+        let law = self.law.as_ref().map_or("", |l| l.kind.as_str());
+        out.push(format!("computes: one run, law {law}"));
+        let built = match d {
+            2 => self.build_law::<D2>().map(|(l, a)| (l.needs(), a)),
+            _ => self.build_law::<D3>().map(|(l, a)| (l.needs(), a)),
+        };
+        let needs = built
+            .as_ref()
+            .map(|b| b.0)
+            .unwrap_or(crate::contact::Needs::NONE);
+        if let Ok((_, a)) = &built {
+            out.push(resolved_line("law", law, a));
+        }
+        for k in 0..self.loading.len() {
+            let a = match d {
+                2 => self.build_loading::<D2>(k).map(|r| r.1),
+                _ => self.build_loading::<D3>(k).map(|r| r.1),
+            };
+            if let Ok(a) = a {
+                out.push(resolved_line("loading", &self.loading[k].kind, &a));
+            }
+        }
+        let mut effects: Vec<String> = self.loading.iter().map(|l| l.kind.clone()).collect();
+        if self.rule.form_on_touch.unwrap_or(true) {
+            effects.push("new contacts on touch (neighbour search)".into());
+        }
+        if self.rule.break_ratio.is_some() {
+            effects.push("breaking contacts".into());
+        }
+        if needs.psi_order.is_some() {
+            effects.push("contact density psi every step (eq. 9)".into());
+        }
+        if let Some(c) = &self.control {
+            effects.push(format!("macroscopic control of the cell: {}", c.kind));
+        }
+        if let Some(c) = &self.calibration {
+            effects.push(format!(
+                "relaxed calibration of the cell every {} steps{}",
+                c.every,
+                if c.tangential.is_some() {
+                    " (with the tangential ratio)"
+                } else {
+                    ""
+                }
+            ));
+        }
+        if self.output.vtu.is_some() {
+            effects.push("VTU snapshots (and their .pvd index)".into());
+        }
+        out.push(format!("effects: {}", effects.join(", ")));
+        let st = self.stop.as_ref();
+        out.push(format!(
+            "stops at: {}",
+            [
+                st.and_then(|s| s.strain).map(|v| format!("strain {v}")),
+                st.and_then(|s| s.time).map(|v| format!("time {v} s")),
+                st.and_then(|s| s.steps).map(|v| format!("{v} steps")),
+            ]
+            .into_iter()
+            .flatten()
+            .collect::<Vec<_>>()
+            .join(" or ")
+        ));
     }
 
     /// Runs the scene and writes its outputs; `base` is the scene file's folder (a file
@@ -1239,7 +1265,13 @@ impl SceneFile {
         }
     }
 
-    fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
+    /// The specimen the scene declares (`[specimen]`), in dimension `S`: generated, or
+    /// read from its file relative to `base` (the scene's folder). The Python bindings'
+    /// `specimen()` calls this with the same keys.
+    ///
+    /// Errors: those of the generator or importer; [`Error::UnsupportedEffect`] when `S` is
+    /// not the scene's dimension.
+    pub fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
         let s = &self.specimen;
         match s.generator.as_str() {
             "paper" => {

@@ -295,8 +295,8 @@ type Contacts<'py> = (
 );
 
 enum Any {
-    D2(Simulation<Particles<D2>, D2>),
-    D3(Simulation<Particles<D3>, D3>),
+    D2(Box<Simulation<Particles<D2>, D2>>),
+    D3(Box<Simulation<Particles<D3>, D3>>),
 }
 
 macro_rules! each {
@@ -412,8 +412,8 @@ impl PySimulation {
             threads,
         };
         let sim = match dim {
-            2 => Any::D2(build::<D2>(&s)?),
-            3 => Any::D3(build::<D3>(&s)?),
+            2 => Any::D2(Box::new(build::<D2>(&s)?)),
+            3 => Any::D3(Box::new(build::<D3>(&s)?)),
             d => {
                 return Err(invalid(format!(
                     "positions: {d} columns; 2 (disks) or 3 (spheres)"
@@ -564,20 +564,97 @@ impl PySimulation {
     }
 }
 
-/// The paper's 1056-disk specimen as arrays: `dict(positions, radii, masses, groups,
-/// bonds)`.
-#[pyfunction]
-fn paper_specimen(py: Python<'_>) -> PyResult<Py<PyDict>> {
-    let spec = viscodem::scene::paper_specimen().map_err(py_err)?;
+/// A specimen's arrays: `dict(positions, radii, masses, groups, bonds)`.
+fn specimen_dict<S: Space>(
+    py: Python<'_>,
+    spec: &viscodem::scene::Specimen<S>,
+) -> PyResult<Py<PyDict>> {
     let p = &spec.particles;
     let d = PyDict::new(py);
-    d.set_item("positions", array2::<D2>(py, p.positions())?)?;
+    d.set_item("positions", array2::<S>(py, p.positions())?)?;
     d.set_item("radii", PyArray1::from_vec(py, p.radii().to_vec()))?;
     d.set_item("masses", PyArray1::from_vec(py, p.masses().to_vec()))?;
     let names: Vec<&str> = p.groups().iter().map(|g| g.name()).collect();
     d.set_item("groups", names)?;
     d.set_item("bonds", pairs(py, &spec.bonds)?)?;
     Ok(d.unbind())
+}
+
+/// The paper's 1056-disk specimen as arrays: `dict(positions, radii, masses, groups,
+/// bonds)`.
+#[pyfunction]
+fn paper_specimen(py: Python<'_>) -> PyResult<Py<PyDict>> {
+    let spec = viscodem::scene::paper_specimen().map_err(py_err)?;
+    specimen_dict(py, &spec)
+}
+
+/// `specimen(generator, dimension=2, **keys)`: what a scene file's `[specimen]` table
+/// says, with its keys and defaults (docs/scene-format.md), read by the scene reader:
+/// `specimen("packing", n=4000, phi=0.66, dimension=3)`, `specimen("paper")`,
+/// `specimen("file", path="grains.csv", format="csv", dimension=3, density=917.0)`
+/// (a path relative to the working directory). Returns the arrays of
+/// [`paper_specimen`]; generates with the GIL released.
+#[pyfunction]
+#[pyo3(signature = (generator, dimension=2, **keys))]
+fn specimen(
+    py: Python<'_>,
+    generator: &str,
+    dimension: i64,
+    keys: Option<&Bound<'_, PyDict>>,
+) -> PyResult<Py<PyDict>> {
+    let mut table = toml::Table::new();
+    table.insert("generator".into(), generator.into());
+    for (k, v) in keys.into_iter().flat_map(|d| d.iter()) {
+        let k: String = k.extract()?;
+        let value: toml::Value = if v.is_instance_of::<pyo3::types::PyBool>() {
+            v.extract::<bool>()?.into()
+        } else if v.is_instance_of::<pyo3::types::PyInt>() {
+            v.extract::<i64>()?.into()
+        } else if let Ok(x) = v.extract::<f64>() {
+            x.into()
+        } else if let Ok(t) = v.extract::<String>() {
+            t.into()
+        } else {
+            return Err(invalid(format!(
+                "specimen: `{k}`: wrong type: a number or a str"
+            )));
+        };
+        table.insert(k, value);
+    }
+    let mut scene = toml::Table::new();
+    scene.insert("format".into(), 1.into());
+    scene.insert("dimension".into(), dimension.into());
+    scene.insert("specimen".into(), table.into());
+    let text = format!(
+        "{}\n[integrator]\nkind = \"inertia-free\"\n[experiment]\nkind = \"uniaxial\"\nlaws = [\"raw\"]\n",
+        toml::to_string(&scene).map_err(|e| invalid(e.to_string()))?
+    );
+    // The scene reader's errors without the line of this generated text.
+    let scene_err = |e: Error| match e {
+        Error::Parse {
+            kind: "scene",
+            message,
+            ..
+        } => invalid(format!("specimen: {message}")),
+        other => py_err(other),
+    };
+    let s = viscodem::scenefile::SceneFile::parse(&text).map_err(scene_err)?;
+    let base = std::path::PathBuf::from(".");
+    s.check_files(&base).map_err(scene_err)?;
+    match dimension {
+        2 => {
+            let spec = py
+                .allow_threads(|| s.specimen::<D2>(&base))
+                .map_err(py_err)?;
+            specimen_dict(py, &spec)
+        }
+        _ => {
+            let spec = py
+                .allow_threads(|| s.specimen::<D3>(&base))
+                .map_err(py_err)?;
+            specimen_dict(py, &spec)
+        }
+    }
 }
 
 /// Runs a scene file (GIL released) and returns its CSV text.
@@ -609,6 +686,7 @@ fn viscodem_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySimulation>()?;
     m.add("Simulation", m.getattr("PySimulation")?)?;
     m.add_function(wrap_pyfunction!(paper_specimen, m)?)?;
+    m.add_function(wrap_pyfunction!(specimen, m)?)?;
     m.add_function(wrap_pyfunction!(run_scene, m)?)?;
     m.add_function(wrap_pyfunction!(check_scene, m)?)?;
     m.add("ViscodemError", py.get_type::<ViscodemError>())?;

@@ -228,3 +228,40 @@ def test_bad_input_names_the_argument():
     r2 = np.repeat(r, 2)[::2]
     assert not r2.flags["C_CONTIGUOUS"]
     vd.Simulation(x, r2, m, eta=1.0)
+
+
+def test_specimens_by_the_scene_files_keys():
+    # The [specimen] table's generators, keys and defaults.
+    p = vd.specimen("packing", n=200, phi=0.85, seed=3)
+    assert p["positions"].shape == (200, 2) and p["bonds"].shape[1] == 2
+    q = vd.specimen("packing", n=200, phi=0.85, seed=3)
+    assert np.array_equal(p["positions"], q["positions"])  # deterministic
+    s = vd.specimen("packing", dimension=3, n=300, phi=0.6)
+    assert s["positions"].shape == (300, 3)
+    paper = vd.specimen("paper")
+    assert np.array_equal(paper["positions"], vd.paper_specimen()["positions"])
+    # A simulation of the generated spheres runs.
+    sim = vd.Simulation(s["positions"], s["radii"], s["masses"], groups=s["groups"],
+                        bonds=s["bonds"], law="corrected", eta=1.0,
+                        loadings=[("uniaxial-stress", -1e-4)])
+    sim.run(steps=2)
+    # A particle file, read as a scene reads it.
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "grains.csv")
+        open(path, "w").write("x,y,r\n0,0,1\n2,0,1\n1,1.7,1\n")
+        f = vd.specimen("file", path=path, format="csv")
+        assert f["positions"].shape == (3, 2)
+        with pytest.raises(vd.InvalidInput, match="missing.csv"):
+            vd.specimen("file", path=os.path.join(d, "missing.csv"), format="csv")
+    # Refused with the key named: unknown, of another generator, out of range, too big.
+    for kwargs, named in [
+        (dict(generator="packing", n=200, phi=0.85, sead=3), "sead"),
+        (dict(generator="paper", n=200), "n"),
+        (dict(generator="packing", n=200, phi=1.5), "phi"),
+        (dict(generator="packing", n=10**13, phi=0.85), "bytes"),
+        (dict(generator="paper", dimension=3), "generator"),
+        (dict(generator="crystal"), "generator"),
+        (dict(generator="packing", n=200, phi=[0.8]), "phi"),
+    ]:
+        with pytest.raises(vd.InvalidInput, match=named):
+            vd.specimen(**kwargs)

@@ -488,17 +488,26 @@ impl DampingSolver {
             }
             my[g] += sys.masses[i];
         }
-        for i in 0..n {
-            sys.v[i] = self.solved_velocity(i);
+        // The solution is checked before anything is written: a step that fails leaves
+        // the velocities, spins and positions as they were.
+        if let Some(i) = (0..n).find(|&i| !self.solved_velocity::<S::Vector>(i).is_finite()) {
+            return Err(Error::NonFiniteState {
+                what: "velocity (implicit solve)",
+                index: i,
+                step: 0,
+            });
         }
-        for (i, v) in sys.v.iter().enumerate() {
-            if !v.is_finite() {
+        if sys.spins.is_some() {
+            if let Some(i) = (0..n).find(|&i| !self.solved_spin::<S>(i).is_finite()) {
                 return Err(Error::NonFiniteState {
-                    what: "velocity (implicit solve)",
+                    what: "spin (implicit solve)",
                     index: i,
                     step: 0,
                 });
             }
+        }
+        for i in 0..n {
+            sys.v[i] = self.solved_velocity(i);
         }
         bufs.f.resize(n, S::Vector::ZERO);
         self.load.resize(n, 0.0);
@@ -506,13 +515,6 @@ impl DampingSolver {
         if let Some(sp) = sys.spins.as_mut() {
             for i in 0..n {
                 sp.omega[i] = self.solved_spin::<S>(i);
-                if !sp.omega[i].is_finite() {
-                    return Err(Error::NonFiniteState {
-                        what: "spin (implicit solve)",
-                        index: i,
-                        step: 0,
-                    });
-                }
             }
             bufs.torque.resize(n, S::Spin::ZERO);
             self.load_rot.resize(n, 0.0);
@@ -658,6 +660,12 @@ impl BackwardEuler {
 }
 
 impl<S: Space> Integrator<S> for BackwardEuler {
+    /// True: its errors are raised before it writes (the explicit step's bound, an
+    /// implicit solve that fails or is not finite), and within the rigorous stability
+    /// bound (explicit) or from a finite solve (implicit) its new state is finite.
+    fn atomic_steps(&self) -> bool {
+        true
+    }
     fn name(&self) -> &'static str {
         "backward Euler"
     }
@@ -973,6 +981,12 @@ impl InertiaFree {
 }
 
 impl<S: Space> Integrator<S> for InertiaFree {
+    /// True: its errors are raised before it writes (the explicit step's bound, an
+    /// implicit solve that fails or is not finite), and within the rigorous stability
+    /// bound (explicit) or from a finite solve (implicit) its new state is finite.
+    fn atomic_steps(&self) -> bool {
+        true
+    }
     fn name(&self) -> &'static str {
         "inertia-free"
     }

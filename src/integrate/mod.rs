@@ -246,6 +246,15 @@ pub trait Integrator<S: Space = D2>: Send {
     }
     /// Advances the system by one step.
     fn step(&mut self, sys: StepSystem<'_, S>) -> Result<StepInfo>;
+    /// Whether a step that returns an error leaves the positions, velocities and spins
+    /// as they were, and a step that succeeds on finite inputs writes finite values. The
+    /// crate's integrators do (each checks before it writes); for one that does not say
+    /// so (the default), [`crate::Simulation::step`] saves the state before every step and
+    /// puts it back when the step fails, so that a failed step never leaves a half-written
+    /// or non-finite state behind.
+    fn atomic_steps(&self) -> bool {
+        false
+    }
     /// Writes the state the integrator carries from one step to the next (what its
     /// settings do not fix: an adaptive increment, a damping pattern and its ordering, a
     /// reused factor, an iterative solver's starting guess) for a checkpoint
@@ -764,6 +773,12 @@ impl<S: Space> GroupStep<S> {
 }
 
 impl<S: Space> Integrator<S> for Explicit {
+    /// True: its errors are raised before it writes (the explicit step's bound, an
+    /// implicit solve that fails or is not finite), and within the rigorous stability
+    /// bound (explicit) or from a finite solve (implicit) its new state is finite.
+    fn atomic_steps(&self) -> bool {
+        true
+    }
     fn name(&self) -> &'static str {
         "explicit"
     }
