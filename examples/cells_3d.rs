@@ -45,7 +45,7 @@ fn main() -> viscodem::Result<()> {
             .law(Corrected::new(eta)?)
             .control(MacroControl::uniaxial_stress(1e-4))
             .integrator(InertiaFree::new(StepControl::Time(1.0))?)
-            .build()?;
+            .build_periodic()?;
         let h9 = sim.homogenise()?;
         let (r9, a9) = (Moduli::of(&h9.relaxed)?, Moduli::of(&h9.affine)?);
         let mut cal = SphereCalibrator::new(eta, 1)?;

@@ -99,7 +99,7 @@ fn main() -> viscodem::Result<()> {
             .control(MacroControl::uniaxial_stress(s))
             .integrator(InertiaFree::new(StepControl::Strain(1e-3))?)
             .rule(ContactRule::default())
-            .build()?;
+            .build_periodic()?;
         let mut next = 0.01;
         while sim.strain_yy().abs() < 0.30 + 1e-9 {
             let st = sim.step()?;

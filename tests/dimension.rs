@@ -484,7 +484,7 @@ mod periodic_cell_3d {
                 .law_boxed(law)
                 .control(MacroControl::uniaxial_stress(sigma))
                 .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
-                .build()
+                .build_periodic()
                 .unwrap();
             for step in 0..3 {
                 let s = sim.step().unwrap();
@@ -530,7 +530,7 @@ mod periodic_cell_3d {
             .law(Raw::constant(ETA).unwrap())
             .control(MacroControl::uniaxial_stress(sigma))
             .integrator(BackwardEuler::new(0.5).unwrap())
-            .build()
+            .build_periodic()
             .unwrap();
         let mut last = 0.0;
         for _ in 0..60 {
@@ -542,7 +542,7 @@ mod periodic_cell_3d {
             .law(Raw::constant(ETA).unwrap())
             .control(MacroControl::uniaxial_stress(sigma))
             .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
-            .build()
+            .build_periodic()
             .unwrap();
         let mut s = ex.step().unwrap();
         let mut steps = 1;

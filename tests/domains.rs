@@ -176,7 +176,7 @@ fn periodic_builder_matches_the_constructor() {
         .control(ctl)
         .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
         .threads(2)
-        .build()
+        .build_periodic()
         .unwrap();
     let mut b = PeriodicSimulation::with_integrator(
         cell(),
@@ -190,21 +190,21 @@ fn periodic_builder_matches_the_constructor() {
     }
     assert!(format!("{a:?}").contains("inertia-free"));
     assert!(matches!(
-        PeriodicSimulation::builder(cell()).build(),
+        PeriodicSimulation::builder(cell()).build_periodic(),
         Err(Error::MissingLaw)
     ));
     assert!(matches!(
         PeriodicSimulation::builder(cell())
             .law_boxed(law())
             .threads(0)
-            .build(),
+            .build_periodic(),
         Err(Error::InvalidCount { .. })
     ));
     // Default control: stress-free, so nothing moves.
     let mut c = PeriodicSimulation::builder(cell())
         .law_boxed(law())
         .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
-        .build()
+        .build_periodic()
         .unwrap();
     let st = c.step().unwrap();
     assert!(st.rate.iter().all(|r| r.abs() < 1e-12), "{:?}", st.rate);
@@ -610,7 +610,7 @@ fn periodic_cell_breaks_contacts_with_the_shared_rule() {
         .control(MacroControl::strain_rate([0.0, 1.0, 0.0]))
         .integrator(InertiaFree::new(StepControl::Time(1e-3)).unwrap())
         .rule(rule)
-        .build()
+        .build_periodic()
         .unwrap();
     let n0 = s.assembly().contacts().len();
     for _ in 0..10 {
@@ -643,7 +643,7 @@ fn small_facts_of_cells_and_bounds() {
         .law(Exact::new(1.0).unwrap())
         .control(MacroControl::uniaxial_stress(SIGMA))
         .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
-        .build()
+        .build_periodic()
         .unwrap();
     for _ in 0..3 {
         s.step().unwrap();
@@ -707,7 +707,7 @@ fn explicit_cell_step_takes_the_stability_bound() {
             .law_boxed(law)
             .control(MacroControl::uniaxial_stress(SIGMA))
             .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
-            .build()
+            .build_periodic()
             .unwrap();
         let st = sim.step().unwrap();
         let (c, m, a) = (asm.contacts(), asm.masses(), asm.radii());
@@ -759,7 +759,7 @@ fn periodic_cell_is_a_domain_of_the_simulation() {
         .law(viscodem::contact::Corrected::new(1.0).unwrap())
         .control(MacroControl::uniaxial_stress(sigma))
         .integrator(InertiaFree::new(StepControl::Time(dt)).unwrap())
-        .build()
+        .build_periodic()
         .unwrap();
     let particles =
         Particles::uniform(asm.positions(), a, 1.0, vec![Default::default(); asm.len()]).unwrap();

@@ -993,7 +993,7 @@ fn tangential_dashpots_affine_tensor_in_3d() {
             .law(Tangential::new(Exact::new(eta).unwrap(), beta).unwrap())
             .control(MacroControl::uniaxial_stress(1e-4))
             .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
-            .build()
+            .build_periodic()
     };
     for beta in [0.0, 0.4, 1.5] {
         check(&build(beta).unwrap().homogenise().unwrap(), beta);
@@ -1003,7 +1003,7 @@ fn tangential_dashpots_affine_tensor_in_3d() {
         .law(Exact::new(eta).unwrap())
         .control(MacroControl::uniaxial_stress(1e-4))
         .integrator(InertiaFree::new(StepControl::Time(1.0)).unwrap())
-        .build()
+        .build_periodic()
         .and_then(|mut s| s.homogenise());
     assert!(
         matches!(exact_on_sc, Err(Error::Singular { .. })),
@@ -1033,7 +1033,7 @@ fn oedometric_settlement_matches_the_closed_form() {
         .calibration(SphereCalibrator::new(eta, 1).unwrap())
         .control(MacroControl::oedometric(-p))
         .integrator(InertiaFree::new(StepControl::Time(900.0)).unwrap())
-        .build()
+        .build_periodic()
         .unwrap();
     let s = sim.step().unwrap();
     approx::assert_relative_eq!(s.rate[2], -p / eta_c, max_relative = 1e-9);

@@ -442,7 +442,7 @@ mod one_pipeline_round {
             .law(law())
             .control(MacroControl::strain_rate([1e-3, -2e-3, 5e-4]))
             .integrator(InertiaFree::new(StepControl::Time(dt)).unwrap())
-            .build()
+            .build_periodic()
             .unwrap();
         c.step().unwrap();
         let (w, a) = (c.spins().unwrap(), c.simulation().angles().unwrap());
@@ -453,7 +453,7 @@ mod one_pipeline_round {
             .law(law())
             .control(MacroControl::strain_rate([1e-3, -2e-3, 5e-4]))
             .integrator(Explicit::adaptive(0.5, f64::INFINITY).unwrap())
-            .build()
+            .build_periodic()
             .unwrap();
         e.step().unwrap();
         let m = std::f64::consts::PI * 0.25;

@@ -4,7 +4,7 @@
 //! |---|---|
 //! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_sphere_packing`], [`periodic_hex_lattice`] |
 //! | relaxed tensor (homogenisation: one factorisation, three solves) | [`homogenise`], [`Homogenised`], [`Moduli`] |
-//! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`], [`PeriodicBuilder`], [`MacroControl`], [`PeriodicIntegrator`] |
+//! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`] (its builder is the one [`crate::SimulationBuilder`]), [`MacroControl`], [`PeriodicIntegrator`] |
 //! | relaxed calibration | [`Calibrator`] |
 
 pub(crate) mod calibrate;
@@ -25,4 +25,4 @@ pub use homogenise::{
     Homogenised, Moduli, REGULARISATION,
 };
 pub use relaxed::Relaxed;
-pub use simulation::{PeriodicBuilder, PeriodicIntegrator, PeriodicSimulation, PeriodicStep};
+pub use simulation::{PeriodicIntegrator, PeriodicSimulation, PeriodicStep};

@@ -10,7 +10,7 @@ use crate::counters::Counters;
 use crate::error::{Error, Result};
 use crate::integrate::{BackwardEuler, InertiaFree, Integrator, StepControl};
 use crate::particles::Particles;
-use crate::simulation::Simulation;
+use crate::simulation::{Simulation, SimulationBuilder};
 use crate::space::{LinearMap, Space, VoigtVector, D2};
 
 /// The integrators of the periodic cell by name (each stands for an [`Integrator`], see
@@ -97,93 +97,22 @@ impl<S: Space> std::fmt::Debug for PeriodicSimulation<S> {
     }
 }
 
-/// Builds a [`PeriodicSimulation`], in the idiom of [`crate::SimulationBuilder`]: the
-/// assembly, then the law (required), the macroscopic control (default: every component
-/// stress-free), the integrator (default: explicit, adaptive at half the stability
-/// bound), the contact rule (default: bonded), the calibration and the worker threads.
-pub struct PeriodicBuilder<S: Space = D2> {
-    asm: PeriodicAssembly<S>,
-    law: Option<Box<dyn ContactLaw<S>>>,
-    control: MacroControl<S>,
-    integrator: Option<Box<dyn Integrator<S>>>,
-    rule: ContactRule,
-    calibrator: Option<Box<dyn CellCalibration<S>>>,
-    threads: usize,
-}
-
-impl<S: Space> std::fmt::Debug for PeriodicBuilder<S> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("PeriodicBuilder")
-            .field("particles", &self.asm.len())
-            .field("law", &self.law.as_ref().map(|l| l.name()))
-            .field("control", &self.control)
-            .field("integrator", &self.integrator.as_ref().map(|i| i.name()))
-            .field("rule", &self.rule)
-            .field("calibrated", &self.calibrator.is_some())
-            .field("threads", &self.threads)
-            .finish()
-    }
-}
-
-impl<S: Space> PeriodicBuilder<S> {
-    /// The contact law (required).
-    pub fn law(mut self, law: impl ContactLaw<S> + 'static) -> Self {
-        self.law = Some(Box::new(law));
-        self
-    }
-    /// The contact law, already boxed.
-    pub fn law_boxed(mut self, law: Box<dyn ContactLaw<S>>) -> Self {
-        self.law = Some(law);
-        self
-    }
-    /// The macroscopic control.
-    pub fn control(mut self, control: MacroControl<S>) -> Self {
-        self.control = control;
-        self
-    }
-    /// The integrator.
-    pub fn integrator(mut self, integrator: impl Integrator<S> + 'static) -> Self {
-        self.integrator = Some(Box::new(integrator));
-        self
-    }
-    /// The integrator, already boxed.
-    pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator<S>>) -> Self {
-        self.integrator = Some(integrator);
-        self
-    }
-    /// The contact rule.
-    pub fn rule(mut self, rule: ContactRule) -> Self {
-        self.rule = rule;
-        self
-    }
-    /// Relaxed calibration ([`Calibrator`] in 2D, or any [`CellCalibration`]).
-    pub fn calibration(mut self, calibrator: impl CellCalibration<S> + 'static) -> Self {
-        self.calibrator = Some(Box::new(calibrator));
-        self
-    }
-    /// Worker threads (default 1; results are bitwise the same for any count).
-    pub fn threads(mut self, threads: usize) -> Self {
-        self.threads = threads;
-        self
-    }
-    /// Validates everything and builds the simulation.
+impl<S: Space> SimulationBuilder<Particles<S>, S> {
+    /// Validates everything and builds the simulation as a [`PeriodicSimulation`] (the
+    /// builder of [`PeriodicSimulation::builder`] or [`Simulation::periodic`]).
     ///
-    /// Errors: [`Error::MissingLaw`], and those of [`PeriodicSimulation::with_integrator`],
-    /// [`PeriodicSimulation::with_rule`] and [`PeriodicSimulation::with_threads`].
-    pub fn build(self) -> Result<PeriodicSimulation<S>> {
-        let law = self.law.ok_or(Error::MissingLaw)?;
-        let mut b = Simulation::periodic(self.asm)
-            .law_boxed(law)
-            .control(self.control)
-            .rule(self.rule)
-            .threads(self.threads);
-        if let Some(i) = self.integrator {
-            b = b.integrator_boxed(i);
+    /// Errors: those of [`SimulationBuilder::build`]; [`Error::UnsupportedEffect`] when
+    /// the domain is not a periodic cell.
+    pub fn build_periodic(self) -> Result<PeriodicSimulation<S>> {
+        let sim = self.build()?;
+        if sim.cell().is_none() {
+            return Err(Error::UnsupportedEffect {
+                effect: "a periodic-cell view",
+                engine: "a simulation whose domain is not a periodic cell",
+                hint: "start from Simulation::periodic(assembly) or PeriodicSimulation::builder",
+            });
         }
-        if let Some(c) = self.calibrator {
-            b = b.calibration_boxed(c);
-        }
-        Ok(PeriodicSimulation::wrap(b.build()?))
+        Ok(PeriodicSimulation::wrap(sim))
     }
 }
 
@@ -206,17 +135,14 @@ impl PeriodicIntegrator {
 }
 
 impl<S: Space> PeriodicSimulation<S> {
-    /// Starts a builder over `asm` ([`PeriodicBuilder`]).
-    pub fn builder(asm: PeriodicAssembly<S>) -> PeriodicBuilder<S> {
-        PeriodicBuilder {
-            asm,
-            law: None,
-            control: MacroControl::stress_free(),
-            integrator: None,
-            rule: ContactRule::bonded(),
-            calibrator: None,
-            threads: 1,
-        }
+    /// Starts the one [`SimulationBuilder`] over `asm` ([`Simulation::periodic`]) with a
+    /// cell's defaults: bonded contacts (`ContactRule::bonded`), every component
+    /// stress-free, the explicit step at half its bound; finish with
+    /// [`SimulationBuilder::build_periodic`].
+    pub fn builder(asm: PeriodicAssembly<S>) -> SimulationBuilder<Particles<S>, S> {
+        Simulation::periodic(asm)
+            .rule(ContactRule::bonded())
+            .control(MacroControl::stress_free())
     }
 
     fn wrap(sim: Simulation<Particles<S>, S>) -> Self {
@@ -259,7 +185,7 @@ impl<S: Space> PeriodicSimulation<S> {
             .law_boxed(law)
             .control(control)
             .integrator_boxed(integrator)
-            .build()
+            .build_periodic()
     }
 
     /// Sets the contact rule (default: bonded, nothing forms or breaks).
