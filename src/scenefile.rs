@@ -1376,8 +1376,14 @@ impl SceneFile {
         }
     }
 
-    /// The simulation of a single run, as the scene declares it.
-    fn single_simulation<S: Space>(
+    /// The simulation of a single run, as the scene declares it (specimen, domain, rule,
+    /// law, integrator, loadings, a cell's control and calibration), in dimension `S`,
+    /// before its first step: what `run` steps, for a caller that steps it itself (the
+    /// Python bindings' `Simulation.from_scene`). `base` is the scene's folder.
+    ///
+    /// Errors: [`Error::MissingLaw`] for a series (it builds one simulation per run),
+    /// and those of the specimen, the registry's constructors and the builder.
+    pub fn simulation<S: Space>(
         &self,
         base: &std::path::Path,
     ) -> Result<Simulation<crate::Particles<S>, S>> {
@@ -1430,7 +1436,7 @@ impl SceneFile {
         interrupt: Option<&std::sync::atomic::AtomicBool>,
         resume: Option<Resume>,
     ) -> Result<SceneOutcome> {
-        let mut sim = self.single_simulation::<S>(base)?;
+        let mut sim = self.simulation::<S>(base)?;
         let stop = self.stop.clone().ok_or(Error::Empty {
             what: "stop condition",
         })?;

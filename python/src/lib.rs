@@ -425,6 +425,22 @@ impl PySimulation {
         })
     }
 
+    /// `Simulation.from_scene(scene)`: the single run a scene declares (a path or a dict
+    /// of the scene file's tables: specimen, domain with a periodic cell's control and
+    /// calibration, rule, law, integrator, loadings), before its first step, to step from
+    /// Python; the same simulation `run_scene` steps.
+    #[staticmethod]
+    fn from_scene(scene: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let (s, base) = scene_of(scene)?;
+        let sim = match s.dimension {
+            2 => Any::D2(Box::new(s.simulation::<D2>(&base).map_err(py_err)?)),
+            _ => Any::D3(Box::new(s.simulation::<D3>(&base).map_err(py_err)?)),
+        };
+        Ok(Self {
+            sim: std::sync::Mutex::new(sim),
+        })
+    }
+
     /// The dimension (2 or 3).
     #[getter]
     fn dimension(&self) -> usize {
@@ -657,26 +673,79 @@ fn specimen(
     }
 }
 
-/// Runs a scene file (GIL released) and returns its CSV text.
-#[pyfunction]
-fn run_scene(py: Python<'_>, path: String) -> PyResult<String> {
-    py.allow_threads(move || {
-        let scene = viscodem::scenefile::SceneFile::read(&path)?;
+/// A Python value as TOML: dicts as tables, lists and tuples as arrays, bools, ints,
+/// floats and strs as themselves.
+fn toml_value(what: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    Ok(if let Ok(d) = v.downcast::<PyDict>() {
+        let mut t = toml::Table::new();
+        for (k, x) in d.iter() {
+            let k: String = k
+                .extract()
+                .map_err(|_| invalid(format!("{what}: keys are str")))?;
+            let x = toml_value(&format!("{what}.{k}"), &x)?;
+            t.insert(k, x);
+        }
+        t.into()
+    } else if v.is_instance_of::<pyo3::types::PyBool>() {
+        v.extract::<bool>()?.into()
+    } else if v.is_instance_of::<pyo3::types::PyInt>() {
+        v.extract::<i64>()?.into()
+    } else if let Ok(x) = v.extract::<f64>() {
+        x.into()
+    } else if let Ok(x) = v.extract::<String>() {
+        x.into()
+    } else if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = v.try_iter()?.collect::<PyResult<_>>()?;
+        let values = items
+            .iter()
+            .map(|x| toml_value(what, x))
+            .collect::<PyResult<Vec<_>>>()?;
+        toml::Value::Array(values)
+    } else {
+        return Err(invalid(format!(
+            "{what}: wrong type: a dict, list, bool, int, float or str"
+        )));
+    })
+}
+
+/// A scene from a path (a TOML file, relative paths inside it from its folder) or from a
+/// dict with the scene file's tables and keys (relative paths from the working directory).
+fn scene_of(
+    spec: &Bound<'_, PyAny>,
+) -> PyResult<(viscodem::scenefile::SceneFile, std::path::PathBuf)> {
+    if let Ok(path) = spec.extract::<String>() {
+        let scene = viscodem::scenefile::SceneFile::read(&path).map_err(py_err)?;
         let base = std::path::Path::new(&path)
             .parent()
             .map(|p| p.to_path_buf())
             .unwrap_or_default();
-        scene.run(&base, |_| {}).map(|o| o.csv.to_csv())
-    })
-    .map_err(py_err)
+        return Ok((scene, base));
+    }
+    let toml::Value::Table(t) = toml_value("scene", spec)? else {
+        return Err(invalid(
+            "scene: a path or a dict of the scene file's tables",
+        ));
+    };
+    let text = toml::to_string(&t).map_err(|e| invalid(format!("scene: {e}")))?;
+    let scene = viscodem::scenefile::SceneFile::parse(&text).map_err(py_err)?;
+    let base = std::path::PathBuf::from(".");
+    scene.check_files(&base).map_err(py_err)?;
+    Ok((scene, base))
 }
 
-/// Validates a scene file; returns what it will compute, line by line.
+/// Runs a scene (a path, or a dict of the scene file's tables and keys) with the GIL
+/// released and returns its CSV text.
 #[pyfunction]
-fn check_scene(path: String) -> PyResult<Vec<String>> {
-    viscodem::scenefile::SceneFile::read(&path)
-        .map(|s| s.describe())
+fn run_scene(py: Python<'_>, scene: &Bound<'_, PyAny>) -> PyResult<String> {
+    let (scene, base) = scene_of(scene)?;
+    py.allow_threads(move || scene.run(&base, |_| {}).map(|o| o.csv.to_csv()))
         .map_err(py_err)
+}
+
+/// Validates a scene (a path or a dict); returns what it will compute, line by line.
+#[pyfunction]
+fn check_scene(scene: &Bound<'_, PyAny>) -> PyResult<Vec<String>> {
+    Ok(scene_of(scene)?.0.describe())
 }
 
 #[pymodule]

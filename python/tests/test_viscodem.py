@@ -265,3 +265,62 @@ def test_specimens_by_the_scene_files_keys():
     ]:
         with pytest.raises(vd.InvalidInput, match=named):
             vd.specimen(**kwargs)
+
+
+def scene_pair(name, edits):
+    """A scene of scenes/ with `edits` applied, as a file and as the equivalent dict."""
+    tomllib = pytest.importorskip("tomllib")
+    text = open(os.path.join(ROOT, "scenes", name)).read()
+    for a, b in edits:
+        assert a in text, a
+        text = text.replace(a, b)
+    d = tempfile.mkdtemp()
+    path = os.path.join(d, name)
+    open(path, "w").write(text)
+    return path, tomllib.loads(text)
+
+
+@pytest.mark.parametrize("name,edits", [
+    # the paper experiment (2D, bounded, platens)
+    ("paper.toml", [('laws = ["raw", "corrected", "exact", "relaxed"]', 'laws = ["raw", "corrected"]'),
+                    ("max_strain = 0.30", "max_strain = 0.03"),
+                    ("target/scene/", "target/py-test/")]),
+    # a periodic cell under uniaxial stress with the relaxed calibration
+    ("periodic-calibration.toml", [("n = 400", "n = 200"), ("strain = 0.10", "strain = 0.03"),
+                                   ("target/scene/", "target/py-test/")]),
+    # a 3D sphere packing
+    ("paper-3d.toml", [("n = 4000", "n = 300"), ('laws = ["raw", "corrected", "exact", "relaxed"]', 'laws = ["corrected"]'),
+                       ("every = 2 ", "# every = 2 "),
+                       ('kind = "uniaxial"', 'kind = "uniaxial"\nmax_strain = 0.02'),
+                       ("target/scene/", "target/py-test/")]),
+])
+def test_a_scene_file_and_the_same_words_from_python_give_identical_rows(name, edits):
+    path, scene = scene_pair(name, edits)
+    from_file = vd.run_scene(path)
+    from_dict = vd.run_scene(scene)
+    assert from_file == from_dict and len(from_file.splitlines()) > 2
+    # the same description, but for the first line's hash of the scene's text
+    assert vd.check_scene(path)[1:] == vd.check_scene(scene)[1:]
+
+
+def test_from_scene_steps_the_run_the_scene_declares():
+    path, scene = scene_pair("periodic-calibration.toml",
+                             [("n = 400", "n = 200"), ("strain = 0.10", "strain = 0.03"),
+                              ("target/scene/", "target/py-test/")])
+    rows = [r.split(",") for r in vd.run_scene(scene).strip().splitlines()[1:]]
+    sim = vd.Simulation.from_scene(scene)
+    for row in rows:
+        while sim.steps < int(row[0]):
+            sim.step()
+        o = sim.observe()
+        # the CSV's digits of the same bits
+        assert float("%.9e" % o["time"]) == float(row[1])
+        assert float("%.9e" % o["strain"]) == float(row[2])
+    # a series is not one simulation; a bad dict names its key
+    with pytest.raises(vd.ViscodemError):
+        vd.Simulation.from_scene(scene_pair("paper.toml", [])[1])
+    bad = dict(scene, law={"kind": "corrected", "eta": 1.0, "layer": 2.0})
+    with pytest.raises(vd.ParseError, match="law.layer"):
+        vd.run_scene(bad)
+    with pytest.raises(vd.InvalidInput, match="scene"):
+        vd.run_scene({"format": 1, "dimension": 2, "specimen": {"generator": object()}})
