@@ -135,9 +135,9 @@ impl<S: Space> Domain<S> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::de::DeserializeOwned;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields, rename_all = "snake_case")]
@@ -147,45 +147,37 @@ mod serde_impl {
         PeriodicXy { width_x: f64, width_y: f64 },
         Periodic(C),
     }
-    impl<S: Space> Serialize for Domain<S>
-    where
-        Cell<S>: Serialize,
-    {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            match *self {
-                Domain::Bounded => DomainFields::Bounded,
-                Domain::PeriodicX { width } => DomainFields::PeriodicX { width },
-                Domain::PeriodicXY { width_x, width_y } => {
-                    DomainFields::PeriodicXy { width_x, width_y }
-                }
-                Domain::Periodic(c) => DomainFields::Periodic(c),
+    fn fields<S: Space>(d: &Domain<S>) -> DomainFields<Cell<S>> {
+        match *d {
+            Domain::Bounded => DomainFields::Bounded,
+            Domain::PeriodicX { width } => DomainFields::PeriodicX { width },
+            Domain::PeriodicXY { width_x, width_y } => {
+                DomainFields::PeriodicXy { width_x, width_y }
             }
-            .serialize(s)
+            Domain::Periodic(c) => DomainFields::Periodic(c),
         }
     }
-    impl<'de, S: Space> Deserialize<'de> for Domain<S>
-    where
-        Cell<S>: Deserialize<'de>,
-    {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            match DomainFields::<Cell<S>>::deserialize(d)? {
-                DomainFields::Bounded => Ok(Domain::Bounded),
-                DomainFields::PeriodicX { width } => Domain::periodic_along_x(width),
-                DomainFields::PeriodicXy { width_x, width_y } => {
-                    if S::DIM != 3 {
-                        return Err(de(Error::UnsupportedEffect {
-                            effect: "periodicity along y",
-                            engine: "disks (y is their loading axis)",
-                            hint: "use periodic_x, or spheres",
-                        }));
-                    }
-                    positive("period along x", width_x)
-                        .and_then(|wx| Ok((wx, positive("period along y", width_y)?)))
-                        .map(|(width_x, width_y)| Domain::PeriodicXY { width_x, width_y })
+    fn build<S: Space>(f: DomainFields<Cell<S>>) -> Result<Domain<S>> {
+        match f {
+            DomainFields::Bounded => Ok(Domain::Bounded),
+            DomainFields::PeriodicX { width } => Domain::periodic_along_x(width),
+            DomainFields::PeriodicXy { width_x, width_y } => {
+                if S::DIM != 3 {
+                    return Err(Error::UnsupportedEffect {
+                        effect: "periodicity along y",
+                        engine: "disks (y is their loading axis)",
+                        hint: "use periodic_x, or spheres",
+                    });
                 }
-                DomainFields::Periodic(c) => Ok(Domain::Periodic(c)),
+                Ok(Domain::PeriodicXY {
+                    width_x: positive("period along x", width_x)?,
+                    width_y: positive("period along y", width_y)?,
+                })
             }
-            .map_err(de)
+            DomainFields::Periodic(c) => Ok(Domain::Periodic(c)),
         }
     }
+    serde_via!(impl[S: Space] Domain<S>, via DomainFields<Cell<S>>,
+        where [Cell<S>: Serialize + DeserializeOwned],
+        |l| fields(l), |f| build::<S>(f));
 }

@@ -363,6 +363,86 @@ pub(crate) fn finite(what: &'static str, value: f64) -> Result<f64> {
     }
 }
 
+/// Checks that a count is at least 1 ([`Error::InvalidCount`] otherwise).
+pub(crate) fn at_least_one(what: &'static str, value: usize) -> Result<usize> {
+    if value == 0 {
+        return Err(Error::InvalidCount {
+            what,
+            value,
+            requirement: ">= 1",
+        });
+    }
+    Ok(value)
+}
+
+/// Checks that `value` is finite and `>= 0` ([`Error::OutOfRange`] with range `[0, inf)`).
+pub(crate) fn nonnegative(what: &'static str, value: f64) -> Result<f64> {
+    in_range(what, value, "[0, inf)", value.is_finite() && value >= 0.0)
+}
+
+/// `Ok(value)` when `holds`, else [`Error::OutOfRange`] naming `range`.
+pub(crate) fn in_range(
+    what: &'static str,
+    value: f64,
+    range: &'static str,
+    holds: bool,
+) -> Result<f64> {
+    if holds {
+        Ok(value)
+    } else {
+        Err(Error::OutOfRange { what, value, range })
+    }
+}
+
+/// Checks that a slice has the length of another ([`Error::LengthMismatch`]).
+pub(crate) fn same_len(what: &'static str, got: usize, expected: usize) -> Result<()> {
+    if got != expected {
+        return Err(Error::LengthMismatch {
+            what,
+            got,
+            expected,
+        });
+    }
+    Ok(())
+}
+
+/// Implements `Serialize` and `Deserialize` for a validated type through its settings:
+/// serialising writes `$to` (an expression of `$s: &Self`), deserialising reads `$fields`
+/// into `$f` and runs `$from`, a `crate::Result<Self>` (the type's constructors), whose
+/// error becomes the deserialiser's message ([`de`]). So a value read from a scene or a
+/// checkpoint passes the same checks as one built in code, and no check is written twice.
+/// Generic types give their parameters in `impl[...]` and one bound list in `where [...]`
+/// (both directions: `Serialize + DeserializeOwned`).
+#[cfg(feature = "serde")]
+macro_rules! serde_via {
+    (impl[$($g:tt)*] $ty:ty, via $fields:ty, where [$($w:tt)*],
+     |$s:ident| $to:expr, |$f:ident| $from:expr $(,)?) => {
+        impl<$($g)*> serde::Serialize for $ty where $($w)* {
+            fn serialize<Z: serde::Serializer>(
+                &self,
+                z: Z,
+            ) -> std::result::Result<Z::Ok, Z::Error> {
+                let $s = self;
+                serde::Serialize::serialize(&$to, z)
+            }
+        }
+        impl<'de, $($g)*> serde::Deserialize<'de> for $ty where $($w)* {
+            fn deserialize<D: serde::Deserializer<'de>>(
+                d: D,
+            ) -> std::result::Result<Self, D::Error> {
+                let $f = <$fields as serde::Deserialize<'de>>::deserialize(d)?;
+                let made = move || -> crate::Result<Self> { $from };
+                made().map_err(crate::error::de)
+            }
+        }
+    };
+    ($ty:ty, via $fields:ty, |$s:ident| $to:expr, |$f:ident| $from:expr $(,)?) => {
+        crate::error::serde_via!(impl[] $ty, via $fields, where [], |$s| $to, |$f| $from);
+    };
+}
+#[cfg(feature = "serde")]
+pub(crate) use serde_via;
+
 /// A constructor's error as a deserialiser's (its message): the `Deserialize` impls next
 /// to each validated type run its constructor and report through this.
 #[cfg(feature = "serde")]

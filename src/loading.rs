@@ -473,9 +473,9 @@ impl<S: Space> Loading<S> for GroupForce<S> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::de::DeserializeOwned;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -483,101 +483,49 @@ mod serde_impl {
         stress: f64,
         transmission: Transmission,
     }
-    impl Serialize for UniaxialStress {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            StressFields {
-                stress: self.stress,
-                transmission: self.transmission,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for UniaxialStress {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = StressFields::deserialize(d)?;
-            UniaxialStress::new(f.stress, f.transmission).map_err(de)
-        }
-    }
+    serde_via!(UniaxialStress, via StressFields,
+        |l| StressFields { stress: l.stress, transmission: l.transmission },
+        |f| UniaxialStress::new(f.stress, f.transmission));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
     struct RateFields {
         rate: f64,
     }
-    impl Serialize for StrainRate {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            RateFields { rate: self.rate }.serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for StrainRate {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            StrainRate::new(RateFields::deserialize(d)?.rate).map_err(de)
-        }
-    }
+    serde_via!(StrainRate, via RateFields, |l| RateFields { rate: l.rate }, |f| StrainRate::new(f.rate));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
     struct GravityFields<V> {
         g: V,
     }
-    impl<S: Space> Serialize for Gravity<S>
-    where
-        S::Vector: Serialize,
-    {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            GravityFields { g: self.g }.serialize(s)
-        }
-    }
-    impl<'de, S: Space> Deserialize<'de> for Gravity<S>
-    where
-        S::Vector: Deserialize<'de>,
-    {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = GravityFields::<S::Vector>::deserialize(d)?;
-            Ok(Self {
-                g: finite_vec("gravity (m/s^2)", f.g).map_err(de)?,
-            })
-        }
-    }
+    serde_via!(impl[S: Space] Gravity<S>, via GravityFields<S::Vector>,
+        where [S::Vector: Serialize + DeserializeOwned],
+        |l| GravityFields { g: l.g },
+        |f| Ok(Self { g: finite_vec("gravity (m/s^2)", f.g)? }));
 
-    fn group<E: serde::de::Error>(name: &str) -> R<Group, E> {
-        Group::from_name(name).ok_or_else(|| {
-            E::custom(format!(
-                "unknown group `{name}`: one of \"free\", \"bottom\", \"top\""
-            ))
+    /// A group by its name (`"free"`, `"bottom"`, `"top"`).
+    fn group(name: &str) -> Result<Group> {
+        Group::from_name(name).ok_or_else(|| Error::Argument {
+            key: "group".into(),
+            message: format!("unknown group `{name}`: one of \"free\", \"bottom\", \"top\""),
         })
     }
 
+    /// A group's vector (its velocity, m/s, or its force, N).
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
-    struct VelocityFields<V> {
+    struct GroupFields<V> {
         group: String,
         velocity: V,
     }
-    impl<S: Space> Serialize for GroupVelocity<S>
-    where
-        S::Vector: Serialize,
-    {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            VelocityFields {
-                group: self.group.name().to_string(),
-                velocity: self.velocity,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de, S: Space> Deserialize<'de> for GroupVelocity<S>
-    where
-        S::Vector: Deserialize<'de>,
-    {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = VelocityFields::<S::Vector>::deserialize(d)?;
-            Ok(Self {
-                group: group(&f.group)?,
-                velocity: finite_vec("group velocity (m/s)", f.velocity).map_err(de)?,
-            })
-        }
-    }
+    serde_via!(impl[S: Space] GroupVelocity<S>, via GroupFields<S::Vector>,
+    where [S::Vector: Serialize + DeserializeOwned],
+    |l| GroupFields { group: l.group.name().to_string(), velocity: l.velocity },
+    |f| Ok(Self {
+        group: group(&f.group)?,
+        velocity: finite_vec("group velocity (m/s)", f.velocity)?,
+    }));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -585,31 +533,12 @@ mod serde_impl {
         group: String,
         force: V,
     }
-    impl<S: Space> Serialize for GroupForce<S>
-    where
-        S::Vector: Serialize,
-    {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            ForceFields {
-                group: self.group.name().to_string(),
-                force: self.force,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de, S: Space> Deserialize<'de> for GroupForce<S>
-    where
-        S::Vector: Deserialize<'de>,
-    {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = ForceFields::<S::Vector>::deserialize(d)?;
-            let group = group(&f.group)?;
-            let force = finite_vec("group force (N)", f.force).map_err(de)?;
-            Ok(Self {
-                group,
-                force,
-                members: None,
-            })
-        }
-    }
+    serde_via!(impl[S: Space] GroupForce<S>, via ForceFields<S::Vector>,
+    where [S::Vector: Serialize + DeserializeOwned],
+    |l| ForceFields { group: l.group.name().to_string(), force: l.force },
+    |f| Ok(Self {
+        group: group(&f.group)?,
+        force: finite_vec("group force (N)", f.force)?,
+        members: None,
+    }));
 }

@@ -210,13 +210,7 @@ pub fn hex_lattice(
             range: "[0, spacing/4)",
         });
     }
-    if nx == 0 {
-        return Err(Error::InvalidCount {
-            what: "lattice columns nx",
-            value: nx,
-            requirement: ">= 1",
-        });
-    }
+    crate::error::at_least_one("lattice columns nx", nx)?;
     if ny < 2 {
         return Err(Error::InvalidCount {
             what: "lattice rows ny",
@@ -526,13 +520,7 @@ pub(crate) fn heavy_ball<V: Vector>(v: &mut V, d: V) -> V {
 
 /// Checks the relaxation stage count of a packing generator.
 pub(crate) fn check_stages(stages: usize, sweeps: usize) -> Result<()> {
-    if stages == 0 {
-        return Err(Error::InvalidCount {
-            what: "packing compression stages",
-            value: stages,
-            requirement: ">= 1",
-        });
-    }
+    crate::error::at_least_one("packing compression stages", stages)?;
     if sweeps == 0 {
         return Err(Error::InvalidCount {
             what: "packing relaxation sweeps per stage",

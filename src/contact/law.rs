@@ -490,13 +490,7 @@ pub struct Tangential<L> {
 impl<L> Tangential<L> {
     /// `inner` plus tangential dashpots `beta x eta_hat` (`beta >= 0`).
     pub fn new(inner: L, beta: f64) -> Result<Self> {
-        if !(beta.is_finite() && beta >= 0.0) {
-            return Err(crate::Error::OutOfRange {
-                what: "tangential ratio beta",
-                value: beta,
-                range: "[0, inf)",
-            });
-        }
+        crate::error::nonnegative("tangential ratio beta", beta)?;
         Ok(Self { inner, beta })
     }
     /// The wrapped normal law.
@@ -548,9 +542,8 @@ impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields, rename_all = "snake_case")]
@@ -558,24 +551,15 @@ mod serde_impl {
         Constant(f64),
         MatchingEq9(f64),
     }
-    impl Serialize for Raw {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            match self.match_eta {
-                Some(eta) => RawFields::MatchingEq9(eta),
-                None => RawFields::Constant(self.eta_hat),
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for Raw {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            match RawFields::deserialize(d)? {
-                RawFields::Constant(e) => Raw::constant(e),
-                RawFields::MatchingEq9(eta) => Raw::matching_eq9(eta),
-            }
-            .map_err(de)
-        }
-    }
+    serde_via!(Raw, via RawFields,
+    |l| match l.match_eta {
+        Some(eta) => RawFields::MatchingEq9(eta),
+        None => RawFields::Constant(l.eta_hat),
+    },
+    |f| match f {
+        RawFields::Constant(e) => Raw::constant(e),
+        RawFields::MatchingEq9(eta) => Raw::matching_eq9(eta),
+    });
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -585,27 +569,9 @@ mod serde_impl {
         policy: PsiPolicy,
         r_floor: f64,
     }
-    impl Serialize for Corrected {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            CorrectedFields {
-                eta: self.eta,
-                order: self.order,
-                policy: self.policy,
-                r_floor: self.r_floor,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for Corrected {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = CorrectedFields::deserialize(d)?;
-            Corrected::new(f.eta)
-                .and_then(|c| c.with_order(f.order))
-                .and_then(|c| c.with_policy(f.policy))
-                .and_then(|c| c.with_r_floor(f.r_floor))
-                .map_err(de)
-        }
-    }
+    serde_via!(Corrected, via CorrectedFields,
+        |l| CorrectedFields { eta: l.eta, order: l.order, policy: l.policy, r_floor: l.r_floor },
+        |f| Corrected::new(f.eta)?.with_order(f.order)?.with_policy(f.policy)?.with_r_floor(f.r_floor));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -614,25 +580,9 @@ mod serde_impl {
         policy: crate::fabric::WeightPolicy,
         r_floor: f64,
     }
-    impl Serialize for Exact {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            ExactFields {
-                eta: self.eta,
-                policy: self.policy,
-                r_floor: self.r_floor,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for Exact {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = ExactFields::deserialize(d)?;
-            Exact::new(f.eta)
-                .and_then(|c| c.with_policy(f.policy))
-                .and_then(|c| c.with_r_floor(f.r_floor))
-                .map_err(de)
-        }
-    }
+    serde_via!(Exact, via ExactFields,
+        |l| ExactFields { eta: l.eta, policy: l.policy, r_floor: l.r_floor },
+        |f| Exact::new(f.eta)?.with_policy(f.policy)?.with_r_floor(f.r_floor));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -640,19 +590,8 @@ mod serde_impl {
         inner: L,
         beta: f64,
     }
-    impl<L: Serialize> Serialize for Tangential<L> {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            TangentialFields {
-                inner: &self.inner,
-                beta: self.beta,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de, L: Deserialize<'de>> Deserialize<'de> for Tangential<L> {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = TangentialFields::<L>::deserialize(d)?;
-            Tangential::new(f.inner, f.beta).map_err(de)
-        }
-    }
+    serde_via!(impl[L: Serialize + serde::de::DeserializeOwned] Tangential<L>,
+        via TangentialFields<L>, where [],
+        |l| TangentialFields { inner: &l.inner, beta: l.beta },
+        |f| Tangential::new(f.inner, f.beta));
 }

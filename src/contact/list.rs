@@ -437,13 +437,7 @@ impl<S: Space> ContactList<S> {
     where
         S: Space<Vector = V>,
     {
-        if radii.len() != x.len() {
-            return Err(Error::LengthMismatch {
-                what: "radii",
-                got: radii.len(),
-                expected: x.len(),
-            });
-        }
+        crate::error::same_len("radii", radii.len(), x.len())?;
         if !(1.0..=2.0).contains(&factor) {
             return Err(Error::OutOfRange {
                 what: "bonding distance factor",
@@ -872,13 +866,7 @@ pub(crate) fn break_contacts_images<S: Space>(
     b: f64,
     mut on_break: impl FnMut(u32, u32, S::Image),
 ) -> Result<usize> {
-    if !(b.is_finite() && b >= 0.0) {
-        return Err(Error::OutOfRange {
-            what: "break ratio b",
-            value: b,
-            range: "[0, inf)",
-        });
-    }
+    crate::error::nonnegative("break ratio b", b)?;
     let mut broken = 0;
     let mut c = 0;
     while c < contacts.len() {

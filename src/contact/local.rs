@@ -121,13 +121,7 @@ impl Local {
         positive("kernel radius R (diameters)", radius)?;
         if let LocalVariant::Exact { ridge, policy } = variant {
             policy.floor()?;
-            if !(ridge.is_finite() && ridge >= 0.0) {
-                return Err(Error::OutOfRange {
-                    what: "ridge parameter",
-                    value: ridge,
-                    range: "[0, inf)",
-                });
-            }
+            crate::error::nonnegative("ridge parameter", ridge)?;
         }
         if let LocalVariant::Fourier { policy } = variant {
             policy.validate()?;
@@ -340,9 +334,8 @@ fn local_exact(g: &[[f64; 5]; 5], total: f64, mean: f64, ridge: f64) -> [f64; 5]
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -352,23 +345,7 @@ mod serde_impl {
         variant: LocalVariant,
         r_floor: f64,
     }
-    impl Serialize for Local {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            LocalFields {
-                eta: self.eta,
-                radius: self.radius,
-                variant: self.variant,
-                r_floor: self.r_floor,
-            }
-            .serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for Local {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = LocalFields::deserialize(d)?;
-            Local::with_variant(f.eta, f.radius, f.variant)
-                .and_then(|l| l.with_r_floor(f.r_floor))
-                .map_err(de)
-        }
-    }
+    serde_via!(Local, via LocalFields,
+        |l| LocalFields { eta: l.eta, radius: l.radius, variant: l.variant, r_floor: l.r_floor },
+        |f| Local::with_variant(f.eta, f.radius, f.variant)?.with_r_floor(f.r_floor));
 }

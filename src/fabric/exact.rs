@@ -274,21 +274,9 @@ fn weights_core<V: Vector, const K: usize>(
         });
     }
     crate::error::positive("mean weight", mean)?;
-    if w.len() != normals.len() {
-        return Err(Error::LengthMismatch {
-            what: "weights",
-            got: w.len(),
-            expected: normals.len(),
-        });
-    }
+    crate::error::same_len("weights", w.len(), normals.len())?;
     if let Some(k) = kernel {
-        if k.len() != normals.len() {
-            return Err(Error::LengthMismatch {
-                what: "kernel weights",
-                got: k.len(),
-                expected: normals.len(),
-            });
-        }
+        crate::error::same_len("kernel weights", k.len(), normals.len())?;
         if let Some(&bad) = k.iter().find(|v| !(v.is_finite() && **v >= 0.0)) {
             return Err(Error::NonPositive {
                 what: "kernel weight",

@@ -175,13 +175,7 @@ impl FourierPsi {
             });
         }
         if let Some(w) = weights {
-            if w.len() != angles.len() {
-                return Err(Error::LengthMismatch {
-                    what: "contact weights",
-                    got: w.len(),
-                    expected: angles.len(),
-                });
-            }
+            crate::error::same_len("contact weights", w.len(), angles.len())?;
         }
         for (c, &t) in angles.iter().enumerate() {
             finite("contact direction angle (rad)", t)?;

@@ -235,13 +235,7 @@ pub fn love_weber_tangential_iter<S: Space>(
     beta: f64,
     area: f64,
 ) -> Result<Tensor4<S>> {
-    if !(beta.is_finite() && beta >= 0.0) {
-        return Err(Error::OutOfRange {
-            what: "tangential ratio beta",
-            value: beta,
-            range: "[0, inf)",
-        });
-    }
+    crate::error::nonnegative("tangential ratio beta", beta)?;
     if beta == 0.0 {
         return love_weber_iter(contacts, area);
     }

@@ -852,13 +852,7 @@ impl InertiaFree {
                 range: "(0, 1)",
             });
         }
-        if budget == 0 {
-            return Err(Error::InvalidCount {
-                what: "conjugate-gradient iteration budget",
-                value: budget,
-                requirement: ">= 1",
-            });
-        }
+        crate::error::at_least_one("conjugate-gradient iteration budget", budget)?;
         self.solver.sys.iterative = Some((tol, budget));
         Ok(self)
     }
@@ -1132,9 +1126,8 @@ impl<S: Space> Integrator<S> for InertiaFree {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -1143,25 +1136,15 @@ mod serde_impl {
         #[serde(default)]
         factor_reuse: Option<f64>,
     }
-    impl Serialize for BackwardEuler {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            BackwardEulerFields {
-                dt: self.dt,
-                factor_reuse: self.solver.sys.reuse_tol,
-            }
-            .serialize(s)
+    serde_via!(BackwardEuler, via BackwardEulerFields,
+    |l| BackwardEulerFields { dt: l.dt, factor_reuse: l.solver.sys.reuse_tol },
+    |f| {
+        let b = BackwardEuler::new(f.dt)?;
+        match f.factor_reuse {
+            Some(t) => b.with_factor_reuse(t),
+            None => Ok(b),
         }
-    }
-    impl<'de> Deserialize<'de> for BackwardEuler {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = BackwardEulerFields::deserialize(d)?;
-            let mut b = BackwardEuler::new(f.dt).map_err(de)?;
-            if let Some(t) = f.factor_reuse {
-                b = b.with_factor_reuse(t).map_err(de)?;
-            }
-            Ok(b)
-        }
-    }
+    });
 
     /// The iterative solver's settings.
     #[derive(Serialize, Deserialize)]
@@ -1186,47 +1169,34 @@ mod serde_impl {
         #[serde(default)]
         iterative: Option<Iterative>,
     }
-    impl Serialize for InertiaFree {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            InertiaFreeFields {
-                control: self.control,
-                regularisation: self.eps,
-                floppy_fraction: self.floppy,
-                displacement_bound: self.displacement,
-                factor_reuse: self.solver.sys.reuse_tol,
-                iterative: self
-                    .solver
-                    .sys
-                    .iterative
-                    .map(|(tolerance, budget)| Iterative {
-                        tolerance,
-                        budget,
-                        multigrid: self.solver.sys.multigrid,
-                    }),
-            }
-            .serialize(s)
+    fn fields(i: &InertiaFree) -> InertiaFreeFields {
+        let sys = &i.solver.sys;
+        InertiaFreeFields {
+            control: i.control,
+            regularisation: i.eps,
+            floppy_fraction: i.floppy,
+            displacement_bound: i.displacement,
+            factor_reuse: sys.reuse_tol,
+            iterative: sys.iterative.map(|(tolerance, budget)| Iterative {
+                tolerance,
+                budget,
+                multigrid: sys.multigrid,
+            }),
         }
     }
-    impl<'de> Deserialize<'de> for InertiaFree {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = InertiaFreeFields::deserialize(d)?;
-            let mut i = InertiaFree::new(f.control)
-                .and_then(|i| i.with_regularisation(f.regularisation))
-                .and_then(|i| i.with_floppy_tolerance(f.floppy_fraction))
-                .and_then(|i| i.with_displacement_bound(f.displacement_bound))
-                .map_err(de)?;
-            if let Some(t) = f.factor_reuse {
-                i = i.with_factor_reuse(t).map_err(de)?;
-            }
-            if let Some(it) = f.iterative {
-                i = if it.multigrid {
-                    i.with_multigrid_solver(it.tolerance, it.budget)
-                } else {
-                    i.with_iterative_solver(it.tolerance, it.budget)
-                }
-                .map_err(de)?;
-            }
-            Ok(i)
+    fn build(f: InertiaFreeFields) -> Result<InertiaFree> {
+        let mut i = InertiaFree::new(f.control)?
+            .with_regularisation(f.regularisation)?
+            .with_floppy_tolerance(f.floppy_fraction)?
+            .with_displacement_bound(f.displacement_bound)?;
+        if let Some(t) = f.factor_reuse {
+            i = i.with_factor_reuse(t)?;
+        }
+        match f.iterative {
+            Some(it) if it.multigrid => i.with_multigrid_solver(it.tolerance, it.budget),
+            Some(it) => i.with_iterative_solver(it.tolerance, it.budget),
+            None => Ok(i),
         }
     }
+    serde_via!(InertiaFree, via InertiaFreeFields, |l| fields(l), |f| build(f));
 }

@@ -923,27 +923,18 @@ impl Explicit {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
     struct ExplicitFields {
         step: StepSize,
     }
-    impl Serialize for Explicit {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            ExplicitFields { step: self.step }.serialize(s)
-        }
-    }
-    impl<'de> Deserialize<'de> for Explicit {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            match ExplicitFields::deserialize(d)?.step {
-                StepSize::Fixed(dt) => Explicit::fixed(dt),
-                StepSize::Adaptive { fraction, max } => Explicit::adaptive(fraction, max),
-            }
-            .map_err(de)
-        }
-    }
+    serde_via!(Explicit, via ExplicitFields,
+    |l| ExplicitFields { step: l.step },
+    |f| match f.step {
+        StepSize::Fixed(dt) => Explicit::fixed(dt),
+        StepSize::Adaptive { fraction, max } => Explicit::adaptive(fraction, max),
+    });
 }

@@ -222,13 +222,7 @@ pub(super) const MIN_FACTOR: f64 = 0.1;
 /// an interval of at least one step.
 pub(super) fn check_target(eta: f64, every: usize) -> Result<()> {
     positive("target viscosity eta", eta)?;
-    if every == 0 {
-        return Err(Error::InvalidCount {
-            what: "calibration interval (steps)",
-            value: every,
-            requirement: ">= 1",
-        });
-    }
+    crate::error::at_least_one("calibration interval (steps)", every)?;
     Ok(())
 }
 
@@ -251,13 +245,7 @@ impl Calibrator {
     /// Also calibrates the tangential ratio `beta` (starting value `beta0 >= 0`) to the
     /// lateral ratio 1/3.
     pub fn with_tangential(mut self, beta0: f64) -> Result<Self> {
-        if !(beta0.is_finite() && beta0 >= 0.0) {
-            return Err(Error::OutOfRange {
-                what: "initial tangential ratio",
-                value: beta0,
-                range: "[0, inf)",
-            });
-        }
+        crate::error::nonnegative("initial tangential ratio", beta0)?;
         self.beta = Some(beta0);
         Ok(self)
     }

@@ -84,13 +84,7 @@ impl SphereCalibrator {
     /// Same, with at most `iterations` Gauss-Newton iterations per calibration (`>= 1`)
     /// and the anisotropy tolerance `tol` (`> 0`).
     pub fn with_iterations(mut self, iterations: usize, tol: f64) -> Result<Self> {
-        if iterations == 0 {
-            return Err(Error::InvalidCount {
-                what: "Gauss-Newton iterations",
-                value: iterations,
-                requirement: ">= 1",
-            });
-        }
+        crate::error::at_least_one("Gauss-Newton iterations", iterations)?;
         self.max_iterations = iterations;
         self.tolerance = positive("anisotropy tolerance", tol)?;
         Ok(self)
@@ -180,13 +174,7 @@ impl SphereCalibrator {
             },
             area: asm.cell.area(),
         };
-        if base.len() != asm.contacts.len() {
-            return Err(Error::LengthMismatch {
-                what: "dashpot coefficients",
-                got: base.len(),
-                expected: asm.contacts.len(),
-            });
-        }
+        crate::error::same_len("dashpot coefficients", base.len(), asm.contacts.len())?;
         self.calibrate_parts(sys, &cell, base)
     }
 

@@ -575,34 +575,23 @@ fn cell_contacts<S: Space>() -> ContactList<S> {
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::de::DeserializeOwned;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
     struct CellFields<M> {
         h: M,
     }
-    impl<S: Space> Serialize for Cell<S>
-    where
-        S::CellMatrix: Serialize,
-    {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            CellFields { h: self.h }.serialize(s)
+    fn build<S: Space>(h: S::CellMatrix) -> Result<Cell<S>> {
+        for k in 0..S::DIM {
+            crate::space::finite_vec("cell vector (m)", h.col(k))?;
         }
+        positive("cell area (volume in 3D) det(h)", h.determinant())?;
+        Ok(Cell { h })
     }
-    impl<'de, S: Space> Deserialize<'de> for Cell<S>
-    where
-        S::CellMatrix: Deserialize<'de>,
-    {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let h = CellFields::<S::CellMatrix>::deserialize(d)?.h;
-            for k in 0..S::DIM {
-                crate::space::finite_vec("cell vector (m)", h.col(k)).map_err(de)?;
-            }
-            positive("cell area (volume in 3D) det(h)", h.determinant()).map_err(de)?;
-            Ok(Self { h })
-        }
-    }
+    serde_via!(impl[S: Space] Cell<S>, via CellFields<S::CellMatrix>,
+        where [S::CellMatrix: Serialize + DeserializeOwned],
+        |l| CellFields { h: l.h }, |f| build::<S>(f.h));
 }

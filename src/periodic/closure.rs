@@ -457,38 +457,27 @@ fn explicit_cell_step<S: Space>(
 #[cfg(feature = "serde")]
 mod serde_impl {
     use super::*;
-    use crate::error::de;
-    use serde::{Deserialize, Deserializer, Serialize, Serializer};
-    type R<T, E> = std::result::Result<T, E>;
+    use crate::error::serde_via;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
     struct ControlFields {
         components: Vec<Macro>,
     }
-    impl<S: Space> Serialize for MacroControl<S> {
-        fn serialize<Z: Serializer>(&self, s: Z) -> R<Z::Ok, Z::Error> {
-            ControlFields {
-                components: self.components.as_ref().to_vec(),
-            }
-            .serialize(s)
-        }
+    fn build<S: Space>(f: ControlFields) -> Result<MacroControl<S>> {
+        crate::error::same_len(
+            "macroscopic control components",
+            f.components.len(),
+            S::VOIGT,
+        )?;
+        let mut components = S::voigt_splat(Macro::Stress(0.0));
+        components.as_mut().copy_from_slice(&f.components);
+        let c = MacroControl { components };
+        c.validate()?;
+        Ok(c)
     }
-    impl<'de, S: Space> Deserialize<'de> for MacroControl<S> {
-        fn deserialize<D: Deserializer<'de>>(d: D) -> R<Self, D::Error> {
-            let f = ControlFields::deserialize(d)?;
-            if f.components.len() != S::VOIGT {
-                return Err(de(Error::LengthMismatch {
-                    what: "macroscopic control components",
-                    got: f.components.len(),
-                    expected: S::VOIGT,
-                }));
-            }
-            let mut components = S::voigt_splat(Macro::Stress(0.0));
-            components.as_mut().copy_from_slice(&f.components);
-            let c = Self { components };
-            c.validate().map_err(de)?;
-            Ok(c)
-        }
-    }
+    serde_via!(impl[S: Space] MacroControl<S>, via ControlFields, where [],
+        |l| ControlFields { components: l.components.as_ref().to_vec() },
+        |f| build::<S>(f));
 }

@@ -563,13 +563,7 @@ pub fn homogenise_with<S: Space>(
     eta_n: &[f64],
     beta: f64,
 ) -> Result<Homogenised<S>> {
-    if !(beta.is_finite() && beta >= 0.0) {
-        return Err(Error::OutOfRange {
-            what: "tangential ratio beta",
-            value: beta,
-            range: "[0, inf)",
-        });
-    }
+    crate::error::nonnegative("tangential ratio beta", beta)?;
     sys.assemble_factor(asm, eta_n, beta, 0.0)?;
     let s = sys.relax()?;
     Ok(Homogenised::from_voigt(sys.d, s, asm.cell.area()))
@@ -600,13 +594,7 @@ pub fn homogenise_kinematic<S: Space>(
     area: f64,
 ) -> Result<Homogenised<S>> {
     positive("region area (volume in 3D)", area)?;
-    if !(beta.is_finite() && beta >= 0.0) {
-        return Err(Error::OutOfRange {
-            what: "tangential ratio beta",
-            value: beta,
-            range: "[0, inf)",
-        });
-    }
+    crate::error::nonnegative("tangential ratio beta", beta)?;
     for (what, len) in [
         ("radii", radii.len()),
         ("masses", masses.len()),
