@@ -343,6 +343,11 @@ impl From<std::io::Error> for Error {
 /// Result type of the crate.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
+/// The text of the file at `path`; an I/O error names the path ([`io_at`]).
+pub(crate) fn read_text(path: &std::path::Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(io_at(path))
+}
+
 /// Checks that `value` is finite and strictly positive.
 pub(crate) fn positive(what: &'static str, value: f64) -> Result<f64> {
     if !value.is_finite() {
@@ -370,6 +375,23 @@ pub(crate) fn at_least_one(what: &'static str, value: usize) -> Result<usize> {
             what,
             value,
             requirement: ">= 1",
+        });
+    }
+    Ok(value)
+}
+
+/// Checks that a count is at most `max` ([`Error::InvalidCount`] stating `requirement`).
+pub(crate) fn at_most(
+    what: &'static str,
+    value: usize,
+    max: usize,
+    requirement: &'static str,
+) -> Result<usize> {
+    if value > max {
+        return Err(Error::InvalidCount {
+            what,
+            value,
+            requirement,
         });
     }
     Ok(value)

@@ -188,11 +188,8 @@ impl IntegratorChoice {
 
 /// One uniaxial test.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "UniaxialCaseFields")
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "UniaxialCaseFields"))]
 pub struct UniaxialCase {
     /// Dashpot law.
     pub law: LawChoice,

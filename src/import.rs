@@ -538,11 +538,7 @@ pub fn read_csv_file<S: Space>(
     path: impl AsRef<std::path::Path>,
     options: CsvOptions,
 ) -> Result<Imported<S>> {
-    let path = path.as_ref();
-    read_csv(
-        &std::fs::read_to_string(path).map_err(crate::error::io_at(path))?,
-        options,
-    )
+    read_csv(&crate::error::read_text(path.as_ref())?, options)
 }
 
 /// [`read_lammps_data`] of a file.
@@ -552,9 +548,5 @@ pub fn read_lammps_data_file<S: Space>(
     path: impl AsRef<std::path::Path>,
     mass: LammpsMass,
 ) -> Result<Imported<S>> {
-    let path = path.as_ref();
-    read_lammps_data(
-        &std::fs::read_to_string(path).map_err(crate::error::io_at(path))?,
-        mass,
-    )
+    read_lammps_data(&crate::error::read_text(path.as_ref())?, mass)
 }

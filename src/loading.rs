@@ -126,11 +126,8 @@ pub trait Loading<S: Space = D2>: Send {
 
 /// How a uniaxial stress is transmitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(rename_all = "kebab-case")
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
 pub enum Transmission {
     /// Rigid frictionless platens: the top and bottom groups each move with one axial
     /// velocity (along `Space::AXIS`), free laterally; the load acts on the platen as a whole.

@@ -143,9 +143,9 @@ impl<S: Space> Extent<S> {
 
 /// Everything an observer reports about the assembly at one instant.
 #[derive(Debug, Clone, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[cfg_attr(
     feature = "serde",
-    derive(serde::Serialize),
     serde(bound(serialize = "S::Matrix: serde::Serialize"))
 )]
 pub struct Observation<S: Space = D2> {

@@ -254,11 +254,8 @@ pub fn hex_lattice(
 
 /// Parameters of [`disordered_packing`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "PackingFields")
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "PackingFields"))]
 pub struct PackingParams {
     /// Number of disks.
     pub n: usize,

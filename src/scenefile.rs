@@ -394,7 +394,7 @@ impl SceneFile {
     /// [`Self::check_files`].
     pub fn read(path: impl AsRef<std::path::Path>) -> Result<Self> {
         let path = path.as_ref();
-        let s = Self::parse(&std::fs::read_to_string(path).map_err(crate::error::io_at(path))?)?;
+        let s = Self::parse(&crate::error::read_text(path)?)?;
         s.check_files(path.parent().unwrap_or(std::path::Path::new("")))?;
         Ok(s)
     }

@@ -16,14 +16,7 @@ pub const ICE_DENSITY: f64 = 917.0;
 /// Errors: `rho` not in `(0, 917]`, `T` not finite or above 273.15 K (wet snow is outside
 /// the formula).
 pub fn crocus_viscosity(rho: f64, temperature: f64) -> Result<f64> {
-    positive("snow density (kg/m^3)", rho)?;
-    if rho > ICE_DENSITY {
-        return Err(Error::OutOfRange {
-            what: "snow density (kg/m^3)",
-            value: rho,
-            range: "(0, 917]",
-        });
-    }
+    snow_density(rho)?;
     positive("temperature (K)", temperature)?;
     if temperature > 273.15 {
         return Err(Error::OutOfRange {
@@ -75,22 +68,20 @@ pub fn assembly_viscosity_3d(eta_compaction: f64) -> Result<f64> {
 ///
 /// Errors: `rho_snow` not in `(0, 917]`, `phi` not in `(0, 1)`.
 pub fn element_density(rho_snow: f64, phi: f64) -> Result<f64> {
-    positive("snow density (kg/m^3)", rho_snow)?;
-    if rho_snow > ICE_DENSITY {
-        return Err(Error::OutOfRange {
-            what: "snow density (kg/m^3)",
-            value: rho_snow,
-            range: "(0, 917]",
-        });
-    }
-    if !(phi > 0.0 && phi < 1.0) {
-        return Err(Error::OutOfRange {
-            what: "packing fraction phi",
-            value: phi,
-            range: "(0, 1)",
-        });
-    }
+    snow_density(rho_snow)?;
+    crate::error::in_range(
+        "packing fraction phi",
+        phi,
+        "(0, 1)",
+        phi > 0.0 && phi < 1.0,
+    )?;
     Ok(rho_snow / phi)
+}
+
+/// Checks a snow density: finite, in `(0, 917]` kg/m^3 (at most ice's).
+fn snow_density(rho: f64) -> Result<f64> {
+    positive("snow density (kg/m^3)", rho)?;
+    crate::error::in_range("snow density (kg/m^3)", rho, "(0, 917]", rho <= ICE_DENSITY)
 }
 
 #[cfg(test)]

@@ -194,58 +194,58 @@ pub trait Matrix: Copy + Debug + Default + PartialEq + Send + Sync + 'static {
     fn inverse(&self) -> Option<Self>;
 }
 
-impl Matrix for [[f64; 2]; 2] {
-    const DIM: usize = 2;
-    #[inline]
-    fn get(&self, i: usize, j: usize) -> f64 {
-        self[i][j]
-    }
-    #[inline]
-    fn at(&mut self, i: usize, j: usize) -> &mut f64 {
-        &mut self[i][j]
-    }
-    fn inverse(&self) -> Option<Self> {
-        let m = self;
-        let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-        if det.abs() <= f64::MIN_POSITIVE {
-            return None;
-        }
-        Some([
-            [m[1][1] / det, -m[0][1] / det],
-            [-m[1][0] / det, m[0][0] / det],
-        ])
-    }
-}
-
-impl Matrix for [[f64; 3]; 3] {
-    const DIM: usize = 3;
-    #[inline]
-    fn get(&self, i: usize, j: usize) -> f64 {
-        self[i][j]
-    }
-    #[inline]
-    fn at(&mut self, i: usize, j: usize) -> &mut f64 {
-        &mut self[i][j]
-    }
-    fn inverse(&self) -> Option<Self> {
-        let m = self;
-        let c = |i: usize, j: usize| {
-            let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
-            let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);
-            m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
-        };
-        let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
-        if det.abs() <= f64::MIN_POSITIVE {
-            return None;
-        }
-        let mut inv = [[0.0; 3]; 3];
-        for i in 0..3 {
-            for j in 0..3 {
-                inv[i][j] = c(j, i) / det;
+/// `Matrix` for the `N x N` array, its inverse by `$inverse`.
+macro_rules! square_matrix {
+    ($n:literal, $inverse:ident) => {
+        impl Matrix for [[f64; $n]; $n] {
+            const DIM: usize = $n;
+            #[inline]
+            fn get(&self, i: usize, j: usize) -> f64 {
+                self[i][j]
+            }
+            #[inline]
+            fn at(&mut self, i: usize, j: usize) -> &mut f64 {
+                &mut self[i][j]
+            }
+            fn inverse(&self) -> Option<Self> {
+                $inverse(self)
             }
         }
-        Some(inv)
+    };
+}
+square_matrix!(2, inverse_2);
+square_matrix!(3, inverse_3);
+
+/// The 2 x 2 inverse by the cofactor formula.
+fn inverse_2(m: &[[f64; 2]; 2]) -> Option<[[f64; 2]; 2]> {
+    let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+    if det.abs() <= f64::MIN_POSITIVE {
+        return None;
     }
+    Some([
+        [m[1][1] / det, -m[0][1] / det],
+        [-m[1][0] / det, m[0][0] / det],
+    ])
+}
+
+/// The 3 x 3 inverse by the cofactor formula.
+fn inverse_3(m: &[[f64; 3]; 3]) -> Option<[[f64; 3]; 3]> {
+    let c = |i: usize, j: usize| {
+        let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
+        let (c0, c1) = ((j + 1) % 3, (j + 2) % 3);
+        m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
+    };
+    let det = m[0][0] * c(0, 0) + m[0][1] * c(0, 1) + m[0][2] * c(0, 2);
+    if det.abs() <= f64::MIN_POSITIVE {
+        return None;
+    }
+    let mut inv = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            inv[i][j] = c(j, i) / det;
+        }
+    }
+    Some(inv)
 }
 
 /// A linear map of a space's vectors with glam's arithmetic: a periodic cell's matrix

@@ -499,19 +499,28 @@ impl<L> Tangential<L> {
     }
 }
 
+/// The [`ContactLaw`] methods by which a wrapper law asks for what the law in its field
+/// `$law` asks for: `needs`, `initial_needs`, `init`.
+macro_rules! forward_needs {
+    ($law:ident) => {
+        fn needs(&self) -> Needs {
+            self.$law.needs()
+        }
+        fn initial_needs(&self) -> Needs {
+            self.$law.initial_needs()
+        }
+        fn init(&mut self, g: ContactGeometry<'_, S>, state: &AssemblyState<S>) -> Result<()> {
+            self.$law.init(g, state)
+        }
+    };
+}
+pub(crate) use forward_needs;
+
 impl<S: Space, L: ContactLaw<S>> ContactLaw<S> for Tangential<L> {
     fn name(&self) -> &'static str {
         "tangential"
     }
-    fn needs(&self) -> Needs {
-        self.inner.needs()
-    }
-    fn initial_needs(&self) -> Needs {
-        self.inner.initial_needs()
-    }
-    fn init(&mut self, g: ContactGeometry<'_, S>, state: &AssemblyState<S>) -> Result<()> {
-        self.inner.init(g, state)
-    }
+    forward_needs!(inner);
     fn is_constant(&self) -> bool {
         self.inner.is_constant()
     }

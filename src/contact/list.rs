@@ -12,11 +12,8 @@ use std::collections::HashSet;
 /// `|r| > (a_i + a_j)(1 + b)`; `b = None` means never (sintered bonds, the default):
 /// with `b = 0` a specimen cannot carry tension at all.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(try_from = "ContactRuleFields")
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(try_from = "ContactRuleFields"))]
 pub struct ContactRule {
     /// Whether new contacts form during the run when two particles touch. When false
     /// only the contacts of the initial configuration exist and no neighbour search

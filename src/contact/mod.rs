@@ -5,6 +5,7 @@ mod law;
 mod list;
 mod local;
 
+pub(crate) use law::forward_needs;
 pub use law::{
     check_r_floor, AssemblyState, ContactGeometry, ContactLaw, Corrected, Exact, Needs, Raw,
     Tangential,

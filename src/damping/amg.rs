@@ -239,7 +239,7 @@ impl Multigrid {
                     }
                 }
             }
-            ok &= dense_cholesky(&mut self.chol, n);
+            ok &= crate::damping::level::cholesky_in_place(&mut self.chol, n, true);
         }
         ok
     }
@@ -648,40 +648,7 @@ fn spgemm(
     out
 }
 
-/// Dense Cholesky in place (row-major lower triangle of `n x n`); a pivot below `1e-14`
-/// of the largest diagonal entry marks a null direction (its row and column dropped, 0 on
-/// the diagonal). False if the matrix is not finite.
-fn dense_cholesky(a: &mut [f64], n: usize) -> bool {
-    let dmax = (0..n).map(|i| a[i * n + i]).fold(0.0f64, f64::max);
-    if !dmax.is_finite() {
-        return false;
-    }
-    for j in 0..n {
-        let mut d = a[j * n + j];
-        for t in 0..j {
-            d -= a[j * n + t] * a[j * n + t];
-        }
-        if d.is_nan() || d <= 1e-14 * dmax {
-            a[j * n + j] = 0.0;
-            for i in j + 1..n {
-                a[i * n + j] = 0.0;
-            }
-            continue;
-        }
-        let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for t in 0..j {
-                s -= a[i * n + t] * a[j * n + t];
-            }
-            a[i * n + j] = s / d;
-        }
-    }
-    a.iter().all(|v| v.is_finite())
-}
-
-/// Solves with the factor of [`dense_cholesky`] in place (dropped directions get 0).
+/// Solves with the factor of [`cholesky_in_place`](crate::damping::level::cholesky_in_place) in place (dropped directions get 0).
 fn dense_solve(l: &[f64], n: usize, x: &mut [f64]) {
     for i in 0..n {
         let mut s = x[i];

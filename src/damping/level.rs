@@ -410,28 +410,56 @@ impl Level {
     }
 }
 
+/// Cholesky factor `L` (`A = L L^T`) of the symmetric `n x n` matrix `a` (row-major),
+/// in place: the lower triangle becomes `L`, the strict upper triangle is left as it was.
+/// With `semidefinite`, a pivot at or below `1e-14` of the largest diagonal entry marks a
+/// null direction (its column of `L` zeroed: a solve gives 0 there) and the result is
+/// false only if an entry is not finite; without it, any pivot that is not positive and
+/// finite gives false.
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize, semidefinite: bool) -> bool {
+    let floor = if semidefinite {
+        let dmax = (0..n).map(|i| a[i * n + i]).fold(0.0f64, f64::max);
+        if !dmax.is_finite() {
+            return false;
+        }
+        1e-14 * dmax
+    } else {
+        0.0
+    };
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for t in 0..j {
+            d -= a[j * n + t] * a[j * n + t];
+        }
+        if !(d > floor && d.is_finite()) {
+            if !semidefinite {
+                return false;
+            }
+            for i in j..n {
+                a[i * n + j] = 0.0;
+            }
+            continue;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for t in 0..j {
+                s -= a[i * n + t] * a[j * n + t];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    !semidefinite || a.iter().all(|v| v.is_finite())
+}
+
 /// Inverts the symmetric positive definite `m x m` matrix `a` (row-major, `m <= 6`) in
 /// place by Cholesky; false if it is not positive definite.
 pub(crate) fn invert_spd(a: &mut [f64], m: usize) -> bool {
-    let mut l = [0.0f64; 36];
-    for j in 0..m {
-        let mut d = a[j * m + j];
-        for k in 0..j {
-            d -= l[j * m + k] * l[j * m + k];
-        }
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let d = d.sqrt();
-        l[j * m + j] = d;
-        for i in j + 1..m {
-            let mut s = a[i * m + j];
-            for k in 0..j {
-                s -= l[i * m + k] * l[j * m + k];
-            }
-            l[i * m + j] = s / d;
-        }
+    if !cholesky_in_place(a, m, false) {
+        return false;
     }
+    let l = &*a;
     // L^-1, then A^-1 = L^-T L^-1.
     let mut li = [0.0f64; 36];
     for j in 0..m {

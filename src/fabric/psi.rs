@@ -125,14 +125,12 @@ impl FourierPsi {
 
     /// Checks a Fourier order against [`Self::MAX_ORDER`].
     pub fn check_order(order: usize) -> Result<usize> {
-        if order > Self::MAX_ORDER {
-            return Err(Error::InvalidCount {
-                what: "Fourier order K of psi",
-                value: order,
-                requirement: "<= FourierPsi::MAX_ORDER (64)",
-            });
-        }
-        Ok(order)
+        crate::error::at_most(
+            "Fourier order K of psi",
+            order,
+            Self::MAX_ORDER,
+            "<= FourierPsi::MAX_ORDER (64)",
+        )
     }
 
     /// From coefficients: `a[k-1]`, `b[k-1]` multiply `cos 2k theta`, `sin 2k theta`.
@@ -197,17 +195,22 @@ impl FourierPsi {
         Self::from_moments(items, order, z)
     }
 
+    /// Storage for a fit: no coefficients yet, `Z = 1`.
+    fn unfitted() -> Self {
+        Self {
+            z: 1.0,
+            a: vec![],
+            b: vec![],
+        }
+    }
+
     /// The moment fit over `(cos 2 theta, sin 2 theta, weight)` triples.
     fn from_moments(
         items: impl Iterator<Item = (f64, f64, f64)>,
         order: usize,
         z: f64,
     ) -> Result<Self> {
-        let mut psi = Self {
-            z: 1.0,
-            a: vec![],
-            b: vec![],
-        };
+        let mut psi = Self::unfitted();
         psi.refit_moments(items, order, z)?;
         Ok(psi)
     }
@@ -250,11 +253,7 @@ impl FourierPsi {
     /// `cos 2 theta = n_x^2 - n_y^2`, `sin 2 theta = 2 n_x n_y`). The normals must have
     /// unit length (as a contact list's do); use [`FourierPsi::fit_vectors`] otherwise.
     pub fn fit_unit_normals(normals: &[DVec2], order: usize, z: f64) -> Result<Self> {
-        let mut psi = Self {
-            z: 1.0,
-            a: vec![],
-            b: vec![],
-        };
+        let mut psi = Self::unfitted();
         psi.refit_unit_normals(normals, order, z)?;
         Ok(psi)
     }

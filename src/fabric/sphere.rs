@@ -131,14 +131,12 @@ impl SphericalPsi {
 
     /// Checks an order: `0..=MAX_ORDER`, else [`Error::InvalidCount`].
     pub fn check_order(order: usize) -> Result<usize> {
-        if order > Self::MAX_ORDER {
-            return Err(Error::InvalidCount {
-                what: "spherical-harmonic order of psi (degree 2 K)",
-                value: order,
-                requirement: "<= 2 (degrees 0, 2, 4)",
-            });
-        }
-        Ok(order)
+        crate::error::at_most(
+            "spherical-harmonic order of psi (degree 2 K)",
+            order,
+            Self::MAX_ORDER,
+            "<= 2 (degrees 0, 2, 4)",
+        )
     }
 
     /// The density of coordination `z` (finite, positive) with relative coefficients `c`

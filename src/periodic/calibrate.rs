@@ -121,6 +121,37 @@ pub struct CellParts<'a, S: Space> {
     pub(crate) area: f64,
 }
 
+impl<'a, S: Space> CellParts<'a, S> {
+    /// Contacts with their branch vectors (m), radii (m), masses (kg) and the area
+    /// (volume in 3D) they fill.
+    pub(crate) fn new(
+        contacts: &'a crate::contact::ContactList<S>,
+        branches: &'a [S::Vector],
+        radii: &'a [f64],
+        masses: &'a [f64],
+        area: f64,
+    ) -> Self {
+        let parts = Parts {
+            contacts,
+            branches,
+            radii,
+            masses,
+        };
+        Self { parts, area }
+    }
+
+    /// A periodic assembly's, with its `branches` ([`PeriodicAssembly::branches`]).
+    pub(crate) fn of(asm: &'a PeriodicAssembly<S>, branches: &'a [S::Vector]) -> Self {
+        Self::new(
+            &asm.contacts,
+            branches,
+            &asm.radii,
+            &asm.masses,
+            asm.cell.area(),
+        )
+    }
+}
+
 impl CellCalibration<D2> for Calibrator {
     fn every(&self) -> usize {
         self.every
@@ -315,16 +346,8 @@ impl Calibrator {
         asm: &PeriodicAssembly,
         base: &[f64],
     ) -> Result<CalibrationReport> {
-        let branches: Vec<DVec2> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
-        let cell = CellParts {
-            parts: Parts {
-                contacts: &asm.contacts,
-                branches: &branches,
-                radii: &asm.radii,
-                masses: &asm.masses,
-            },
-            area: asm.cell.area(),
-        };
+        let branches = asm.branches();
+        let cell = CellParts::of(asm, &branches);
         self.calibrate_parts(sys, &cell, base)
     }
 

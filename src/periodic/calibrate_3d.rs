@@ -39,7 +39,7 @@
 
 use super::calibrate::{check_target, CalibrationReport, CellCalibration, CellParts, MIN_FACTOR};
 use super::cell::PeriodicAssembly;
-use super::homogenise::{tensor_from_voigt, DampingSystem, Moduli, Parts};
+use super::homogenise::{tensor_from_voigt, DampingSystem, Moduli};
 use crate::error::{positive, Error, Result};
 use crate::fabric::exact::cholesky;
 use crate::fabric::real_harmonics;
@@ -164,16 +164,8 @@ impl SphereCalibrator {
         asm: &PeriodicAssembly<D3>,
         base: &[f64],
     ) -> Result<CalibrationReport> {
-        let branches: Vec<DVec3> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
-        let cell = CellParts {
-            parts: Parts {
-                contacts: &asm.contacts,
-                branches: &branches,
-                radii: &asm.radii,
-                masses: &asm.masses,
-            },
-            area: asm.cell.area(),
-        };
+        let branches = asm.branches();
+        let cell = CellParts::of(asm, &branches);
         crate::error::same_len("dashpot coefficients", base.len(), asm.contacts.len())?;
         self.calibrate_parts(sys, &cell, base)
     }
@@ -362,15 +354,10 @@ mod tests {
         let base: Vec<f64> = (0..asm.contacts.len())
             .map(|k| 1.0 + 0.3 * ((k * 7919) % 13) as f64 / 13.0)
             .collect();
-        let branches: Vec<DVec3> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
+        let branches = asm.branches();
         let cell = CellParts {
-            parts: Parts {
-                contacts: &asm.contacts,
-                branches: &branches,
-                radii: &asm.radii,
-                masses: &asm.masses,
-            },
             area: 1.0,
+            ..CellParts::of(&asm, &branches)
         };
         let mut sys = DampingSystem::<D3>::default();
         let mut buf = vec![];

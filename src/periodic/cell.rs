@@ -266,6 +266,11 @@ impl<S: Space> PeriodicAssembly<S> {
         cell_branch(&self.cell.h, &self.s, &self.contacts, c)
     }
 
+    /// Branch vectors of every contact, in contact order (m).
+    pub fn branches(&self) -> Vec<S::Vector> {
+        (0..self.contacts.len()).map(|c| self.branch(c)).collect()
+    }
+
     /// Adds a contact between `i` and the image `shift` of `j` (a particle may touch
     /// its own image, `i == j` with a non-zero shift).
     ///

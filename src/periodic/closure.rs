@@ -16,11 +16,8 @@ use crate::space::{
 
 /// One component of the macroscopic control.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(
-    feature = "serde",
-    derive(serde::Serialize, serde::Deserialize),
-    serde(rename_all = "snake_case")
-)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "snake_case"))]
 pub enum Macro {
     /// Imposed Voigt rate (1/s): `L_xx`, `L_yy` or the engineering shear rate `2 L_xy`.
     Rate(f64),

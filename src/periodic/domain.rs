@@ -280,15 +280,8 @@ impl<S: Space> CellState<S> {
         self.base.clear();
         self.base.extend_from_slice(&contacts.eta_hat);
         if recalibrate {
-            let cell = CellParts {
-                parts: Parts {
-                    contacts,
-                    branches: &self.branches,
-                    radii,
-                    masses,
-                },
-                area: self.h.determinant().abs(),
-            };
+            let area = self.h.determinant().abs();
+            let cell = CellParts::new(contacts, &self.branches, radii, masses, area);
             self.report =
                 Some(cal.calibrate_cell(&mut self.calibration_system, &cell, &self.base)?);
         }

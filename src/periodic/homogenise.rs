@@ -278,7 +278,7 @@ impl<S: Space> DampingSystem<S> {
         beta: f64,
         mass_over_dt: f64,
     ) -> Result<()> {
-        let branches: Vec<S::Vector> = (0..asm.contacts.len()).map(|k| asm.branch(k)).collect();
+        let branches = asm.branches();
         let parts = Parts {
             contacts: &asm.contacts,
             branches: &branches,

@@ -122,15 +122,7 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
         st.last = last;
         Ok(())
     }
-    fn needs(&self) -> Needs {
-        self.base.needs()
-    }
-    fn initial_needs(&self) -> Needs {
-        self.base.initial_needs()
-    }
-    fn init(&mut self, geometry: ContactGeometry<'_, S>, state: &AssemblyState<S>) -> Result<()> {
-        self.base.init(geometry, state)
-    }
+    crate::contact::forward_needs!(base);
     fn tangential_ratio(&self) -> Option<f64> {
         let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
         st.calibration
@@ -159,15 +151,8 @@ impl<S: Space> ContactLaw<S> for Relaxed<S> {
             // A fresh pattern: the contacts may have changed with the same count.
             st.system = DampingSystem::default();
             st.system.set_held(&held);
-            let cell = super::calibrate::CellParts {
-                parts: super::homogenise::Parts {
-                    contacts: &contacts,
-                    branches: &branches,
-                    radii: g.radii,
-                    masses: g.masses,
-                },
-                area,
-            };
+            let cell =
+                super::calibrate::CellParts::new(&contacts, &branches, g.radii, g.masses, area);
             let base = eta_hat.to_vec();
             let report = st.calibration.calibrate_cell(&mut st.system, &cell, &base);
             st.system.set_held(&[]);

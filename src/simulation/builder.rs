@@ -65,9 +65,8 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         self
     }
     /// The contact law (required).
-    pub fn law(mut self, law: impl ContactLaw<S> + 'static) -> Self {
-        self.law = Some(Box::new(law));
-        self
+    pub fn law(self, law: impl ContactLaw<S> + 'static) -> Self {
+        self.law_boxed(Box::new(law))
     }
     /// The contact law, already boxed (to choose a law at run time).
     pub fn law_boxed(mut self, law: Box<dyn ContactLaw<S>>) -> Self {
@@ -75,9 +74,8 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         self
     }
     /// The integrator (default: explicit, adaptive at half the stability bound).
-    pub fn integrator(mut self, integrator: impl Integrator<S> + 'static) -> Self {
-        self.integrator = Some(Box::new(integrator));
-        self
+    pub fn integrator(self, integrator: impl Integrator<S> + 'static) -> Self {
+        self.integrator_boxed(Box::new(integrator))
     }
     /// The integrator, already boxed.
     pub fn integrator_boxed(mut self, integrator: Box<dyn Integrator<S>>) -> Self {
@@ -85,9 +83,8 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         self
     }
     /// Adds a loading.
-    pub fn loading(mut self, loading: impl Loading<S> + 'static) -> Self {
-        self.loadings.push(Box::new(loading));
-        self
+    pub fn loading(self, loading: impl Loading<S> + 'static) -> Self {
+        self.loading_boxed(Box::new(loading))
     }
     /// Adds a loading, already boxed (to choose loadings at run time).
     pub fn loading_boxed(mut self, loading: Box<dyn Loading<S>>) -> Self {
@@ -229,17 +226,9 @@ impl<S: Space, T: ParticleStorage<S>> SimulationBuilder<T, S> {
         let law = self.law.ok_or(Error::MissingLaw)?;
         // Tangential dashpots are an effect the law declares: the scene gets particle
         // spins (one rotational unknown per particle) and pays nothing for them otherwise.
-        let rot = law.tangential_ratio().map(|beta| Rotation {
-            omega: vec![S::Spin::ZERO; n],
-            angle: vec![S::Spin::ZERO; n],
-            inertia: particles
-                .masses()
-                .iter()
-                .zip(particles.radii())
-                .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
-                .collect(),
-            beta,
-        });
+        let rot = law
+            .tangential_ratio()
+            .map(|beta| Rotation::at_rest(particles.masses(), particles.radii(), beta));
         let mut integrator = match self.integrator {
             Some(i) => i,
             None => Box::new(Explicit::adaptive(0.5, f64::INFINITY)?),

@@ -165,6 +165,23 @@ struct Rotation<S: Space> {
     beta: f64,
 }
 
+impl<S: Space> Rotation<S> {
+    /// Particles at rest, unrotated, with the moments of inertia of their masses and radii
+    /// (`S::INERTIA_FACTOR m a^2`), and tangential ratio `beta`.
+    fn at_rest(masses: &[f64], radii: &[f64], beta: f64) -> Self {
+        let n = masses.len();
+        let inertia = masses.iter().zip(radii);
+        Self {
+            omega: vec![S::Spin::ZERO; n],
+            angle: vec![S::Spin::ZERO; n],
+            inertia: inertia
+                .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
+                .collect(),
+            beta,
+        }
+    }
+}
+
 /// `I |w|^2 / 2` of one spin, summed over its components in order.
 #[inline]
 fn spin_energy<W: Vector>(inertia: f64, w: W) -> f64 {
@@ -361,19 +378,11 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
         match self.rot.as_mut() {
             Some(r) => r.beta = beta,
             None if beta > 0.0 => {
-                let n = self.particles.len();
-                let p = &self.particles;
-                self.rot = Some(Rotation {
-                    omega: vec![S::Spin::ZERO; n],
-                    angle: vec![S::Spin::ZERO; n],
-                    inertia: p
-                        .masses()
-                        .iter()
-                        .zip(p.radii())
-                        .map(|(m, a)| S::INERTIA_FACTOR * m * a * a)
-                        .collect(),
+                self.rot = Some(Rotation::at_rest(
+                    self.particles.masses(),
+                    self.particles.radii(),
                     beta,
-                });
+                ))
             }
             None => {}
         }
