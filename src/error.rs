@@ -465,6 +465,35 @@ macro_rules! serde_via {
 #[cfg(feature = "serde")]
 pub(crate) use serde_via;
 
+/// `Serialize` and `Deserialize` for a settings type with public fields and a
+/// `validate()`: the type derives both with `#[serde(remote = "Self")]` (the field-by-field
+/// code, as inherent functions), and these impls call them, deserialising through
+/// `validate` so a value read passes the checks a value built in code does.
+#[cfg(feature = "serde")]
+macro_rules! serde_validated {
+    ($ty:ty) => {
+        impl serde::Serialize for $ty {
+            fn serialize<Z: serde::Serializer>(
+                &self,
+                z: Z,
+            ) -> std::result::Result<Z::Ok, Z::Error> {
+                <$ty>::serialize(self, z)
+            }
+        }
+        impl<'de> serde::Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(
+                d: D,
+            ) -> std::result::Result<Self, D::Error> {
+                let v = <$ty>::deserialize(d)?;
+                v.validate().map_err(crate::error::de)?;
+                Ok(v)
+            }
+        }
+    };
+}
+#[cfg(feature = "serde")]
+pub(crate) use serde_validated;
+
 /// A constructor's error as a deserialiser's (its message): the `Deserialize` impls next
 /// to each validated type run its constructor and report through this.
 #[cfg(feature = "serde")]

@@ -189,7 +189,7 @@ impl IntegratorChoice {
 /// One uniaxial test.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(try_from = "UniaxialCaseFields"))]
+#[cfg_attr(feature = "serde", serde(remote = "Self", deny_unknown_fields))]
 pub struct UniaxialCase {
     /// Dashpot law.
     pub law: LawChoice,
@@ -463,34 +463,5 @@ pub fn uniaxial_svg(
     .write(path)
 }
 
-/// [`UniaxialCase`]'s fields.
 #[cfg(feature = "serde")]
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct UniaxialCaseFields {
-    law: LawChoice,
-    tension: bool,
-    eta: f64,
-    stress: f64,
-    max_strain: f64,
-    record_every: f64,
-    integrator: IntegratorChoice,
-}
-
-#[cfg(feature = "serde")]
-impl TryFrom<UniaxialCaseFields> for UniaxialCase {
-    type Error = Error;
-    fn try_from(f: UniaxialCaseFields) -> Result<Self> {
-        let c = UniaxialCase {
-            law: f.law,
-            tension: f.tension,
-            eta: f.eta,
-            stress: f.stress,
-            max_strain: f.max_strain,
-            record_every: f.record_every,
-            integrator: f.integrator,
-        };
-        c.validate()?;
-        Ok(c)
-    }
-}
+crate::error::serde_validated!(UniaxialCase);

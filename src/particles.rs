@@ -131,13 +131,7 @@ impl<S: Space> Particles<S> {
             ("masses", masses.len()),
             ("groups", groups.len()),
         ] {
-            if len != n {
-                return Err(Error::LengthMismatch {
-                    what,
-                    got: len,
-                    expected: n,
-                });
-            }
+            crate::error::same_len(what, len, n)?;
         }
         let p = Self {
             x: positions,
@@ -232,17 +226,22 @@ pub fn validate_storage<S: Space, T: ParticleStorage<S> + ?Sized>(p: &T) -> Resu
             return Err(bad(i, "velocity", v.first_bad(), ""));
         }
     }
-    for (i, &r) in p.radii().iter().enumerate() {
-        if !(r.is_finite() && r > 0.0) {
-            return Err(bad(i, "radius", r, " and positive"));
-        }
+    positive_each("radius", p.radii())?;
+    positive_each("mass", p.masses())
+}
+
+/// Checks that every particle's `what` (its radius, its mass) is finite and positive
+/// ([`Error::InvalidParticle`] naming the first that is not).
+pub(crate) fn positive_each(what: &'static str, values: &[f64]) -> Result<()> {
+    match values.iter().position(|&v| !(v.is_finite() && v > 0.0)) {
+        Some(index) => Err(Error::InvalidParticle {
+            index,
+            what,
+            value: values[index],
+            positive: " and positive",
+        }),
+        None => Ok(()),
     }
-    for (i, &m) in p.masses().iter().enumerate() {
-        if !(m.is_finite() && m > 0.0) {
-            return Err(bad(i, "mass", m, " and positive"));
-        }
-    }
-    Ok(())
 }
 
 /// See [`Particles::check_separation`]; works on any storage.

@@ -255,7 +255,7 @@ pub fn hex_lattice(
 /// Parameters of [`disordered_packing`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(try_from = "PackingFields"))]
+#[cfg_attr(feature = "serde", serde(remote = "Self", deny_unknown_fields))]
 pub struct PackingParams {
     /// Number of disks.
     pub n: usize,
@@ -978,41 +978,7 @@ fn periodic_packing_in<S: Space>(p: &PackingParams) -> Result<PeriodicAssembly<S
 }
 
 #[cfg(feature = "serde")]
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct PackingFields {
-    n: usize,
-    a: f64,
-    rho: f64,
-    aspect: f64,
-    phi: f64,
-    seed: u64,
-    stages: usize,
-    sweeps: usize,
-    polydispersity: f64,
-    bond_gap: f64,
-}
-
-#[cfg(feature = "serde")]
-impl TryFrom<PackingFields> for PackingParams {
-    type Error = Error;
-    fn try_from(f: PackingFields) -> Result<Self> {
-        let p = PackingParams {
-            n: f.n,
-            a: f.a,
-            rho: f.rho,
-            aspect: f.aspect,
-            phi: f.phi,
-            seed: f.seed,
-            stages: f.stages,
-            sweeps: f.sweeps,
-            polydispersity: f.polydispersity,
-            bond_gap: f.bond_gap,
-        };
-        p.validate()?;
-        Ok(p)
-    }
-}
+crate::error::serde_validated!(PackingParams);
 
 #[cfg(test)]
 mod tests {

@@ -13,7 +13,7 @@ use std::collections::HashSet;
 /// with `b = 0` a specimen cannot carry tension at all.
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-#[cfg_attr(feature = "serde", serde(try_from = "ContactRuleFields"))]
+#[cfg_attr(feature = "serde", serde(remote = "Self", deny_unknown_fields))]
 pub struct ContactRule {
     /// Whether new contacts form during the run when two particles touch. When false
     /// only the contacts of the initial configuration exist and no neighbour search
@@ -879,26 +879,5 @@ pub(crate) fn break_contacts_images<S: Space>(
     Ok(broken)
 }
 
-/// [`ContactRule`]'s fields.
 #[cfg(feature = "serde")]
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(crate) struct ContactRuleFields {
-    form_on_touch: bool,
-    break_ratio: Option<f64>,
-    skin: f64,
-}
-
-#[cfg(feature = "serde")]
-impl TryFrom<ContactRuleFields> for ContactRule {
-    type Error = Error;
-    fn try_from(f: ContactRuleFields) -> Result<Self> {
-        let r = ContactRule {
-            form_on_touch: f.form_on_touch,
-            break_ratio: f.break_ratio,
-            skin: f.skin,
-        };
-        r.validate()?;
-        Ok(r)
-    }
-}
+crate::error::serde_validated!(ContactRule);

@@ -96,8 +96,8 @@ pub fn dashpot_eq9<S: Space>(
     psi: f64,
     gamma: f64,
 ) -> Result<f64> {
-    positive("target viscosity eta", eta)?;
-    dashpot_eq6::<S>(a, rho, S::C_PER_ETA * eta, r, psi, gamma)
+    let c = S::C_PER_ETA * positive("target viscosity eta", eta)?;
+    dashpot_eq6::<S>(a, rho, c, r, psi, gamma)
 }
 
 /// Eq. 9 written with the particle mass `m` (kg per unit thickness in 2D) in place of

@@ -185,13 +185,7 @@ impl<S: Space> PeriodicAssembly<S> {
     {
         let n = x.len();
         for (what, len) in [("radii", radii.len()), ("masses", masses.len())] {
-            if len != n {
-                return Err(Error::LengthMismatch {
-                    what,
-                    got: len,
-                    expected: n,
-                });
-            }
+            crate::error::same_len(what, len, n)?;
         }
         if n == 0 {
             return Err(Error::Empty {
@@ -202,24 +196,8 @@ impl<S: Space> PeriodicAssembly<S> {
             crate::space::finite_vec("cell vector", cell.h.col(k))?;
         }
         positive("cell area", cell.area())?;
-        for (i, (&r, &m)) in radii.iter().zip(&masses).enumerate() {
-            if !(r.is_finite() && r > 0.0) {
-                return Err(Error::InvalidParticle {
-                    index: i,
-                    what: "radius",
-                    value: r,
-                    positive: " and positive",
-                });
-            }
-            if !(m.is_finite() && m > 0.0) {
-                return Err(Error::InvalidParticle {
-                    index: i,
-                    what: "mass",
-                    value: m,
-                    positive: " and positive",
-                });
-            }
-        }
+        crate::particles::positive_each("radius", &radii)?;
+        crate::particles::positive_each("mass", &masses)?;
         let inv = cell.h.inverse();
         let mut s = Vec::with_capacity(n);
         for p in x {

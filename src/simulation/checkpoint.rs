@@ -286,15 +286,8 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
             dst.angle = angle;
             dst.beta = beta;
         }
-        let k = &mut self.contacts;
-        k.i = saved.i;
-        k.j = saved.j;
-        k.touch = saved.touch;
-        k.normal = saved.normal;
-        k.length = saved.length;
-        k.eta_hat = saved.eta_hat;
-        k.version = saved.version;
-        k.image = saved.image;
+        let periodic = self.contacts.periodic;
+        self.contacts = ContactList { periodic, ..saved };
         self.search = search;
         self.f_ext = f_ext;
         self.motions = motions;
@@ -318,24 +311,12 @@ impl<S: Space, T: ParticleStorage<S>> Simulation<T, S> {
     }
 }
 
-/// A contact list as a checkpoint holds it, read and checked, not yet applied.
-struct SavedContacts<S: Space> {
-    i: Vec<u32>,
-    j: Vec<u32>,
-    touch: Vec<f64>,
-    normal: Vec<S::Vector>,
-    length: Vec<f64>,
-    eta_hat: Vec<f64>,
-    version: u64,
-    image: Vec<S::Image>,
-}
-
 /// Reads a contact list of `n` particles (image shifts when `periodic`).
 fn read_contacts<S: Space>(
     r: &mut crate::checkpoint::StateReader<'_>,
     n: usize,
     periodic: bool,
-) -> Result<SavedContacts<S>> {
+) -> Result<ContactList<S>> {
     let bad = |what: String| Error::Checkpoint { what };
     let idx = |w: Vec<u64>| -> Result<Vec<u32>> {
         w.into_iter()
@@ -374,7 +355,9 @@ fn read_contacts<S: Space>(
             k
         })
         .collect();
-    Ok(SavedContacts {
+    // Read and checked, not yet applied: the periodicity is the scene's, set when the
+    // restore commits.
+    Ok(ContactList {
         i: ci,
         j: cj,
         touch,
@@ -383,6 +366,7 @@ fn read_contacts<S: Space>(
         eta_hat,
         version,
         image,
+        periodic: Default::default(),
     })
 }
 
