@@ -64,7 +64,7 @@ fn parse_size(v: &str) -> Option<u64> {
 /// ([`bytes_per_particle`]) exceeds [`limit`].
 ///
 /// Errors: [`Error::MemoryLimit`], naming `what` and the bytes needed.
-pub fn check_particles(what: &'static str, count: usize, dim: usize) -> Result<()> {
+pub(crate) fn check_particles(what: &'static str, count: usize, dim: usize) -> Result<()> {
     let needed = (count as u128) * bytes_per_particle(dim) as u128;
     let needed = u64::try_from(needed).unwrap_or(u64::MAX);
     match limit()? {
@@ -91,7 +91,7 @@ pub fn filled<T: Clone>(what: &'static str, count: usize, value: T) -> Result<Ve
 ///
 /// Errors: [`Error::OutOfMemory`] naming `what` when the allocation fails (or its size
 /// overflows).
-pub fn reserved<T>(what: &'static str, count: usize) -> Result<Vec<T>> {
+pub(crate) fn reserved<T>(what: &'static str, count: usize) -> Result<Vec<T>> {
     let mut v = Vec::new();
     v.try_reserve_exact(count)
         .map_err(|_| Error::OutOfMemory { what })?;
@@ -101,7 +101,7 @@ pub fn reserved<T>(what: &'static str, count: usize) -> Result<Vec<T>> {
 /// `a * b` as a particle count.
 ///
 /// Errors: [`Error::InvalidCount`] naming `what` when the product overflows.
-pub fn count_product(what: &'static str, factors: &[usize]) -> Result<usize> {
+pub(crate) fn count_product(what: &'static str, factors: &[usize]) -> Result<usize> {
     factors
         .iter()
         .try_fold(1usize, |acc, &f| acc.checked_mul(f))

@@ -32,6 +32,16 @@ impl CsvTable {
         self.rows
             .push(fields.into_iter().map(|f| f.to_string()).collect());
     }
+    /// The column names.
+    pub fn header(&self) -> &[String] {
+        &self.header
+    }
+    /// The fields of column `k`, row by row, as written (empty when `k` is out of range).
+    pub fn column(&self, k: usize) -> impl Iterator<Item = &str> + '_ {
+        self.rows
+            .iter()
+            .filter_map(move |r| r.get(k).map(String::as_str))
+    }
     /// Number of rows.
     pub fn len(&self) -> usize {
         self.rows.len()

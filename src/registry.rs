@@ -819,7 +819,7 @@ pub fn markdown() -> String {
 }
 
 /// One parameter in words: `` `key` (unit): doc; range; default ``.
-pub fn describe_param(p: &Param) -> String {
+pub(crate) fn describe_param(p: &Param) -> String {
     let unit = if p.unit.is_empty() {
         String::new()
     } else {

@@ -330,19 +330,19 @@ pub type VoigtMatrix<S> = <S as Space>::Voigt<<S as Space>::Voigt<f64>>;
 
 /// Entry `(a, b)` of a Voigt matrix.
 #[inline]
-pub fn voigt_get<S: Space>(m: &VoigtMatrix<S>, a: usize, b: usize) -> f64 {
+pub(crate) fn voigt_get<S: Space>(m: &VoigtMatrix<S>, a: usize, b: usize) -> f64 {
     m.as_ref()[a].as_ref()[b]
 }
 
 /// Entry `(a, b)` of a Voigt matrix, mutably.
 #[inline]
-pub fn voigt_at<S: Space>(m: &mut VoigtMatrix<S>, a: usize, b: usize) -> &mut f64 {
+pub(crate) fn voigt_at<S: Space>(m: &mut VoigtMatrix<S>, a: usize, b: usize) -> &mut f64 {
     &mut m.as_mut()[a].as_mut()[b]
 }
 
 /// The zero Voigt matrix.
 #[inline]
-pub fn voigt_zero<S: Space>() -> VoigtMatrix<S> {
+pub(crate) fn voigt_zero<S: Space>() -> VoigtMatrix<S> {
     S::voigt_splat(S::voigt_splat(0.0))
 }
 
@@ -350,7 +350,7 @@ pub fn voigt_zero<S: Space>() -> VoigtMatrix<S> {
 /// rate of that component gives a branch `r`, `r_i e_i` for `i == j`, else
 /// `(r_j e_i + r_i e_j) / 2` (engineering shear).
 #[inline]
-pub fn voigt_mode<V: Vector>(r: V, (i, j): (usize, usize)) -> V {
+pub(crate) fn voigt_mode<V: Vector>(r: V, (i, j): (usize, usize)) -> V {
     let mut g = V::ZERO;
     if i == j {
         g.set(i, r.get(i));

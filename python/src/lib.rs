@@ -359,6 +359,133 @@ fn observation<S: Space>(
     Ok(d.unbind())
 }
 
+/// The scalar fields of an observation, as [`OBSERVED`] names them.
+const OBSERVED: [&str; 15] = [
+    "time",
+    "step",
+    "height",
+    "width",
+    "area",
+    "strain",
+    "strain_rate",
+    "axial_stress",
+    "eta_meas",
+    "eta_affine",
+    "lateral_ratio",
+    "affine_lateral_ratio",
+    "coordination",
+    "rattlers",
+    "gamma",
+];
+
+/// An observation's scalars in the order of [`OBSERVED`] (counts as floats).
+fn scalars<S: Space>(o: &viscodem::measure::Observation<S>) -> [f64; 15] {
+    [
+        o.time,
+        o.step as f64,
+        o.height,
+        o.width,
+        o.area,
+        o.strain,
+        o.strain_rate,
+        o.axial_stress,
+        o.eta_meas,
+        o.eta_affine,
+        o.lateral_ratio,
+        o.affine_lateral_ratio,
+        o.coordination,
+        o.rattlers as f64,
+        o.gamma,
+    ]
+}
+
+/// Columns as a dict of 1-D numpy arrays, `float64` where every field of a column is a
+/// number, else a list of str.
+fn columns_dict<'py>(
+    py: Python<'py>,
+    columns: impl IntoIterator<Item = (String, Vec<String>)>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, fields) in columns {
+        let numbers: Option<Vec<f64>> = fields.iter().map(|f| f.parse().ok()).collect();
+        match numbers {
+            Some(v) => d.set_item(name, PyArray1::from_vec(py, v))?,
+            None => d.set_item(name, fields)?,
+        }
+    }
+    Ok(d)
+}
+
+/// When a run stops: after `steps` more steps, at the platen strain magnitude `strain`
+/// or at the time `time` (s), whichever comes first.
+#[derive(Clone, Copy)]
+struct Until {
+    steps: Option<u64>,
+    strain: Option<f64>,
+    time: Option<f64>,
+}
+
+impl Until {
+    fn new(steps: Option<u64>, strain: Option<f64>, time: Option<f64>) -> PyResult<Self> {
+        if steps.is_none() && strain.is_none() && time.is_none() {
+            return Err(invalid("run: give steps, strain or time"));
+        }
+        for (what, v) in [("strain", strain), ("time", time)] {
+            if v.is_some_and(|x| !x.is_finite()) {
+                return Err(invalid(format!("run: `{what}` must be finite")));
+            }
+        }
+        Ok(Self {
+            steps,
+            strain,
+            time,
+        })
+    }
+}
+
+/// Steps `s` until `until`, with the GIL released, calling `each` after every step with
+/// the steps taken; every 0.1 s it takes the GIL back to check for signals (Ctrl-C raises
+/// `KeyboardInterrupt`, the simulation left at the last completed step) and to call
+/// `progress` with a dict of `steps`, `time` and `strain`. Returns the steps taken.
+fn drive<S: Space>(
+    py: Python<'_>,
+    s: &mut Simulation<Particles<S>, S>,
+    until: Until,
+    progress: Option<&PyObject>,
+    mut each: impl FnMut(&mut Simulation<Particles<S>, S>, u64) -> PyResult<()> + Send,
+) -> PyResult<u64> {
+    py.allow_threads(|| {
+        let start = s.counters().steps;
+        let mut last = std::time::Instant::now();
+        loop {
+            let taken = s.counters().steps - start;
+            let done = until.steps.is_some_and(|n| taken >= n)
+                || until.strain.is_some_and(|e| s.strain().abs() >= e)
+                || until.time.is_some_and(|t| s.time() >= t);
+            if done {
+                break Ok(taken);
+            }
+            s.step().map_err(py_err)?;
+            each(s, taken + 1)?;
+            if last.elapsed() >= std::time::Duration::from_millis(100) {
+                last = std::time::Instant::now();
+                let (n, t, e) = (s.counters().steps - start, s.time(), s.strain());
+                Python::with_gil(|py| -> PyResult<()> {
+                    py.check_signals()?;
+                    if let Some(f) = progress {
+                        let d = PyDict::new(py);
+                        d.set_item("steps", n)?;
+                        d.set_item("time", t)?;
+                        d.set_item("strain", e)?;
+                        f.call1(py, (d,))?;
+                    }
+                    Ok(())
+                })?;
+            }
+        }
+    })
+}
+
 fn array2<'py, S: Space>(py: Python<'py>, v: &[S::Vector]) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let flat: Vec<f64> = v
         .iter()
@@ -471,46 +598,49 @@ impl PySimulation {
         time: Option<f64>,
         progress: Option<PyObject>,
     ) -> PyResult<u64> {
-        if steps.is_none() && strain.is_none() && time.is_none() {
-            return Err(invalid("run: give steps, strain or time"));
+        let until = Until::new(steps, strain, time)?;
+        each!(&mut *self.lock()?, s => drive(py, s, until, progress.as_ref(), |_, _| Ok(())))
+    }
+
+    /// `run` that records: the observation before the first step and after every `every`
+    /// steps (and after the last), returned as a dict of 1-D `float64` numpy arrays with
+    /// the keys of `observe()` (`time`, `step`, `strain`, `eta_meas`, ...). Same stops,
+    /// progress callback and Ctrl-C as `run`; an interrupted run raises and keeps the
+    /// simulation at the last completed step.
+    #[pyo3(signature = (steps=None, strain=None, time=None, every=1, progress=None))]
+    fn record<'py>(
+        &self,
+        py: Python<'py>,
+        steps: Option<u64>,
+        strain: Option<f64>,
+        time: Option<f64>,
+        every: u64,
+        progress: Option<PyObject>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let until = Until::new(steps, strain, time)?;
+        if every == 0 {
+            return Err(invalid("`every`: at least 1 step between records"));
         }
-        for (what, v) in [("strain", strain), ("time", time)] {
-            if v.is_some_and(|x| !x.is_finite()) {
-                return Err(invalid(format!("run: `{what}` must be finite")));
-            }
-        }
-        let mut guard = self.lock()?;
-        let sim = &mut *guard;
-        py.allow_threads(move || {
-            each!(sim, s => {
-                let start = s.counters().steps;
-                let mut last = std::time::Instant::now();
-                loop {
-                    let done = steps.is_some_and(|n| s.counters().steps - start >= n)
-                        || strain.is_some_and(|e| s.strain().abs() >= e)
-                        || time.is_some_and(|t| s.time() >= t);
-                    if done {
-                        break Ok(s.counters().steps - start);
-                    }
-                    s.step().map_err(py_err)?;
-                    if last.elapsed() >= std::time::Duration::from_millis(100) {
-                        last = std::time::Instant::now();
-                        let (n, t, e) = (s.counters().steps - start, s.time(), s.strain());
-                        Python::with_gil(|py| -> PyResult<()> {
-                            py.check_signals()?;
-                            if let Some(f) = &progress {
-                                let d = PyDict::new(py);
-                                d.set_item("steps", n)?;
-                                d.set_item("time", t)?;
-                                d.set_item("strain", e)?;
-                                f.call1(py, (d,))?;
-                            }
-                            Ok(())
-                        })?;
-                    }
+        let mut rows: Vec<[f64; 15]> = vec![];
+        each!(&mut *self.lock()?, s => {
+            rows.push(scalars(&s.observe().map_err(py_err)?));
+            let mut at = 0;
+            let taken = drive(py, s, until, progress.as_ref(), |s, n| {
+                if n % every == 0 {
+                    rows.push(scalars(&s.observe().map_err(py_err)?));
+                    at = n;
                 }
-            })
-        })
+                Ok(())
+            })?;
+            if taken != at {
+                rows.push(scalars(&s.observe().map_err(py_err)?));
+            }
+        });
+        let d = PyDict::new(py);
+        for (k, name) in OBSERVED.iter().enumerate() {
+            d.set_item(*name, PyArray1::from_iter(py, rows.iter().map(|r| r[k])))?;
+        }
+        Ok(d)
     }
 
     /// The observation now (eq. 10 and the tensors' responses), as a dict.
@@ -734,12 +864,24 @@ fn scene_of(
 }
 
 /// Runs a scene (a path, or a dict of the scene file's tables and keys) with the GIL
-/// released and returns its CSV text.
+/// released and returns its CSV text, or with `records=True` its rows as a dict of
+/// columns (1-D `float64` numpy arrays; a column of words, such as `law`, as a list of
+/// str). The scene's own outputs are written as `viscodem run` writes them.
 #[pyfunction]
-fn run_scene(py: Python<'_>, scene: &Bound<'_, PyAny>) -> PyResult<String> {
+#[pyo3(signature = (scene, records=false))]
+fn run_scene(py: Python<'_>, scene: &Bound<'_, PyAny>, records: bool) -> PyResult<PyObject> {
     let (scene, base) = scene_of(scene)?;
-    py.allow_threads(move || scene.run(&base, |_| {}).map(|o| o.csv.to_csv()))
-        .map_err(py_err)
+    let table = py
+        .allow_threads(move || scene.run(&base, |_| {}).map(|o| o.csv))
+        .map_err(py_err)?;
+    if !records {
+        return Ok(table.to_csv().into_pyobject(py)?.into_any().unbind());
+    }
+    let columns = table.header().iter().enumerate().map(|(k, name)| {
+        let fields = table.column(k).map(str::to_string).collect();
+        (name.clone(), fields)
+    });
+    Ok(columns_dict(py, columns)?.into_any().unbind())
 }
 
 /// Validates a scene (a path or a dict); returns what it will compute, line by line.

@@ -324,3 +324,42 @@ def test_from_scene_steps_the_run_the_scene_declares():
         vd.run_scene(bad)
     with pytest.raises(vd.InvalidInput, match="scene"):
         vd.run_scene({"format": 1, "dimension": 2, "specimen": {"generator": object()}})
+
+
+def test_records_as_arrays():
+    # A run's records: the observation before the first step, every `every` steps and
+    # after the last, as float64 arrays with the keys of observe().
+    sim = paper_sim()
+    rec = sim.record(steps=7, every=3)
+    assert set(rec) == set(sim.observe())
+    assert all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in rec.values())
+    assert rec["step"].tolist() == [0, 3, 6, 7]
+    o = sim.observe()
+    assert rec["eta_meas"][-1] == o["eta_meas"] and rec["time"][-1] == o["time"]
+    # the same bits as stepping and observing by hand
+    other = paper_sim()
+    other.run(steps=6)
+    assert rec["strain"][2] == other.observe()["strain"]
+    with pytest.raises(vd.InvalidInput, match="every"):
+        sim.record(steps=1, every=0)
+    with pytest.raises(vd.InvalidInput):
+        sim.record()
+
+
+def test_a_scenes_rows_as_arrays():
+    _, scene = scene_pair("paper.toml", [('laws = ["raw", "corrected", "exact", "relaxed"]', 'laws = ["corrected"]'),
+                                         ('modes = ["tension", "compression"]', 'modes = ["tension"]'),
+                                         ("max_strain = 0.30", "max_strain = 0.03"),
+                                         ("target/scene/", "target/py-test/")])
+    csv = vd.run_scene(scene).strip().splitlines()
+    cols = vd.run_scene(scene, records=True)
+    header = csv[0].split(",")
+    assert list(cols) == header
+    rows = [r.split(",") for r in csv[1:]]
+    for k, name in enumerate(header):
+        col = cols[name]
+        if isinstance(col, np.ndarray):
+            assert col.dtype == np.float64 and col.tolist() == [float(r[k]) for r in rows]
+        else:
+            assert col == [r[k] for r in rows]
+    assert cols["law"] == ["corrected"] * len(rows)

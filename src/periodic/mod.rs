@@ -2,7 +2,7 @@
 //!
 //! | item | where |
 //! |---|---|
-//! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`], [`periodic_sphere_packing`], [`periodic_hex_lattice`] |
+//! | cell, images (Lees-Edwards style), periodic packings | [`Cell`], [`PeriodicAssembly`], [`periodic_packing`](crate::scene::periodic_packing), [`periodic_sphere_packing`](crate::scene::periodic_sphere_packing), [`periodic_hex_lattice`](crate::scene::periodic_hex_lattice) |
 //! | relaxed tensor (homogenisation: one factorisation, three solves) | [`homogenise`], [`Homogenised`], [`Moduli`] |
 //! | imposed rate or stress, stepped by any integrator (explicit, backward Euler, inertia-free) | [`PeriodicSimulation`] (its builder is the one [`crate::SimulationBuilder`]), [`MacroControl`], [`PeriodicIntegrator`] |
 //! | relaxed calibration | [`Calibrator`] |
