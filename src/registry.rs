@@ -1,7 +1,8 @@
 //! The one registry of named choices: the only place where a name becomes a contact law,
-//! an integrator or a loading. Scene files (`[law]`, `[integrator]`, `[[loading]]`,
-//! `[experiment] laws`), the command line's `check` and `describe` and the Python bindings
-//! all go through it, so a name means one thing everywhere.
+//! an integrator, a loading, a specimen generator or a domain. Scene files (`[law]`,
+//! `[integrator]`, `[[loading]]`, `[experiment] laws`, `[specimen] generator`, `[domain]
+//! kind`), the command line's `check` and `describe` and the Python bindings all go
+//! through it, so a name means one thing everywhere.
 //!
 //! Each [`Entry`] has its name, a one-line summary, the dimensions it runs in and its
 //! parameters ([`Param`]: key, unit, default, range, meaning). A front end collects what
@@ -55,6 +56,8 @@ pub enum Range {
     PerAxis,
     /// One of these words.
     OneOf(&'static [&'static str]),
+    /// Any non-empty text (a path).
+    Text,
 }
 
 /// One parameter of an [`Entry`].
@@ -334,12 +337,237 @@ pub const LOADINGS: &[Entry] = &[
     },
 ];
 
-/// A family of entries, by what it names.
-pub const FAMILIES: &[(&str, &[Entry])] = &[
-    ("law", LAWS),
-    ("integrator", INTEGRATORS),
-    ("loading", LOADINGS),
+/// The specimen generators (`[specimen] generator`, Python `specimen(generator, ...)`).
+pub const SPECIMENS: &[Entry] = &[
+    Entry {
+        name: "paper",
+        summary: "the paper's specimen: 1056 disks, bonded, top and bottom rows as platens",
+        dims: &[2],
+        params: &[],
+    },
+    Entry {
+        name: "packing",
+        summary: "a disordered packing of disks or spheres compressed to `phi`, bonds across small gaps, top and bottom rows as platens",
+        dims: &[2, 3],
+        params: &[
+            p("n", "", Default::Required, Range::AtLeast(16), "number of particles"),
+            p("phi", "", Default::Required, Range::Fraction, "nominal packing fraction (overlaps counted twice), in (0.5, 1)"),
+            p("seed", "", Default::Count(1), Range::AtLeast(0), "random seed"),
+            p("a", "m", Default::Number(0.5), Range::Positive, "mean radius"),
+            p("rho", "kg/m^3", Default::Number(1.0 / (std::f64::consts::PI * 0.25)), Range::Positive, "material density (per unit thickness in 2D)"),
+            p("polydispersity", "", Default::Number(0.15), Range::Finite, "radii uniform in `a (1 +- polydispersity)`, in [0, 0.9)"),
+            p("bond_gap", "", Default::Number(0.05), Range::Finite, "pairs within `(a_i + a_j)(1 + bond_gap)` bonded initially, in [0, 0.5)"),
+            p("aspect", "", Default::Number(1.0), Range::Positive, "box width / height"),
+            p("stages", "", Default::Count(40), Range::AtLeast(1), "compression stages"),
+            p("sweeps", "", Default::Count(400), Range::AtLeast(1), "relaxation sweeps per stage"),
+        ],
+    },
+    Entry {
+        name: "file",
+        summary: "particles read from a CSV or LAMMPS data file (relative to the scene file's folder)",
+        dims: &[2, 3],
+        params: &[
+            p("path", "", Default::Required, Range::Text, "the file"),
+            p("format", "", Default::Required, Range::OneOf(&["csv", "lammps"]), "its format"),
+            p("density", "kg/m^3", Default::Absent, Range::Positive, "material density of a CSV file's particles (default ice, 917; a LAMMPS file carries its own)"),
+        ],
+    },
 ];
+
+/// The domains (`[domain] kind`).
+pub const DOMAINS: &[Entry] = &[
+    Entry {
+        name: "bounded",
+        summary: "free lateral surfaces (the paper's test)",
+        dims: &[2, 3],
+        params: &[],
+    },
+    Entry {
+        name: "periodic-x",
+        summary: "periodic along x, bounded along the loading axis",
+        dims: &[2, 3],
+        params: &[p("width", "m", Default::Required, Range::Positive, "period along x")],
+    },
+    Entry {
+        name: "periodic-xy",
+        summary: "periodic along x and y (spheres), bounded along z",
+        dims: &[3],
+        params: &[
+            p("width", "m", Default::Required, Range::Positive, "period along x"),
+            p("width_y", "m", Default::Required, Range::Positive, "period along y"),
+        ],
+    },
+    Entry {
+        name: "periodic-cell",
+        summary: "periodic along every axis, a deformable cell under `[control]` (generated as a periodic packing)",
+        dims: &[2, 3],
+        params: &[],
+    },
+];
+
+/// A family of entries: what it names, the key that names an entry, its entries.
+pub const FAMILIES: &[(&str, &str, &[Entry])] = &[
+    ("law", "kind", LAWS),
+    ("integrator", "kind", INTEGRATORS),
+    ("loading", "kind", LOADINGS),
+    ("specimen", "generator", SPECIMENS),
+    ("domain", "kind", DOMAINS),
+];
+
+/// Where a specimen comes from: the registry's reading of a `[specimen]` table.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SpecimenSource {
+    /// The paper's 1056-disk specimen ([`crate::scene::paper_specimen`]).
+    Paper,
+    /// A disordered packing ([`crate::scene::disordered_packing`] in 2D,
+    /// [`crate::scene::sphere_packing`] in 3D, the periodic ones for a periodic cell).
+    Packing(crate::scene::PackingParams),
+    /// A particle file.
+    File {
+        /// Its path, as written.
+        path: String,
+        /// `"csv"` or `"lammps"`.
+        format: String,
+        /// A CSV file's material density (kg/m^3), if given.
+        density: Option<f64>,
+    },
+}
+
+/// The specimen generator `name` with `args`, in dimension `dim` (checked against the
+/// memory there is before anything is allocated, [`crate::Error::MemoryLimit`] at `n`).
+///
+/// Errors: [`Error::Argument`] naming the key (the generator's own checks at the key they
+/// concern); the name's errors at `generator`.
+pub fn specimen_source(name: &str, args: &mut Args, dim: usize) -> Result<SpecimenSource> {
+    let e = entry(SPECIMENS, name, dim).map_err(|e| rename(e, "kind", "generator"))?;
+    args.admit(SPECIMENS, e)?;
+    let source = match name {
+        "paper" => SpecimenSource::Paper,
+        "packing" => {
+            let n = args.count(param(e, "n"))? as usize;
+            crate::memory::check_particles("a packing", n, dim)
+                .map_err(|err| arg("n", format!("out of range: {err}")))?;
+            let phi = args.required_number(param(e, "phi"))?;
+            let seed = args.count(param(e, "seed"))?;
+            let mut number = |key| args.required_number(param(e, key));
+            let (a, rho, polydispersity) =
+                (number("a")?, number("rho")?, number("polydispersity")?);
+            let (bond_gap, aspect) = (number("bond_gap")?, number("aspect")?);
+            let stages = args.count(param(e, "stages"))? as usize;
+            let sweeps = args.count(param(e, "sweeps"))? as usize;
+            let p = crate::scene::PackingParams {
+                n,
+                a,
+                rho,
+                aspect,
+                phi,
+                seed,
+                stages,
+                sweeps,
+                polydispersity,
+                bond_gap,
+            };
+            p.validate()
+                .map_err(|err| arg(packing_key(&err), format!("out of range: {err}")))?;
+            SpecimenSource::Packing(p)
+        }
+        _ => {
+            let path = args.word(param(e, "path"))?;
+            let format = args.word(param(e, "format"))?;
+            let density = args.number(param(e, "density"))?;
+            if format == "lammps" && density.is_some() {
+                return Err(arg(
+                    "density",
+                    "inconsistent: a LAMMPS file carries its densities",
+                ));
+            }
+            SpecimenSource::File {
+                path,
+                format,
+                density,
+            }
+        }
+    };
+    args.finish(SPECIMENS, name)?;
+    Ok(source)
+}
+
+/// The key of a packing's parameter that its check `e` concerns.
+fn packing_key(e: &Error) -> &'static str {
+    let what = match e {
+        Error::OutOfRange { what, .. } | Error::InvalidCount { what, .. } => *what,
+        _ => "",
+    };
+    [
+        ("packing fraction", "phi"),
+        ("polydispersity", "polydispersity"),
+        ("bond gap", "bond_gap"),
+        ("sweeps", "sweeps"),
+        ("stages", "stages"),
+        ("particles", "n"),
+        ("aspect", "aspect"),
+        ("radius", "a"),
+        ("density", "rho"),
+    ]
+    .iter()
+    .find(|(w, _)| what.contains(w))
+    .map_or("generator", |&(_, k)| k)
+}
+
+/// A domain, as the registry reads a `[domain]` table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum DomainKind {
+    /// Free lateral surfaces.
+    Bounded,
+    /// Periodic along x with this period (m).
+    PeriodicX(f64),
+    /// Periodic along x and y with these periods (m).
+    PeriodicXY(f64, f64),
+    /// A periodic cell.
+    PeriodicCell,
+}
+
+impl DomainKind {
+    /// The [`crate::Domain`] of a bounded or laterally periodic kind (`None` for a cell).
+    pub fn domain<S: Space>(self) -> Result<Option<crate::Domain<S>>> {
+        Ok(Some(match self {
+            DomainKind::Bounded => crate::Domain::Bounded,
+            DomainKind::PeriodicX(w) => crate::Domain::periodic_along_x(w)?,
+            DomainKind::PeriodicXY(width_x, width_y) => {
+                crate::Domain::PeriodicXY { width_x, width_y }
+            }
+            DomainKind::PeriodicCell => return Ok(None),
+        }))
+    }
+}
+
+/// The domain `name` with `args` (keys of [`DOMAINS`]' entry), in dimension `dim`.
+///
+/// Errors: [`Error::Argument`] naming the key.
+pub fn domain(name: &str, args: &mut Args, dim: usize) -> Result<DomainKind> {
+    let e = entry(DOMAINS, name, dim)?;
+    args.admit(DOMAINS, e)?;
+    let mut width = |key| args.required_number(param(e, key));
+    let kind = match name {
+        "bounded" => DomainKind::Bounded,
+        "periodic-x" => DomainKind::PeriodicX(width("width")?),
+        "periodic-xy" => DomainKind::PeriodicXY(width("width")?, width("width_y")?),
+        _ => DomainKind::PeriodicCell,
+    };
+    args.finish(DOMAINS, name)?;
+    Ok(kind)
+}
+
+/// `e` with an [`Error::Argument`] at `from` moved to `to`.
+fn rename(e: Error, from: &str, to: &str) -> Error {
+    match e {
+        Error::Argument { key, message } if key == from => Error::Argument {
+            key: to.to_string(),
+            message,
+        },
+        other => other,
+    }
+}
 
 /// A value a front end gives.
 #[derive(Debug, Clone, PartialEq)]
@@ -491,6 +719,9 @@ impl Args {
             Some(other) => return Err(arg(p.key, format!("wrong type: {other} is not a word"))),
             None => return Err(arg(p.key, "missing: required")),
         };
+        if p.range == Range::Text && v.is_empty() {
+            return Err(arg(p.key, "out of range: empty"));
+        }
         if let Range::OneOf(words) = p.range {
             if !words.contains(&v.as_str()) {
                 return Err(arg(
@@ -794,9 +1025,9 @@ pub fn loading<S: Space>(name: &str, args: &mut Args) -> Result<Box<dyn Loading<
 /// checked by a test).
 pub fn markdown() -> String {
     let mut out = String::new();
-    for (what, entries) in FAMILIES {
+    for (what, tag, entries) in FAMILIES {
         out.push_str(&format!(
-            "### {what}\n\n| kind | what | dimensions | parameters |\n|---|---|---|---|\n"
+            "### {what}\n\n| {tag} | what | dimensions | parameters |\n|---|---|---|---|\n"
         ));
         for e in *entries {
             let params: Vec<String> = e.params.iter().map(describe_param).collect();
@@ -832,6 +1063,7 @@ pub(crate) fn describe_param(p: &Param) -> String {
         Range::AtLeast(n) => format!("whole, >= {n}"),
         Range::PerAxis => "one per axis".to_string(),
         Range::OneOf(w) => format!("one of {}", w.join(", ")),
+        Range::Text => "text".to_string(),
     };
     let default = match p.default {
         Default::Required => "required".to_string(),
@@ -858,6 +1090,8 @@ mod tests {
                 Range::PerAxis => Value::Numbers(vec![0.0; dim]),
                 Range::OneOf(w) => Value::Text(w[0].to_string()),
                 Range::AtLeast(n) => Value::Integer(n as i64),
+                Range::Text => Value::Text("x".into()),
+                Range::Fraction => Value::Number(0.8),
                 _ => Value::Number(0.5),
             };
             a.set(p.key, v).unwrap();
@@ -867,7 +1101,7 @@ mod tests {
 
     #[test]
     fn every_entry_constructs_in_its_dimensions_and_only_there() {
-        for (family, entries) in FAMILIES {
+        for (family, _, entries) in FAMILIES {
             for e in *entries {
                 for dim in [2usize, 3] {
                     let mut a = sample(e, dim);
@@ -876,8 +1110,10 @@ mod tests {
                         ("law", _) => law::<D3>(e.name, &mut a).map(|_| ()),
                         ("integrator", 2) => integrator::<D2>(e.name, &mut a).map(|_| ()),
                         ("integrator", _) => integrator::<D3>(e.name, &mut a).map(|_| ()),
-                        (_, 2) => loading::<D2>(e.name, &mut a).map(|_| ()),
-                        (_, _) => loading::<D3>(e.name, &mut a).map(|_| ()),
+                        ("loading", 2) => loading::<D2>(e.name, &mut a).map(|_| ()),
+                        ("loading", _) => loading::<D3>(e.name, &mut a).map(|_| ()),
+                        ("specimen", _) => specimen_source(e.name, &mut a, dim).map(|_| ()),
+                        (_, _) => domain(e.name, &mut a, dim).map(|_| ()),
                     };
                     assert_eq!(
                         ok.is_ok(),

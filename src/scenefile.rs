@@ -24,7 +24,7 @@ use crate::integrate::Integrator;
 use crate::loading::Loading;
 use crate::output::CsvTable;
 use crate::particles::ParticleStorage;
-use crate::registry::{self, Args, Value};
+use crate::registry::{self, Args, DomainKind, SpecimenSource, Value};
 use crate::scene::{PackingParams, Specimen};
 use crate::space::{Space, D2, D3};
 use crate::Simulation;
@@ -80,38 +80,16 @@ pub struct SceneFile {
     text: String,
 }
 
-/// `[specimen]`.
+/// `[specimen]`: a generator of the registry ([`crate::registry::SPECIMENS`]) and the
+/// keys its entry takes (read, checked, defaults filled in and any other key refused by
+/// the registry).
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct SpecimenSpec {
     /// `"paper"` (the 1056-disk specimen), `"packing"` (a disordered packing) or `"file"`.
     pub generator: String,
-    /// Packing: number of particles.
-    pub n: Option<usize>,
-    /// Packing: nominal packing fraction.
-    pub phi: Option<f64>,
-    /// Packing: seed.
-    pub seed: Option<u64>,
-    /// Packing: mean radius (m).
-    pub a: Option<f64>,
-    /// Packing: material density (kg/m^3).
-    pub rho: Option<f64>,
-    /// Packing: radii uniform in `a (1 +- polydispersity)`.
-    pub polydispersity: Option<f64>,
-    /// Packing: bond gap (fraction of `a_i + a_j`).
-    pub bond_gap: Option<f64>,
-    /// Packing: width / height.
-    pub aspect: Option<f64>,
-    /// Packing: compression stages.
-    pub stages: Option<usize>,
-    /// Packing: relaxation sweeps per stage.
-    pub sweeps: Option<usize>,
-    /// File: its path (relative to the scene file's folder).
-    pub path: Option<String>,
-    /// File: `"csv"` or `"lammps"`.
-    pub format: Option<String>,
-    /// File: material density (kg/m^3) of a CSV file's particles.
-    pub density: Option<f64>,
+    /// Every other key of the table, as written.
+    #[serde(flatten)]
+    pub keys: toml::Table,
 }
 
 /// `[control]`: what a periodic cell imposes ([`crate::periodic::MacroControl`]).
@@ -141,17 +119,15 @@ pub struct CalibrationSpec {
     pub tangential: Option<f64>,
 }
 
-/// `[domain]`.
+/// `[domain]`: a domain of the registry ([`crate::registry::DOMAINS`]) and its keys.
 #[derive(Debug, Clone, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
 pub struct DomainSpec {
     /// `"bounded"` (default), `"periodic-x"`, `"periodic-xy"` (spheres) or
     /// `"periodic-cell"` (periodic along every axis, under `[control]`).
     pub kind: Option<String>,
-    /// Period along x (m).
-    pub width: Option<f64>,
-    /// Period along y (m), `"periodic-xy"`.
-    pub width_y: Option<f64>,
+    /// Every other key of the table (`width`, `width_y`), as written.
+    #[serde(flatten)]
+    pub keys: toml::Table,
 }
 
 /// `[rule]`.
@@ -407,11 +383,11 @@ impl SceneFile {
     ///
     /// Errors: [`Error::Parse`] at `specimen.path`.
     pub fn check_files(&self, base: &std::path::Path) -> Result<()> {
-        if self.specimen.generator != "file" {
+        let SpecimenSource::File { path, .. } = self.specimen_source()?.0 else {
             return Ok(());
-        }
+        };
         let at = self.at("specimen", 0);
-        let path = base.join(self.specimen.path.as_deref().unwrap_or(""));
+        let path = base.join(path);
         if path.is_dir() {
             return Err(at.err(
                 "path",
@@ -443,10 +419,10 @@ impl SceneFile {
 
     /// The registry's arguments of a named table (`law`, `integrator`, `loading` with
     /// its index), as written.
-    fn args(&self, table: &str, index: usize, spec: &NamedSpec) -> Result<Args> {
+    fn args(&self, table: &str, index: usize, keys: &toml::Table) -> Result<Args> {
         let at = self.at(table, index);
         let mut a = Args::new();
-        for (k, v) in &spec.keys {
+        for (k, v) in keys {
             let number = |x: &toml::Value| match x {
                 toml::Value::Float(f) => Ok(*f),
                 toml::Value::Integer(i) => Ok(*i as f64),
@@ -474,14 +450,42 @@ impl SceneFile {
         match e {
             Error::Argument { key, message } => at.err(&key, message),
             Error::Parse { .. } => e,
-            other => at.err("kind", format!("out of range: {other}")),
+            other => at.err(
+                if table == "specimen" {
+                    "generator"
+                } else {
+                    "kind"
+                },
+                format!("out of range: {other}"),
+            ),
         }
+    }
+
+    /// Where the specimen comes from (the registry's reading of `[specimen]`), and what it
+    /// read (defaults filled in).
+    fn specimen_source(&self) -> Result<(SpecimenSource, Args)> {
+        let s = &self.specimen;
+        let mut a = self.args("specimen", 0, &s.keys)?;
+        let d = self.dimension as usize;
+        let src = registry::specimen_source(&s.generator, &mut a, d)
+            .map_err(|e| self.located("specimen", 0, e))?;
+        Ok((src, a))
+    }
+
+    /// The domain (the registry's reading of `[domain]`, `"bounded"` when absent).
+    fn domain_kind(&self) -> Result<(DomainKind, Args)> {
+        let dm = &self.domain;
+        let mut a = self.args("domain", 0, &dm.keys)?;
+        let name = dm.kind.as_deref().unwrap_or("bounded");
+        let kind = registry::domain(name, &mut a, self.dimension as usize)
+            .map_err(|e| self.located("domain", 0, e))?;
+        Ok((kind, a))
     }
 
     /// The single run's law, and what the registry read (defaults filled in).
     fn build_law<S: Space>(&self) -> Result<(Box<dyn ContactLaw<S>>, Args)> {
         let spec = self.law.as_ref().ok_or(Error::MissingLaw)?;
-        let mut a = self.args("law", 0, spec)?;
+        let mut a = self.args("law", 0, &spec.keys)?;
         let law = registry::law::<S>(&spec.kind, &mut a).map_err(|e| self.located("law", 0, e))?;
         Ok((law, a))
     }
@@ -499,7 +503,7 @@ impl SceneFile {
     /// The single run's integrator, and what the registry read.
     fn build_integrator<S: Space>(&self) -> Result<(Box<dyn Integrator<S>>, Args)> {
         let spec = &self.integrator;
-        let mut a = self.args("integrator", 0, spec)?;
+        let mut a = self.args("integrator", 0, &spec.keys)?;
         let it = registry::integrator::<S>(&spec.kind, &mut a)
             .map_err(|e| self.located("integrator", 0, e))?;
         Ok((it, a))
@@ -509,7 +513,7 @@ impl SceneFile {
     /// registry read.
     fn series_integrator(&self, dim: usize) -> Result<(IntegratorChoice, Args)> {
         let spec = &self.integrator;
-        let mut a = self.args("integrator", 0, spec)?;
+        let mut a = self.args("integrator", 0, &spec.keys)?;
         let it = registry::integrator_choice(&spec.kind, &mut a, dim)
             .map_err(|e| self.located("integrator", 0, e))?;
         Ok((it, a))
@@ -518,7 +522,7 @@ impl SceneFile {
     /// Loading `k`, and what the registry read.
     fn build_loading<S: Space>(&self, k: usize) -> Result<(Box<dyn Loading<S>>, Args)> {
         let spec = &self.loading[k];
-        let mut a = self.args("loading", k, spec)?;
+        let mut a = self.args("loading", k, &spec.keys)?;
         let l = registry::loading::<S>(&spec.kind, &mut a)
             .map_err(|e| self.located("loading", k, e))?;
         Ok((l, a))
@@ -597,7 +601,6 @@ impl SceneFile {
             ));
         }
         let d = self.dimension as usize;
-        self.validate_specimen(d)?;
         let kind = self.validate_domain(d)?;
         // Rule.
         let at = self.at("rule", 0);
@@ -626,147 +629,21 @@ impl SceneFile {
         }
     }
 
-    /// `[specimen]`: the generator and the keys it takes.
-    fn validate_specimen(&self, d: usize) -> Result<()> {
-        // Specimen.
-        let s = &self.specimen;
-        let at = self.at("specimen", 0);
-        at.one_of("generator", &s.generator, &["paper", "packing", "file"])?;
-        let packing_keys: [(&str, bool); 9] = [
-            ("n", s.n.is_some()),
-            ("phi", s.phi.is_some()),
-            ("seed", s.seed.is_some()),
-            ("a", s.a.is_some()),
-            ("rho", s.rho.is_some()),
-            ("polydispersity", s.polydispersity.is_some()),
-            ("bond_gap", s.bond_gap.is_some()),
-            ("aspect", s.aspect.is_some()),
-            ("stages", s.stages.is_some() || s.sweeps.is_some()),
-        ];
-        let file_keys = [
-            ("path", s.path.is_some()),
-            ("format", s.format.is_some()),
-            ("density", s.density.is_some()),
-        ];
-        match s.generator.as_str() {
-            "paper" => {
-                if d != 2 {
-                    return Err(at.err(
-                        "generator",
-                        "inconsistent: the paper specimen is 2D (dimension = 2)",
-                    ));
-                }
-                for (k, given) in packing_keys.iter().chain(&file_keys) {
-                    if *given {
-                        return Err(
-                            at.err(k, "inconsistent: the paper specimen takes no parameters")
-                        );
-                    }
-                }
-            }
-            "packing" => {
-                at.require("n", &s.n, "by a packing")?;
-                at.require("phi", &s.phi, "by a packing")?;
-                if s.n.is_some_and(|n| n < 16) {
-                    return Err(at.err(
-                        "n",
-                        format!("{} is out of range: at least 16", s.n.unwrap_or(0)),
-                    ));
-                }
-                for (k, v) in [("a", s.a), ("rho", s.rho), ("aspect", s.aspect)] {
-                    at.positive(k, v)?;
-                }
-                // Refused before anything is allocated when it cannot fit.
-                if let Some(n) = s.n {
-                    crate::memory::check_particles("a packing", n, d)
-                        .map_err(|e| at.err("n", format!("out of range: {e}")))?;
-                }
-                // The generator's own checks, reported at the key they concern.
-                if let Err(e) = self.packing_params().validate() {
-                    let key = match &e {
-                        Error::OutOfRange { what, .. } if what.contains("packing fraction") => {
-                            "phi"
-                        }
-                        Error::OutOfRange { what, .. } if what.contains("polydispersity") => {
-                            "polydispersity"
-                        }
-                        Error::OutOfRange { what, .. } if what.contains("bond gap") => "bond_gap",
-                        Error::InvalidCount { what, .. } if what.contains("sweeps") => "sweeps",
-                        Error::InvalidCount { what, .. } if what.contains("stages") => "stages",
-                        _ => "generator",
-                    };
-                    return Err(at.err(key, format!("out of range: {e}")));
-                }
-                for (k, given) in file_keys {
-                    if given {
-                        return Err(at.err(k, "inconsistent: a packing is generated, not read"));
-                    }
-                }
-            }
-            _ => {
-                let path = at.require("path", &s.path, "by a file specimen")?;
-                let format = at.require("format", &s.format, "by a file specimen")?;
-                at.one_of("format", &format, &["csv", "lammps"])?;
-                if path.is_empty() {
-                    return Err(at.err("path", "out of range: empty"));
-                }
-                at.positive("density", s.density)?;
-                if format == "lammps" {
-                    at.forbid("density", &s.density, "a LAMMPS file carries its densities")?;
-                }
-                for (k, given) in packing_keys {
-                    if given {
-                        return Err(
-                            at.err(k, "inconsistent: a file specimen is read, not generated")
-                        );
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// `[domain]` (and a cell's `[control]`, `[calibration]`); returns the domain's kind.
-    fn validate_domain(&self, d: usize) -> Result<&str> {
-        let s = &self.specimen;
-        // Domain.
-        let dm = &self.domain;
-        let at = self.at("domain", 0);
-        let kind = dm.kind.as_deref().unwrap_or("bounded");
-        at.one_of(
-            "kind",
-            kind,
-            &["bounded", "periodic-x", "periodic-xy", "periodic-cell"],
-        )?;
-        at.positive("width", dm.width)?;
-        at.positive("width_y", dm.width_y)?;
-        match kind {
-            "bounded" => {
-                at.forbid("width", &dm.width, "a bounded domain has no period")?;
-                at.forbid("width_y", &dm.width_y, "a bounded domain has no period")?;
-            }
-            "periodic-x" => {
-                at.require("width", &dm.width, "by a periodic domain")?;
-                at.forbid("width_y", &dm.width_y, "periodic-x has one period")?;
-            }
-            "periodic-cell" => {
-                let why = "a periodic cell's periods are its packing's";
-                at.forbid("width", &dm.width, why)?;
-                at.forbid("width_y", &dm.width_y, why)?;
-                if s.generator != "packing" {
-                    return Err(self.at("specimen", 0).err(
-                        "generator",
-                        "inconsistent: a periodic cell is generated as a periodic packing (generator = \"packing\")",
-                    ));
-                }
-            }
-            _ => {
-                if d != 3 {
-                    return Err(at.err("kind", "inconsistent: periodic-xy needs dimension = 3"));
-                }
-                at.require("width", &dm.width, "by a periodic domain")?;
-                at.require("width_y", &dm.width_y, "by periodic-xy")?;
-            }
+    /// `[domain]` (and a cell's `[control]`, `[calibration]`) and `[specimen]`, read by
+    /// the registry; returns the domain's kind.
+    fn validate_domain(&self, d: usize) -> Result<&'static str> {
+        self.specimen_source()?;
+        let kind = match self.domain_kind()?.0 {
+            DomainKind::Bounded => "bounded",
+            DomainKind::PeriodicX(_) => "periodic-x",
+            DomainKind::PeriodicXY(..) => "periodic-xy",
+            DomainKind::PeriodicCell => "periodic-cell",
+        };
+        if kind == "periodic-cell" && self.specimen.generator != "packing" {
+            return Err(self.at("specimen", 0).err(
+                "generator",
+                "inconsistent: a periodic cell is generated as a periodic packing (generator = \"packing\")",
+            ));
         }
         self.validate_cell(kind == "periodic-cell", d)?;
         Ok(kind)
@@ -1002,24 +879,32 @@ impl SceneFile {
             },
             self.hash()
         )];
-        let s = &self.specimen;
-        out.push(match s.generator.as_str() {
-            "paper" => "specimen: the paper's 1056-disk specimen".into(),
-            "packing" => format!(
-                "specimen: disordered packing of {} particles at phi = {}",
-                s.n.unwrap_or(0),
-                s.phi.unwrap_or(0.0)
-            ),
-            _ => format!(
-                "specimen: {} file {}",
-                s.format.as_deref().unwrap_or(""),
-                s.path.as_deref().unwrap_or("")
-            ),
-        });
-        out.push(format!(
-            "domain: {}",
-            self.domain.kind.as_deref().unwrap_or("bounded")
-        ));
+        match self.specimen_source() {
+            Ok((src, a)) => {
+                let what = match src {
+                    SpecimenSource::Paper => "the paper's 1056-disk specimen".to_string(),
+                    SpecimenSource::Packing(p) => {
+                        format!("disordered packing of {} particles at phi = {}", p.n, p.phi)
+                    }
+                    SpecimenSource::File { path, format, .. } => format!("{format} file {path}"),
+                };
+                out.push(format!("specimen: {what}"));
+                if !a.resolved().is_empty() {
+                    out.push(resolved_line("specimen", &self.specimen.generator, &a));
+                }
+            }
+            Err(e) => out.push(format!("specimen: {e}")),
+        }
+        let domain = self.domain.kind.as_deref().unwrap_or("bounded");
+        match self.domain_kind() {
+            Ok((_, a)) => {
+                out.push(format!("domain: {domain}"));
+                if !a.resolved().is_empty() {
+                    out.push(resolved_line("domain", domain, &a));
+                }
+            }
+            Err(e) => out.push(format!("domain: {e}")),
+        }
         let d = self.dimension as usize;
         let it = match (&self.experiment, d) {
             (Some(_), _) => self.series_integrator(d).map(|r| r.1),
@@ -1247,24 +1132,6 @@ impl SceneFile {
         Ok(())
     }
 
-    /// The packing parameters of a `"packing"` specimen (defaults where not given).
-    fn packing_params(&self) -> PackingParams {
-        let s = &self.specimen;
-        let d = PackingParams::default();
-        PackingParams {
-            n: s.n.unwrap_or(d.n),
-            phi: s.phi.unwrap_or(d.phi),
-            seed: s.seed.unwrap_or(d.seed),
-            a: s.a.unwrap_or(d.a),
-            rho: s.rho.unwrap_or(d.rho),
-            polydispersity: s.polydispersity.unwrap_or(d.polydispersity),
-            bond_gap: s.bond_gap.unwrap_or(d.bond_gap),
-            aspect: s.aspect.unwrap_or(d.aspect),
-            stages: s.stages.unwrap_or(d.stages),
-            sweeps: s.sweeps.unwrap_or(d.sweeps),
-        }
-    }
-
     /// The specimen the scene declares (`[specimen]`), in dimension `S`: generated, or
     /// read from its file relative to `base` (the scene's folder). The Python bindings'
     /// `specimen()` calls this with the same keys.
@@ -1272,36 +1139,42 @@ impl SceneFile {
     /// Errors: those of the generator or importer; [`Error::UnsupportedEffect`] when `S` is
     /// not the scene's dimension.
     pub fn specimen<S: Space>(&self, base: &std::path::Path) -> Result<Specimen<S>> {
-        let s = &self.specimen;
-        match s.generator.as_str() {
-            "paper" => {
-                let spec = crate::scene::paper_specimen()?;
-                downcast_specimen::<S>(spec)
-            }
-            "packing" => {
-                let p = self.packing_params();
+        match self.specimen_source()?.0 {
+            SpecimenSource::Paper => downcast_specimen::<S>(crate::scene::paper_specimen()?),
+            SpecimenSource::Packing(p) => {
                 if S::DIM == 2 {
                     downcast_specimen::<S>(crate::scene::disordered_packing(&p)?)
                 } else {
                     downcast_specimen::<S>(crate::scene::sphere_packing(&p)?)
                 }
             }
-            _ => {
-                let path = base.join(s.path.as_deref().unwrap_or(""));
-                let imported = match s.format.as_deref() {
-                    Some("csv") => crate::import::read_csv_file::<S>(
-                        &path,
-                        crate::import::CsvOptions {
-                            density: s.density.unwrap_or(crate::snow::ICE_DENSITY),
-                        },
-                    )?,
-                    _ => crate::import::read_lammps_data_file::<S>(
-                        &path,
-                        crate::import::LammpsMass::FromDensity,
-                    )?,
+            SpecimenSource::File {
+                path,
+                format,
+                density,
+            } => {
+                let path = base.join(path);
+                let imported = if format == "csv" {
+                    let density = density.unwrap_or(crate::snow::ICE_DENSITY);
+                    let options = crate::import::CsvOptions { density };
+                    crate::import::read_csv_file::<S>(&path, options)?
+                } else {
+                    let mass = crate::import::LammpsMass::FromDensity;
+                    crate::import::read_lammps_data_file::<S>(&path, mass)?
                 };
                 imported.specimen()
             }
+        }
+    }
+
+    /// The packing of a periodic cell's `[specimen]` (a `"packing"`: validated).
+    fn packing_params(&self) -> Result<PackingParams> {
+        match self.specimen_source()?.0 {
+            SpecimenSource::Packing(p) => Ok(p),
+            _ => Err(self.at("specimen", 0).err(
+                "generator",
+                "inconsistent: a periodic cell is generated as a periodic packing",
+            )),
         }
     }
 
@@ -1397,7 +1270,7 @@ impl SceneFile {
         let integrator = self.build_integrator::<S>()?.0;
         if let Some(control) = &self.control {
             // A periodic cell: a periodic packing under its macroscopic control.
-            let asm = periodic_assembly::<S>(&self.packing_params())?;
+            let asm = periodic_assembly::<S>(&self.packing_params()?)?;
             let mut b = Simulation::periodic(asm)
                 .control(macro_control::<S>(control))
                 .rule(rule)
@@ -1409,14 +1282,8 @@ impl SceneFile {
             return b.build();
         }
         let spec = self.specimen::<S>(base)?;
-        let domain = match self.domain.kind.as_deref().unwrap_or("bounded") {
-            "bounded" => crate::Domain::Bounded,
-            "periodic-x" => crate::Domain::periodic_along_x(self.domain.width.unwrap_or(0.0))?,
-            _ => crate::Domain::PeriodicXY {
-                width_x: self.domain.width.unwrap_or(0.0),
-                width_y: self.domain.width_y.unwrap_or(0.0),
-            },
-        };
+        // A periodic cell returned above: this is a bounded or laterally periodic domain.
+        let domain = self.domain_kind()?.0.domain::<S>()?.unwrap_or_default();
         let mut b = Simulation::builder(spec.particles.clone())
             .domain(domain)
             .contacts(spec.bonds.clone())
