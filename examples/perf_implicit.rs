@@ -10,6 +10,13 @@
 //! eight passes on `T` threads, default 1 and 2), the floor under an iteration of conjugate
 //! gradients, which streams its matrix once per product.
 //!
+//! `cargo run --release --example perf_implicit -- export DIR [N ...] [paper]`: writes the
+//! damping system of the second inertia-free step (the first after one step of settling)
+//! of each sphere packing of the 3D mode below, raw law, platens as unknowns, to
+//! `DIR/spheres-N/` as Matrix Market files (`InertiaFree::with_system_export`), and with
+//! `paper` that of the 2D paper specimen (strain steps of 1e-3 in tension) to
+//! `DIR/paper-2d/`, for `tools/amg_anchor.py` to solve with pyamg.
+//!
 //! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T] [steps=K]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
@@ -208,8 +215,69 @@ fn bandwidth(args: &[String]) {
     }
 }
 
+/// Two inertia-free steps of `spec` in uniaxial stress `stress` between platens, strain
+/// steps `de`, raw law, the second step's system written to `dir/name`.
+fn export_one<S: viscodem::Space>(
+    dir: &std::path::Path,
+    spec: viscodem::scene::Specimen<S>,
+    name: &str,
+    stress: f64,
+    de: f64,
+) -> viscodem::Result<()> {
+    use viscodem::experiment::LawChoice;
+    use viscodem::loading::{Transmission, UniaxialStress};
+    let t = Instant::now();
+    let integ = InertiaFree::new(StepControl::Strain(de))?.with_system_export(dir.join(name), 2)?;
+    let mut sim = Simulation::builder(spec.particles)
+        .rule(ContactRule::default())
+        .contacts(spec.bonds)
+        .law_boxed(LawChoice::Raw.build_in(1.0)?)
+        .integrator(integ)
+        .loading(UniaxialStress::new(stress, Transmission::Platens)?)
+        .build()?;
+    sim.step()?;
+    sim.step()?;
+    let s = sim.solver_stats().expect("implicit");
+    println!(
+        "{name}: {} unknowns, {} stored entries, written in {:.1} s",
+        s.unknowns,
+        s.nonzeros,
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The export mode (module docs).
+fn export(args: &[String]) -> viscodem::Result<()> {
+    use viscodem::scene::{sphere_packing, PackingParams};
+    let dir = std::path::PathBuf::from(args.first().map_or("target/anchor", String::as_str));
+    if args.iter().any(|a| a == "paper") {
+        export_one(
+            &dir,
+            viscodem::scene::paper_specimen()?,
+            "paper-2d",
+            1e-4,
+            1e-3,
+        )?;
+    }
+    for n in args.iter().skip(1).filter_map(|a| a.parse().ok()) {
+        let spec = sphere_packing(&PackingParams {
+            n,
+            phi: 0.66,
+            stages: 10,
+            sweeps: 100,
+            ..PackingParams::default()
+        })?;
+        export_one(&dir, spec, &format!("spheres-{n}"), -1e-4, 5e-3)?;
+    }
+    Ok(())
+}
+
 fn main() -> viscodem::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("export") {
+        return export(&args[1..]);
+    }
     if args.first().map(String::as_str) == Some("3d") {
         return main_3d(&args[1..]);
     }

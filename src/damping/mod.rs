@@ -35,6 +35,7 @@
 
 mod amg;
 mod level;
+pub mod market;
 pub(crate) mod ordering;
 mod pcg;
 mod system;
@@ -74,6 +75,26 @@ impl DofMap {
     #[inline]
     pub fn get(&self, i: usize, p: usize) -> Dof {
         self.dof[self.comps * i + p]
+    }
+
+    /// The block of every unknown for block Jacobi: `2 i` for the translations of
+    /// particle `i`, `2 i + 1` for its spin, `u64::MAX - u` for an unknown `u` shared by a
+    /// group (alone in its block).
+    pub fn blocks(&self) -> Vec<u64> {
+        let mut block = vec![0u64; self.ndof];
+        for p in 0..self.dof.len() / self.comps.max(1) {
+            for c in 0..self.comps {
+                if let Dof::Free(d) = self.get(p, c) {
+                    let d = d as usize;
+                    block[d] = if self.share[d] == 1 {
+                        2 * p as u64 + u64::from(c >= self.dim)
+                    } else {
+                        u64::MAX - d as u64
+                    };
+                }
+            }
+        }
+        block
     }
 
     /// Fills `mass` and `share` from the per-particle masses and (with spins) moments of

@@ -218,19 +218,7 @@ impl SparseSystem {
             let (fwd, _) = dof_ordering(dofs, pairs, positions);
             // Preconditioner blocks: a particle's translations, its spins, each shared
             // (platen) unknown alone.
-            let mut block = vec![0u64; nd];
-            for p in 0..dofs.dof.len() / dofs.comps.max(1) {
-                for c in 0..dofs.comps {
-                    if let Dof::Free(d) = dofs.get(p, c) {
-                        let d = d as usize;
-                        block[d] = if dofs.share[d] == 1 {
-                            2 * p as u64 + u64::from(c >= dofs.dim)
-                        } else {
-                            u64::MAX - d as u64
-                        };
-                    }
-                }
-            }
+            let block = dofs.blocks();
             let op =
                 super::pcg::CgOperator::new(symbolic.col_ptr(), symbolic.row_idx(), &fwd, &block);
             self.mg = self.multigrid.then(|| {
@@ -618,6 +606,13 @@ impl SparseSystem {
     /// Sets the iterative solver's starting guess.
     pub fn set_warm(&mut self, warm: Vec<f64>) {
         self.warm = warm;
+    }
+
+    /// The assembled lower triangle in compressed columns `(col_ptr, row_idx, values)`,
+    /// once a pattern is built.
+    pub fn lower(&self) -> Option<(&[usize], &[usize], &[f64])> {
+        let sym = self.symbolic.as_ref()?;
+        Some((sym.col_ptr(), sym.row_idx(), &self.values))
     }
 
     /// Solves the assembled system for one right-hand side in place: with factor reuse

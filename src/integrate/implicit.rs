@@ -52,6 +52,10 @@ struct DampingSolver {
     load_rot: Vec<f64>,
     /// Dissipation of the dashpots at the last step's velocities (W per unit thickness).
     dissipation: f64,
+    /// Solves so far, and where to write the system of one of them
+    /// ([`InertiaFree::with_system_export`]).
+    solves: u64,
+    export: Option<(std::path::PathBuf, u64)>,
 }
 
 /// The per-dimension buffers of [`DampingSolver::finish`].
@@ -433,8 +437,24 @@ impl DampingSolver {
         }
     }
 
+    /// Writes the system of solve number `solve` to `dir` (`with_system_export`).
+    fn export_at(&mut self, dir: std::path::PathBuf, solve: u64) -> Result<()> {
+        crate::error::at_least_one("exported solve (1 = the first)", solve as usize)?;
+        self.export = Some((dir, solve));
+        Ok(())
+    }
+
     /// Solves the assembled system (factor reuse where enabled); the solution is in `rhs`.
-    fn solve(&mut self) -> Result<()> {
+    /// The solve [`InertiaFree::with_system_export`] names first writes its system, its
+    /// right-hand side and the rigid modes at positions `x` ([`crate::damping::market`]).
+    fn solve<S: Space>(&mut self, x: &[S::Vector]) -> Result<()> {
+        self.solves += 1;
+        if let Some((dir, _)) = self.export.as_ref().filter(|e| e.1 == self.solves) {
+            let lower = self.sys.lower().ok_or(Error::NotFactorised {
+                what: "system export before the pattern is built",
+            })?;
+            crate::damping::market::write_system::<S>(dir, lower, &self.rhs, &self.dofs, x)?;
+        }
         self.sys.solve(&mut self.rhs)
     }
 
@@ -699,7 +719,7 @@ impl<S: Space> Integrator<S> for BackwardEuler {
         self.solver.prepare(&sys)?;
         let s = 1.0 / self.dt;
         self.solver.assemble(&sys, s);
-        self.solver.solve()?;
+        self.solver.solve::<S>(sys.x)?;
         self.solver.finish(sys, self.dt, s)
     }
 }
@@ -834,6 +854,23 @@ impl InertiaFree {
     /// triangular solve and one product with `C`) replace a numeric factorisation.
     pub fn with_factor_reuse(mut self, tol: f64) -> Result<Self> {
         self.solver.sys.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
+        Ok(self)
+    }
+
+    /// Writes the damping system of solve number `solve` (1 = the first step's) to `dir`
+    /// as Matrix Market files, `system.mtx`, `rhs.mtx` and `modes.mtx` (the matrix's lower
+    /// triangle, the right-hand side and the assembly's rigid-body motions as unknowns:
+    /// [`crate::damping::market`]), just before it is solved, so that an outside solver
+    /// can be measured on the very systems the crate solves. The step then goes on as
+    /// usual; a write that fails ends the step with [`Error::Io`] naming the path.
+    ///
+    /// Errors: `solve` 0 ([`Error::InvalidCount`]).
+    pub fn with_system_export(
+        mut self,
+        dir: impl Into<std::path::PathBuf>,
+        solve: u64,
+    ) -> Result<Self> {
+        self.solver.export_at(dir.into(), solve)?;
         Ok(self)
     }
 
@@ -1048,7 +1085,7 @@ impl<S: Space> Integrator<S> for InertiaFree {
                 });
             }
         }
-        s.solve()?;
+        s.solve::<S>(sys.x)?;
         // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns
         // (the diagonal now holds `(1 + eps) C_dd`; unknowns without contact are at rest).
         let reg = self.eps / (1.0 + self.eps);
