@@ -5,6 +5,7 @@ pyamg's smoothed aggregation, for an outside anchor of the iteration counts.
     python3 -m venv target/anchor-venv
     target/anchor-venv/bin/pip install pyamg scipy numpy
     target/anchor-venv/bin/python tools/amg_anchor.py target/anchor/*
+    target/anchor-venv/bin/python tools/amg_anchor.py --hold-platens target/anchor/*
 
 For each folder (system.mtx, rhs.mtx, modes.mtx: crate::damping::market) it prints the
 unknowns and, to the relative residual 1e-8 from a zero start, the iterations and times
@@ -13,7 +14,9 @@ block Jacobi (a particle's translations, its spins, each shared unknown alone:
 blocks.mtx), and pyamg's smoothed
 aggregation as a CG preconditioner with the rigid modes as B (Jacobi-smoothed
 prolongator, energy-minimising prolongator, unsmoothed) and with the constant vector
-only. Outside the crate's build: nothing here is compiled or run by cargo.
+only. `--hold-platens` first removes the unknowns shared by a group (the rigid platens'
+axial velocities) as if the platens were held, the easier system of the issue's first
+table. Outside the crate's build: nothing here is compiled or run by cargo.
 """
 import sys
 import time
@@ -54,8 +57,26 @@ def block_jacobi(A, blocks):
     return spla.aslinearoperator(P)
 
 
+def particles(path):
+    """The particle count N that blocks.mtx's comment names."""
+    for line in open(path):
+        if line.startswith("%") and "particles" in line:
+            return int(line.split()[-1])
+    raise ValueError(f"{path}: no particle count")
+
+
+def without_shared(A, b, B, blocks, n):
+    """The system with the unknowns shared by a group (the rigid platens' axial
+    velocities: blocks >= 2 N) held at zero, and the rigid modes restricted to the rest."""
+    keep = np.flatnonzero(blocks < 2 * n)
+    A = A.tocsr()[keep][:, keep]
+    return A, b[keep], B[keep], blocks[keep]
+
+
 def main(folders):
     import pyamg
+    drop = "--hold-platens" in folders
+    folders = [f for f in folders if f != "--hold-platens"]
     print(f"pyamg {pyamg.__version__}, scipy {scipy.__version__}, tolerance {TOL:g}")
     print(f"{'system':>16} {'unknowns':>9} {'method':>34} {'iters':>6} {'setup s':>8} {'solve s':>8} {'op cx':>6}")
     for d in folders:
@@ -63,6 +84,10 @@ def main(folders):
         b = np.asarray(scipy.io.mmread(f"{d}/rhs.mtx")).ravel()
         B = np.asarray(scipy.io.mmread(f"{d}/modes.mtx"))
         name = d.rstrip("/").split("/")[-1]
+        blocks = np.asarray(scipy.io.mmread(f"{d}/blocks.mtx")).ravel()
+        if drop:
+            A, b, B, blocks = without_shared(A, b, B, blocks, particles(f"{d}/blocks.mtx"))
+            name += " held"
         n = A.shape[0]
 
         def row(method, iters, setup, solve, cx=""):
@@ -74,7 +99,6 @@ def main(folders):
         it, _ = cg(A, b, M)
         row("CG, point Jacobi", it, s, time.perf_counter() - t)
         t = time.perf_counter()
-        blocks = np.asarray(scipy.io.mmread(f"{d}/blocks.mtx")).ravel()
         M = block_jacobi(A, blocks)
         s = time.perf_counter() - t
         t = time.perf_counter()

@@ -17,7 +17,8 @@
 //! - `blocks.mtx`: the block of each unknown for a block-Jacobi preconditioner as the
 //!   crate's iterative solver forms it, `array integer general`, `n x 1`: `2 i` for the
 //!   translations of particle `i`, `2 i + 1` for its spin, `2 N + u` for an unknown `u`
-//!   shared by a group (alone in its block).
+//!   shared by a group (alone in its block); its comment line ends with the particle
+//!   count `N`.
 //!
 //! Values are written with 17 significant digits, so the files read back to the bits.
 
@@ -70,7 +71,11 @@ pub(crate) fn write_system<S: Space>(
     });
     let mut text = String::with_capacity(12 * n + 96);
     text.push_str("%%MatrixMarket matrix array integer general\n");
-    text.push_str("% viscodem block of each unknown (block Jacobi)\n");
+    let _ = writeln!(
+        text,
+        "% viscodem block of each unknown (block Jacobi), particles {}",
+        x.len()
+    );
     let _ = writeln!(text, "{n} 1");
     for b in blocks {
         let _ = writeln!(text, "{b}");
