@@ -392,16 +392,7 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
         bonds.last().map_or(1, |b| b.2),
     )?;
     atoms.sort_by_key(|a| a.0);
-    let mut index = std::collections::HashMap::with_capacity(atoms.len());
-    for (i, a) in atoms.iter().enumerate() {
-        if index.insert(a.0, i).is_some() {
-            return Err(parse_err(
-                KIND,
-                a.4,
-                format!("atom id {} appears twice", a.0),
-            ));
-        }
-    }
+    let index = id_index(atoms.iter().map(|a| (a.0, a.4)))?;
     let n = atoms.len();
     let mut v = vec![S::Vector::ZERO; n];
     for (id, u, line) in velocities {
@@ -444,6 +435,21 @@ pub fn read_lammps_data<S: Space>(text: &str, mass: LammpsMass) -> Result<Import
         ids,
         bounds: Some(bounds),
     })
+}
+
+/// Each atom id's position among `(id, line)` in order; an id given twice is refused at
+/// its line.
+fn id_index(
+    ids: impl ExactSizeIterator<Item = (u64, usize)>,
+) -> Result<std::collections::HashMap<u64, usize>> {
+    let mut index = std::collections::HashMap::with_capacity(ids.len());
+    for (i, (id, line)) in ids.enumerate() {
+        if index.insert(id, i).is_some() {
+            let message = format!("atom id {id} appears twice");
+            return Err(parse_err("LAMMPS data", line, message));
+        }
+    }
+    Ok(index)
 }
 
 /// A LAMMPS data section's header line: the sections read (`Atoms` of style `sphere`,
