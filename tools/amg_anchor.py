@@ -14,9 +14,9 @@ block Jacobi (a particle's translations, its spins, each shared unknown alone:
 blocks.mtx), and pyamg's smoothed
 aggregation as a CG preconditioner with the rigid modes as B (Jacobi-smoothed
 prolongator, energy-minimising prolongator, unsmoothed) and with the constant vector
-only. `--hold-platens` first removes the unknowns shared by a group (the rigid platens'
-axial velocities) as if the platens were held, the easier system of the issue's first
-table. Outside the crate's build: nothing here is compiled or run by cargo.
+only. `--hold-platens` first prescribes the unknowns shared by a group (the rigid
+platens' axial velocities, moving apart at unit speed) instead of solving for them, the
+easier system of the issue's first table. Outside the crate's build: nothing here is compiled or run by cargo.
 """
 import sys
 import time
@@ -67,10 +67,15 @@ def particles(path):
 
 def without_shared(A, b, B, blocks, n):
     """The system with the unknowns shared by a group (the rigid platens' axial
-    velocities: blocks >= 2 N) held at zero, and the rigid modes restricted to the rest."""
+    velocities: blocks >= 2 N) prescribed instead of solved for, the platens moving apart
+    at unit speed (their velocities +-1 moved to the right-hand side: the load reaches the
+    particles through them), and the rigid modes restricted to the rest."""
     keep = np.flatnonzero(blocks < 2 * n)
-    A = A.tocsr()[keep][:, keep]
-    return A, b[keep], B[keep], blocks[keep]
+    shared = np.flatnonzero(blocks >= 2 * n)
+    A = A.tocsr()
+    s = np.array([(-1.0) ** k for k in range(len(shared))])
+    rhs = b[keep] - A[keep][:, shared] @ s
+    return A[keep][:, keep], rhs, B[keep], blocks[keep]
 
 
 def main(folders):
