@@ -13,8 +13,9 @@ unknowns and, to the relative residual 1e-8 from a zero start, the iterations an
 block Jacobi (a particle's translations, its spins, each shared unknown alone:
 blocks.mtx), and pyamg's smoothed
 aggregation as a CG preconditioner with the rigid modes as B (Jacobi-smoothed
-prolongator, energy-minimising prolongator, unsmoothed) and with the constant vector
-only. `--hold-platens` first prescribes the unknowns shared by a group (the rigid
+prolongator, energy-minimising prolongator, unsmoothed), with the constant vector
+only, and two tuned variants (two symmetric block Gauss-Seidel sweeps, and with them a
+strength threshold of 0.02). `--hold-platens` first prescribes the unknowns shared by a group (the rigid
 platens' axial velocities, moving apart at unit speed) instead of solving for them, the
 easier system of the issue's first table. Outside the crate's build: nothing here is compiled or run by cargo.
 """
@@ -109,13 +110,18 @@ def main(folders):
         t = time.perf_counter()
         it, _ = cg(A, b, M)
         row("CG, block Jacobi", it, s, time.perf_counter() - t)
+        gs2 = ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 2})
         variants = [
             ("SA rigid modes, Jacobi-smoothed P", dict(B=B, smooth="jacobi")),
             ("SA rigid modes, energy-min P", dict(B=B, smooth="energy")),
             ("SA rigid modes, unsmoothed P", dict(B=B, smooth=None)),
             ("SA constants only", dict(B=None, smooth="jacobi")),
+            ("SA energy-min P, 2 GS sweeps", dict(B=B, smooth="energy", presmoother=gs2, postsmoother=gs2)),
+            ("SA energy-min P, theta .02, 2 sweeps", dict(B=B, smooth="energy", presmoother=gs2, postsmoother=gs2,
+                                                          strength=("symmetric", {"theta": 0.02}))),
         ]
         for label, kw in variants:
+            kw = dict(kw, B=None if kw["B"] is None else kw["B"].copy())  # pyamg may change B
             t = time.perf_counter()
             ml = pyamg.smoothed_aggregation_solver(A, max_coarse=500, **kw)
             s = time.perf_counter() - t
