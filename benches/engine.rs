@@ -1,5 +1,6 @@
 //! Engine benchmarks: explicit step against N, contact geometry and neighbour search,
-//! psi/gamma estimate, law evaluation raw vs corrected, implicit steps against N.
+//! psi/gamma estimate, law evaluation raw vs corrected, implicit steps against N, the 3D
+//! iterative solvers at two sizes.
 //! `cargo bench --bench engine` (under `cargo test` each runs once, as a smoke test).
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
@@ -138,11 +139,58 @@ fn implicit_step(c: &mut Criterion) {
     g.finish();
 }
 
+/// The iterative solvers of the 3D inertia-free step at two sizes: disordered sphere
+/// packings (`phi = 0.66`, as `perf_implicit -- 3d` builds them) in compression between
+/// rigid platens, strain steps of `5e-3`, raw law, to the relative residual `1e-8`, by
+/// block-Jacobi and by multigrid-preconditioned conjugate gradients, each step warm-started
+/// from the last (docs/performance.md, "An outside anchor", has the iteration counts).
+fn implicit_solver_3d(c: &mut Criterion) {
+    use viscodem::experiment::LawChoice;
+    use viscodem::loading::{Transmission, UniaxialStress};
+    use viscodem::scene::{sphere_packing, PackingParams};
+    let mut g = c.benchmark_group("inertia_free_step_3d");
+    g.sample_size(10);
+    for n in [4_000usize, 30_000] {
+        let spec = sphere_packing(&PackingParams {
+            n,
+            phi: 0.66,
+            stages: 10,
+            sweeps: 100,
+            ..PackingParams::default()
+        })
+        .unwrap();
+        for (name, multigrid) in [("block_jacobi_cg", false), ("multigrid_cg", true)] {
+            let integ = InertiaFree::new(StepControl::Strain(5e-3)).unwrap();
+            let integ = if multigrid {
+                integ.with_multigrid_solver(1e-8, 100_000)
+            } else {
+                integ.with_iterative_solver(1e-8, 100_000)
+            }
+            .unwrap();
+            let mut sim = Simulation::builder(spec.particles.clone())
+                .rule(ContactRule::default())
+                .contacts(spec.bonds.clone())
+                .law_boxed(LawChoice::Raw.build_in(1.0).unwrap())
+                .integrator(integ)
+                .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+                .build()
+                .unwrap();
+            sim.step().unwrap(); // the pattern outside the timing
+            g.throughput(Throughput::Elements(n as u64));
+            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| sim.step().unwrap())
+            });
+        }
+    }
+    g.finish();
+}
+
 criterion_group!(
     benches,
     explicit_step,
     contacts,
     fabric_and_laws,
-    implicit_step
+    implicit_step,
+    implicit_solver_3d
 );
 criterion_main!(benches);
