@@ -499,7 +499,7 @@ mod serde_impl {
     serde_via!(impl[S: Space] Gravity<S>, via GravityFields<S::Vector>,
         where [S::Vector: Serialize + DeserializeOwned],
         |l| GravityFields { g: l.g },
-        |f| Ok(Self { g: finite_vec("gravity (m/s^2)", f.g)? }));
+        |f| Gravity::new(f.g));
 
     /// A group by its name (`"free"`, `"bottom"`, `"top"`).
     fn group(name: &str) -> Result<Group> {
@@ -509,20 +509,16 @@ mod serde_impl {
         })
     }
 
-    /// A group's vector (its velocity, m/s, or its force, N).
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
-    struct GroupFields<V> {
+    struct VelocityFields<V> {
         group: String,
         velocity: V,
     }
-    serde_via!(impl[S: Space] GroupVelocity<S>, via GroupFields<S::Vector>,
-    where [S::Vector: Serialize + DeserializeOwned],
-    |l| GroupFields { group: l.group.name().to_string(), velocity: l.velocity },
-    |f| Ok(Self {
-        group: group(&f.group)?,
-        velocity: finite_vec("group velocity (m/s)", f.velocity)?,
-    }));
+    serde_via!(impl[S: Space] GroupVelocity<S>, via VelocityFields<S::Vector>,
+        where [S::Vector: Serialize + DeserializeOwned],
+        |l| VelocityFields { group: l.group.name().to_string(), velocity: l.velocity },
+        |f| GroupVelocity::new(group(&f.group)?, f.velocity));
 
     #[derive(Serialize, Deserialize)]
     #[serde(deny_unknown_fields)]
@@ -531,11 +527,7 @@ mod serde_impl {
         force: V,
     }
     serde_via!(impl[S: Space] GroupForce<S>, via ForceFields<S::Vector>,
-    where [S::Vector: Serialize + DeserializeOwned],
-    |l| ForceFields { group: l.group.name().to_string(), force: l.force },
-    |f| Ok(Self {
-        group: group(&f.group)?,
-        force: finite_vec("group force (N)", f.force)?,
-        members: None,
-    }));
+        where [S::Vector: Serialize + DeserializeOwned],
+        |l| ForceFields { group: l.group.name().to_string(), force: l.force },
+        |f| GroupForce::new(group(&f.group)?, f.force));
 }

@@ -337,6 +337,9 @@ pub const LOADINGS: &[Entry] = &[
     },
 ];
 
+/// The packing generator's defaults ([`crate::scene::PackingParams::DEFAULT`]).
+const PACKING: crate::scene::PackingParams = crate::scene::PackingParams::DEFAULT;
+
 /// The specimen generators (`[specimen] generator`, Python `specimen(generator, ...)`).
 pub const SPECIMENS: &[Entry] = &[
     Entry {
@@ -352,14 +355,14 @@ pub const SPECIMENS: &[Entry] = &[
         params: &[
             p("n", "", Default::Required, Range::AtLeast(16), "number of particles"),
             p("phi", "", Default::Required, Range::Fraction, "nominal packing fraction (overlaps counted twice), in (0.5, 1)"),
-            p("seed", "", Default::Count(1), Range::AtLeast(0), "random seed"),
-            p("a", "m", Default::Number(0.5), Range::Positive, "mean radius"),
-            p("rho", "kg/m^3", Default::Number(1.0 / (std::f64::consts::PI * 0.25)), Range::Positive, "material density (per unit thickness in 2D)"),
-            p("polydispersity", "", Default::Number(0.15), Range::Finite, "radii uniform in `a (1 +- polydispersity)`, in [0, 0.9)"),
-            p("bond_gap", "", Default::Number(0.05), Range::Finite, "pairs within `(a_i + a_j)(1 + bond_gap)` bonded initially, in [0, 0.5)"),
-            p("aspect", "", Default::Number(1.0), Range::Positive, "box width / height"),
-            p("stages", "", Default::Count(40), Range::AtLeast(1), "compression stages"),
-            p("sweeps", "", Default::Count(400), Range::AtLeast(1), "relaxation sweeps per stage"),
+            p("seed", "", Default::Count(PACKING.seed), Range::AtLeast(0), "random seed"),
+            p("a", "m", Default::Number(PACKING.a), Range::Positive, "mean radius"),
+            p("rho", "kg/m^3", Default::Number(PACKING.rho), Range::Positive, "material density (per unit thickness in 2D)"),
+            p("polydispersity", "", Default::Number(PACKING.polydispersity), Range::Finite, "radii uniform in `a (1 +- polydispersity)`, in [0, 0.9)"),
+            p("bond_gap", "", Default::Number(PACKING.bond_gap), Range::Finite, "pairs within `(a_i + a_j)(1 + bond_gap)` bonded initially, in [0, 0.5)"),
+            p("aspect", "", Default::Number(PACKING.aspect), Range::Positive, "box width / height"),
+            p("stages", "", Default::Count(PACKING.stages as u64), Range::AtLeast(1), "compression stages"),
+            p("sweeps", "", Default::Count(PACKING.sweeps as u64), Range::AtLeast(1), "relaxation sweeps per stage"),
         ],
     },
     Entry {

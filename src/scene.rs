@@ -284,22 +284,28 @@ pub struct PackingParams {
     pub bond_gap: f64,
 }
 
-impl Default for PackingParams {
+impl PackingParams {
     /// The paper specimen's parameters: 1056 disks, `a = 0.5`, mass of a mean disk 1,
-    /// square box, `phi = 0.92`, 15 % size spread, seed 1.
+    /// square box, `phi = 0.92`, 15 % size spread, seed 1 ([`Default`]; the registry's
+    /// defaults for a `"packing"` specimen's keys are read from here).
+    pub const DEFAULT: Self = Self {
+        n: 1056,
+        a: 0.5,
+        rho: 1.0 / (std::f64::consts::PI * 0.25),
+        aspect: 1.0,
+        phi: 0.92,
+        seed: 1,
+        stages: 40,
+        sweeps: 400,
+        polydispersity: 0.15,
+        bond_gap: 0.05,
+    };
+}
+
+impl Default for PackingParams {
+    /// [`PackingParams::DEFAULT`].
     fn default() -> Self {
-        Self {
-            n: 1056,
-            a: 0.5,
-            rho: 1.0 / (std::f64::consts::PI * 0.25),
-            aspect: 1.0,
-            phi: 0.92,
-            seed: 1,
-            stages: 40,
-            sweeps: 400,
-            polydispersity: 0.15,
-            bond_gap: 0.05,
-        }
+        Self::DEFAULT
     }
 }
 

@@ -444,20 +444,21 @@ impl SceneFile {
     }
 
     /// A registry error at its key of `table`, with the key's line; the constructors'
-    /// own errors at the table's `kind`.
+    /// own errors at the key naming the table's entry.
     fn located(&self, table: &str, index: usize, e: Error) -> Error {
         let at = self.at(table, index);
         match e {
             Error::Argument { key, message } => at.err(&key, message),
             Error::Parse { .. } => e,
-            other => at.err(
-                if table == "specimen" {
-                    "generator"
-                } else {
-                    "kind"
-                },
-                format!("out of range: {other}"),
-            ),
+            other => {
+                // At the key that names the table's entry (`kind`, or a specimen's
+                // `generator`).
+                let tag = registry::FAMILIES.iter().find(|f| f.0 == table);
+                at.err(
+                    tag.map_or("kind", |f| f.1),
+                    format!("out of range: {other}"),
+                )
+            }
         }
     }
 

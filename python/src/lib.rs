@@ -341,21 +341,12 @@ fn observation<S: Space>(
     o: &viscodem::measure::Observation<S>,
 ) -> PyResult<Py<PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("time", o.time)?;
+    for (name, v) in OBSERVED.iter().zip(scalars(o)) {
+        d.set_item(*name, v)?;
+    }
+    // The counts as ints (in the same places).
     d.set_item("step", o.step)?;
-    d.set_item("height", o.height)?;
-    d.set_item("width", o.width)?;
-    d.set_item("area", o.area)?;
-    d.set_item("strain", o.strain)?;
-    d.set_item("strain_rate", o.strain_rate)?;
-    d.set_item("axial_stress", o.axial_stress)?;
-    d.set_item("eta_meas", o.eta_meas)?;
-    d.set_item("eta_affine", o.eta_affine)?;
-    d.set_item("lateral_ratio", o.lateral_ratio)?;
-    d.set_item("affine_lateral_ratio", o.affine_lateral_ratio)?;
-    d.set_item("coordination", o.coordination)?;
     d.set_item("rattlers", o.rattlers)?;
-    d.set_item("gamma", o.gamma)?;
     Ok(d.unbind())
 }
 
@@ -401,9 +392,9 @@ fn scalars<S: Space>(o: &viscodem::measure::Observation<S>) -> [f64; 15] {
 
 /// Columns as a dict of 1-D numpy arrays, `float64` where every field of a column is a
 /// number, else a list of str.
-fn columns_dict<'py>(
+fn columns_dict<'a, 'py>(
     py: Python<'py>,
-    columns: impl IntoIterator<Item = (String, Vec<String>)>,
+    columns: impl IntoIterator<Item = (&'a str, Vec<&'a str>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (name, fields) in columns {
@@ -877,10 +868,8 @@ fn run_scene(py: Python<'_>, scene: &Bound<'_, PyAny>, records: bool) -> PyResul
     if !records {
         return Ok(table.to_csv().into_pyobject(py)?.into_any().unbind());
     }
-    let columns = table.header().iter().enumerate().map(|(k, name)| {
-        let fields = table.column(k).map(str::to_string).collect();
-        (name.clone(), fields)
-    });
+    let columns = (table.header().iter().enumerate())
+        .map(|(k, name)| (name.as_str(), table.column(k).collect()));
     Ok(columns_dict(py, columns)?.into_any().unbind())
 }
 

@@ -63,7 +63,7 @@ pub(crate) fn write_system<S: Space>(
     // The solver's block ids, a shared unknown `u` (`u64::MAX - u` there) as `2 N + u`.
     let shared = 2 * x.len() as u64;
     let blocks = dofs.blocks().into_iter().map(|b| {
-        if b >= shared && b > u64::MAX / 2 {
+        if b >= shared {
             shared + (u64::MAX - b)
         } else {
             b
@@ -100,7 +100,7 @@ fn write(path: &Path, text: &str) -> Result<()> {
 }
 
 /// The rigid-body motions as unknowns, column-major `n x m` (module docs).
-pub(crate) fn rigid_modes<S: Space>(dofs: &DofMap, x: &[S::Vector], n: usize) -> Vec<f64> {
+fn rigid_modes<S: Space>(dofs: &DofMap, x: &[S::Vector], n: usize) -> Vec<f64> {
     let d = dofs.dim;
     let rotations = if d == 3 { 3 } else { 1 };
     let m = d + rotations;
