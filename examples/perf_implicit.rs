@@ -17,10 +17,10 @@
 //! `paper` that of the 2D paper specimen (strain steps of 1e-3 in tension) to
 //! `DIR/paper-2d/`, for `tools/amg_anchor.py` to solve with pyamg.
 //!
-//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T] [steps=K]`:
+//! `cargo run --release --example perf_implicit -- 3d [N ...] [direct | iterative | multigrid | reuse] [fcc] [threads=T] [steps=K] [strain=S]`:
 //! disordered sphere packings (`scene::sphere_packing`, `phi = 0.66`, 10 compression
 //! stages of 100 sweeps) in uniaxial compression between rigid platens, inertia-free steps
-//! of `5e-3` strain: the sparse Cholesky solver (symbolic analysis, then factorisation
+//! of `5e-3` strain (`strain=S` sets it): the sparse Cholesky solver (symbolic analysis, then factorisation
 //! and solve per step) and the block-Jacobi preconditioned conjugate gradients
 //! (`InertiaFree::with_iterative_solver(1e-8, ..)`, warm-started) and the same preconditioned
 //! by aggregation multigrid (`with_multigrid_solver`), and the factorisation reused as
@@ -55,6 +55,10 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
     let steps: Option<usize> = args
         .iter()
         .find_map(|a| a.strip_prefix("steps=").and_then(|t| t.parse().ok()));
+    let strain: f64 = args
+        .iter()
+        .find_map(|a| a.strip_prefix("strain=").and_then(|t| t.parse().ok()))
+        .unwrap_or(5e-3);
     // 0: Cholesky, 1: block-Jacobi CG, 2: multigrid CG, 3: Cholesky with factor reuse.
     let methods: Vec<u8> = {
         let m: Vec<u8> = [
@@ -106,7 +110,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
         eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
         for &method in &methods {
             let iterative = method == 1 || method == 2;
-            let mut integ = InertiaFree::new(StepControl::Strain(5e-3))?;
+            let mut integ = InertiaFree::new(StepControl::Strain(strain))?;
             integ = match method {
                 1 => integ.with_iterative_solver(1e-8, 100_000)?,
                 2 => integ.with_multigrid_solver(1e-8, 100_000)?,
@@ -160,6 +164,12 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
                     "          multigrid: {} levels, setup {:.3} s per step",
                     s.multigrid_levels,
                     (s.multigrid_setup_s - s1.multigrid_setup_s) / steps
+                );
+            }
+            if iterative {
+                println!(
+                    "          {:.1} MB streamed per iteration (estimate)",
+                    s.bytes_per_iteration as f64 / 1e6
                 );
             }
         }

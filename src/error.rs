@@ -271,6 +271,18 @@ pub enum Error {
         /// The relative residual asked for.
         tolerance: f64,
     },
+    /// A conjugate-gradient solve broke down: a curvature that must be positive for a
+    /// symmetric positive definite matrix and preconditioner was not (a preconditioner
+    /// that lost definiteness, or non-finite values); never a silently wrong velocity.
+    #[error("{what} broke down at iteration {iterations}: {cause}")]
+    SolverBreakdown {
+        /// Which solve.
+        what: &'static str,
+        /// Iterations spent.
+        iterations: usize,
+        /// What was not positive.
+        cause: &'static str,
+    },
     /// A solver method was called before the factorisation it needs (a defect of the
     /// caller's sequence of calls).
     #[error("{what} called before the system was factorised")]

@@ -1097,6 +1097,9 @@ fn iterative_solver_is_bitwise_identical_across_thread_counts() {
         let s = sim.solver_stats().unwrap();
         assert!(s.unknowns > 4096 && s.iterative_solves == 4, "{s:?}");
         assert_eq!(s.multigrid_levels >= 2, multigrid, "{s:?}");
+        // An iteration streams at least the matrix (about 100 bytes per unknown here);
+        // a V-cycle several times that.
+        assert!(s.bytes_per_iteration > 100 * s.unknowns, "{s:?}");
         // The last solve's condition estimate: a real number above 1, the same bits on
         // any thread count (it comes from the iteration's coefficients).
         assert!(s.cg_condition > 1.0 && s.cg_condition.is_finite(), "{s:?}");

@@ -54,6 +54,7 @@ fn py_err(e: Error) -> PyErr {
         Error::FloppyLoad { .. }
         | Error::DisconnectedLoad { .. }
         | Error::NotConverged { .. }
+        | Error::SolverBreakdown { .. }
         | Error::NonFiniteState { .. }
         | Error::NotPositiveDefinite { .. }
         | Error::Singular { .. } => NumericalError::new_err(msg),

@@ -49,7 +49,8 @@
 //! simulation's threads, each row summed in one order, and the aggregation is serial: the
 //! same bits on any number of threads.
 
-use super::level::{each, split, Level, View};
+use super::blocks::{NodeBlocks, Transfer};
+use super::level::{cholesky_solve, each, Level, View};
 
 /// Strength-of-connection threshold of the aggregation (Vanek et al.'s 0.08 for
 /// elasticity).
@@ -86,9 +87,9 @@ struct Csr {
 /// One coarse level: the transfer from the level above and this level's operator.
 #[derive(Debug, Clone)]
 struct Coarse {
-    /// Prolongator (rows: the finer level's unknowns) and its transpose.
-    p: Csr,
-    pt: Csr,
+    /// Prolongator (rows: the finer level's unknowns), which the cycle applies and
+    /// transposes.
+    transfer: Transfer,
     op: Level,
     /// Smoother weight of the finer level.
     omega_fine: f64,
@@ -204,9 +205,15 @@ impl Multigrid {
             ok &= ac.val.iter().all(|v| v.is_finite());
             let mut op = Level::new(ac.ptr, ac.col, ac.val, coarse_blocks);
             ok &= op.invert_blocks();
+            op.nodes = Some(NodeBlocks::from_rows(
+                &op.row_ptr,
+                &op.col,
+                &op.val,
+                &op.block_start,
+            ));
+            let transfer = Transfer::from_rows(&p.ptr, &p.col, &p.val, k, &op.block_start);
             self.levels.push(Coarse {
-                p,
-                pt,
+                transfer,
                 op,
                 omega_fine,
             });
@@ -244,6 +251,18 @@ impl Multigrid {
         ok
     }
 
+    /// Bytes one V-cycle on `fine` streams (an estimate from the stored sizes): per level
+    /// two products with its matrix, two passes over its inverted blocks, `P` and `P^T`,
+    /// and about ten vector passes; the coarsest level's factor twice.
+    pub fn cycle_bytes(&self, fine: View<'_>) -> usize {
+        let level = |v: View<'_>| 2 * v.matrix_bytes() + 2 * v.inverse_bytes() + 80 * v.n();
+        let mut total = level(fine);
+        for l in &self.levels {
+            total += level(l.op.view()) + l.transfer.bytes();
+        }
+        total + 8 * self.chol_n * self.chol_n
+    }
+
     /// `z = M^-1 r`: one V-cycle from zero on level 0 (`fine`: the operator `setup` saw).
     pub fn apply(
         &mut self,
@@ -269,7 +288,7 @@ impl Multigrid {
         if l == self.levels.len() {
             if self.chol_n == a.n() {
                 x.copy_from_slice(b);
-                dense_solve(&self.chol, self.chol_n, x);
+                cholesky_solve(&self.chol, self.chol_n, x);
             } else {
                 a.jacobi_from_zero(pool, b, x, self.last_omega);
             }
@@ -289,41 +308,16 @@ impl Multigrid {
         let nc = coarse.n();
         rb.clear();
         rb.resize(nc, 0.0);
-        csr_apply(pool, &lev.pt, &lev.op.bounds, r, rb, false);
+        lev.transfer
+            .restrict(pool, (&lev.op.bounds, &lev.op.chunk_blocks), r, rb);
         xc.clear();
         xc.resize(nc, 0.0);
         self.cycle(pool, l + 1, coarse, rb, xc, tail);
         // x += P xc, then post-smoothing.
-        csr_apply(pool, &lev.p, a.bounds, xc, x, true);
+        lev.transfer.prolong_add(pool, a.bounds, xc, x);
         a.residual(pool, b, x, r);
         a.jacobi_add(pool, r, x, w);
     }
-}
-
-/// `y = M v` (or `y += M v`) for compressed rows `m`, over the row chunks `bounds`.
-fn csr_apply(
-    pool: Option<&rayon::ThreadPool>,
-    m: &Csr,
-    bounds: &[usize],
-    v: &[f64],
-    y: &mut [f64],
-    add: bool,
-) {
-    each(pool, split(y, bounds), |c, ys| {
-        let r0 = bounds[c];
-        for (k, y) in ys.iter_mut().enumerate() {
-            let r = r0 + k;
-            let mut s = 0.0;
-            for e in m.ptr[r]..m.ptr[r + 1] {
-                s += m.val[e] * v[m.col[e] as usize];
-            }
-            if add {
-                *y += s;
-            } else {
-                *y = s;
-            }
-        }
-    });
 }
 
 /// Largest eigenvalue of `D^-1 A` (power iteration from a fixed vector: the growth of the
@@ -646,32 +640,6 @@ fn spgemm(
         out.val.extend_from_slice(&part.val);
     }
     out
-}
-
-/// Solves with the factor of [`cholesky_in_place`](crate::damping::level::cholesky_in_place) in place (dropped directions get 0).
-fn dense_solve(l: &[f64], n: usize, x: &mut [f64]) {
-    for i in 0..n {
-        let mut s = x[i];
-        for t in 0..i {
-            s -= l[i * n + t] * x[t];
-        }
-        x[i] = if l[i * n + i] > 0.0 {
-            s / l[i * n + i]
-        } else {
-            0.0
-        };
-    }
-    for i in (0..n).rev() {
-        let mut s = x[i];
-        for t in i + 1..n {
-            s -= l[t * n + i] * x[t];
-        }
-        x[i] = if l[i * n + i] > 0.0 {
-            s / l[i * n + i]
-        } else {
-            0.0
-        };
-    }
 }
 
 #[cfg(test)]

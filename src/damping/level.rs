@@ -59,6 +59,9 @@ pub(crate) struct View<'a> {
     /// The same matrix by block rows, where the level has them (the conjugate-gradient
     /// operator's): the products use them.
     pub rows: Option<&'a BlockRows>,
+    /// The same matrix by dense node blocks, where the level has them (the multigrid's
+    /// coarse levels, `super::blocks`): the products use them.
+    pub nodes: Option<&'a super::blocks::NodeBlocks>,
 }
 
 /// A matrix stored by block rows (the rows of one preconditioner block together): per
@@ -115,6 +118,14 @@ pub(super) fn rank_one(a: &[[f64; 3]; 3]) -> Option<[f64; 3]> {
 }
 
 impl BlockRows {
+    /// Bytes a product streams (indices and values).
+    pub(super) fn bytes(&self) -> usize {
+        4 * (self.cols.len() + self.r1_cols.len())
+            + 8 * self.val.len()
+            + 24 * self.r1_w.len()
+            + 8 * (self.col_at.len() + self.val_at.len() + self.r1_at.len())
+    }
+
     /// Block `b`'s columns and values.
     #[inline]
     fn block(&self, b: usize) -> (&[u32], &[f64]) {
@@ -167,6 +178,21 @@ impl BlockRows {
 }
 
 impl View<'_> {
+    /// Bytes one product with the matrix streams, in the form the products use (node
+    /// blocks, block rows, else compressed rows).
+    pub fn matrix_bytes(&self) -> usize {
+        match (self.nodes, self.rows) {
+            (Some(nb), _) => nb.bytes(),
+            (None, Some(br)) => br.bytes(),
+            _ => 12 * self.val.len() + 8 * self.row_ptr.len(),
+        }
+    }
+
+    /// Bytes one pass over the inverted diagonal blocks streams.
+    pub fn inverse_bytes(&self) -> usize {
+        8 * (self.block_inv.len() + self.inv_at.len())
+    }
+
     /// Unknowns.
     pub fn n(&self) -> usize {
         self.block_start.last().map_or(0, |&n| n as usize)
@@ -185,6 +211,11 @@ impl View<'_> {
     /// `f(row, (A v)_row)` for each row of chunk `c`, in order.
     #[inline]
     fn chunk_rows(&self, c: usize, v: &[f64], mut f: impl FnMut(usize, f64)) {
+        if let Some(nodes) = self.nodes {
+            let blocks = self.chunk_blocks[c]..self.chunk_blocks[c + 1];
+            nodes.rows(self.block_start, blocks, v, f);
+            return;
+        }
         match self.rows {
             Some(br) => {
                 let mut y = [0.0; 6];
@@ -323,6 +354,8 @@ pub(crate) struct Level {
     /// The matrix by block rows, where kept (the conjugate-gradient operator's); then the
     /// compressed rows may be empty.
     pub(super) rows: Option<BlockRows>,
+    /// The matrix by dense node blocks, where kept (a multigrid coarse level).
+    pub(super) nodes: Option<super::blocks::NodeBlocks>,
 }
 
 impl Level {
@@ -352,6 +385,7 @@ impl Level {
             bounds,
             chunk_blocks,
             rows: None,
+            nodes: None,
         }
     }
 
@@ -367,6 +401,7 @@ impl Level {
             bounds: &self.bounds,
             chunk_blocks: &self.chunk_blocks,
             rows: self.rows.as_ref(),
+            nodes: self.nodes.as_ref(),
         }
     }
 
@@ -451,6 +486,33 @@ pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize, semidefinite: bool) -> 
         }
     }
     !semidefinite || a.iter().all(|v| v.is_finite())
+}
+
+/// Solves `L L^T x = b` with the factor of [`cholesky_in_place`] in place (`x` holds `b`
+/// on entry; the dropped null directions get 0).
+pub(crate) fn cholesky_solve(l: &[f64], n: usize, x: &mut [f64]) {
+    for i in 0..n {
+        let mut s = x[i];
+        for t in 0..i {
+            s -= l[i * n + t] * x[t];
+        }
+        x[i] = if l[i * n + i] > 0.0 {
+            s / l[i * n + i]
+        } else {
+            0.0
+        };
+    }
+    for i in (0..n).rev() {
+        let mut s = x[i];
+        for t in i + 1..n {
+            s -= l[t * n + i] * x[t];
+        }
+        x[i] = if l[i * n + i] > 0.0 {
+            s / l[i * n + i]
+        } else {
+            0.0
+        };
+    }
 }
 
 /// Inverts the symmetric positive definite `m x m` matrix `a` (row-major, `m <= 6`) in

@@ -34,6 +34,7 @@
 #![allow(clippy::needless_range_loop)]
 
 mod amg;
+mod blocks;
 mod level;
 pub mod market;
 pub(crate) mod ordering;

@@ -296,6 +296,10 @@ pub(crate) struct CgOutcome {
     pub iterations: usize,
     /// Whether `|b - A x| <= tol |b|` was reached within the budget.
     pub converged: bool,
+    /// Why the iteration stopped early without converging, if it broke down: the
+    /// matrix's curvature `p . A p` or the preconditioner's `r . M^-1 r` was not positive
+    /// and finite (neither can be for symmetric positive definite `A` and `M`).
+    pub breakdown: Option<&'static str>,
     /// Lanczos estimate of the preconditioned condition number `kappa(M^-1 A)` from the
     /// iteration's coefficients ([`lanczos_condition`]; 0 without an iteration).
     pub condition: f64,
@@ -322,15 +326,33 @@ pub(crate) fn preconditioned_cg(
     let [vectors @ .., alphas, betas] = work;
     alphas.clear();
     betas.clear();
-    let (iterations, converged) = cg_iterations(
+    let (iterations, ending) = cg_iterations(
         op, mg, pool, b_old, x_old, tol, max_iter, vectors, alphas, betas,
     );
     CgOutcome {
         iterations,
-        converged,
+        converged: ending == Ending::Converged,
+        breakdown: match ending {
+            Ending::Breakdown(cause) => Some(cause),
+            _ => None,
+        },
         condition: lanczos_condition(alphas, betas),
     }
 }
+
+/// How [`cg_iterations`] ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Ending {
+    Converged,
+    Budget,
+    Breakdown(&'static str),
+}
+
+/// The curvature `p . A p` was not positive (the matrix is not positive definite).
+const MATRIX_BREAKDOWN: &str = "the matrix's curvature p . A p was not positive and finite";
+/// `r . M^-1 r` was not positive (the preconditioner is not positive definite).
+const PRECONDITIONER_BREAKDOWN: &str =
+    "the preconditioned residual r . M^-1 r was not positive and finite";
 
 /// The iterations of [`preconditioned_cg`], recording each `alpha` and `beta`.
 #[allow(clippy::too_many_arguments)]
@@ -345,7 +367,7 @@ fn cg_iterations(
     work: &mut [Vec<f64>; 6],
     alphas: &mut Vec<f64>,
     betas: &mut Vec<f64>,
-) -> (usize, bool) {
+) -> (usize, Ending) {
     let n = op.len();
     let view = op.view();
     let bd = view.bounds;
@@ -369,7 +391,7 @@ fn cg_iterations(
     let bnorm = chunk_dot(b, b).sqrt();
     if bnorm == 0.0 {
         x_old.iter_mut().for_each(|e| *e = 0.0);
-        return (0, true);
+        return (0, Ending::Converged);
     }
     let write_back = |x: &[f64], x_old: &mut [f64]| {
         for (k, &v) in x.iter().enumerate() {
@@ -410,13 +432,16 @@ fn cg_iterations(
     }
     if rr.sqrt() <= tol * bnorm {
         write_back(x, x_old);
-        return (0, true);
+        return (0, Ending::Converged);
+    }
+    if !(rz > 0.0 && rz.is_finite()) {
+        return (0, Ending::Breakdown(PRECONDITIONER_BREAKDOWN));
     }
     p.copy_from_slice(z);
     for it in 1..=max_iter {
         let pq = view.apply_dot(pool, p, q);
-        if pq.is_nan() || pq <= 0.0 {
-            return (it, false);
+        if !(pq > 0.0 && pq.is_finite()) {
+            return (it, Ending::Breakdown(MATRIX_BREAKDOWN));
         }
         let alpha = rz / pq;
         alphas.push(alpha);
@@ -445,14 +470,14 @@ fn cg_iterations(
             let (true_rr, true_rz) = residual(x, q, r, z);
             if true_rr.sqrt() <= tol * bnorm {
                 write_back(x, x_old);
-                return (it, true);
+                return (it, Ending::Converged);
             }
             rz_new = if multigrid { vcycle(r, z) } else { true_rz };
         } else if multigrid {
             rz_new = vcycle(r, z);
         }
-        if !rz_new.is_finite() {
-            return (it, false);
+        if !(rz_new > 0.0 && rz_new.is_finite()) {
+            return (it, Ending::Breakdown(PRECONDITIONER_BREAKDOWN));
         }
         let beta = rz_new / rz;
         betas.push(beta);
@@ -465,7 +490,7 @@ fn cg_iterations(
             }
         });
     }
-    (max_iter, false)
+    (max_iter, Ending::Budget)
 }
 
 /// The extreme eigenvalues' ratio of the Lanczos tridiagonal matrix of a conjugate-gradient
@@ -637,6 +662,36 @@ pub(crate) mod tests {
         // No iteration allowed, no estimate.
         let none = preconditioned_cg(&op, None, None, &b, &mut x.clone(), 1e-13, 0, &mut work);
         assert_eq!((none.iterations, none.condition), (0, 0.0));
+    }
+
+    /// An indefinite matrix with positive definite diagonal blocks (so block Jacobi is
+    /// built) ends the iteration with a breakdown naming the curvature, never with a
+    /// velocity: a chain of `0.5` on the diagonal and `-1` between unknowns three apart,
+    /// whose constant vector has curvature `-1.5` in the interior.
+    #[test]
+    fn negative_curvature_is_a_breakdown() {
+        let nd = 60;
+        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
+        for j in 0..nd {
+            rows.push(j);
+            vals.push(0.5);
+            if j + 3 < nd {
+                rows.push(j + 3);
+                vals.push(-1.0);
+            }
+            col_ptr.push(rows.len());
+        }
+        let fwd: Vec<usize> = (0..nd).collect();
+        let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
+        let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
+        assert!(op.refresh(&vals, false));
+        let b = vec![1.0; nd];
+        let mut x = vec![0.0; nd];
+        let mut work = Default::default();
+        let out = preconditioned_cg(&op, None, None, &b, &mut x, 1e-10, 1000, &mut work);
+        assert!(!out.converged);
+        assert_eq!(out.breakdown, Some(MATRIX_BREAKDOWN));
+        assert_eq!(out.iterations, 1);
     }
 
     /// One dashpot's block `-eta n n^T` is recovered as `w = sqrt(eta) n`; a block of two

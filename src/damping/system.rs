@@ -59,6 +59,12 @@ pub struct SolverStats {
     /// so it tells a slow solve's cause (a nearly floppy or large specimen) from a
     /// poor starting guess.
     pub cg_condition: f64,
+    /// Bytes one iteration of the iterative solver's last solve streams from memory (an
+    /// estimate from the stored sizes: the product with the matrix, the preconditioner —
+    /// the inverted blocks, or every level of the V-cycle — and the vector passes; 0
+    /// before an iterative solve): the iteration's cost on a machine whose memory
+    /// bandwidth bounds it (docs/performance.md).
+    pub bytes_per_iteration: usize,
 }
 
 /// Entry of a contact block that is not stored (upper triangle, or prescribed on both
@@ -755,6 +761,13 @@ impl SparseSystem {
             }
             _ => None,
         };
+        let view = op.view();
+        self.stats.bytes_per_iteration = view.matrix_bytes()
+            + 80 * view.n()
+            + match mg.as_deref() {
+                Some(m) => m.cycle_bytes(view),
+                None => view.inverse_bytes(),
+            };
         let outcome = super::pcg::preconditioned_cg(
             op,
             mg,
@@ -768,6 +781,13 @@ impl SparseSystem {
         self.stats.solve_s += t.elapsed().as_secs_f64();
         self.stats.cg_iterations += outcome.iterations as u64;
         self.stats.cg_condition = outcome.condition;
+        if let Some(cause) = outcome.breakdown {
+            return Err(Error::SolverBreakdown {
+                what: "conjugate-gradient damping solve",
+                iterations: outcome.iterations,
+                cause,
+            });
+        }
         if !outcome.converged || !x.iter().all(|v| v.is_finite()) {
             // No warm start from a failed solve.
             return Err(Error::NotConverged {
