@@ -13,7 +13,10 @@
 //!
 //! Each level `l` (level 0 is `C` in the operator's numbering) is built anew for every
 //! solve from the current values, so the preconditioner holds no state between solves
-//! (a restart continues with the same bits):
+//! (a restart continues with the same bits). Keeping a hierarchy for later steps was
+//! measured and lost: on 30,000 spheres in compression (contacts forming every step) a
+//! hierarchy refreshed every 3rd or 10th step took 146 or 211 iterations a step
+//! against 80 (docs/performance.md, "The V-cycle's cost"):
 //!
 //! 1. **Strength and aggregation.** Nodes are the preconditioner blocks (a particle's
 //!    translations, its spins, a platen unknown). Nodes `i, j` are strongly coupled when
@@ -38,6 +41,9 @@
 //!    entries of `C`, and the setup took 19 times longer: it lost (docs/performance.md).
 //! 4. Coarsening stops at [`COARSE_MAX`] unknowns (or when a level keeps more than 80 % of
 //!    the unknowns): the last level is solved by a dense Cholesky factorisation.
+//! 5. **Storage for the cycle.** Each coarse operator is kept by dense node blocks and
+//!    each prolongator by aggregate rows (`super::blocks`), which the cycle streams; the
+//!    compressed rows the set-up formed stay for the next level's set-up.
 //!
 //! The V-cycle smooths with one damped block-Jacobi sweep (`omega = 4 / (3 rho)`, `rho`
 //! the largest eigenvalue of `D^-1 C_l` by [`POWER_STEPS`] power steps, times 1.1)
@@ -48,6 +54,13 @@
 //! Every product runs over row chunks on the
 //! simulation's threads, each row summed in one order, and the aggregation is serial: the
 //! same bits on any number of threads.
+//!
+//! **What an iteration costs.** One V-cycle makes two products with each level's
+//! operator, two passes over its inverted blocks and one with `P` and `P^T`; with the
+//! outer product, an iteration streams about four times the bytes of a block-Jacobi
+//! iteration ([`Multigrid::cycle_bytes`], `SolverStats::bytes_per_iteration`), and both
+//! run at this machine's memory bandwidth, so the multigrid pays only where it needs
+//! fewer than about a quarter of block Jacobi's iterations (docs/performance.md).
 
 use super::blocks::{NodeBlocks, Transfer};
 use super::level::{cholesky_solve, each, Level, View};
