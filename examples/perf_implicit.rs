@@ -36,11 +36,23 @@ use viscodem::loading::GroupForce;
 use viscodem::scene::peer_lattice;
 use viscodem::{Group, ParticleStorage, Simulation};
 
+/// The disordered sphere packing of the 3D and export modes (`phi = 0.66`, 10
+/// compression stages of 100 sweeps).
+fn disordered_spheres(n: usize) -> viscodem::Result<viscodem::scene::Specimen<viscodem::D3>> {
+    use viscodem::scene::{sphere_packing, PackingParams};
+    sphere_packing(&PackingParams {
+        n,
+        phi: 0.66,
+        stages: 10,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+}
+
 /// The 3D mode (module docs).
 fn main_3d(args: &[String]) -> viscodem::Result<()> {
     use viscodem::experiment::LawChoice;
     use viscodem::loading::{Transmission, UniaxialStress};
-    use viscodem::scene::{sphere_packing, PackingParams};
     let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
     let sizes = if sizes.is_empty() {
         vec![10_000, 100_000]
@@ -99,13 +111,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
             let k = ((n as f64 / 4.0).cbrt().round() as usize).max(1);
             viscodem::scene::fcc_lattice(k, k, k, 0.5, 0.98, 1.0, 0.002, 12345)?
         } else {
-            sphere_packing(&PackingParams {
-                n,
-                phi: 0.66,
-                stages: 10,
-                sweeps: 100,
-                ..PackingParams::default()
-            })?
+            disordered_spheres(n)?
         };
         eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
         for &method in &methods {
@@ -259,7 +265,6 @@ fn export_one<S: viscodem::Space>(
 
 /// The export mode (module docs).
 fn export(args: &[String]) -> viscodem::Result<()> {
-    use viscodem::scene::{sphere_packing, PackingParams};
     let dir = std::path::PathBuf::from(args.first().map_or("target/anchor", String::as_str));
     if args.iter().any(|a| a == "paper") {
         export_one(
@@ -271,13 +276,7 @@ fn export(args: &[String]) -> viscodem::Result<()> {
         )?;
     }
     for n in args.iter().skip(1).filter_map(|a| a.parse().ok()) {
-        let spec = sphere_packing(&PackingParams {
-            n,
-            phi: 0.66,
-            stages: 10,
-            sweeps: 100,
-            ..PackingParams::default()
-        })?;
+        let spec = disordered_spheres(n)?;
         export_one(&dir, spec, &format!("spheres-{n}"), -1e-4, 5e-3)?;
     }
     Ok(())

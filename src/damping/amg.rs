@@ -42,7 +42,7 @@
 //! 4. Coarsening stops at [`COARSE_MAX`] unknowns (or when a level keeps more than 80 % of
 //!    the unknowns): the last level is solved by a dense Cholesky factorisation.
 //! 5. **Storage for the cycle.** Each coarse operator is kept by dense node blocks and
-//!    each prolongator by aggregate rows (`super::blocks`), which the cycle streams; the
+//!    each prolongator by aggregate rows (`super::blocks`, `super::transfer`), which the cycle streams; the
 //!    compressed rows the set-up formed stay for the next level's set-up.
 //!
 //! The V-cycle smooths with one damped block-Jacobi sweep (`omega = 4 / (3 rho)`, `rho`
@@ -62,8 +62,9 @@
 //! run at this machine's memory bandwidth, so the multigrid pays only where it needs
 //! fewer than about a quarter of block Jacobi's iterations (docs/performance.md).
 
-use super::blocks::{NodeBlocks, Transfer};
+use super::blocks::NodeBlocks;
 use super::level::{cholesky_solve, each, Level, View};
+use super::transfer::Transfer;
 
 /// Strength-of-connection threshold of the aggregation (Vanek et al.'s 0.08 for
 /// elasticity).
@@ -658,7 +659,7 @@ fn spgemm(
 #[cfg(test)]
 mod tests {
     use super::super::pcg::tests::{lcg, lower_csc};
-    use super::super::pcg::{preconditioned_cg, CgOperator};
+    use super::super::pcg::{preconditioned_cg, CgOperator, Ending};
     use super::*;
 
     /// A jittered `g^3` grid of particles joined by normal dashpots to their 18 nearest
@@ -796,7 +797,7 @@ mod tests {
             &mut work,
         );
         let (it_j, it_m) = (jacobi.iterations, multigrid.iterations);
-        assert!(jacobi.converged && multigrid.converged);
+        assert!(jacobi.ending == Ending::Converged && multigrid.ending == Ending::Converged);
         assert!(
             2 * it_m < it_j,
             "multigrid {it_m}, block Jacobi {it_j} iterations"

@@ -40,6 +40,7 @@ pub mod market;
 pub(crate) mod ordering;
 mod pcg;
 mod system;
+mod transfer;
 
 pub use system::SolverStats;
 pub(crate) use system::{OrderingPolicy, SparseSystem};

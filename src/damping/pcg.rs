@@ -294,12 +294,8 @@ fn add2(v: Vec<(f64, f64)>) -> (f64, f64) {
 pub(crate) struct CgOutcome {
     /// Iterations run.
     pub iterations: usize,
-    /// Whether `|b - A x| <= tol |b|` was reached within the budget.
-    pub converged: bool,
-    /// Why the iteration stopped early without converging, if it broke down: the
-    /// matrix's curvature `p . A p` or the preconditioner's `r . M^-1 r` was not positive
-    /// and finite (neither can be for symmetric positive definite `A` and `M`).
-    pub breakdown: Option<&'static str>,
+    /// How the iteration ended.
+    pub ending: Ending,
     /// Lanczos estimate of the preconditioned condition number `kappa(M^-1 A)` from the
     /// iteration's coefficients ([`lanczos_condition`]; 0 without an iteration).
     pub condition: f64,
@@ -331,20 +327,21 @@ pub(crate) fn preconditioned_cg(
     );
     CgOutcome {
         iterations,
-        converged: ending == Ending::Converged,
-        breakdown: match ending {
-            Ending::Breakdown(cause) => Some(cause),
-            _ => None,
-        },
+        ending,
         condition: lanczos_condition(alphas, betas),
     }
 }
 
-/// How [`cg_iterations`] ended.
+/// How a conjugate-gradient solve ended ([`CgOutcome::ending`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Ending {
+pub(crate) enum Ending {
+    /// `|b - A x| <= tol |b|` within the budget.
     Converged,
+    /// The budget ran out first.
     Budget,
+    /// It broke down: the matrix's curvature `p . A p` or the preconditioner's
+    /// `r . M^-1 r` was not positive and finite (neither can be for symmetric positive
+    /// definite `A` and `M`); the cause named.
     Breakdown(&'static str),
 }
 
@@ -614,18 +611,13 @@ pub(crate) mod tests {
         (col_ptr, rows, vals)
     }
 
-    /// The condition estimate from the conjugate-gradient coefficients against the known
-    /// spectrum of a chain: `C = tridiag(-1, 2, -1)` of `n` particles (each of its three
-    /// components alike), whose block-Jacobi preconditioned eigenvalues are
-    /// `1 - cos(k pi / (n + 1))`, `k = 1..n`.
-    #[test]
-    fn condition_estimate_matches_a_chains_spectrum() {
-        let n = 30;
-        let nd = 3 * n;
+    /// A chain of `nd / 3` particles, `diagonal` on the diagonal and `-1` between
+    /// unknowns three apart (each component alike), with block Jacobi by particle.
+    fn chain(nd: usize, diagonal: f64) -> CgOperator {
         let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
         for j in 0..nd {
             rows.push(j);
-            vals.push(2.0);
+            vals.push(diagonal);
             if j + 3 < nd {
                 rows.push(j + 3);
                 vals.push(-1.0);
@@ -636,6 +628,18 @@ pub(crate) mod tests {
         let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
         let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
         assert!(op.refresh(&vals, false));
+        op
+    }
+
+    /// The condition estimate from the conjugate-gradient coefficients against the known
+    /// spectrum of a chain: `C = tridiag(-1, 2, -1)` of `n` particles (each of its three
+    /// components alike), whose block-Jacobi preconditioned eigenvalues are
+    /// `1 - cos(k pi / (n + 1))`, `k = 1..n`.
+    #[test]
+    fn condition_estimate_matches_a_chains_spectrum() {
+        let n = 30;
+        let nd = 3 * n;
+        let op = chain(nd, 2.0);
         let theta = std::f64::consts::PI / (n + 1) as f64;
         let exact = (1.0 + theta.cos()) / (1.0 - theta.cos());
         let mut s = 3u64;
@@ -644,7 +648,10 @@ pub(crate) mod tests {
         // A full run: the Lanczos matrix carries every distinct eigenvalue (n of them).
         let mut x = vec![0.0; nd];
         let full = preconditioned_cg(&op, None, None, &b, &mut x, 1e-13, 1000, &mut work);
-        assert!(full.converged && full.iterations >= n / 2, "{full:?}");
+        assert!(
+            full.ending == Ending::Converged && full.iterations >= n / 2,
+            "{full:?}"
+        );
         assert!(
             (full.condition - exact).abs() <= 1e-8 * exact,
             "{} against {exact}",
@@ -653,7 +660,7 @@ pub(crate) mod tests {
         // A short run: its Ritz values lie inside the spectrum, a lower bound.
         let mut x = vec![0.0; nd];
         let short = preconditioned_cg(&op, None, None, &b, &mut x, 1e-13, 5, &mut work);
-        assert!(!short.converged && short.iterations == 5);
+        assert!(short.ending == Ending::Budget && short.iterations == 5);
         assert!(
             short.condition > 1.0 && short.condition < exact,
             "{} against {exact}",
@@ -671,26 +678,12 @@ pub(crate) mod tests {
     #[test]
     fn negative_curvature_is_a_breakdown() {
         let nd = 60;
-        let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
-        for j in 0..nd {
-            rows.push(j);
-            vals.push(0.5);
-            if j + 3 < nd {
-                rows.push(j + 3);
-                vals.push(-1.0);
-            }
-            col_ptr.push(rows.len());
-        }
-        let fwd: Vec<usize> = (0..nd).collect();
-        let block: Vec<u64> = (0..nd as u64).map(|d| d / 3).collect();
-        let mut op = CgOperator::new(&col_ptr, &rows, &fwd, &block);
-        assert!(op.refresh(&vals, false));
+        let op = chain(nd, 0.5);
         let b = vec![1.0; nd];
         let mut x = vec![0.0; nd];
         let mut work = Default::default();
         let out = preconditioned_cg(&op, None, None, &b, &mut x, 1e-10, 1000, &mut work);
-        assert!(!out.converged);
-        assert_eq!(out.breakdown, Some(MATRIX_BREAKDOWN));
+        assert_eq!(out.ending, Ending::Breakdown(MATRIX_BREAKDOWN));
         assert_eq!(out.iterations, 1);
     }
 

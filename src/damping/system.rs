@@ -781,14 +781,14 @@ impl SparseSystem {
         self.stats.solve_s += t.elapsed().as_secs_f64();
         self.stats.cg_iterations += outcome.iterations as u64;
         self.stats.cg_condition = outcome.condition;
-        if let Some(cause) = outcome.breakdown {
+        if let super::pcg::Ending::Breakdown(cause) = outcome.ending {
             return Err(Error::SolverBreakdown {
                 what: "conjugate-gradient damping solve",
                 iterations: outcome.iterations,
                 cause,
             });
         }
-        if !outcome.converged || !x.iter().all(|v| v.is_finite()) {
+        if outcome.ending != super::pcg::Ending::Converged || !x.iter().all(|v| v.is_finite()) {
             // No warm start from a failed solve.
             return Err(Error::NotConverged {
                 what: "conjugate-gradient damping solve",
