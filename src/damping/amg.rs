@@ -45,10 +45,17 @@
 //!    each prolongator by aggregate rows (`super::blocks`, `super::transfer`), which the cycle streams; the
 //!    compressed rows the set-up formed stay for the next level's set-up.
 //!
-//! The V-cycle smooths with one damped block-Jacobi sweep (`omega = 4 / (3 rho)`, `rho`
-//! the largest eigenvalue of `D^-1 C_l` by [`POWER_STEPS`] power steps, times 1.1)
-//! before and after the coarse correction; the same sweep on both sides makes the cycle a
-//! symmetric positive definite operator, so it preconditions conjugate gradients. (Its
+//! The V-cycle smooths each level with a Chebyshev polynomial of degree
+//! [`CHEBYSHEV_DEGREE`] in the block-Jacobi operator `D^-1 C_l` (`chebyshev`), tuned to
+//! damp its eigenvalues in `[rho / 30, rho]` (`rho` the largest, by [`LANCZOS_STEPS`]
+//! Lanczos steps, times 1.1), before and after the coarse correction; the same
+//! polynomial on both sides makes the cycle a symmetric positive definite operator, so
+//! it preconditions conjugate gradients. A polynomial smoother needs only products, so
+//! it runs on row chunks like the rest, the same bits on any number of threads. Against
+//! the one damped block-Jacobi sweep it replaced (`omega = 4 / (3 rho)`, the degree-1
+//! member of the family), degree 3 cut the iterations at 1e4 / 3e4 / 1e5 spheres from
+//! 61 / 97 / 188 to 32 / 42 / 68 and the time per solve by 0 / 5 / 15 %
+//! (docs/performance.md, "A polynomial smoother"). (Its
 //! matrices stay in double precision: rounded to single precision, `C` loses the
 //! `1e-9` regularisation of its nearly rigid modes and is no longer positive definite.)
 //! Every product runs over row chunks on the
@@ -71,8 +78,13 @@ use super::transfer::Transfer;
 pub(crate) const THETA: f64 = 0.08;
 /// Unknowns of the coarsest level, solved by a dense factorisation.
 pub(crate) const COARSE_MAX: usize = 600;
-/// Power-iteration steps of the spectral-radius estimate.
-pub(crate) const POWER_STEPS: usize = 8;
+/// Lanczos steps of the spectral-radius estimate.
+pub(crate) const LANCZOS_STEPS: usize = 12;
+/// Degree of the Chebyshev smoother (products with the level's operator per sweep).
+pub(crate) const CHEBYSHEV_DEGREE: usize = 3;
+/// The Chebyshev smoother damps the eigenvalues of `D^-1 C` in `[rho / CHEBYSHEV_RATIO,
+/// rho]` (`rho` the largest, estimated); the coarse levels take the rest.
+pub(crate) const CHEBYSHEV_RATIO: f64 = 30.0;
 /// Unknowns of the last level beyond which it is smoothed rather than factorised (the
 /// coarsening stalled).
 const DENSE_MAX: usize = 3000;
@@ -105,8 +117,8 @@ struct Coarse {
     /// transposes.
     transfer: Transfer,
     op: Level,
-    /// Smoother weight of the finer level.
-    omega_fine: f64,
+    /// Largest eigenvalue estimate of `D^-1 C` of the finer level (times 1.1).
+    rho_fine: f64,
 }
 
 /// The hierarchy (module docs): built by [`Multigrid::setup`] for the current values.
@@ -119,12 +131,13 @@ pub(crate) struct Multigrid {
     /// the pivots dropped as null (0 on the diagonal).
     chol: Vec<f64>,
     chol_n: usize,
-    /// Smoother weight of the last level when it is too large for the dense solve.
-    last_omega: f64,
+    /// Largest eigenvalue estimate of the last level when it is too large for the dense
+    /// solve.
+    last_rho: f64,
     /// Near-null vectors per dof (3 in 2D, 6 in 3D).
     k: usize,
-    /// Scratch per level: `b`, `x`, `r`.
-    scratch: Vec<[Vec<f64>; 3]>,
+    /// Scratch per level: `b`, `x`, `r`, and the smoother's two.
+    scratch: Vec<[Vec<f64>; 5]>,
 }
 
 /// Rigid modes per dof of level 0 in dimension `dim`.
@@ -206,7 +219,7 @@ impl Multigrid {
             if n <= COARSE_MAX {
                 break;
             }
-            let omega_fine = 4.0 / (3.0 * spectral_radius(pool, view));
+            let rho_fine = spectral_radius(pool, view);
             let agg = aggregate(view, &special);
             let (p, b_next, special_next, coarse_blocks) = tentative(view, &agg, &b, k, &special);
             let nc = coarse_blocks.last().copied().unwrap_or(0) as usize;
@@ -229,7 +242,7 @@ impl Multigrid {
             self.levels.push(Coarse {
                 transfer,
                 op,
-                omega_fine,
+                rho_fine,
             });
             b = b_next;
             special = special_next;
@@ -240,11 +253,11 @@ impl Multigrid {
         };
         let n = last.n();
         self.scratch = (0..=self.levels.len())
-            .map(|_| [vec![], vec![], vec![]])
+            .map(|_| Default::default())
             .collect();
         if n > DENSE_MAX {
             // Coarsening stalled: the last level is smoothed, not solved.
-            self.last_omega = 4.0 / (3.0 * spectral_radius(pool, last));
+            self.last_rho = spectral_radius(pool, last);
             self.chol_n = 0;
             self.chol.clear();
         } else {
@@ -266,10 +279,14 @@ impl Multigrid {
     }
 
     /// Bytes one V-cycle on `fine` streams (an estimate from the stored sizes): per level
-    /// two products with its matrix, two passes over its inverted blocks, `P` and `P^T`,
-    /// and about ten vector passes; the coarsest level's factor twice.
+    /// `2 k` products with its matrix and `2 k` passes over its inverted blocks (`k =`
+    /// [`CHEBYSHEV_DEGREE`]), `P` and `P^T`, and about `10 + 12 (k - 1)` vector passes;
+    /// the coarsest level's factor twice.
     pub fn cycle_bytes(&self, fine: View<'_>) -> usize {
-        let level = |v: View<'_>| 2 * v.matrix_bytes() + 2 * v.inverse_bytes() + 80 * v.n();
+        let k = CHEBYSHEV_DEGREE;
+        let level = |v: View<'_>| {
+            2 * k * (v.matrix_bytes() + v.inverse_bytes()) + 8 * (10 + 12 * (k - 1)) * v.n()
+        };
         let mut total = level(fine);
         for l in &self.levels {
             total += level(l.op.view()) + l.transfer.bytes();
@@ -297,26 +314,28 @@ impl Multigrid {
         a: View<'_>,
         b: &[f64],
         x: &mut [f64],
-        scratch: &mut [[Vec<f64>; 3]],
+        scratch: &mut [[Vec<f64>; 5]],
     ) {
+        let n = a.n();
+        let (head, tail) = scratch.split_at_mut(1);
+        let [rb, xc, r, d, t] = &mut head[0];
+        for v in [&mut *r, &mut *d, &mut *t] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
         if l == self.levels.len() {
             if self.chol_n == a.n() {
                 x.copy_from_slice(b);
                 cholesky_solve(&self.chol, self.chol_n, x);
             } else {
-                a.jacobi_from_zero(pool, b, x, self.last_omega);
+                chebyshev(pool, a, b, x, [r, d, t], self.last_rho, true);
             }
             return;
         }
         let lev = &self.levels[l];
-        let w = lev.omega_fine;
-        let n = a.n();
-        let (head, tail) = scratch.split_at_mut(1);
-        let [rb, xc, r] = &mut head[0];
-        r.clear();
-        r.resize(n, 0.0);
-        // Pre-smoothing from x = 0: x = w D^-1 b; then r = b - A x, restricted.
-        a.jacobi_from_zero(pool, b, x, w);
+        let rho = lev.rho_fine;
+        // Pre-smoothing from x = 0; then r = b - A x, restricted.
+        chebyshev(pool, a, b, x, [r, d, t], rho, true);
         a.residual(pool, b, x, r);
         let coarse = lev.op.view();
         let nc = coarse.n();
@@ -330,34 +349,140 @@ impl Multigrid {
         // x += P xc, then post-smoothing.
         lev.transfer.prolong_add(pool, a.bounds, xc, x);
         a.residual(pool, b, x, r);
-        a.jacobi_add(pool, r, x, w);
+        chebyshev(pool, a, b, x, [r, d, t], rho, false);
     }
 }
 
-/// Largest eigenvalue of `D^-1 A` (power iteration from a fixed vector: the growth of the
-/// unit iterate at the last step), times 1.1.
-fn spectral_radius(pool: Option<&rayon::ThreadPool>, a: View<'_>) -> f64 {
-    let n = a.n();
-    let mut v: Vec<f64> = (0..n)
-        .map(|i| 1.0 + ((i * 7919) % 13) as f64 / 13.0)
-        .collect();
-    let norm = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-    v.iter_mut().for_each(|x| *x /= norm);
-    let (mut av, mut w) = (vec![0.0; n], vec![0.0; n]);
-    let mut lambda = 1.0;
-    for _ in 0..POWER_STEPS {
-        a.spmv(pool, &v, &mut av);
-        a.jacobi_from_zero(pool, &av, &mut w, 1.0);
-        let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !(norm > 0.0 && norm.is_finite()) {
-            break;
-        }
-        lambda = norm;
-        for (vi, wi) in v.iter_mut().zip(&w) {
-            *vi = wi / norm;
+/// Chebyshev smoothing of `A x = b` by block Jacobi: `x += s(D^-1 A) D^-1 (b - A x)`,
+/// from `x = 0` (`zero`) or from `x` with `r = b - A x` given; `r`, `d` and `t` are
+/// scratch of the level's size.
+///
+/// The polynomial `s` of degree `k - 1` (`k =` [`CHEBYSHEV_DEGREE`]) is the one whose
+/// error polynomial `q(l) = 1 - l s(l)` is the scaled Chebyshev polynomial
+/// `T_k((theta - l) / delta) / T_k(theta / delta)` on `[lo, hi] = [rho / CHEBYSHEV_RATIO,
+/// rho]` (`theta`, `delta` its centre and half-width), which is the smallest possible
+/// (`1 / T_k(sigma)`, `sigma = theta / delta`) over that interval. It runs as the
+/// three-term recurrence (Saad, *Iterative methods for sparse linear systems*, alg. 12.1):
+///
+/// ```text
+/// d_0 = D^-1 r_0 / theta,   rho_0 = 1 / sigma,
+/// rho_j = 1 / (2 sigma - rho_(j-1)),
+/// d_j = rho_j rho_(j-1) d_(j-1) + (2 rho_j / delta) D^-1 (b - A x_j),   x_(j+1) = x_j + d_j.
+/// ```
+///
+/// `s` is a fixed polynomial, so the same sweep before and after the coarse correction
+/// leaves the cycle symmetric; `|q| <= 1` on `[0, hi]`, so the sweep is convergent while
+/// the true largest eigenvalue stays below about `1.03 hi` (for `k = 3` and the ratio 30),
+/// which the Lanczos estimate's 10 % boost covers.
+fn chebyshev(
+    pool: Option<&rayon::ThreadPool>,
+    a: View<'_>,
+    b: &[f64],
+    x: &mut [f64],
+    [r, d, t]: [&mut Vec<f64>; 3],
+    rho: f64,
+    zero: bool,
+) {
+    let (hi, lo) = (rho, rho / CHEBYSHEV_RATIO);
+    let (theta, delta) = (0.5 * (hi + lo), 0.5 * (hi - lo));
+    let sigma = theta / delta;
+    if zero {
+        a.jacobi_from_zero(pool, b, d, 1.0 / theta);
+        x.copy_from_slice(d);
+    } else {
+        a.jacobi_from_zero(pool, r, d, 1.0 / theta);
+        for (xi, di) in x.iter_mut().zip(d.iter()) {
+            *xi += di;
         }
     }
-    1.1 * lambda
+    let mut rk = 1.0 / sigma;
+    for _ in 1..CHEBYSHEV_DEGREE {
+        a.residual(pool, b, x, r);
+        let rn = 1.0 / (2.0 * sigma - rk);
+        a.jacobi_from_zero(pool, r, t, 2.0 * rn / delta);
+        for ((xi, di), ti) in x.iter_mut().zip(d.iter_mut()).zip(t.iter()) {
+            *di = rn * rk * *di + ti;
+            *xi += *di;
+        }
+        rk = rn;
+    }
+}
+
+/// Largest eigenvalue of `D^-1 A`, times 1.1: the largest Ritz value of [`LANCZOS_STEPS`]
+/// Lanczos steps in the `D` inner product (from a fixed vector), found by Sturm bisection
+/// on the tridiagonal matrix. A Ritz value lies inside the spectrum, so this bounds the
+/// largest eigenvalue from below; twelve steps come within 1-2 % of it on the sphere
+/// packings (30,000 spheres: 2.055 against 2.068 by 200 power steps, where 8 power steps
+/// read 1.909), so the boost puts the estimate 8-9 % above, inside the margin the
+/// Chebyshev smoother needs (module docs).
+fn spectral_radius(pool: Option<&rayon::ThreadPool>, a: View<'_>) -> f64 {
+    let steps = LANCZOS_STEPS;
+    let n = a.n();
+    let dot = |x: &[f64], y: &[f64]| x.iter().zip(y).map(|(a, b)| a * b).sum::<f64>();
+    let mut q: Vec<f64> = (0..n)
+        .map(|i| 1.0 + ((i * 7919) % 13) as f64 / 13.0)
+        .collect();
+    let mut z = vec![0.0; n];
+    a.jacobi_from_zero(pool, &q, &mut z, 1.0);
+    let beta0 = dot(&q, &z).sqrt();
+    q.iter_mut().for_each(|x| *x /= beta0);
+    z.iter_mut().for_each(|x| *x /= beta0);
+    let (mut q_prev, mut w) = (vec![0.0; n], vec![0.0; n]);
+    let (mut alpha, mut beta) = (Vec::new(), Vec::new());
+    let mut b_prev = 0.0;
+    for _ in 0..steps {
+        a.spmv(pool, &z, &mut w);
+        let al = dot(&z, &w);
+        for i in 0..n {
+            w[i] -= al * q[i] + b_prev * q_prev[i];
+        }
+        alpha.push(al);
+        a.jacobi_from_zero(pool, &w, &mut z, 1.0);
+        let b = dot(&w, &z);
+        if !(b > 1e-300 && b.is_finite()) {
+            break;
+        }
+        let b = b.sqrt();
+        beta.push(b);
+        std::mem::swap(&mut q_prev, &mut q);
+        for i in 0..n {
+            q[i] = w[i] / b;
+            z[i] /= b;
+        }
+        b_prev = b;
+    }
+    let k = alpha.len();
+    // Largest eigenvalue of the tridiagonal matrix by Sturm bisection.
+    let off = |i: usize| if i < beta.len() { beta[i] } else { 0.0 };
+    let mut hi = (0..k)
+        .map(|i| alpha[i] + off(i).abs() + if i > 0 { off(i - 1).abs() } else { 0.0 })
+        .fold(f64::MIN, f64::max);
+    let mut lo = alpha.iter().copied().fold(f64::MIN, f64::max);
+    let count_above = |x: f64| {
+        // Eigenvalues greater than x.
+        let mut c = 0;
+        let mut d = 1.0;
+        for i in 0..k {
+            let b2 = if i > 0 { off(i - 1).powi(2) } else { 0.0 };
+            d = alpha[i] - x - if i > 0 { b2 / d } else { 0.0 };
+            if d == 0.0 {
+                d = 1e-300;
+            }
+            if d > 0.0 {
+                c += 1;
+            }
+        }
+        c
+    };
+    for _ in 0..100 {
+        let mid = 0.5 * (lo + hi);
+        if count_above(mid) > 0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    1.1 * hi
 }
 
 /// Node of each unknown, for the block structure `block_start`.
@@ -658,7 +783,7 @@ fn spgemm(
 
 #[cfg(test)]
 mod tests {
-    use super::super::pcg::tests::{lcg, lower_csc};
+    use super::super::pcg::tests::{chain, lcg, lower_csc};
     use super::super::pcg::{preconditioned_cg, CgOperator, Ending};
     use super::*;
 
@@ -815,5 +940,77 @@ mod tests {
             .sum::<f64>()
             .sqrt();
         assert!(diff < 1e-6 * norm, "{diff} of {norm}");
+    }
+
+    /// The smoother against the known spectrum of a chain (`C = tridiag(-1, 2, -1)` of
+    /// `n` particles, each component alike; `D^-1 C` has the eigenvalues `l_k = 1 -
+    /// cos(k pi / (n + 1))` with the eigenvectors `sin(j k pi / (n + 1))`): the Lanczos
+    /// estimate lies 0-10 % above the largest, and a sweep multiplies each eigenvector
+    /// of the error by the scaled Chebyshev polynomial `T_3((theta - l) / delta) /
+    /// T_3(sigma)`, from zero and from a start, to round-off.
+    #[test]
+    fn chebyshev_sweep_is_its_polynomial() {
+        let n = 30;
+        let nd = 3 * n;
+        let op = chain(nd, 2.0);
+        let a = op.view();
+        let h = std::f64::consts::PI / (n + 1) as f64;
+        let l_max = 1.0 + h.cos();
+        let rho = spectral_radius(None, a);
+        assert!(
+            rho >= l_max && rho <= 1.1 * l_max * (1.0 + 1e-12),
+            "{rho} against {l_max}"
+        );
+        let (hi, lo) = (rho, rho / CHEBYSHEV_RATIO);
+        let (theta, delta) = (0.5 * (hi + lo), 0.5 * (hi - lo));
+        let t3 = |x: f64| 4.0 * x * x * x - 3.0 * x;
+        let q = |l: f64| t3((theta - l) / delta) / t3(theta / delta);
+        // Eigenvector k on component `c`, and its eigenvalue.
+        let mode = |k: usize, c: usize| {
+            let mut e = vec![0.0; nd];
+            for j in 0..n {
+                e[3 * j + c] = ((j + 1) as f64 * k as f64 * h).sin();
+            }
+            (e, 1.0 - (k as f64 * h).cos())
+        };
+        let times = |e: &[f64]| {
+            let mut y = vec![0.0; nd];
+            a.spmv(None, e, &mut y);
+            y
+        };
+        let mut scratch: [Vec<f64>; 3] = [vec![0.0; nd], vec![0.0; nd], vec![0.0; nd]];
+        for k in 1..=n {
+            // From zero: the error e - x = q(l_k) e.
+            let (e, l) = mode(k, k % 3);
+            let b = times(&e);
+            let mut x = vec![0.0; nd];
+            let [r, d, t] = &mut scratch;
+            chebyshev(None, a, &b, &mut x, [r, d, t], rho, true);
+            let err: f64 = e
+                .iter()
+                .zip(&x)
+                .map(|(ei, xi)| (ei - xi - q(l) * ei).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(err < 1e-13 * (n as f64).sqrt(), "mode {k}: {err}");
+            assert!(q(l).abs() <= 1.0, "mode {k}: q = {}", q(l));
+            // From a start whose error is two modes on two components.
+            let (f, m) = mode(n + 1 - k, (k + 1) % 3);
+            let sol: Vec<f64> = e.iter().zip(&f).map(|(a, b)| a + b).collect();
+            let x0: Vec<f64> = e.iter().zip(&f).map(|(a, b)| 0.5 * a - b).collect();
+            let b = times(&sol);
+            let mut x = x0.clone();
+            let ax = times(&x);
+            r.iter_mut()
+                .zip(b.iter().zip(&ax))
+                .for_each(|(ri, (bi, ai))| *ri = bi - ai);
+            chebyshev(None, a, &b, &mut x, [r, d, t], rho, false);
+            // The error sol - x0 = 0.5 e + 2 f goes to 0.5 q(l) e + 2 q(m) f.
+            let err: f64 = (0..nd)
+                .map(|i| (sol[i] - x[i] - 0.5 * q(l) * e[i] - 2.0 * q(m) * f[i]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            assert!(err < 1e-12 * (n as f64).sqrt(), "mode {k}: {err}");
+        }
     }
 }

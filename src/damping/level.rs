@@ -267,10 +267,10 @@ impl View<'_> {
         });
     }
 
-    /// `z = w D^-1 r` (or `z += w D^-1 r` with `add`) on the blocks of chunk `c`; `z` is
+    /// `z = w D^-1 r` on the blocks of chunk `c`; `z` is
     /// the chunk's slice, `r` starts at row `r_off` (0: the whole vector; the chunk's
     /// first row: the chunk's slice).
-    fn blocks(&self, c: usize, r: &[f64], r_off: usize, z: &mut [f64], w: f64, add: bool) {
+    fn blocks(&self, c: usize, r: &[f64], r_off: usize, z: &mut [f64], w: f64) {
         let r0 = self.bounds[c];
         for k in self.chunk_blocks[c]..self.chunk_blocks[c + 1] {
             let (s, e) = (
@@ -295,11 +295,7 @@ impl View<'_> {
                 }
             }
             for (zi, &a) in zb.iter_mut().zip(&acc[..m]) {
-                if add {
-                    *zi += w * a;
-                } else {
-                    *zi = w * a;
-                }
+                *zi = w * a;
             }
         }
     }
@@ -307,7 +303,7 @@ impl View<'_> {
     /// `z = M^-1 r` (block Jacobi) on chunk `c`, both the chunk's slices, and the chunk's
     /// `(r . r, r . z)`.
     pub fn precondition(&self, c: usize, r: &[f64], z: &mut [f64]) -> (f64, f64) {
-        self.blocks(c, r, self.bounds[c], z, 1.0, false);
+        self.blocks(c, r, self.bounds[c], z, 1.0);
         r.iter()
             .zip(z.iter())
             .fold((0.0, 0.0), |(rr, rz), (a, b)| (rr + a * a, rz + a * b))
@@ -322,14 +318,7 @@ impl View<'_> {
         w: f64,
     ) {
         each(pool, split(x, self.bounds), |c, xs| {
-            self.blocks(c, b, 0, xs, w, false)
-        });
-    }
-
-    /// `x += w D^-1 r`.
-    pub fn jacobi_add(&self, pool: Option<&rayon::ThreadPool>, r: &[f64], x: &mut [f64], w: f64) {
-        each(pool, split(x, self.bounds), |c, xs| {
-            self.blocks(c, r, 0, xs, w, true)
+            self.blocks(c, b, 0, xs, w)
         });
     }
 }

@@ -613,7 +613,7 @@ pub(crate) mod tests {
 
     /// A chain of `nd / 3` particles, `diagonal` on the diagonal and `-1` between
     /// unknowns three apart (each component alike), with block Jacobi by particle.
-    fn chain(nd: usize, diagonal: f64) -> CgOperator {
+    pub(crate) fn chain(nd: usize, diagonal: f64) -> CgOperator {
         let (mut col_ptr, mut rows, mut vals) = (vec![0usize], vec![], vec![]);
         for j in 0..nd {
             rows.push(j);

@@ -789,7 +789,10 @@ impl SparseSystem {
             });
         }
         if outcome.ending != super::pcg::Ending::Converged || !x.iter().all(|v| v.is_finite()) {
-            // No warm start from a failed solve.
+            // No warm start from a failed solve; the last iterate goes back in `rhs` for
+            // the caller's diagnosis (a loaded floppy mechanism, whose solution lies
+            // `1 / eps` out along a nearly null mode, is what stops a budget).
+            rhs.copy_from_slice(&x);
             return Err(Error::NotConverged {
                 what: "conjugate-gradient damping solve",
                 iterations: outcome.iterations,

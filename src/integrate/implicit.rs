@@ -618,6 +618,35 @@ pub struct BackwardEuler {
 }
 
 impl DampingSolver {
+    /// The iterative solver's settings, checked (`InertiaFree::with_iterative_solver`).
+    fn set_iterative(&mut self, tol: f64, budget: usize, multigrid: bool) -> Result<()> {
+        if !(tol > 0.0 && tol < 1.0) {
+            return Err(Error::OutOfRange {
+                what: "conjugate-gradient tolerance (relative residual)",
+                value: tol,
+                range: "(0, 1)",
+            });
+        }
+        crate::error::at_least_one("conjugate-gradient iteration budget", budget)?;
+        self.sys.iterative = Some((tol, budget));
+        self.sys.multigrid = multigrid;
+        Ok(())
+    }
+
+    /// A periodic cell's step closes its macroscopic unknowns through a Schur complement
+    /// over one factorisation (`periodic::closure`): the iterative solvers do not serve
+    /// it, and a cell given one refuses rather than ignoring the setting.
+    fn check_cell(&self) -> Result<()> {
+        match self.sys.iterative {
+            Some(_) => Err(Error::UnsupportedEffect {
+                effect: "the iterative solver",
+                engine: "a periodic cell's implicit step (its macroscopic closure is solved through one factorisation)",
+                hint: "leave the solver at its default (the sparse Cholesky factorisation) for periodic cells",
+            }),
+            None => Ok(()),
+        }
+    }
+
     /// Relative tolerance of the energy identity of a step solved here: round-off of a
     /// direct solve, or the conjugate-gradient tolerance when the factor is reused.
     fn identity_tolerance(&self) -> f64 {
@@ -677,6 +706,22 @@ impl BackwardEuler {
         self.solver.sys.reuse_tol = Some(positive("conjugate-gradient tolerance", tol)?);
         Ok(self)
     }
+
+    /// Solve every step's `(M/dt + C) V = ...` by block-Jacobi preconditioned conjugate
+    /// gradients instead of a factorisation, as [`InertiaFree::with_iterative_solver`]
+    /// (the same settings and errors); the mass term makes the system better conditioned
+    /// than the inertia-free one, the more so the shorter `dt`.
+    pub fn with_iterative_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
+        self.solver.set_iterative(tol, budget, false)?;
+        Ok(self)
+    }
+
+    /// Same, preconditioned by the aggregation multigrid, as
+    /// [`InertiaFree::with_multigrid_solver`].
+    pub fn with_multigrid_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
+        self.solver.set_iterative(tol, budget, true)?;
+        Ok(self)
+    }
 }
 
 impl<S: Space> Integrator<S> for BackwardEuler {
@@ -710,6 +755,7 @@ impl<S: Space> Integrator<S> for BackwardEuler {
     }
     fn step(&mut self, mut sys: StepSystem<'_, S>) -> Result<StepInfo> {
         if let Some(cell) = sys.cell.take() {
+            self.solver.check_cell()?;
             let scheme = CellScheme::Implicit {
                 mass_over_dt: 1.0 / self.dt,
                 step: CellStep::Fixed(self.dt),
@@ -880,33 +926,31 @@ impl InertiaFree {
     /// step's velocities, on the simulation's threads (the same bits on any count). Memory
     /// of order the matrix's entries (no factor, no symbolic analysis): the solver for 3D
     /// systems whose factor does not fit (docs/performance.md). A step that does not
-    /// converge ends with [`Error::NotConverged`].
+    /// converge ends with [`Error::NotConverged`], or with [`Error::FloppyLoad`] where the
+    /// regularisation drag already takes more than the floppy tolerance of the power its
+    /// last iterate draws (a loaded mechanism, whose velocity lies `1 / eps` out).
+    ///
+    /// A periodic cell's step does not take it: its first step ends with
+    /// [`Error::UnsupportedEffect`].
     pub fn with_iterative_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
-        if !(tol > 0.0 && tol < 1.0) {
-            return Err(Error::OutOfRange {
-                what: "conjugate-gradient tolerance (relative residual)",
-                value: tol,
-                range: "(0, 1)",
-            });
-        }
-        crate::error::at_least_one("conjugate-gradient iteration budget", budget)?;
-        self.solver.sys.iterative = Some((tol, budget));
+        self.solver.set_iterative(tol, budget, false)?;
         Ok(self)
     }
 
-    /// Solve every step by conjugate gradients preconditioned with smoothed-aggregation
-    /// algebraic multigrid (the rigid motions as its near-null space; `damping::amg`'s
-    /// docs give the construction), to the relative residual `tol` (`0 < tol < 1`) within
-    /// `budget` iterations (`>= 1`), from the last step's velocities, on the simulation's
-    /// threads (the same bits on any count). The hierarchy is built anew every step from
-    /// the current matrix, so a restart continues with the same bits. Its iteration count
-    /// stays nearly flat as the specimen grows where block Jacobi's
-    /// ([`Self::with_iterative_solver`]) grows like its size (docs/performance.md). A
-    /// step that does not converge ends with [`Error::NotConverged`].
-    pub fn with_multigrid_solver(self, tol: f64, budget: usize) -> Result<Self> {
-        let mut s = self.with_iterative_solver(tol, budget)?;
-        s.solver.sys.multigrid = true;
-        Ok(s)
+    /// Solve every step by conjugate gradients preconditioned with aggregation algebraic
+    /// multigrid (the rigid motions as its near-null space, Chebyshev smoothing;
+    /// `damping::amg`'s docs give the construction), to the relative residual `tol`
+    /// (`0 < tol < 1`) within `budget` iterations (`>= 1`), from the last step's
+    /// velocities, on the simulation's threads (the same bits on any count). The
+    /// hierarchy is built anew every step from the current matrix, so a restart continues
+    /// with the same bits. Its iteration count grows far more slowly with the specimen
+    /// than block Jacobi's ([`Self::with_iterative_solver`]): 32 / 41 / 67 against
+    /// 246 / 343 / 543 iterations a step at 1e4 / 3e4 / 1e5 spheres (docs/performance.md,
+    /// "A polynomial smoother"). A step that does not converge ends with
+    /// [`Error::NotConverged`] (or [`Error::FloppyLoad`], as the block-Jacobi solver).
+    pub fn with_multigrid_solver(mut self, tol: f64, budget: usize) -> Result<Self> {
+        self.solver.set_iterative(tol, budget, true)?;
+        Ok(self)
     }
 
     /// Same, refusing a step when the regularisation drag takes more than `fraction` of
@@ -1048,6 +1092,7 @@ impl<S: Space> Integrator<S> for InertiaFree {
     }
     fn step(&mut self, mut sys: StepSystem<'_, S>) -> Result<StepInfo> {
         if let Some(cell) = sys.cell.take() {
+            self.solver.check_cell()?;
             let step = match self.control {
                 StepControl::Time(dt) => CellStep::Fixed(dt),
                 StepControl::Strain(de) => CellStep::Strain(de),
@@ -1085,10 +1130,30 @@ impl<S: Space> Integrator<S> for InertiaFree {
                 });
             }
         }
-        s.solve::<S>(sys.x)?;
+        let reg = self.eps / (1.0 + self.eps);
+        // The iterative solvers: a budget spent on a loaded floppy mechanism is that
+        // mechanism's refusal, judged on the last iterate `x` (the drag's share
+        // `x^T eps diag(C) x / x^T F` of the power it draws), not a bare non-convergence.
+        let load = s.sys.iterative.map(|_| s.rhs.clone());
+        if let Err(e) = s.solve::<S>(sys.x) {
+            if let (Error::NotConverged { .. }, Some(load)) = (&e, load) {
+                let (mut drag, mut power) = (0.0, 0.0);
+                for (d, f) in load.iter().enumerate().take(s.dofs.ndof) {
+                    let x = s.rhs[d];
+                    drag += reg * s.sys.values[s.sys.diag[d]] * x * x;
+                    power += f * x;
+                }
+                let fraction = drag / power;
+                if power > 0.0 && fraction > self.floppy && fraction.is_finite() {
+                    return Err(Error::FloppyLoad {
+                        fraction: fraction.min(1.0),
+                    });
+                }
+            }
+            return Err(e);
+        }
         // Power of the regularisation drag, `V^T eps diag(C) V` over the free unknowns
         // (the diagonal now holds `(1 + eps) C_dd`; unknowns without contact are at rest).
-        let reg = self.eps / (1.0 + self.eps);
         let regularisation_power: f64 = (0..s.dofs.ndof)
             .map(|d| reg * s.sys.values[s.sys.diag[d]] * s.rhs[d] * s.rhs[d])
             .sum();
@@ -1172,13 +1237,25 @@ mod serde_impl {
         dt: f64,
         #[serde(default)]
         factor_reuse: Option<f64>,
+        #[serde(default)]
+        iterative: Option<Iterative>,
     }
     serde_via!(BackwardEuler, via BackwardEulerFields,
-    |l| BackwardEulerFields { dt: l.dt, factor_reuse: l.solver.sys.reuse_tol },
+    |l| BackwardEulerFields {
+        dt: l.dt,
+        factor_reuse: l.solver.sys.reuse_tol,
+        iterative: iterative(&l.solver.sys),
+    },
     |f| {
-        let b = BackwardEuler::new(f.dt)?;
-        match f.factor_reuse {
-            Some(t) => b.with_factor_reuse(t),
+        let mut b = BackwardEuler::new(f.dt)?;
+        if let Some(t) = f.factor_reuse {
+            b = b.with_factor_reuse(t)?;
+        }
+        match f.iterative {
+            Some(it) => {
+                b.solver.set_iterative(it.tolerance, it.budget, it.multigrid)?;
+                Ok(b)
+            }
             None => Ok(b),
         }
     });
@@ -1189,7 +1266,7 @@ mod serde_impl {
     struct Iterative {
         tolerance: f64,
         budget: usize,
-        /// Smoothed-aggregation multigrid instead of block Jacobi.
+        /// Aggregation multigrid instead of block Jacobi.
         #[serde(default)]
         multigrid: bool,
     }
@@ -1214,12 +1291,15 @@ mod serde_impl {
             floppy_fraction: i.floppy,
             displacement_bound: i.displacement,
             factor_reuse: sys.reuse_tol,
-            iterative: sys.iterative.map(|(tolerance, budget)| Iterative {
-                tolerance,
-                budget,
-                multigrid: sys.multigrid,
-            }),
+            iterative: iterative(sys),
         }
+    }
+    fn iterative(sys: &SparseSystem) -> Option<Iterative> {
+        sys.iterative.map(|(tolerance, budget)| Iterative {
+            tolerance,
+            budget,
+            multigrid: sys.multigrid,
+        })
     }
     fn build(f: InertiaFreeFields) -> Result<InertiaFree> {
         let mut i = InertiaFree::new(f.control)?
@@ -1229,11 +1309,11 @@ mod serde_impl {
         if let Some(t) = f.factor_reuse {
             i = i.with_factor_reuse(t)?;
         }
-        match f.iterative {
-            Some(it) if it.multigrid => i.with_multigrid_solver(it.tolerance, it.budget),
-            Some(it) => i.with_iterative_solver(it.tolerance, it.budget),
-            None => Ok(i),
+        if let Some(it) = f.iterative {
+            i.solver
+                .set_iterative(it.tolerance, it.budget, it.multigrid)?;
         }
+        Ok(i)
     }
     serde_via!(InertiaFree, via InertiaFreeFields, |l| fields(l), |f| build(f));
 }
