@@ -28,6 +28,10 @@
 //! a first one (2 for the factorisation from 50,000 spheres on; `steps=K` sets it), with the factor's size from its symbolic analysis; `solve` is the
 //! factorisation and solve (or the iterations) per step, the rest of the step the law,
 //! the geometry, the observer and the step's bookkeeping.
+//!
+//! `cargo run --release --example perf_implicit -- 2d [N ...] [direct | iterative | multigrid | reuse] [threads=T] [steps=K] [strain=S]`:
+//! the same on disordered disk packings (`scene::disordered_packing`, `phi = 0.88`, 10
+//! compression stages of 100 sweeps).
 use glam::DVec2;
 use std::time::Instant;
 use viscodem::contact::{ContactRule, Raw};
@@ -49,8 +53,38 @@ fn disordered_spheres(n: usize) -> viscodem::Result<viscodem::scene::Specimen<vi
     })
 }
 
+/// The disordered disk packing of the 2D mode (`phi = 0.88`, above jamming as the paper
+/// specimen, 10 compression stages of 100 sweeps).
+fn disordered_disks(n: usize) -> viscodem::Result<viscodem::scene::Specimen> {
+    use viscodem::scene::{disordered_packing, PackingParams};
+    disordered_packing(&PackingParams {
+        n,
+        phi: 0.88,
+        stages: 10,
+        sweeps: 100,
+        ..PackingParams::default()
+    })
+}
+
 /// The 3D mode (module docs).
 fn main_3d(args: &[String]) -> viscodem::Result<()> {
+    let fcc = args.iter().any(|a| a == "fcc");
+    packings::<viscodem::D3>(args, &|n| {
+        if fcc {
+            // The FCC lattice of about n spheres (12 bonds each: no floppy particle).
+            let k = ((n as f64 / 4.0).cbrt().round() as usize).max(1);
+            viscodem::scene::fcc_lattice(k, k, k, 0.5, 0.98, 1.0, 0.002, 12345)
+        } else {
+            disordered_spheres(n)
+        }
+    })
+}
+
+/// The 3D and 2D modes (module docs): the solvers on the packings `pack` builds.
+fn packings<S: viscodem::Space>(
+    args: &[String],
+    pack: &dyn Fn(usize) -> viscodem::Result<viscodem::scene::Specimen<S>>,
+) -> viscodem::Result<()> {
     use viscodem::experiment::LawChoice;
     use viscodem::loading::{Transmission, UniaxialStress};
     let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
@@ -106,13 +140,7 @@ fn main_3d(args: &[String]) -> viscodem::Result<()> {
     );
     for &n in &sizes {
         let t = Instant::now();
-        let spec = if only("fcc") {
-            // The FCC lattice of about n spheres (12 bonds each: no floppy particle).
-            let k = ((n as f64 / 4.0).cbrt().round() as usize).max(1);
-            viscodem::scene::fcc_lattice(k, k, k, 0.5, 0.98, 1.0, 0.002, 12345)?
-        } else {
-            disordered_spheres(n)?
-        };
+        let spec = pack(n)?;
         eprintln!("  N = {n}: packing in {:.1} s", t.elapsed().as_secs_f64());
         for &method in &methods {
             let iterative = method == 1 || method == 2;
@@ -289,6 +317,9 @@ fn main() -> viscodem::Result<()> {
     }
     if args.first().map(String::as_str) == Some("3d") {
         return main_3d(&args[1..]);
+    }
+    if args.first().map(String::as_str) == Some("2d") {
+        return packings::<viscodem::D2>(&args[1..], &disordered_disks);
     }
     if args.first().map(String::as_str) == Some("bandwidth") {
         bandwidth(&args[1..]);
