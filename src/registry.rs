@@ -21,7 +21,7 @@
 use crate::contact::{ContactLaw, Raw};
 use crate::error::{Error, Result};
 use crate::experiment::{IntegratorChoice, LawChoice};
-use crate::integrate::{InertiaFree, Integrator, StepControl};
+use crate::integrate::{BackwardEuler, InertiaFree, Integrator, StepControl};
 use crate::loading::{
     Gravity, GroupForce, GroupVelocity, Loading, StrainRate, Transmission, UniaxialStress,
 };
@@ -224,6 +224,30 @@ const TIME_STEP: Param = p(
     "time step",
 );
 
+const SOLVER: Param = p(
+    "solver",
+    "",
+    Default::Absent,
+    Range::OneOf(&["direct", "block-jacobi", "multigrid"]),
+    "the linear solver of each step: direct (sparse Cholesky, the default), block-jacobi or multigrid (preconditioned conjugate gradients, for 3D above a few thousand spheres)",
+);
+const TOLERANCE: Param = p(
+    "tolerance",
+    "",
+    Default::Absent,
+    Range::Fraction,
+    "relative residual of an iterative solver (below 1; 1e-8 when absent)",
+);
+const BUDGET: Param = p(
+    "budget",
+    "",
+    Default::Absent,
+    Range::AtLeast(1),
+    "iterations of an iterative solver per step (100000 when absent)",
+);
+/// The iterative solvers' tolerance and budget when a scene names neither.
+const ITERATIVE_DEFAULTS: (f64, usize) = (1e-8, 100_000);
+
 /// The integrators (`[integrator] kind`, Python `integrator=`).
 pub const INTEGRATORS: &[Entry] = &[
     Entry {
@@ -240,9 +264,9 @@ pub const INTEGRATORS: &[Entry] = &[
     },
     Entry {
         name: "backward-euler",
-        summary: "implicit backward Euler with inertia (sparse Cholesky of M/dt + C)",
+        summary: "implicit backward Euler with inertia (one solve of M/dt + C a step)",
         dims: &[2, 3],
-        params: &[TIME_STEP],
+        params: &[TIME_STEP, SOLVER, TOLERANCE, BUDGET],
     },
     Entry {
         name: "inertia-free",
@@ -263,6 +287,9 @@ pub const INTEGRATORS: &[Entry] = &[
                 Range::Positive,
                 "time step instead of a strain step",
             ),
+            SOLVER,
+            TOLERANCE,
+            BUDGET,
         ],
     },
 ];
@@ -938,20 +965,69 @@ pub fn integrator<S: Space>(name: &str, args: &mut Args) -> Result<Box<dyn Integ
     let e = entry(INTEGRATORS, name, S::DIM)?;
     args.admit(INTEGRATORS, e)?;
     let it: Box<dyn Integrator<S>> = match name {
-        "inertia-free" if args.has("time_step") => {
-            if args.has("strain_step") {
-                return Err(arg(
-                    "strain_step",
-                    "inconsistent: give strain_step or time_step, not both",
-                ));
-            }
-            let dt = args.required_number(param(e, "time_step"))?;
-            Box::new(InertiaFree::new(StepControl::Time(dt))?)
+        "inertia-free" => {
+            let control = if args.has("time_step") {
+                if args.has("strain_step") {
+                    return Err(arg(
+                        "strain_step",
+                        "inconsistent: give strain_step or time_step, not both",
+                    ));
+                }
+                StepControl::Time(args.required_number(param(e, "time_step"))?)
+            } else {
+                StepControl::Strain(args.required_number(param(e, "strain_step"))?)
+            };
+            let i = InertiaFree::new(control)?;
+            Box::new(match solver(e, args)? {
+                Some((tol, budget, false)) => i.with_iterative_solver(tol, budget)?,
+                Some((tol, budget, true)) => i.with_multigrid_solver(tol, budget)?,
+                None => i,
+            })
+        }
+        "backward-euler" => {
+            let b = BackwardEuler::new(args.required_number(param(e, "time_step"))?)?;
+            Box::new(match solver(e, args)? {
+                Some((tol, budget, false)) => b.with_iterative_solver(tol, budget)?,
+                Some((tol, budget, true)) => b.with_multigrid_solver(tol, budget)?,
+                None => b,
+            })
         }
         _ => integrator_choice_in(e, args)?.build_in::<S>()?,
     };
     args.finish(INTEGRATORS, name)?;
     Ok(it)
+}
+
+/// The implicit integrators' linear solver from `solver`, `tolerance` and `budget`:
+/// `None` for the direct one, else `(tolerance, budget, multigrid)`. The iterative
+/// solver's keys without an iterative solver are refused, not dropped.
+fn solver(e: &Entry, args: &mut Args) -> Result<Option<(f64, usize, bool)>> {
+    let kind = if args.has("solver") {
+        args.word(param(e, "solver"))?
+    } else {
+        "direct".to_string()
+    };
+    if kind == "direct" {
+        for key in ["tolerance", "budget"] {
+            if args.has(key) {
+                return Err(arg(
+                    key,
+                    "inconsistent: it sets an iterative solver (solver = block-jacobi or multigrid)",
+                ));
+            }
+        }
+        return Ok(None);
+    }
+    let tol = args
+        .number(param(e, "tolerance"))?
+        .unwrap_or(ITERATIVE_DEFAULTS.0);
+    let budget = if args.has("budget") {
+        usize::try_from(args.count(param(e, "budget"))?)
+            .map_err(|_| arg("budget", "out of range: too large"))?
+    } else {
+        ITERATIVE_DEFAULTS.1
+    };
+    Ok(Some((tol, budget, kind == "multigrid")))
 }
 
 /// The [`IntegratorChoice`] `name` of a uniaxial series, which steps the inertia-free
@@ -967,6 +1043,14 @@ pub fn integrator_choice(name: &str, args: &mut Args, dim: usize) -> Result<Inte
             "time_step",
             "inconsistent: a uniaxial series steps the inertia-free integrator by strain (strain_step)",
         ));
+    }
+    for key in ["solver", "tolerance", "budget"] {
+        if args.has(key) {
+            return Err(arg(
+                key,
+                "inconsistent: a uniaxial series solves with the direct solver (a scene's [integrator] takes an iterative one)",
+            ));
+        }
     }
     let c = integrator_choice_in(e, args)?;
     args.finish(INTEGRATORS, name)?;
@@ -1100,6 +1184,89 @@ mod tests {
             a.set(p.key, v).unwrap();
         }
         a
+    }
+
+    /// The implicit integrators' solver keys: an iterative solver with its tolerance and
+    /// budget reaches the integrator (its serde form shows them); the iterative keys
+    /// without an iterative solver, an unknown solver, or a solver in a uniaxial series
+    /// are refused by key.
+    #[test]
+    fn solver_keys_reach_the_integrator_or_are_refused() {
+        for (name, extra) in [
+            ("inertia-free", None),
+            ("backward-euler", Some("time_step")),
+        ] {
+            let base = || {
+                let a = Args::new();
+                match extra {
+                    Some(k) => a.with(k, Value::Number(2.0)).unwrap(),
+                    None => a,
+                }
+            };
+            for solver in ["direct", "block-jacobi", "multigrid"] {
+                let mut a = base().with("solver", Value::Text(solver.into())).unwrap();
+                if solver != "direct" {
+                    a = a
+                        .with("tolerance", Value::Number(1e-9))
+                        .unwrap()
+                        .with("budget", Value::Integer(500))
+                        .unwrap();
+                }
+                let it = integrator::<D3>(name, &mut a).unwrap();
+                let spec = crate::scene::fcc_lattice(3, 3, 4, 0.5, 0.98, 1.0, 0.0, 1).unwrap();
+                let mut sim = crate::Simulation::builder(spec.particles)
+                    .contacts(spec.bonds)
+                    .rule(crate::contact::ContactRule::bonded())
+                    .law(Raw::constant(1.0).unwrap())
+                    .integrator_boxed(it)
+                    .loading(UniaxialStress::new(-1e-4, Transmission::Platens).unwrap())
+                    .build()
+                    .unwrap();
+                sim.step().unwrap();
+                let stats = sim.solver_stats().unwrap();
+                assert_eq!(
+                    (stats.iterative_solves, stats.numeric),
+                    if solver == "direct" { (0, 1) } else { (1, 0) },
+                    "{name} {solver}"
+                );
+                assert_eq!(
+                    stats.multigrid_setup_s > 0.0,
+                    solver == "multigrid",
+                    "{name} {solver}"
+                );
+            }
+            for (key, value) in [
+                ("tolerance", Value::Number(1e-9)),
+                ("budget", Value::Integer(10)),
+            ] {
+                let mut a = base().with(key, value).unwrap();
+                let e = integrator::<D2>(name, &mut a).err().unwrap();
+                assert!(
+                    matches!(&e, Error::Argument { key: k, message } if k == key && message.contains("iterative solver")),
+                    "{e}"
+                );
+            }
+            let mut a = base().with("solver", Value::Text("lu".into())).unwrap();
+            let e = integrator::<D2>(name, &mut a).err().unwrap();
+            assert!(
+                matches!(&e, Error::Argument { key, .. } if key == "solver"),
+                "{e}"
+            );
+            let mut a = base()
+                .with("solver", Value::Text("multigrid".into()))
+                .unwrap()
+                .with("tolerance", Value::Number(1.0))
+                .unwrap();
+            assert!(integrator::<D2>(name, &mut a).is_err());
+        }
+        let mut a = Args::new()
+            .with("solver", Value::Text("multigrid".into()))
+            .unwrap();
+        let e = integrator_choice("inertia-free", &mut a, 3).err().unwrap();
+        assert!(
+            matches!(&e, Error::Argument { key, .. } if key == "solver"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -83,6 +83,40 @@ fn snow_creep_scene_runs() {
     assert!((stress + 1000.0).abs() < 1e-6, "{stress}");
 }
 
+/// A single 3D run with each solver of the implicit integrators (`solver`, `tolerance`,
+/// `budget` in `[integrator]`): the same rows to the tolerance, the direct solver's
+/// published behaviour unchanged.
+#[test]
+fn a_scene_chooses_the_linear_solver() {
+    let scene = |solver: &str| {
+        format!(
+            "format = 1\ndimension = 3\n[specimen]\ngenerator = \"packing\"\nn = 300\nphi = 0.66\nstages = 10\nsweeps = 80\n[law]\nkind = \"corrected\"\neta = 1.0\n[[loading]]\nkind = \"uniaxial-stress\"\nstress = -1e-4\n[integrator]\nkind = \"inertia-free\"\nstrain_step = 2e-3\n{solver}[stop]\nsteps = 3\n"
+        )
+    };
+    let eta = |solver: &str| {
+        let out = SceneFile::parse(&scene(solver))
+            .unwrap()
+            .run(root(), |_| {})
+            .unwrap();
+        assert_eq!(out.steps, 3);
+        let csv = out.csv.to_csv();
+        let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+        last[5].parse::<f64>().unwrap()
+    };
+    let direct = eta("");
+    for solver in [
+        "solver = \"block-jacobi\"\ntolerance = 1e-10\n",
+        "solver = \"multigrid\"\ntolerance = 1e-10\nbudget = 5000\n",
+    ] {
+        let e = eta(solver);
+        assert!(
+            (e / direct - 1.0).abs() < 1e-6,
+            "{solver}: {e} against {direct}"
+        );
+    }
+    assert_eq!(eta("solver = \"direct\"\n"), direct);
+}
+
 /// scenes/paper-3d.toml runs (shortened here: 300 spheres to 2 %; the whole scene is
 /// `viscodem run scenes/paper-3d.toml`, about three minutes).
 #[test]
