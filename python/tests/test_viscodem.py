@@ -108,6 +108,28 @@ def test_errors_are_typed():
         sim.run()
 
 
+def test_integrator_takes_the_linear_solver():
+    # The registry's solver keys through the integrator's dict: the iterative solvers
+    # give the direct solver's response to their tolerance; their keys without one are
+    # refused by name.
+    def eta(**solver):
+        s = vd.paper_specimen()
+        sim = vd.Simulation(
+            s["positions"], s["radii"], s["masses"], groups=s["groups"], bonds=s["bonds"],
+            law="corrected", eta=1.0,
+            integrator=dict(kind="inertia-free", strain_step=1e-3, **solver),
+            loadings=[("uniaxial-stress", 1e-4)],
+        )
+        sim.run(steps=3)
+        return sim.observe()["eta_meas"]
+
+    direct = eta()
+    assert eta(solver="block-jacobi", tolerance=1e-10) == pytest.approx(direct, rel=1e-6)
+    assert eta(solver="multigrid", tolerance=1e-10, budget=5000) == pytest.approx(direct, rel=1e-6)
+    with pytest.raises(vd.InvalidInput, match="tolerance"):
+        eta(tolerance=1e-9)
+
+
 def test_runs_in_threads():
     sims = [paper_sim(), paper_sim()]
     threads = [threading.Thread(target=s.run, kwargs={"steps": 20}) for s in sims]

@@ -54,7 +54,8 @@
 //! it runs on row chunks like the rest, the same bits on any number of threads. Against
 //! the one damped block-Jacobi sweep it replaced (`omega = 4 / (3 rho)`, the degree-1
 //! member of the family), degree 3 cut the iterations at 1e4 / 3e4 / 1e5 spheres from
-//! 61 / 97 / 188 to 32 / 42 / 68 and the time per solve by 0 / 5 / 15 %
+//! 61 / 89 / 172 to 32 / 41 / 67; an iteration streams 2.3 times the bytes, so the time
+//! per solve stayed within the noise at 1e4 and 3e4 and fell 22 % at 1e5
 //! (docs/performance.md, "A polynomial smoother"). (Its
 //! matrices stay in double precision: rounded to single precision, `C` loses the
 //! `1e-9` regularisation of its nearly rigid modes and is no longer positive definite.)
