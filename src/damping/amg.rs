@@ -320,8 +320,8 @@ impl Multigrid {
         let n = a.n();
         let (head, tail) = scratch.split_at_mut(1);
         let [rb, xc, r, d, t] = &mut head[0];
+        // Sized once: every entry is written before it is read (residuals, block sweeps).
         for v in [&mut *r, &mut *d, &mut *t] {
-            v.clear();
             v.resize(n, 0.0);
         }
         if l == self.levels.len() {
@@ -411,7 +411,8 @@ fn chebyshev(
 
 /// Largest eigenvalue of `D^-1 A`, times 1.1: the largest Ritz value of [`LANCZOS_STEPS`]
 /// Lanczos steps in the `D` inner product (from a fixed vector), found by Sturm bisection
-/// on the tridiagonal matrix. A Ritz value lies inside the spectrum, so this bounds the
+/// on the tridiagonal matrix (`pcg::tridiagonal_extremes`, as for CG's condition
+/// estimate). A Ritz value lies inside the spectrum, so this bounds the
 /// largest eigenvalue from below; twelve steps come within 1-2 % of it on the sphere
 /// packings (30,000 spheres: 2.055 against 2.068 by 200 power steps, where 8 power steps
 /// read 1.909), so the boost puts the estimate 8-9 % above, inside the margin the
@@ -452,38 +453,9 @@ fn spectral_radius(pool: Option<&rayon::ThreadPool>, a: View<'_>) -> f64 {
         }
         b_prev = b;
     }
+    // The coupling after the last step is not part of the tridiagonal matrix.
     let k = alpha.len();
-    // Largest eigenvalue of the tridiagonal matrix by Sturm bisection.
-    let off = |i: usize| if i < beta.len() { beta[i] } else { 0.0 };
-    let mut hi = (0..k)
-        .map(|i| alpha[i] + off(i).abs() + if i > 0 { off(i - 1).abs() } else { 0.0 })
-        .fold(f64::MIN, f64::max);
-    let mut lo = alpha.iter().copied().fold(f64::MIN, f64::max);
-    let count_above = |x: f64| {
-        // Eigenvalues greater than x.
-        let mut c = 0;
-        let mut d = 1.0;
-        for i in 0..k {
-            let b2 = if i > 0 { off(i - 1).powi(2) } else { 0.0 };
-            d = alpha[i] - x - if i > 0 { b2 / d } else { 0.0 };
-            if d == 0.0 {
-                d = 1e-300;
-            }
-            if d > 0.0 {
-                c += 1;
-            }
-        }
-        c
-    };
-    for _ in 0..100 {
-        let mid = 0.5 * (lo + hi);
-        if count_above(mid) > 0 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    1.1 * hi
+    1.1 * super::pcg::tridiagonal_extremes(&alpha, &beta[..k - 1]).1
 }
 
 /// Node of each unknown, for the block structure `block_start`.

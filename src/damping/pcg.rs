@@ -532,7 +532,7 @@ fn lanczos_condition(alphas: &[f64], betas: &[f64]) -> f64 {
 /// `d` and off-diagonal `e` (`e.len() = d.len() - 1`), by bisection on the Sturm count
 /// (the negative pivots of `T - x I = L D L^T`) inside the Gershgorin interval, each to a
 /// relative `1e-12` of itself.
-fn tridiagonal_extremes(d: &[f64], e: &[f64]) -> (f64, f64) {
+pub(super) fn tridiagonal_extremes(d: &[f64], e: &[f64]) -> (f64, f64) {
     let n = d.len();
     let radius = |i: usize| {
         let left = if i > 0 { e[i - 1].abs() } else { 0.0 };

@@ -46,6 +46,9 @@ struct DampingSolver {
     dofs: DofMap,
     sys: SparseSystem,
     rhs: Vec<f64>,
+    /// The right-hand side of an inertia-free iterative solve, kept for the diagnosis of
+    /// one that spends its budget (the solve overwrites `rhs` with its iterate).
+    rhs_kept: Vec<f64>,
     /// Forces and torques ([`SolverForces`]).
     scratch: Scratch,
     load: Vec<f64>,
@@ -1134,11 +1137,14 @@ impl<S: Space> Integrator<S> for InertiaFree {
         // The iterative solvers: a budget spent on a loaded floppy mechanism is that
         // mechanism's refusal, judged on the last iterate `x` (the drag's share
         // `x^T eps diag(C) x / x^T F` of the power it draws), not a bare non-convergence.
-        let load = s.sys.iterative.map(|_| s.rhs.clone());
+        let iterative = s.sys.iterative.is_some();
+        if iterative {
+            s.rhs_kept.clone_from(&s.rhs);
+        }
         if let Err(e) = s.solve::<S>(sys.x) {
-            if let (Error::NotConverged { .. }, Some(load)) = (&e, load) {
+            if matches!(e, Error::NotConverged { .. }) && iterative {
                 let (mut drag, mut power) = (0.0, 0.0);
-                for (d, f) in load.iter().enumerate().take(s.dofs.ndof) {
+                for (d, f) in s.rhs_kept.iter().enumerate().take(s.dofs.ndof) {
                     let x = s.rhs[d];
                     drag += reg * s.sys.values[s.sys.diag[d]] * x * x;
                     power += f * x;
